@@ -1,0 +1,1 @@
+"""The ``binpick`` command line: one console script, one module per subcommand."""

@@ -1,0 +1,1 @@
+"""What computes grasps: sampling, crops, approach geometry, the CNN. Imports only ``store``."""
