@@ -69,7 +69,7 @@ class Gripper:
         missing = sorted(names - set(data))
         if missing:
             raise ConfigError(f"{origin}: missing gripper field(s) {', '.join(missing)}")
-        values = {k: (v if k == "name" else _number(origin, k, v)) for k, v in data.items()}
+        values: dict[str, Any] = {k: (str(v) if k == "name" else _number(origin, k, v)) for k, v in data.items()}
         return cls(**values)
 
     @classmethod

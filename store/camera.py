@@ -176,10 +176,9 @@ def camera_from_dict(data: dict[str, Any]) -> Camera:
     missing = [k for k in keys if k not in data]
     if missing:
         raise ConfigError(f"camera: {model} camera is missing {', '.join(missing)}")
-    values = {k: data[k] for k in keys}
-    values["width"], values["height"] = int(values["width"]), int(values["height"])
-    return cls(**{k: (v if k in ("width", "height") else float(v)) for k, v in values.items()})
-
+    values: dict[str, Any] = {k: float(data[k]) for k in keys}
+    values["width"], values["height"] = int(data["width"]), int(data["height"])
+    return cls(**values)
 
 def pixel_grid(width: int, height: int) -> np.ndarray:
     """(H, W, 2) float64 pixel coordinates (u, v) of every pixel centre."""
