@@ -1,0 +1,111 @@
+"""Opening a database file with the settings that make every acknowledged write durable.
+
+- ``journal_mode=WAL``: readers never block the writer and the writer never blocks readers.
+- ``synchronous=FULL``: in WAL mode the WAL is fsynced at every commit, so a committed label
+  survives a power cut as well as a killed process (``NORMAL`` would survive only the latter).
+- ``busy_timeout`` plus ``BEGIN IMMEDIATE`` for every write: a writer takes the write lock at the
+  start of its transaction and waits for it instead of failing half-way; :func:`write` retries
+  a bounded number of times and then raises :class:`StoreBusyError`.
+- ``foreign_keys=ON``: a label cannot name a candidate that does not exist.
+
+The connection runs with ``isolation_level=None`` (no implicit transactions): a transaction is
+open only inside :func:`write`, so nothing is ever left uncommitted by accident.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TypeVar
+
+from store.db.errors import StoreBusyError, StoreError
+
+T = TypeVar("T")
+
+#: how long one attempt waits for the write lock (SQLite's busy handler), seconds.
+BUSY_TIMEOUT_S = 10.0
+#: attempts at a write transaction before giving up with :class:`StoreBusyError`.
+WRITE_ATTEMPTS = 4
+#: WAL size kept on disk after a checkpoint; reusing the file keeps commits to one fsync.
+JOURNAL_SIZE_LIMIT = 64 * 2**20
+
+
+def utc_now() -> str:
+    """The current time as UTC ISO-8601 with milliseconds and ``Z``: ``2026-12-14T01:17:11.123Z``."""
+    return format_time(datetime.now(UTC))
+
+
+def format_time(moment: datetime) -> str:
+    """A timezone-aware datetime as UTC ISO-8601 with milliseconds and ``Z``."""
+    return moment.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.") + f"{moment.microsecond // 1000:03d}Z"
+
+
+def parse_time(text: str) -> str:
+    """Normalise an ISO-8601 time with a timezone (``Z`` or ``+hh:mm``) to UTC ms ``...Z``.
+
+    Raises ``ValueError`` with the reason for a malformed or naive (zone-less) time.
+    """
+    moment = datetime.fromisoformat(text)
+    if moment.tzinfo is None:
+        raise ValueError(f"time {text!r} has no timezone (write it in UTC with a trailing Z)")
+    return format_time(moment)
+
+
+def _is_busy(error: sqlite3.OperationalError) -> bool:
+    message = str(error).lower()
+    return "locked" in message or "busy" in message
+
+
+def connect(path: Path | str, busy_timeout_s: float = BUSY_TIMEOUT_S) -> sqlite3.Connection:
+    """A connection to ``path`` (``":memory:"`` for a private in-memory database), configured as above."""
+    try:
+        conn = sqlite3.connect(str(path), timeout=busy_timeout_s, isolation_level=None, check_same_thread=False)
+        conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
+        if str(path) != ":memory:":
+            mode = _retry_busy(lambda: conn.execute("PRAGMA journal_mode = WAL").fetchone()[0], path)
+            if str(mode).lower() != "wal":
+                raise StoreError(f"{path}: cannot switch the database to WAL mode (got {mode!r})")
+        conn.execute("PRAGMA synchronous = FULL")
+        conn.execute("PRAGMA foreign_keys = ON")
+        conn.execute(f"PRAGMA journal_size_limit = {JOURNAL_SIZE_LIMIT}")
+    except sqlite3.DatabaseError as error:
+        raise StoreError(f"{path}: not a usable SQLite database ({error})") from None
+    return conn
+
+
+def _retry_busy(fn: Callable[[], T], path: Path | str) -> T:
+    for attempt in range(WRITE_ATTEMPTS):
+        try:
+            return fn()
+        except sqlite3.OperationalError as error:
+            if not _is_busy(error) or attempt == WRITE_ATTEMPTS - 1:
+                if _is_busy(error):
+                    raise StoreBusyError(f"{path}: the database stayed locked by another process") from None
+                raise
+            time.sleep(0.05 * 2**attempt)
+    raise AssertionError("unreachable")
+
+
+def write(conn: sqlite3.Connection, fn: Callable[[sqlite3.Connection], T], path: Path | str) -> T:
+    """Run ``fn(conn)`` in one ``BEGIN IMMEDIATE`` transaction and commit; return its result.
+
+    Returns only after ``COMMIT`` has succeeded (and, with ``synchronous=FULL``, the WAL is on
+    disk). On a busy database the whole transaction is retried (``WRITE_ATTEMPTS`` times, each
+    waiting up to the busy timeout); any other error rolls back and propagates.
+    """
+
+    def attempt() -> T:
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            result = fn(conn)
+            conn.execute("COMMIT")
+        except BaseException:
+            if conn.in_transaction:
+                conn.execute("ROLLBACK")
+            raise
+        return result
+
+    return _retry_busy(attempt, path)

@@ -1,0 +1,190 @@
+"""Label events as JSON Lines: one JSON object per line (``binpick db import-labels / export-labels``).
+
+Fields of a line (``export-labels`` writes every field; ``import-labels`` needs the first three):
+
+- ``candidate`` (required): the candidate id as 16 hex digits (:func:`store.candidates.id_to_hex`).
+- ``label`` (required): ``feasible``, ``infeasible`` or ``skip``.
+- ``operator`` (required): who gave the label, a non-empty string.
+- ``scene_id``: the candidate's ``Scene.scene_id``; when given it must match the database.
+- ``time``: when the label was given, ISO-8601 with a timezone (``2026-12-14T01:17:11.123Z``);
+  stored as UTC with milliseconds. Default: the time of the import.
+- ``source``: ``human``, ``robot``, ``import`` or ``synthetic``. Default: ``import``.
+- ``model_version``: the model whose score was shown when labelling, or null.
+- ``note``, ``failure_cause``: free text or null.
+
+Unknown fields are an error (a misspelt field would otherwise be lost silently). Blank lines
+are ignored. Undo events are not exported: an export holds the effective labels (those not
+undone), so importing it reproduces every operator's current labels.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sqlite3
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from store.candidates import hex_to_id, id_to_hex
+from store.db.connection import parse_time, utc_now
+from store.db.errors import ImportFormatError
+from store.db.records import LABELS, SOURCES
+
+REQUIRED = ("candidate", "label", "operator")
+OPTIONAL = ("scene_id", "time", "source", "model_version", "note", "failure_cause")
+_HEX16 = re.compile(r"[0-9a-fA-F]{16}")
+
+#: one parsed line: (line number, candidate id, scene_id, label, operator, time, source,
+#: model_version, note, failure_cause).
+Row = tuple[int, int, str | None, str, str, str, str, str | None, str | None, str | None]
+
+
+def _optional_text(record: dict[str, Any], key: str) -> str | None:
+    value = record.get(key)
+    if value is not None and not isinstance(value, str):
+        raise ValueError(f"{key} must be a string or null, got {value!r}")
+    return value
+
+
+def parse_record(record: Any, now: str) -> tuple:
+    """Check one decoded line; returns the row values after the line number. ``ValueError`` says why."""
+    if not isinstance(record, dict):
+        raise ValueError(f"expected a JSON object, got {type(record).__name__}")
+    missing = [k for k in REQUIRED if k not in record]
+    if missing:
+        raise ValueError(f"missing field(s) {', '.join(missing)}")
+    unknown = sorted(set(record) - set(REQUIRED) - set(OPTIONAL))
+    if unknown:
+        raise ValueError(f"unknown field(s) {', '.join(unknown)} (known: {', '.join(REQUIRED + OPTIONAL)})")
+    candidate = record["candidate"]
+    if not isinstance(candidate, str) or not _HEX16.fullmatch(candidate):
+        raise ValueError(f"candidate must be 16 hex digits, got {candidate!r}")
+    label = record["label"]
+    if label not in LABELS:
+        raise ValueError(f"label must be one of {', '.join(LABELS)}, got {label!r}")
+    operator = record["operator"]
+    if not isinstance(operator, str) or not operator.strip():
+        raise ValueError(f"operator must be a non-empty string, got {operator!r}")
+    source = record.get("source") or "import"
+    if source not in SOURCES:
+        raise ValueError(f"source must be one of {', '.join(SOURCES)}, got {source!r}")
+    time = record.get("time")
+    if time is None:
+        created_at = now
+    elif not isinstance(time, str):
+        raise ValueError(f"time must be an ISO-8601 string, got {time!r}")
+    else:
+        try:
+            created_at = parse_time(time)
+        except ValueError as error:
+            raise ValueError(f"time: {error}") from None
+    return (
+        hex_to_id(candidate),
+        _optional_text(record, "scene_id"),
+        label,
+        operator.strip(),
+        created_at,
+        source,
+        _optional_text(record, "model_version"),
+        _optional_text(record, "note"),
+        _optional_text(record, "failure_cause"),
+    )
+
+
+def parse_lines(lines: Iterable[str], name: str) -> list[Row]:
+    """Parse and check every line; the first bad one raises :class:`ImportFormatError` naming ``name:line``."""
+    now = utc_now()
+    rows: list[Row] = []
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            rows.append((number, *parse_record(json.loads(line), now)))
+        except json.JSONDecodeError as error:
+            raise ImportFormatError(f"{name}:{number}: not valid JSON ({error.msg} at column {error.colno})") from None
+        except ValueError as error:
+            raise ImportFormatError(f"{name}:{number}: {error}") from None
+    return rows
+
+
+def insert_rows(conn: sqlite3.Connection, rows: list[Row], name: str) -> tuple[int, int]:
+    """Insert parsed rows inside the caller's transaction; returns (imported, duplicates).
+
+    Raises :class:`ImportFormatError` (the caller rolls back) for the first line whose candidate
+    is unknown or belongs to another scene than its ``scene_id`` says.
+    """
+    conn.execute(
+        "CREATE TEMP TABLE IF NOT EXISTS import_rows (line INTEGER PRIMARY KEY, candidate_id INTEGER, scene_id TEXT,"
+        " label TEXT, operator TEXT, created_at TEXT, source TEXT, model_version TEXT, note TEXT, failure_cause TEXT)"
+    )
+    try:
+        conn.execute("DELETE FROM import_rows")
+        conn.executemany("INSERT INTO import_rows VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
+        bad = conn.execute(
+            "SELECT r.line, r.candidate_id, r.scene_id, c.scene_id FROM import_rows r"
+            " LEFT JOIN candidates c ON c.id = r.candidate_id"
+            " WHERE c.id IS NULL OR (r.scene_id IS NOT NULL AND r.scene_id != c.scene_id) ORDER BY r.line LIMIT 1"
+        ).fetchone()
+        if bad is not None:
+            line, candidate_id, claimed, actual = bad
+            if actual is None:
+                problem = (
+                    f"candidate {id_to_hex(candidate_id)} is not in the database (add its scene's candidates first)"
+                )
+            else:
+                problem = f"candidate {id_to_hex(candidate_id)} belongs to scene {actual!r}, not {claimed!r}"
+            raise ImportFormatError(f"{name}:{line}: {problem}")
+        cursor = conn.execute(
+            "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
+            " failure_cause) SELECT r.candidate_id, r.label, r.operator, r.created_at, r.source, r.model_version,"
+            " r.note, r.failure_cause FROM import_rows r WHERE NOT EXISTS (SELECT 1 FROM label_events e"
+            " WHERE e.candidate_id = r.candidate_id AND e.operator = r.operator AND e.created_at = r.created_at"
+            " AND e.label = r.label AND e.source = r.source) ORDER BY r.line"
+        )
+        imported = cursor.rowcount
+    finally:
+        conn.execute("DELETE FROM import_rows")
+    return imported, len(rows) - imported
+
+
+def export_records(
+    conn: sqlite3.Connection, operator: str | None = None, scene_id: str | None = None
+) -> Iterable[dict[str, Any]]:
+    """The effective label events as line objects, oldest first (by time, then append order)."""
+    where = []
+    params: list[Any] = []
+    if operator is not None:
+        where.append("e.operator = ?")
+        params.append(operator)
+    if scene_id is not None:
+        where.append("c.scene_id = ?")
+        params.append(scene_id)
+    sql = (
+        "SELECT e.candidate_id, c.scene_id, e.label, e.operator, e.created_at, e.source, e.model_version, e.note,"
+        " e.failure_cause FROM effective_label_events e JOIN candidates c ON c.id = e.candidate_id"
+        f" {'WHERE ' + ' AND '.join(where) if where else ''} ORDER BY e.created_at, e.id"
+    )
+    keys = ("scene_id", "label", "operator", "time", "source", "model_version", "note", "failure_cause")
+    for row in conn.execute(sql, params):
+        yield {"candidate": id_to_hex(row[0]), **dict(zip(keys, row[1:], strict=True))}
+
+
+def write_file(conn: sqlite3.Connection, path: Path, operator: str | None, scene_id: str | None) -> int:
+    """Write the export to ``path`` atomically (temporary file, fsync, rename); returns the line count."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    count = 0
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            for record in export_records(conn, operator, scene_id):
+                fh.write(json.dumps(record, ensure_ascii=False) + "\n")
+                count += 1
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return count

@@ -1,0 +1,888 @@
+"""``LabelStore``: the one place through which binpick reads and writes its SQLite database.
+
+One ``LabelStore`` holds one connection, guarded by a lock, so the app may call it from any
+thread; several processes may open the same file at once (see :mod:`store.db.connection`).
+Every write method returns only after its transaction has been committed durably.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sqlite3
+import threading
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from sqlite_utils import Database
+
+from store.candidates import Candidates
+from store.db import labels_io, queue_sql
+from store.db.connection import connect, utc_now, write
+from store.db.errors import LabelError, NotFoundError, StoreError
+from store.db.records import (
+    DISPUTED,
+    LABELS,
+    SOURCES,
+    UNDO,
+    Disagreement,
+    ExportRecord,
+    ImportResult,
+    LabelEvent,
+    ModelRecord,
+    PickRecord,
+    QueueOrder,
+    RelinkResult,
+    SceneRecord,
+)
+from store.db.schema import check_not_newer, known_migrations, migrate
+from store.scene import Scene
+
+T = TypeVar("T")
+
+#: candidate geometry columns, in the order :func:`_geometry_matrix` fills them.
+GEOMETRY_COLUMNS: tuple[str, ...] = (
+    "c1_u", "c1_v", "c2_u", "c2_v",
+    "c1_x", "c1_y", "c1_z", "c2_x", "c2_y", "c2_z",
+    "center_u", "center_v", "center_x", "center_y", "center_z",
+    "angle_rad", "width_m", "width_px", "finger_px", "quality",
+)  # fmt: skip
+
+_EVENT_COLUMNS = (
+    "id, candidate_id, label, operator, created_at, source, model_version, note, failure_cause, undoes_event_id"
+)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def _dumps(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, default=_json_default, allow_nan=False)
+
+
+def _geometry_matrix(candidates: Candidates) -> np.ndarray:
+    """(N, 20) float64 geometry columns of ``candidates`` in :data:`GEOMETRY_COLUMNS` order."""
+    n = len(candidates)
+    return np.column_stack(
+        [
+            candidates.contacts_uv.reshape(n, 4),
+            candidates.contacts_m.reshape(n, 6),
+            candidates.center_uv,
+            candidates.center_m,
+            candidates.angle_rad,
+            candidates.width_m,
+            candidates.width_px,
+            candidates.finger_px,
+            candidates.quality,
+        ]
+    ).astype(np.float64)
+
+
+def _event(row: Sequence[Any]) -> LabelEvent:
+    return LabelEvent(*row)
+
+
+def check_label_fields(label: str, operator: str, source: str) -> str:
+    """Validate a label event's label, operator and source; returns the stripped operator."""
+    if label not in LABELS:
+        raise LabelError(f"label: expected one of {', '.join(LABELS)}, got {label!r}")
+    if source not in SOURCES:
+        raise LabelError(f"source: expected one of {', '.join(SOURCES)}, got {source!r}")
+    if not isinstance(operator, str) or not operator.strip():
+        raise LabelError(f"operator: expected a non-empty name, got {operator!r}")
+    return operator.strip()
+
+
+class LabelStore:
+    """The binpick database: scenes, candidates, label events, predictions, models, picks, exports.
+
+    Open with :meth:`open` (creates and migrates the file) and close with :meth:`close` or a
+    ``with`` block. Candidate ids are the int64 :attr:`Candidates.ids`; scene ids are
+    :attr:`Scene.scene_id`.
+    """
+
+    def __init__(self, conn: sqlite3.Connection, path: Path | str) -> None:
+        """Use :meth:`open`; this wraps an already configured connection."""
+        self._conn = conn
+        self.path = path
+        self.db = Database(conn)
+        self._lock = threading.RLock()
+
+    # ----------------------------------------------------------------------------- lifecycle
+
+    @classmethod
+    def open(cls, path: Path | str, *, create: bool = True) -> LabelStore:
+        """Open (and with ``create`` make) the database at ``path`` and apply pending migrations.
+
+        ``":memory:"`` gives a private in-memory database (tests). Raises
+        :class:`SchemaVersionError` for a database written by a newer binpick, :class:`StoreError`
+        for a missing file when ``create`` is False or a file that is not a database.
+        """
+        if str(path) != ":memory:":
+            path = Path(path)
+            if not create and not path.exists():
+                raise StoreError(f"{path}: no database here (create one with 'binpick db init --db {path}')")
+            if path.is_dir():
+                raise StoreError(f"{path}: is a folder, expected a database file")
+        conn = connect(path)
+        store = cls(conn, path)
+        try:
+            store._migrate()
+        except BaseException:
+            conn.close()
+            raise
+        return store
+
+    def _migrate(self) -> None:
+        def apply(conn: sqlite3.Connection) -> list[str]:
+            return migrate(self.db, self.path)
+
+        try:
+            check_not_newer(self.db, self.path)  # before taking the write lock: refuse early
+            write(self._conn, apply, self.path)
+        except sqlite3.DatabaseError as error:
+            raise StoreError(f"{self.path}: not a usable binpick database ({error})") from None
+
+    def close(self) -> None:
+        """Close the connection (after ``PRAGMA optimize``); the store cannot be used afterwards."""
+        with self._lock:
+            try:
+                self._conn.execute("PRAGMA optimize")
+            except sqlite3.Error:
+                pass
+            self._conn.close()
+
+    def __enter__(self) -> LabelStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def schema_version(self) -> int:
+        """Number of schema migrations applied (== ``PRAGMA user_version``)."""
+        return int(self._read("PRAGMA user_version")[0][0])
+
+    @staticmethod
+    def latest_schema_version() -> int:
+        """Number of schema migrations this binpick knows."""
+        return len(known_migrations())
+
+    def integrity_check(self) -> str:
+        """``PRAGMA integrity_check``: ``"ok"`` for a sound file, else SQLite's first complaint."""
+        return str(self._read("PRAGMA integrity_check")[0][0])
+
+    def _read(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[tuple]:
+        with self._lock:
+            return self._conn.execute(sql, params).fetchall()
+
+    def _write(self, fn: Callable[[sqlite3.Connection], T]) -> T:
+        with self._lock:
+            try:
+                return write(self._conn, fn, self.path)
+            except sqlite3.IntegrityError as error:
+                raise StoreError(f"{self.path}: write refused by the database ({error})") from None
+
+    # ----------------------------------------------------------------------------- scenes
+
+    def add_scene(self, scene: Scene) -> str:
+        """Record ``scene`` (idempotent); a known scene seen at a new path gets the new path.
+
+        Returns ``scene.scene_id``.
+        """
+        source = scene.source
+        path = Path(source.path)
+        size = path.stat().st_size if path.is_file() else None
+        row = (
+            scene.scene_id,
+            str(path),
+            source.format,
+            source.content_hash,
+            source.capture,
+            _dumps(scene.camera.to_dict()),
+            scene.width,
+            scene.height,
+            size,
+            utc_now(),
+        )
+
+        def upsert(conn: sqlite3.Connection) -> None:
+            conn.execute(
+                "INSERT INTO scenes (scene_id, path, format, content_hash, capture, camera, width, height,"
+                " size_bytes, added_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+                " ON CONFLICT (scene_id) DO UPDATE SET path = excluded.path, size_bytes = excluded.size_bytes",
+                row,
+            )
+
+        self._write(upsert)
+        return scene.scene_id
+
+    def scene(self, scene_id: str) -> SceneRecord:
+        """The scene ``scene_id``; raises :class:`NotFoundError`."""
+        rows = self._read(f"SELECT {_SCENE_COLUMNS} FROM scenes WHERE scene_id = ?", (scene_id,))
+        if not rows:
+            raise NotFoundError(f"scene {scene_id!r} is not in {self.path}")
+        return _scene_record(rows[0])
+
+    def scenes(self) -> list[SceneRecord]:
+        """All scenes, in the order they were added."""
+        return [
+            _scene_record(r) for r in self._read(f"SELECT {_SCENE_COLUMNS} FROM scenes ORDER BY added_at, scene_id")
+        ]
+
+    def missing_scenes(self) -> list[SceneRecord]:
+        """Scenes whose recorded path no longer exists (candidates for :meth:`relink`)."""
+        return [s for s in self.scenes() if not s.path.exists()]
+
+    def relink(self, directory: Path | str) -> list[RelinkResult]:
+        """Find moved scene files under ``directory`` by content hash and record their new paths.
+
+        Only scenes whose recorded path is missing are looked for. A file is hashed only when its
+        size (if recorded) or else its suffix matches a missing scene. Multi-capture archives and
+        folders are matched through ``store.read.find_scenes`` when that reader is available.
+        Returns the scenes relinked; the rest of :meth:`missing_scenes` are still missing.
+        """
+        from store.db.relink import find_moved
+
+        directory = Path(directory)
+        if not directory.is_dir():
+            raise NotFoundError(f"{directory}: not a folder")
+        found = find_moved(self.missing_scenes(), directory)
+        if found:
+
+            def update(conn: sqlite3.Connection) -> None:
+                conn.executemany(
+                    "UPDATE scenes SET path = ? WHERE scene_id = ?", [(str(r.new_path), r.scene_id) for r in found]
+                )
+
+            self._write(update)
+        return found
+
+    # ----------------------------------------------------------------------------- candidates
+
+    def add_candidates(self, candidates: Candidates) -> int:
+        """Upsert ``candidates`` by id (idempotent) into their scene, which must be known.
+
+        Geometry of an existing id is replaced by the new values; its labels stay attached.
+        Returns the number of candidates that were new. Raises :class:`NotFoundError` for an
+        unknown scene and :class:`StoreError` for an id already used by another scene.
+        """
+        self.scene(candidates.scene_id)
+        if len(candidates) == 0:
+            return 0
+        geometry = _geometry_matrix(candidates)
+        if not np.isfinite(geometry).all():
+            bad = int(np.flatnonzero(~np.isfinite(geometry).all(axis=1))[0])
+            raise StoreError(f"candidates of {candidates.scene_id!r}: row {bad} has a non-finite value")
+        params = _dumps(candidates.sampler)
+        params_hash = hashlib.sha256(params.encode()).hexdigest()
+        ids = candidates.ids.astype(np.int64)
+        scene_id = candidates.scene_id
+        columns = ", ".join(GEOMETRY_COLUMNS)
+        updates = ", ".join(f"{c} = excluded.{c}" for c in (*GEOMETRY_COLUMNS, "sampler_id"))
+        sql = (
+            f"INSERT INTO candidates (id, scene_id, sampler_id, {columns})"
+            f" VALUES (?, ?, ?, {', '.join('?' * len(GEOMETRY_COLUMNS))})"
+            f" ON CONFLICT (id) DO UPDATE SET {updates} WHERE candidates.scene_id = excluded.scene_id"
+        )
+
+        def upsert(conn: sqlite3.Connection) -> int:
+            conn.execute("INSERT OR IGNORE INTO sampler_params (sha256, params) VALUES (?, ?)", (params_hash, params))
+            sampler_id = conn.execute("SELECT id FROM sampler_params WHERE sha256 = ?", (params_hash,)).fetchone()[0]
+            before = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
+            rows = [(i, scene_id, sampler_id, *g) for i, g in zip(ids.tolist(), geometry.tolist(), strict=True)]
+            conn.executemany(sql, rows)
+            after = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
+            foreign = conn.execute(
+                "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?)) AND scene_id != ?",
+                (json.dumps(ids.tolist()), scene_id),
+            ).fetchone()[0]
+            if foreign:
+                raise StoreError(f"candidates of {scene_id!r}: {foreign} id(s) already belong to another scene")
+            return int(after - before)
+
+        return self._write(upsert)
+
+    def candidates_for_scene(self, scene_id: str) -> Candidates:
+        """All candidates of ``scene_id`` ordered by id, with the latest sampler parameters used.
+
+        Raises :class:`NotFoundError` for an unknown scene (a known scene may have none).
+        """
+        self.scene(scene_id)
+        columns = ", ".join(GEOMETRY_COLUMNS)
+        with self._lock:
+            ids = self._conn.execute("SELECT id FROM candidates WHERE scene_id = ? ORDER BY id", (scene_id,)).fetchall()
+            rows = self._conn.execute(
+                f"SELECT {columns} FROM candidates WHERE scene_id = ? ORDER BY id", (scene_id,)
+            ).fetchall()
+            sampler_rows = self._conn.execute(
+                "SELECT p.params FROM sampler_params p WHERE p.id = "
+                "(SELECT max(sampler_id) FROM candidates WHERE scene_id = ?)",
+                (scene_id,),
+            ).fetchall()
+        sampler = json.loads(sampler_rows[0][0]) if sampler_rows else {}
+        if not ids:
+            return Candidates.empty(scene_id, sampler)
+        g = np.array(rows, dtype=np.float64).astype(np.float32)
+        n = len(g)
+        return Candidates(
+            ids=np.array(ids, dtype=np.int64).reshape(n),
+            contacts_uv=g[:, 0:4].reshape(n, 2, 2),
+            contacts_m=g[:, 4:10].reshape(n, 2, 3),
+            center_uv=g[:, 10:12].copy(),
+            center_m=g[:, 12:15].copy(),
+            angle_rad=g[:, 15].copy(),
+            width_m=g[:, 16].copy(),
+            width_px=g[:, 17].copy(),
+            finger_px=g[:, 18].copy(),
+            quality=g[:, 19].copy(),
+            scene_id=scene_id,
+            sampler=sampler,
+        )
+
+    def candidate_scene(self, candidate_id: int) -> str:
+        """The scene id of candidate ``candidate_id``; raises :class:`NotFoundError`."""
+        rows = self._read("SELECT scene_id FROM candidates WHERE id = ?", (int(candidate_id),))
+        if not rows:
+            raise NotFoundError(f"candidate {_hex(candidate_id)} is not in {self.path}")
+        return str(rows[0][0])
+
+    # ----------------------------------------------------------------------------- labels
+
+    def append_label(
+        self,
+        candidate_id: int,
+        label: str,
+        operator: str,
+        source: str = "human",
+        model_version: str | None = None,
+        note: str | None = None,
+        failure_cause: str | None = None,
+    ) -> LabelEvent:
+        """Append one label event and return it once it is committed durably.
+
+        label: ``feasible`` / ``infeasible`` / ``skip``; operator: who (non-empty); source:
+        ``human`` / ``robot`` / ``import`` / ``synthetic``; model_version: the model whose score was
+        shown, if any. Raises :class:`LabelError` for a bad value, :class:`NotFoundError` for an
+        unknown candidate.
+        """
+        operator = check_label_fields(label, operator, source)
+        candidate_id = int(candidate_id)
+        created_at = utc_now()
+        values = (candidate_id, label, operator, created_at, source, model_version, note, failure_cause)
+
+        def insert(conn: sqlite3.Connection) -> int:
+            if conn.execute("SELECT 1 FROM candidates WHERE id = ?", (candidate_id,)).fetchone() is None:
+                raise NotFoundError(f"candidate {_hex(candidate_id)} is not in {self.path}")
+            cursor = conn.execute(
+                "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
+                " failure_cause) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                values,
+            )
+            return int(cursor.lastrowid or 0)
+
+        event_id = self._write(insert)
+        return LabelEvent(event_id, *values)
+
+    def append_labels(
+        self,
+        candidate_ids: np.ndarray,
+        labels: Sequence[str] | np.ndarray,
+        operator: str,
+        source: str = "synthetic",
+        model_version: str | None = None,
+    ) -> int:
+        """Append many label events in one transaction (synthetic ground truth, robot batches).
+
+        candidate_ids: (N,) int64; labels: (N,) of ``feasible`` / ``infeasible`` / ``skip``.
+        All or nothing; returns N.
+        """
+        ids = np.asarray(candidate_ids, dtype=np.int64).reshape(-1)
+        labels = np.asarray(labels, dtype=str).reshape(-1)
+        if len(labels) != len(ids):
+            raise LabelError(f"labels: expected {len(ids)} labels for {len(ids)} candidates, got {len(labels)}")
+        bad = ~np.isin(labels, LABELS)
+        if bad.any():
+            raise LabelError(f"labels: expected one of {', '.join(LABELS)}, got {labels[bad][0]!r}")
+        operator = check_label_fields(LABELS[0], operator, source)
+        created_at = utc_now()
+        rows = [
+            (i, lab, operator, created_at, source, model_version)
+            for i, lab in zip(ids.tolist(), labels.tolist(), strict=True)
+        ]
+
+        def insert(conn: sqlite3.Connection) -> int:
+            known = conn.execute(
+                "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?))",
+                (json.dumps(ids.tolist()),),
+            ).fetchone()[0]
+            if known != len(np.unique(ids)):
+                raise NotFoundError(f"append_labels: {len(np.unique(ids)) - known} candidate(s) are not in {self.path}")
+            conn.executemany(
+                "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                rows,
+            )
+            return len(rows)
+
+        return self._write(insert)
+
+    def undo_last(self, operator: str, candidate_id: int | None = None, source: str = "human") -> LabelEvent | None:
+        """Cancel ``operator``'s latest effective label by appending an undo event.
+
+        With ``candidate_id``, the operator's current label on that candidate is cancelled (their
+        previous label there, if any, becomes current again); without, the operator's most
+        recently appended effective label on any candidate. Returns the undo event (its
+        ``undoes_event_id`` is the cancelled event, its ``candidate_id`` the candidate to show
+        again), or None when there is nothing to undo.
+        """
+        operator = check_label_fields(LABELS[0], operator, source)
+
+        def undo(conn: sqlite3.Connection) -> LabelEvent | None:
+            if candidate_id is None:
+                row = conn.execute(
+                    "SELECT id, candidate_id FROM effective_label_events WHERE operator = ? ORDER BY id DESC LIMIT 1",
+                    (operator,),
+                ).fetchone()
+            else:
+                row = conn.execute(
+                    "SELECT id, candidate_id FROM effective_label_events WHERE operator = ? AND candidate_id = ?"
+                    " ORDER BY created_at DESC, id DESC LIMIT 1",
+                    (operator, int(candidate_id)),
+                ).fetchone()
+            if row is None:
+                return None
+            values = (int(row[1]), UNDO, operator, utc_now(), source, None, None, None, int(row[0]))
+            cursor = conn.execute(
+                "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
+                " failure_cause, undoes_event_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                values,
+            )
+            return LabelEvent(int(cursor.lastrowid or 0), *values)
+
+        return self._write(undo)
+
+    def event(self, event_id: int) -> LabelEvent:
+        """The label event ``event_id``; raises :class:`NotFoundError`."""
+        rows = self._read(f"SELECT {_EVENT_COLUMNS} FROM label_events WHERE id = ?", (int(event_id),))
+        if not rows:
+            raise NotFoundError(f"label event {event_id} is not in {self.path}")
+        return _event(rows[0])
+
+    def events(self, candidate_id: int | None = None, operator: str | None = None) -> list[LabelEvent]:
+        """The full history (undo events included), oldest first, optionally for one candidate/operator."""
+        where, params = _where(
+            ("candidate_id", None if candidate_id is None else int(candidate_id)), ("operator", operator)
+        )
+        rows = self._read(f"SELECT {_EVENT_COLUMNS} FROM label_events {where} ORDER BY id", params)
+        return [_event(r) for r in rows]
+
+    def recent_events(self, operator: str, limit: int = 10) -> list[LabelEvent]:
+        """``operator``'s last ``limit`` effective labels (not undone, no undo events), newest first."""
+        rows = self._read(
+            f"SELECT {_EVENT_COLUMNS} FROM effective_label_events WHERE operator = ? ORDER BY id DESC LIMIT ?",
+            (operator, int(limit)),
+        )
+        return [_event(r) for r in rows]
+
+    def current_labels(self, scene_id: str | None = None, operator: str | None = None) -> dict[int, str]:
+        """Candidate id -> current label, from the views over the events.
+
+        With ``operator``: that operator's latest effective label (``feasible`` / ``infeasible`` /
+        ``skip``). Without: the overall label combining every operator's current label, where skips
+        are no opinion: ``feasible`` or ``infeasible`` when all opinions agree, ``disputed``
+        (:data:`store.db.records.DISPUTED`) when they differ, ``skip`` when all operators skipped.
+        Training should keep only ``feasible`` / ``infeasible``.
+        """
+        scene_filter = " AND candidate_id IN (SELECT id FROM candidates WHERE scene_id = :scene)" if scene_id else ""
+        if operator is None:
+            sql = f"SELECT candidate_id, label FROM candidate_labels WHERE 1{scene_filter}"
+        else:
+            sql = f"SELECT candidate_id, label FROM operator_labels WHERE operator = :operator{scene_filter}"
+        return dict(self._read(sql, {"scene": scene_id, "operator": operator}))
+
+    def operator_labels(self, candidate_id: int) -> dict[str, str]:
+        """Operator -> current label of one candidate (empty when nobody has labelled it)."""
+        return dict(
+            self._read("SELECT operator, label FROM operator_labels WHERE candidate_id = ?", (int(candidate_id),))
+        )
+
+    def disagreements(self, scene_id: str | None = None) -> list[Disagreement]:
+        """Candidates whose operators' current labels differ (``feasible`` against ``infeasible``)."""
+        where = "WHERE scene_id = ?" if scene_id else ""
+        rows = self._read(
+            f"SELECT candidate_id, scene_id, operator, label FROM label_disagreements {where}"
+            " ORDER BY candidate_id, operator",
+            (scene_id,) if scene_id else (),
+        )
+        grouped: dict[int, Disagreement] = {}
+        for candidate_id, scene, operator, label in rows:
+            grouped.setdefault(candidate_id, Disagreement(candidate_id, scene, {})).labels[operator] = label
+        return list(grouped.values())
+
+    def operators(self) -> list[str]:
+        """Every operator who has appended a label event, sorted."""
+        return [r[0] for r in self._read("SELECT DISTINCT operator FROM label_events ORDER BY operator")]
+
+    # ----------------------------------------------------------------------------- predictions and queue
+
+    def add_predictions(
+        self,
+        model_version: str,
+        ids: np.ndarray,
+        scores: np.ndarray,
+        approach: np.ndarray | None = None,
+    ) -> int:
+        """Store (replace) ``model_version``'s scores for candidates ``ids``.
+
+        ids: (N,) int64 candidate ids; scores: (N,) float in [0, 1]; approach: optional (N, 3)
+        unit approach vectors, camera frame. Returns N.
+        """
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+        if scores.shape != ids.shape:
+            raise ValueError(f"scores: expected shape {ids.shape}, got {scores.shape}")
+        if not (np.isfinite(scores) & (scores >= 0) & (scores <= 1)).all():
+            raise ValueError("scores: expected finite values in [0, 1]")
+        if approach is None:
+            vectors: list[list[float | None]] = [[None, None, None]] * len(ids)
+        else:
+            approach = np.asarray(approach, dtype=np.float64)
+            if approach.shape != (len(ids), 3):
+                raise ValueError(f"approach: expected shape ({len(ids)}, 3), got {approach.shape}")
+            vectors = approach.tolist()
+        if not model_version:
+            raise ValueError("model_version: expected a non-empty name")
+        created_at = utc_now()
+        rows = [
+            (i, model_version, s, *v, created_at)
+            for i, s, v in zip(ids.tolist(), scores.tolist(), vectors, strict=True)
+        ]
+
+        def upsert(conn: sqlite3.Connection) -> int:
+            try:
+                conn.executemany(
+                    "INSERT INTO predictions (candidate_id, model_version, score, approach_x, approach_y, approach_z,"
+                    " created_at) VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (candidate_id, model_version) DO UPDATE SET"
+                    " score = excluded.score, approach_x = excluded.approach_x, approach_y = excluded.approach_y,"
+                    " approach_z = excluded.approach_z, created_at = excluded.created_at",
+                    rows,
+                )
+            except sqlite3.IntegrityError:
+                raise NotFoundError(f"add_predictions: some candidate ids are not in {self.path}") from None
+            return len(rows)
+
+        return self._write(upsert)
+
+    def predictions(self, model_version: str, scene_id: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``model_version``'s predictions, ordered by candidate id.
+
+        Returns ids (N,) int64, scores (N,) float32, approach (N, 3) float32 (NaN where not stored).
+        """
+        scene_filter = " AND candidate_id IN (SELECT id FROM candidates WHERE scene_id = ?)" if scene_id else ""
+        params: tuple[Any, ...] = (model_version, scene_id) if scene_id else (model_version,)
+        with self._lock:
+            ids = self._conn.execute(
+                f"SELECT candidate_id FROM predictions WHERE model_version = ?{scene_filter} ORDER BY candidate_id",
+                params,
+            ).fetchall()
+            values = self._conn.execute(
+                f"SELECT score, approach_x, approach_y, approach_z FROM predictions WHERE model_version = ?{scene_filter}"
+                " ORDER BY candidate_id",
+                params,
+            ).fetchall()
+        v = np.array(values, dtype=np.float64).reshape(-1, 4)  # None -> nan
+        return np.array(ids, dtype=np.int64).reshape(-1), v[:, 0].astype(np.float32), v[:, 1:].astype(np.float32)
+
+    def latest_model_version(self) -> str | None:
+        """The model version whose predictions were stored last, or None."""
+        rows = self._read("SELECT model_version FROM predictions ORDER BY created_at DESC LIMIT 1")
+        return rows[0][0] if rows else None
+
+    def queue(
+        self,
+        operator: str,
+        order: QueueOrder = "uncertain",
+        limit: int = 50,
+        scene_id: str | None = None,
+        model_version: str | None = None,
+        seed: int | None = None,
+    ) -> list[int]:
+        """The next ``limit`` candidate ids for ``operator`` to label, best first.
+
+        A candidate is in the queue while ``operator`` has no current label on it; a ``skip``
+        counts as a label (the operator has seen it), so an undone skip returns to the queue.
+        Other operators' labels do not remove a candidate (several operators may label the same
+        grasps; :meth:`disagreements` compares them).
+
+        order:
+        - ``uncertain``: score of ``model_version`` (default: the latest with predictions) nearest
+          0.5 first; candidates without a prediction of that model are left out.
+        - ``score``: highest score first.
+        - ``random``: a seeded random order (``seed``; None: a new one each call). Ids are hashes,
+          so the walk from a seeded start through the id order is a random order of the grasps.
+        - ``scene``: scene by scene in the order added, highest sampler quality first.
+        With no predictions at all, ``uncertain`` and ``score`` fall back to sampler quality.
+        ``scene_id`` restricts the queue to one scene.
+        """
+        operator = check_label_fields(LABELS[0], operator, "human")
+        if limit <= 0:
+            return []
+        if order in ("uncertain", "score"):
+            version = model_version or self.latest_model_version()
+            if version is None:
+                return self._read_ids(queue_sql.by_quality(scene_id), operator, limit, scene_id)
+            sql = queue_sql.by_prediction(order, scene_id)
+            return self._read_ids(sql, operator, limit, scene_id, {"model_version": version})
+        if order == "random":
+            start = int(np.random.default_rng(seed).integers(np.iinfo(np.int64).min, np.iinfo(np.int64).max))
+            ids = self._read_ids(
+                queue_sql.from_id(scene_id, wrapped=False), operator, limit, scene_id, {"start": start}
+            )
+            if len(ids) < limit:
+                ids += self._read_ids(
+                    queue_sql.from_id(scene_id, wrapped=True), operator, limit - len(ids), scene_id, {"start": start}
+                )
+            return ids
+        if order == "scene":
+            return self._queue_by_scene(operator, limit, scene_id)
+        raise ValueError(f"order: expected uncertain, score, random or scene, got {order!r}")
+
+    def _read_ids(
+        self, sql: str, operator: str, limit: int, scene_id: str | None, extra: dict[str, Any] | None = None
+    ) -> list[int]:
+        params = {"operator": operator, "limit": limit, "scene": scene_id, **(extra or {})}
+        return [r[0] for r in self._read(sql, params)]
+
+    def _queue_by_scene(self, operator: str, limit: int, scene_id: str | None) -> list[int]:
+        scene_ids = [scene_id] if scene_id else [s.scene_id for s in self.scenes()]
+        ids: list[int] = []
+        for sid in scene_ids:  # a loop over scenes; each query walks one scene's index
+            ids += self._read_ids(queue_sql.by_quality(sid), operator, limit - len(ids), sid)
+            if len(ids) >= limit:
+                break
+        return ids
+
+    # ----------------------------------------------------------------------------- models, picks, exports
+
+    def add_model(self, model: ModelRecord) -> ModelRecord:
+        """Record a trained model (its version must be new); returns it with ``created_at`` set."""
+        created_at = model.created_at or utc_now()
+        row = (
+            model.version,
+            model.checkpoint_path,
+            model.sha256,
+            _dumps(model.config),
+            _dumps(model.metrics),
+            model.parent_version,
+            created_at,
+        )
+
+        def insert(conn: sqlite3.Connection) -> None:
+            if conn.execute("SELECT 1 FROM models WHERE version = ?", (model.version,)).fetchone():
+                raise StoreError(f"model {model.version!r} is already in {self.path}; give the new one another version")
+            if (
+                model.parent_version
+                and not conn.execute("SELECT 1 FROM models WHERE version = ?", (model.parent_version,)).fetchone()
+            ):
+                raise NotFoundError(f"parent model {model.parent_version!r} is not in {self.path}")
+            conn.execute(
+                "INSERT INTO models (version, checkpoint_path, sha256, config, metrics, parent_version, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                row,
+            )
+
+        self._write(insert)
+        return self.model(model.version)
+
+    def model(self, version: str) -> ModelRecord:
+        """The model ``version``; raises :class:`NotFoundError`."""
+        rows = self._read(f"SELECT {_MODEL_COLUMNS} FROM models WHERE version = ?", (version,))
+        if not rows:
+            raise NotFoundError(f"model {version!r} is not in {self.path}")
+        return _model_record(rows[0])
+
+    def models(self) -> list[ModelRecord]:
+        """All models, oldest first."""
+        return [_model_record(r) for r in self._read(f"SELECT {_MODEL_COLUMNS} FROM models ORDER BY created_at")]
+
+    def add_pick(
+        self,
+        candidate_id: int,
+        success: bool,
+        model_version: str | None = None,
+        failure_cause: str | None = None,
+        notes: str | None = None,
+        time: str | None = None,
+    ) -> PickRecord:
+        """Record one robot pick attempt of a candidate (``time``: ISO with zone; default now)."""
+        from store.db.connection import parse_time
+
+        try:
+            created_at = parse_time(time) if time else utc_now()
+        except ValueError as error:
+            raise LabelError(f"time: {error}") from None
+        values = (int(candidate_id), model_version, bool(success), failure_cause, created_at, notes)
+
+        def insert(conn: sqlite3.Connection) -> int:
+            if conn.execute("SELECT 1 FROM candidates WHERE id = ?", (int(candidate_id),)).fetchone() is None:
+                raise NotFoundError(f"candidate {_hex(candidate_id)} is not in {self.path}")
+            cursor = conn.execute(
+                "INSERT INTO picks (candidate_id, model_version, success, failure_cause, created_at, notes)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                values,
+            )
+            return int(cursor.lastrowid or 0)
+
+        return PickRecord(self._write(insert), *values)
+
+    def picks(self, candidate_id: int | None = None) -> list[PickRecord]:
+        """Robot pick attempts, oldest first, optionally of one candidate."""
+        where, params = _where(("candidate_id", None if candidate_id is None else int(candidate_id)))
+        rows = self._read(
+            f"SELECT id, candidate_id, model_version, success, failure_cause, created_at, notes FROM picks {where}"
+            " ORDER BY id",
+            params,
+        )
+        return [PickRecord(r[0], r[1], r[2], bool(r[3]), r[4], r[5], r[6]) for r in rows]
+
+    def record_export(self, what: str, path: Path | str, count: int) -> ExportRecord:
+        """Record that ``count`` items of kind ``what`` were written to the file ``path`` (hashed now)."""
+        from store.scene import sha256_file
+
+        digest = sha256_file(Path(path))
+        created_at = utc_now()
+
+        def insert(conn: sqlite3.Connection) -> int:
+            cursor = conn.execute(
+                "INSERT INTO exports (what, path, sha256, count, created_at) VALUES (?, ?, ?, ?, ?)",
+                (what, str(path), digest, int(count), created_at),
+            )
+            return int(cursor.lastrowid or 0)
+
+        return ExportRecord(self._write(insert), what, str(path), digest, int(count), created_at)
+
+    def exports(self) -> list[ExportRecord]:
+        """Everything exported, oldest first."""
+        rows = self._read("SELECT id, what, path, sha256, count, created_at FROM exports ORDER BY id")
+        return [ExportRecord(*r) for r in rows]
+
+    # ----------------------------------------------------------------------------- JSON Lines
+
+    def import_labels(self, source: Path | str | Iterable[str], *, name: str | None = None) -> ImportResult:
+        """Append the label events of a JSON Lines file (or an iterable of lines), all or nothing.
+
+        Fields per line: see :mod:`store.db.labels_io`. Every line is checked before anything is
+        written; a bad line raises :class:`ImportFormatError` naming the file and line number, and
+        nothing is written. Events identical to one already stored (same candidate, operator,
+        time, label and source) are skipped, so importing a file twice adds nothing.
+        """
+        if isinstance(source, str | Path):
+            path = Path(source)
+            if not path.is_file():
+                raise NotFoundError(f"{path}: no such label file")
+            with open(path, encoding="utf-8") as fh:
+                rows = labels_io.parse_lines(fh, name or str(path))
+            label = name or str(path)
+        else:
+            label = name or "<input>"
+            rows = labels_io.parse_lines(source, label)
+
+        def insert(conn: sqlite3.Connection) -> ImportResult:
+            imported, duplicates = labels_io.insert_rows(conn, rows, label)
+            return ImportResult(label, imported, duplicates)
+
+        return self._write(insert)
+
+    def export_labels(self, path: Path | str, operator: str | None = None, scene_id: str | None = None) -> ExportRecord:
+        """Write every effective label event (not undone; no undo events) as JSON Lines, oldest first.
+
+        The file is written to a temporary name, fsynced and renamed, so it is whole or absent.
+        The export is recorded in ``exports`` (what ``"label_events"``, sha256, count).
+        """
+        path = Path(path)
+        with self._lock:
+            count = labels_io.write_file(self._conn, path, operator, scene_id)
+        return self.record_export("label_events", path, count)
+
+    # ----------------------------------------------------------------------------- stats
+
+    def stats(self, target: int = 24000) -> dict[str, Any]:
+        """Counts for ``binpick db stats``.
+
+        Keys: ``scenes``, ``candidates``, ``label_events`` (``total``, ``undo``, ``by_source``,
+        ``by_operator``), ``labelled_candidates`` (candidates with at least one current
+        feasible/infeasible label), ``labels`` (overall label -> candidates), ``disagreements``,
+        ``progress`` (``target``, ``labelled``, ``fraction``), ``predictions`` (model version ->
+        count), ``models``, ``picks`` (``total``, ``success``), ``exports``, ``schema_version``.
+        """
+        with self._lock:
+            one = lambda sql: self._conn.execute(sql).fetchone()[0]  # noqa: E731
+            by = lambda sql: dict(self._conn.execute(sql).fetchall())  # noqa: E731
+            overall = by("SELECT label, count(*) FROM candidate_labels GROUP BY label")
+            labelled = sum(n for lab, n in overall.items() if lab != "skip")
+            result = {
+                "scenes": one("SELECT count(*) FROM scenes"),
+                "candidates": one("SELECT count(*) FROM candidates"),
+                "label_events": {
+                    "total": one("SELECT count(*) FROM label_events"),
+                    "undo": one("SELECT count(*) FROM label_events WHERE undoes_event_id IS NOT NULL"),
+                    "by_source": by("SELECT source, count(*) FROM label_events GROUP BY source ORDER BY source"),
+                    "by_operator": by(
+                        "SELECT operator, count(*) FROM label_events GROUP BY operator ORDER BY operator"
+                    ),
+                },
+                "labelled_candidates": labelled,
+                "labels": {lab: overall.get(lab, 0) for lab in ("feasible", "infeasible", DISPUTED, "skip")},
+                "disagreements": overall.get(DISPUTED, 0),
+                "progress": {
+                    "target": int(target),
+                    "labelled": labelled,
+                    "fraction": round(labelled / target, 4) if target > 0 else None,
+                },
+                "predictions": by(
+                    "SELECT model_version, count(*) FROM predictions GROUP BY model_version ORDER BY model_version"
+                ),
+                "models": one("SELECT count(*) FROM models"),
+                "picks": {
+                    "total": one("SELECT count(*) FROM picks"),
+                    "success": one("SELECT coalesce(sum(success), 0) FROM picks"),
+                },
+                "exports": one("SELECT count(*) FROM exports"),
+                "schema_version": one("PRAGMA user_version"),
+            }
+        return result
+
+
+_SCENE_COLUMNS = "scene_id, path, format, content_hash, capture, camera, width, height, size_bytes, added_at"
+_MODEL_COLUMNS = "version, checkpoint_path, sha256, config, metrics, parent_version, created_at"
+
+
+def _scene_record(row: Sequence[Any]) -> SceneRecord:
+    return SceneRecord(row[0], Path(row[1]), row[2], row[3], row[4], json.loads(row[5]), *row[6:])
+
+
+def _model_record(row: Sequence[Any]) -> ModelRecord:
+    return ModelRecord(row[0], row[1], row[2], json.loads(row[3]), json.loads(row[4]), row[5], row[6])
+
+
+def _hex(candidate_id: int) -> str:
+    from store.candidates import id_to_hex
+
+    return str(id_to_hex(int(candidate_id)))
+
+
+def _where(*terms: tuple[str, Any]) -> tuple[str, tuple[Any, ...]]:
+    used = [(column, value) for column, value in terms if value is not None]
+    if not used:
+        return "", ()
+    return "WHERE " + " AND ".join(f"{column} = ?" for column, _ in used), tuple(v for _, v in used)
