@@ -1,0 +1,138 @@
+"""Helpers shared by the readers: unit conversion that round-trips, hashing, size guards."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from store.camera import Camera, pixel_grid
+from store.errors import SceneFormatError
+from store.scene import Scene, SceneSource
+
+#: the most pixels (or points) a reader allocates for one scene: 64 Mpx, far above any real sensor.
+MAX_PIXELS = 64 * 1024 * 1024
+
+
+def check_pixels(path: Path, count: int, what: str = "pixels") -> None:
+    """Refuse before allocating when a header promises more than :data:`MAX_PIXELS`."""
+    if count > MAX_PIXELS:
+        raise SceneFormatError(f"{path}: header claims {count:,} {what}, more than the {MAX_PIXELS:,} binpick reads")
+
+
+def sha256_bytes(*blobs: bytes) -> str:
+    digest = hashlib.sha256()
+    for blob in blobs:
+        digest.update(blob)
+    return digest.hexdigest()
+
+
+def read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise SceneFormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise SceneFormatError(f"{path}: is a folder, expected a file") from None
+    except OSError as error:
+        raise SceneFormatError(f"{path}: cannot read ({error.strerror})") from None
+
+
+def to_metres(values: np.ndarray, unit_m: float) -> np.ndarray:
+    """float array in file units -> float32 metres, computed in float64 then rounded once."""
+    return (np.asarray(values, dtype=np.float64) * unit_m).astype(np.float32)
+
+
+def from_metres(values_m: np.ndarray, unit_m: float) -> np.ndarray:
+    """float32 metres -> float32 file units that :func:`to_metres` maps back to the same bits.
+
+    Starts from the nearest float32 and tries neighbours up to 2 ulps away; where no float32 in
+    file units reads back exactly (a few values, where file units are coarser), keeps the nearest.
+    """
+    target = np.asarray(values_m, dtype=np.float32)
+    base = (target.astype(np.float64) / unit_m).astype(np.float32)
+    best = base.copy()
+    done = (to_metres(base, unit_m) == target) | ~np.isfinite(target)
+    for steps in (1, -1, 2, -2):
+        candidate = base
+        direction = np.float32(np.inf if steps > 0 else -np.inf)
+        for _ in range(abs(steps)):
+            candidate = np.nextafter(candidate, direction)
+        hit = ~done & (to_metres(candidate, unit_m) == target)
+        best[hit] = candidate[hit]
+        done |= hit
+    return best
+
+
+def scene_from_points(
+    points_m: np.ndarray, camera: Camera, source: SceneSource, T_world_camera: np.ndarray | None,
+    intensity: np.ndarray | None, path: Path,
+) -> Scene:  # fmt: skip
+    """Organized camera-frame point map (H, W, 3) float32 metres -> Scene (depth = z)."""
+    valid = np.isfinite(points_m).all(axis=-1) & (points_m[..., 2] > 0)
+    if not valid.any():
+        raise SceneFormatError(f"{path}: point map has no valid pixel (all NaN or z <= 0)")
+    points = points_m.astype(np.float32, copy=True)
+    points[~valid] = np.nan
+    depth = np.where(valid, points[..., 2], np.float32(0)).astype(np.float32)
+    return Scene(depth, valid, camera, source, _pose(T_world_camera), intensity, points)
+
+
+def scene_from_depth(
+    depth_m: np.ndarray, camera: Camera, source: SceneSource, T_world_camera: np.ndarray | None,
+    intensity: np.ndarray | None, path: Path,
+) -> Scene:  # fmt: skip
+    """Depth (H, W) float32 metres (NaN / <= 0 = missing) -> Scene."""
+    valid = np.isfinite(depth_m) & (depth_m > 0)
+    if not valid.any():
+        raise SceneFormatError(f"{path}: depth image has no valid pixel (all zero, NaN or negative)")
+    depth = np.where(valid, depth_m, np.float32(0)).astype(np.float32)
+    return Scene(depth, valid, camera, source, _pose(T_world_camera), intensity, None)
+
+
+def _pose(T: np.ndarray | None) -> np.ndarray:
+    return np.eye(4) if T is None else np.asarray(T, dtype=np.float64).copy()
+
+
+def fit_pinhole(points_m: np.ndarray, path: Path) -> tuple[float, float, float, float, float]:
+    """Least-squares (fx, fy, cx, cy) of an organized camera-frame point map, and the RMS in px.
+
+    Solves u = fx * x / z + cx and v = fy * y / z + cy over the valid pixels.
+    """
+    h, w, _ = points_m.shape
+    valid = np.isfinite(points_m).all(axis=-1) & (points_m[..., 2] > 0)
+    if valid.sum() < 10:
+        raise SceneFormatError(f"{path}: point map has too few valid pixels to recover intrinsics")
+    uv = pixel_grid(w, h)[valid]
+    p = points_m[valid].astype(np.float64)
+    fits = []
+    residuals = []
+    for axis in (0, 1):
+        a = np.stack([p[:, axis] / p[:, 2], np.ones(len(p))], axis=1)
+        coef, *_ = np.linalg.lstsq(a, uv[:, axis], rcond=None)
+        fits.append(coef)
+        residuals.append(a @ coef - uv[:, axis])
+    rms = float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)))
+    (fx, cx), (fy, cy) = fits
+    return float(fx), float(fy), float(cx), float(cy), rms
+
+
+def first_existing(paths: Iterable[Path]) -> Path | None:
+    return next((p for p in paths if p.is_file()), None)
+
+
+def registered_image(path: Path, shape: tuple[int, ...]) -> tuple[np.ndarray | None, bytes | None]:
+    """The registered 8-bit left image beside a TIFF, as (H, W) grey or (H, W, 3) RGB."""
+    found = first_existing([path.with_name(f"{path.stem}{s}.png") for s in ("_left", "_intensity")])
+    if found is None:
+        return None, None
+    raw = read_bytes(found)
+    image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None or image.dtype != np.uint8 or image.shape[:2] != tuple(shape):
+        raise SceneFormatError(f"{found}: expected an 8-bit image of {shape[1]}x{shape[0]} beside {path.name}")
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+    return image, raw

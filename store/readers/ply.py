@@ -1,0 +1,125 @@
+"""PLY (ascii or binary): the ``vertex`` element's x y z (and red green blue) -> Scene.
+
+Header parsed here and checked against the file size before allocating; open3d's tensor reader
+decodes the vertices. Units: ``ReadOptions.depth_scale_m`` if given (metres per file unit), else
+a header comment ``units metres|mm``, else from the magnitudes (median |z| above 20 means mm).
+A PLY is unorganized: it is projected through ``ReadOptions.camera`` or the camera in the
+sidecar ``<stem>.json`` (what :func:`store.write.write_ply` writes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from store.errors import SceneFormatError
+from store.open3d_import import open3d
+from store.readers import cloud, common, sidecar
+from store.readers.options import ReadOptions
+from store.scene import Scene, SceneSource
+
+FORMAT = "ply"
+_MAX_HEADER = 64 * 1024
+_TYPE_BYTES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+    "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8,
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PlyHeader:
+    format: str
+    vertices: int
+    vertex_bytes: int | None  # None when the vertex element has list properties
+    vertex_first: bool
+    properties: list[str]
+    unit_m: float | None
+    data_offset: int
+
+
+def parse_header(raw: bytes, path: Path) -> PlyHeader:
+    if not raw.startswith(b"ply"):
+        raise SceneFormatError(f"{path}: not a PLY file (no 'ply' magic)")
+    end = raw.find(b"end_header", 0, _MAX_HEADER)
+    if end < 0:
+        raise SceneFormatError(f"{path}: PLY header has no end_header")
+    newline = raw.find(b"\n", end)
+    offset = len(raw) if newline < 0 else newline + 1
+    lines = raw[:end].decode("ascii", errors="replace").splitlines()
+    fmt, unit = None, None
+    elements: list[tuple[str, int, list[str], int | None]] = []
+    for line in lines[1:]:
+        parts = line.split()
+        if not parts:
+            continue
+        if parts[0] == "format" and len(parts) >= 2:
+            fmt = parts[1]
+        elif (parts[0] == "comment" and len(parts) >= 3 and parts[-2] == "units") or "units" in parts[:3]:
+            words = " ".join(parts).lower()
+            unit = (
+                0.001
+                if " mm" in words or "millimet" in words
+                else 1.0
+                if "metre" in words or "meter" in words
+                else unit
+            )
+        elif parts[0] == "element" and len(parts) == 3:
+            try:
+                elements.append((parts[1], int(parts[2]), [], 0))
+            except ValueError:
+                raise SceneFormatError(f"{path}: PLY element count {parts[2]!r} is not an integer") from None
+        elif parts[0] == "property" and elements:
+            name, count, props, size = elements[-1]
+            props.append(parts[-1])
+            size = None if parts[1] == "list" or size is None else size + _TYPE_BYTES.get(parts[1], 0)
+            elements[-1] = (name, count, props, size)
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise SceneFormatError(f"{path}: unknown PLY format {fmt!r}")
+    vertex = [i for i, e in enumerate(elements) if e[0] == "vertex"]
+    if not vertex:
+        raise SceneFormatError(f"{path}: PLY has no vertex element")
+    _, count, props, size = elements[vertex[0]]
+    if count < 0 or not {"x", "y", "z"} <= set(props):
+        raise SceneFormatError(f"{path}: PLY vertex element needs x y z and a non-negative count")
+    common.check_pixels(path, count, "points")
+    header = PlyHeader(fmt, count, size, vertex[0] == 0, props, unit, offset)
+    _check_body(raw, header, path)
+    return header
+
+
+def _check_body(raw: bytes, header: PlyHeader, path: Path) -> None:
+    body = len(raw) - header.data_offset
+    if header.format == "ascii":
+        holds = sum(1 for line in raw[header.data_offset :].splitlines() if line.strip())
+    elif header.vertex_bytes:
+        holds = body // header.vertex_bytes
+    else:
+        return
+    if holds < header.vertices:
+        raise SceneFormatError(f"{path}: header promises {header.vertices:,} points, the file holds {holds:,}")
+
+
+def read(path: Path, options: ReadOptions) -> list[Scene]:
+    raw = common.read_bytes(path)
+    header = parse_header(raw, path)
+    o3d = open3d()
+    try:
+        pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
+    except RuntimeError as error:
+        raise SceneFormatError(f"{path}: open3d cannot read it ({error})") from None
+    if "positions" not in pc.point or len(pc.point.positions) != header.vertices:
+        raise SceneFormatError(
+            f"{path}: open3d decoded a different number of points than the header's {header.vertices:,}"
+        )
+    positions = pc.point.positions.numpy()
+    colours = None
+    if "colors" in pc.point:
+        c = pc.point.colors.numpy()
+        colours = (np.clip(c, 0, 1) * 255).round().astype(np.uint8) if c.dtype.kind == "f" else c.astype(np.uint8)
+    unit = options.depth_scale_m or header.unit_m or cloud.unit_from_magnitude(positions)
+    points = positions.astype(np.float32) if unit == 1.0 else common.to_metres(positions, unit)
+    side = sidecar.find(path)
+    source = SceneSource(path, FORMAT, common.sha256_bytes(raw, *([side.raw] if side else [])))
+    return [cloud.unorganized(points, colours, path, options, source, side)]

@@ -1,0 +1,118 @@
+"""TIFF scenes: Ensenso point maps, telecentric renders and one-channel float depth images.
+
+- 3 channels, float: an XYZ point map in **millimetres**, NaN where missing (Ensenso
+  ``SaveImage`` of ``Images/PointMap``), or, when the camera is telecentric (a sidecar with
+  ``pixel_size_m`` or a telecentric camera in :class:`ReadOptions`), a telecentric xyz render.
+- 1 channel, float: a depth image. Pinhole: intrinsics from a sidecar or ReadOptions, values in
+  metres unless ``depth_scale_m`` says otherwise. Telecentric: a z render in millimetres
+  (Ensenso ``RenderPointMap``) unless ``depth_scale_m`` says otherwise.
+
+Point-map intrinsics come, first match wins, from ReadOptions.camera, ``<stem>_calib.json`` (an
+Ensenso camera node: the rectified left camera), another sidecar (see :mod:`store.readers.sidecar`),
+or a least-squares fit to the points themselves (which must then be in the camera frame).
+A real Ensenso point map is in the ``Link`` target frame when the camera JSON has a link: it is
+brought back to the camera frame, and ``T_world_camera`` becomes the link. A ``<stem>_left.png``
+(or ``<stem>_intensity.png``) of the same size becomes the intensity image.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import tifffile
+
+from store.camera import PinholeCamera
+from store.errors import SceneFormatError
+from store.readers import common, ensenso_json, sidecar
+from store.readers.options import ReadOptions
+from store.scene import Scene, SceneSource
+
+POINTMAP_FORMAT = "pointmap-tiff"
+TELECENTRIC_FORMAT = "telecentric-tiff"
+DEPTH_FORMAT = "depth-tiff"
+#: pixels a fitted pinhole model may miss by (RMS) before a point map counts as not camera-frame
+FIT_TOLERANCE_PX = 0.5
+
+
+def read(path: Path, options: ReadOptions) -> list[Scene]:
+    raw = common.read_bytes(path)
+    array = _decode(path, raw)
+    side = sidecar.find(path)
+    hash_parts = [raw] + ([side.raw] if side else [])
+    intrinsics = sidecar.Intrinsics.of(options.camera) if options.camera else (side.intrinsics if side else None)
+    intensity, intensity_raw = common.registered_image(path, array.shape[:2])
+    if intensity_raw is not None:
+        hash_parts.append(intensity_raw)
+    telecentric = intrinsics is not None and intrinsics.model == "telecentric"
+    fmt = TELECENTRIC_FORMAT if telecentric else POINTMAP_FORMAT if array.ndim == 3 else DEPTH_FORMAT
+    source = SceneSource(path, fmt, common.sha256_bytes(*hash_parts))
+    h, w = array.shape[:2]
+    T = side.T_world_camera if side else None
+    if array.ndim == 3:
+        points = common.to_metres(array, 0.001)
+        if telecentric:
+            assert intrinsics is not None
+            return [common.scene_from_points(points, intrinsics.camera(w, h), source, T, intensity, path)]
+        points, T = _to_camera_frame(points, side, T, path)
+        camera = intrinsics.camera(w, h) if intrinsics else _fitted_camera(points, path)
+        return [common.scene_from_points(points, camera, source, T, intensity, path)]
+    if intrinsics is None:
+        raise SceneFormatError(
+            f"{path}: a one-channel float TIFF is a depth image; give its camera "
+            "(--fx --fy --cx --cy, or --pixel-size-m) or a sidecar JSON/YAML with the intrinsics"
+        )
+    scale = options.depth_scale_m or (side.depth_scale_m if side else None) or (0.001 if telecentric else 1.0)
+    depth = common.to_metres(array, scale)
+    return [common.scene_from_depth(depth, intrinsics.camera(w, h), source, T, intensity, path)]
+
+
+def _decode(path: Path, raw: bytes) -> np.ndarray:
+    """The first image of a TIFF as (H, W) or (H, W, 3) float, checked before allocating."""
+    try:
+        with tifffile.TiffFile(path) as tif:
+            page = tif.pages[0]
+            shape, dtype = tuple(page.shape), np.dtype(page.dtype)
+            common.check_pixels(path, int(np.prod(shape[:2])) if shape else 0)
+            array = page.asarray()  # type: ignore[union-attr]
+    except SceneFormatError:
+        raise
+    except Exception as error:  # tifffile raises many kinds on truncated or corrupt files
+        raise SceneFormatError(f"{path}: not a readable TIFF ({error})") from None
+    if array.ndim == 3 and array.shape[0] in (1, 3) and array.shape[-1] not in (1, 3):
+        array = np.moveaxis(array, 0, -1)  # planar (C, H, W) -> (H, W, C)
+    if array.ndim == 3 and array.shape[-1] == 1:
+        array = array[..., 0]
+    if not np.issubdtype(dtype, np.floating):
+        raise SceneFormatError(f"{path}: expected a float TIFF (point map or depth), got {dtype} {shape}")
+    if not (array.ndim == 2 or (array.ndim == 3 and array.shape[-1] == 3)):
+        raise SceneFormatError(f"{path}: expected 1 channel (depth) or 3 channels (XYZ), got shape {array.shape}")
+    return array
+
+
+def _to_camera_frame(
+    points: np.ndarray, side: sidecar.Sidecar | None, T: np.ndarray | None, path: Path
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Undo an Ensenso ``Link`` (points in the link target frame) unless binpick wrote the file."""
+    if side is None or "Calibration" not in side.data:
+        return points, T
+    binpick = side.data.get("binpick")
+    if isinstance(binpick, dict) and binpick.get("point_map_frame") == "camera":
+        return points, T
+    link = ensenso_json.link_to_matrix(side.data, side.path)
+    if link is None or np.allclose(link, np.eye(4)):
+        return points, T
+    R, t = link[:3, :3], link[:3, 3]
+    camera_points = ((points.astype(np.float64) - t) @ R).astype(np.float32)  # R^T (p - t), row vectors
+    return camera_points, link
+
+
+def _fitted_camera(points: np.ndarray, path: Path) -> PinholeCamera:
+    h, w, _ = points.shape
+    fx, fy, cx, cy, rms = common.fit_pinhole(points, path)
+    if not (rms <= FIT_TOLERANCE_PX and fx > 0 and fy > 0):
+        raise SceneFormatError(
+            f"{path}: point map is not in a pinhole camera frame (fit RMS {rms:.2f} px); give the camera "
+            "(--fx --fy --cx --cy), a <stem>_calib.json, or --pixel-size-m for a telecentric render"
+        )
+    return PinholeCamera(w, h, fx, fy, cx, cy)
