@@ -10,6 +10,7 @@ resolution and reproject it with the JSON's ``Q`` (``Calibration/Stereo/Reprojec
 The Scene is in the **left rectified camera frame** (metres; pinhole camera =
 ``Calibration/Stereo/Left/Camera``), with the rectified left image as intensity.
 ``ReadOptions.apply_link`` sets ``T_world_camera`` from the JSON's ``Link`` (camera -> link target).
+``ReadOptions.camera`` and ``depth_scale_m`` do not apply: the file camera's calibration always wins.
 
 A capture is ``<base>_left.png`` + ``<base>_right.png`` + ``<base>_calib.json``; flex-view
 captures (``<base>_NN_left.png``) use their first image pair. Captures are ordered by base name.
@@ -310,8 +311,6 @@ def _reconstruct(path: Path, capture: CaptureFiles, members: _Members, options: 
     T = ensenso_json.link_to_matrix(node, where) if options.apply_link else None
     if options.apply_link and T is None:
         raise SceneFormatError(f"{where}: --apply-link given, but the camera JSON has no Link")
-    if options.camera is not None:
-        raise SceneFormatError(f"{path}: an Ensenso file camera brings its own calibration; do not give a camera")
     source = SceneSource(
         path, FORMAT, common.sha256_bytes(left_raw, right_raw, calib_raw), capture.base if multi else None
     )
