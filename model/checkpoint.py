@@ -1,0 +1,215 @@
+"""Checkpoints: a folder with ``model.safetensors`` (weights, loaded without executing code) and
+``model.json`` (everything needed to use and reproduce the weights).
+
+``model.json``::
+
+    {"format": "binpick-grasp-cnn", "version": 1,
+     "net": NetConfig dict, "crop": CropConfig dict, "gripper": Gripper dict,
+     "stages": [1, 2],                       # training stages the weights have been through
+     "data": {...}, "training": {...},       # data description and resolved training configs
+     "metrics": {"stage1": {...}, "stage2": {...}}, "created": ISO time, "binpick": version}
+
+Loading with expectations (a network shape, a crop configuration, a gripper) that differ from
+the file raises one :class:`ConfigError` naming every field that differs.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from model.net import GraspNet, NetConfig
+from store.errors import ConfigError
+
+FORMAT = "binpick-grasp-cnn"
+VERSION = 1
+WEIGHTS = "model.safetensors"
+META = "model.json"
+
+
+@dataclass
+class Checkpoint:
+    """A network with the configuration it was built and trained with.
+
+    crop and gripper are the ``to_dict()`` forms of :class:`model.crops.CropConfig` and
+    :class:`model.gripper.Gripper` (kept as dicts so this module needs neither).
+    """
+
+    net: GraspNet
+    crop: dict[str, Any]
+    gripper: dict[str, Any]
+    stages: list[int] = field(default_factory=list)
+    data: dict[str, Any] = field(default_factory=dict)
+    training: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    created: str = ""
+    path: Path | None = None
+
+    @property
+    def net_config(self) -> NetConfig:
+        return self.net.config
+
+    def meta(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "binpick": _package_version(),
+            "created": self.created or time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "net": self.net_config.to_dict(),
+            "crop": self.crop,
+            "gripper": self.gripper,
+            "stages": sorted(set(self.stages)),
+            "data": self.data,
+            "training": self.training,
+            "metrics": self.metrics,
+        }
+
+
+def save_checkpoint(checkpoint: Checkpoint, folder: Path | str) -> Path:
+    """Write ``folder/model.safetensors`` and ``folder/model.json`` (each via a temporary file, then renamed)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in checkpoint.net.state_dict().items()}
+    meta = checkpoint.meta()
+    tmp_weights = folder / (WEIGHTS + ".tmp")
+    tmp_meta = folder / (META + ".tmp")
+    save_file(state, str(tmp_weights), metadata={"format": FORMAT, "version": str(VERSION)})
+    tmp_meta.write_text(json.dumps(meta, indent=2, sort_keys=False, default=_json_default) + "\n")
+    tmp_weights.replace(folder / WEIGHTS)
+    tmp_meta.replace(folder / META)
+    checkpoint.path = folder
+    checkpoint.created = meta["created"]
+    return folder
+
+
+def read_meta(folder: Path | str) -> dict[str, Any]:
+    """The parsed ``model.json`` of a checkpoint folder (or of the folder holding a given ``model.json``)."""
+    folder = _folder(folder)
+    path = folder / META
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{folder}: not a checkpoint (no {META})") from None
+    except (OSError, json.JSONDecodeError) as error:
+        raise ConfigError(f"{path}: cannot read checkpoint description ({error})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ConfigError(f"{path}: not a {FORMAT} checkpoint description")
+    if meta.get("version") != VERSION:
+        raise ConfigError(f"{path}: checkpoint version {meta.get('version')!r}, this binpick reads version {VERSION}")
+    for key in ("net", "crop", "gripper"):
+        if not isinstance(meta.get(key), dict):
+            raise ConfigError(f"{path}: field {key!r} missing or not an object")
+    return meta
+
+
+def load_checkpoint(
+    folder: Path | str,
+    expect_net: NetConfig | None = None,
+    expect_crop: dict[str, Any] | None = None,
+    expect_gripper: dict[str, Any] | None = None,
+) -> Checkpoint:
+    """Read a checkpoint; the network is in eval mode on the CPU.
+
+    Raises :class:`ConfigError` when the files are missing or corrupt, when the weights do not fit
+    the stored network configuration, or when an ``expect_*`` differs from what is stored (the
+    message names each differing field: ``net.widths: checkpoint [8, 16, 32, 64], expected ...``).
+    """
+    folder = _folder(folder)
+    meta = read_meta(folder)
+    net_config = NetConfig.from_dict(meta["net"], origin=f"{folder / META}: net")
+    differences = []
+    if expect_net is not None:
+        differences += _differences("net", net_config.to_dict(), expect_net.to_dict())
+    if expect_crop is not None:
+        differences += _differences("crop", meta["crop"], _plain(expect_crop))
+    if expect_gripper is not None:
+        differences += _differences("gripper", meta["gripper"], _plain(expect_gripper))
+    if differences:
+        raise ConfigError(f"{folder}: checkpoint does not match the configuration: " + "; ".join(differences))
+    net = GraspNet(net_config)
+    try:
+        state = load_file(str(folder / WEIGHTS))
+    except FileNotFoundError:
+        raise ConfigError(f"{folder}: checkpoint has no {WEIGHTS}") from None
+    except (SafetensorError, OSError) as error:
+        raise ConfigError(f"{folder / WEIGHTS}: cannot read weights ({error})") from None
+    _check_state(folder, net, state)
+    net.load_state_dict(state, strict=True)
+    net.eval()
+    return Checkpoint(
+        net=net,
+        crop=meta["crop"],
+        gripper=meta["gripper"],
+        stages=list(meta.get("stages", [])),
+        data=meta.get("data", {}),
+        training=meta.get("training", {}),
+        metrics=meta.get("metrics", {}),
+        created=meta.get("created", ""),
+        path=folder,
+    )
+
+
+def _check_state(folder: Path, net: GraspNet, state: dict[str, torch.Tensor]) -> None:
+    expected = net.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    wrong = [
+        f"{k} {tuple(state[k].shape)} (network wants {tuple(expected[k].shape)})"
+        for k in expected
+        if k in state and state[k].shape != expected[k].shape
+    ]
+    problems = []
+    if missing:
+        problems.append(f"missing tensors {', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}")
+    if unexpected:
+        problems.append(f"unexpected tensors {', '.join(unexpected[:3])}{' ...' if len(unexpected) > 3 else ''}")
+    if wrong:
+        problems.append(f"wrong shapes {', '.join(wrong[:3])}{' ...' if len(wrong) > 3 else ''}")
+    if problems:
+        raise ConfigError(f"{folder / WEIGHTS}: weights do not fit the network in {META}: " + "; ".join(problems))
+
+
+def _differences(prefix: str, stored: dict[str, Any], expected: dict[str, Any]) -> list[str]:
+    out = []
+    for key in sorted(set(stored) | set(expected)):
+        a, b = stored.get(key, "<absent>"), expected.get(key, "<absent>")
+        if _plain(a) != _plain(b):
+            out.append(f"{prefix}.{key}: checkpoint {a!r}, expected {b!r}")
+    return out
+
+
+def _plain(value: Any) -> Any:
+    """JSON round trip, so tuples/lists and ints/floats compare as they are stored."""
+    if hasattr(value, "to_dict"):
+        value = value.to_dict()
+    return json.loads(json.dumps(value, default=_json_default))
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "to_dict"):
+        return value.to_dict()
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _folder(path: Path | str) -> Path:
+    path = Path(path)
+    return path.parent if path.name in (META, WEIGHTS) else path
+
+
+def _package_version() -> str:
+    try:
+        return importlib_metadata.version("binpick")
+    except importlib_metadata.PackageNotFoundError:
+        return "unknown"

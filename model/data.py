@@ -1,0 +1,181 @@
+"""Labelled crops for training, as ``binpick dataset`` (sim/) writes them, and the split by scene.
+
+A dataset folder::
+
+    meta.json                    {"crop": CropConfig dict, "gripper": Gripper dict, "parts": [...], "seed": ...}
+    stage1/shard-00000.npz       crops float16 (N, 1, S, S), label uint8 (N,) (1 feasible),
+                                 scene <U64 (N,) scene id, part <U32 (N,)
+    stage2/shard-00000.npz       crops float16 (N, 1, S, S), target_uv int16 (N, 2) crop pixel (col, row)
+                                 of the approach label, scene, part
+
+Shards are concatenated in name order. Everything is held in memory (float16: 64x64 crops take
+8 KiB each, 100,000 crops 800 MiB).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from store.candidates import hash_str64
+from store.errors import BinpickError
+
+
+class DatasetError(BinpickError):
+    """A training dataset folder is missing, incomplete or inconsistent."""
+
+
+@dataclass(frozen=True)
+class DatasetMeta:
+    """The dataset's ``meta.json``: crop configuration and gripper the crops were made with."""
+
+    path: Path
+    crop: dict[str, Any]
+    gripper: dict[str, Any]
+    parts: list[Any]
+    seed: Any
+    raw: dict[str, Any]
+
+
+@dataclass(frozen=True, eq=False)
+class CropSet:
+    """Crops of one stage. crops: (N, 1, S, S) float16; label: (N,) uint8 (stage 1) or None;
+    target_uv: (N, 2) int16 (stage 2) or None; scene, part: (N,) str."""
+
+    crops: np.ndarray
+    scene: np.ndarray
+    part: np.ndarray
+    label: np.ndarray | None = None
+    target_uv: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.crops)
+
+    @property
+    def crop_size(self) -> int:
+        return int(self.crops.shape[-1])
+
+    def subset(self, index: np.ndarray) -> CropSet:
+        return CropSet(
+            crops=self.crops[index],
+            scene=self.scene[index],
+            part=self.part[index],
+            label=None if self.label is None else self.label[index],
+            target_uv=None if self.target_uv is None else self.target_uv[index],
+        )
+
+    def describe(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "crops": len(self),
+            "scenes": len(np.unique(self.scene)),
+            "parts": sorted(set(self.part.tolist())),
+        }
+        if self.label is not None:
+            d["positive_fraction"] = float(self.label.mean()) if len(self) else 0.0
+        return d
+
+
+def read_meta(folder: Path | str) -> DatasetMeta:
+    folder = Path(folder)
+    path = folder / "meta.json"
+    try:
+        raw = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{folder}: not a dataset folder (no meta.json)") from None
+    except (OSError, json.JSONDecodeError) as error:
+        raise DatasetError(f"{path}: cannot read ({error})") from None
+    if not isinstance(raw, dict) or not isinstance(raw.get("crop"), dict) or not isinstance(raw.get("gripper"), dict):
+        raise DatasetError(f"{path}: expected an object with 'crop' and 'gripper' objects")
+    return DatasetMeta(
+        path=folder,
+        crop=raw["crop"],
+        gripper=raw["gripper"],
+        parts=list(raw.get("parts", [])),
+        seed=raw.get("seed"),
+        raw=raw,
+    )
+
+
+def load_stage(folder: Path | str, stage: int) -> CropSet:
+    """All shards of ``stage`` (1 or 2) of a dataset folder, concatenated."""
+    folder = Path(folder)
+    if stage not in (1, 2):
+        raise DatasetError(f"stage must be 1 or 2, got {stage!r}")
+    shards = sorted((folder / f"stage{stage}").glob("shard-*.npz"))
+    if not shards:
+        raise DatasetError(f"{folder / f'stage{stage}'}: no shard-*.npz files")
+    wanted = ("crops", "label") if stage == 1 else ("crops", "target_uv")
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in (*wanted, "scene", "part")}
+    for shard in shards:
+        try:
+            with np.load(shard, allow_pickle=False) as z:
+                missing = [k for k in columns if k not in z.files]
+                if missing:
+                    raise DatasetError(f"{shard}: missing array(s) {', '.join(missing)}")
+                arrays = {k: z[k] for k in columns}
+        except (OSError, ValueError) as error:
+            raise DatasetError(f"{shard}: cannot read ({error})") from None
+        _check_shard(shard, arrays, stage)
+        for k, a in arrays.items():
+            columns[k].append(a)
+    merged = {k: np.concatenate(v) for k, v in columns.items()}
+    sizes = {a.shape[-1] for a in columns["crops"]}
+    if len(sizes) != 1:
+        raise DatasetError(f"{folder}: shards of stage {stage} have different crop sizes {sorted(sizes)}")
+    return CropSet(
+        crops=merged["crops"].astype(np.float16, copy=False),
+        scene=merged["scene"].astype(str),
+        part=merged["part"].astype(str),
+        label=merged["label"].astype(np.uint8) if stage == 1 else None,
+        target_uv=merged["target_uv"].astype(np.int16) if stage == 2 else None,
+    )
+
+
+def _check_shard(shard: Path, arrays: dict[str, np.ndarray], stage: int) -> None:
+    crops = arrays["crops"]
+    if crops.ndim != 4 or crops.shape[1] != 1 or crops.shape[2] != crops.shape[3]:
+        raise DatasetError(f"{shard}: crops must be (N, 1, S, S), got {crops.shape}")
+    n = len(crops)
+    for k, a in arrays.items():
+        if len(a) != n:
+            raise DatasetError(f"{shard}: {k} has {len(a)} rows, crops has {n}")
+    if stage == 1:
+        label = arrays["label"]
+        if label.ndim != 1 or not np.isin(label, (0, 1)).all():
+            raise DatasetError(f"{shard}: label must be (N,) of 0/1")
+    else:
+        uv = arrays["target_uv"]
+        s = crops.shape[-1]
+        if uv.ndim != 2 or uv.shape[1] != 2:
+            raise DatasetError(f"{shard}: target_uv must be (N, 2), got {uv.shape}")
+        if n and (uv.min() < 0 or uv.max() >= s):
+            raise DatasetError(f"{shard}: target_uv outside the {s}x{s} crop")
+    if not np.isfinite(crops.astype(np.float32)).all():
+        raise DatasetError(f"{shard}: crops contain NaN or infinity")
+
+
+def split_by_scene(scene: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (train, validation) with every scene wholly on one side.
+
+    A scene goes to validation when a seeded hash of its id falls below ``val_fraction``, so the
+    split of a scene does not change when other scenes are added, and stage 1 and stage 2 (made
+    from the same scenes) hold out the same scenes. At least one scene is held out when there are
+    two or more.
+    """
+    if not 0.0 <= val_fraction < 1.0:
+        raise DatasetError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
+    names = np.unique(scene)
+    if len(names) == 0 or val_fraction == 0.0:
+        return np.arange(len(scene)), np.zeros(0, dtype=np.int64)
+    key = np.array([hash_str64(f"{seed}:{s}") / float(1 << 63) for s in names])
+    held = key < val_fraction
+    if not held.any() and len(names) >= 2:
+        held[np.argmin(key)] = True
+    if held.all():
+        held[np.argmax(key)] = False
+    is_val = np.isin(scene, names[held])
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)

@@ -1,0 +1,67 @@
+"""Focal loss (Lin et al.) on logits, for the quality head and for the per-pixel approach map.
+
+FL(p_t) = -alpha_t (1 - p_t)^gamma log(p_t), with p_t = p for positives and 1 - p for negatives,
+alpha_t = alpha for positives and 1 - alpha for negatives. Computed from logits with
+``binary_cross_entropy_with_logits`` so it is stable for the very negative logits of stage 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from store.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FocalLossConfig:
+    """alpha: weight of the positive class in [0, 1]; gamma >= 0: focusing exponent; scale > 0: factor on the mean."""
+
+    alpha: float = 0.75
+    gamma: float = 2.0
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ConfigError(f"focal loss alpha must be in [0, 1], got {self.alpha!r}")
+        if self.gamma < 0:
+            raise ConfigError(f"focal loss gamma must be >= 0, got {self.gamma!r}")
+        if self.scale <= 0:
+            raise ConfigError(f"focal loss scale must be > 0, got {self.scale!r}")
+
+
+def focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.75, gamma: float = 2.0) -> torch.Tensor:
+    """Element-wise focal loss; logits and targets (0/1 floats) of the same shape -> that shape."""
+    targets = targets.to(logits.dtype)
+    ce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    p = torch.sigmoid(logits)
+    p_t = p * targets + (1.0 - p) * (1.0 - targets)
+    alpha_t = alpha * targets + (1.0 - alpha) * (1.0 - targets)
+    return alpha_t * (1.0 - p_t).pow(gamma) * ce
+
+
+def quality_loss(logits: torch.Tensor, labels: torch.Tensor, config: FocalLossConfig) -> torch.Tensor:
+    """Stage 1: (N,) logits, (N,) labels (1 feasible) -> scalar mean focal loss x scale."""
+    return config.scale * focal_loss(logits, labels, config.alpha, config.gamma).mean()
+
+
+def one_hot_maps(target_uv: torch.Tensor, size: int) -> torch.Tensor:
+    """(N, 2) integer crop pixels (col, row) -> (N, size, size) float maps with a single 1 each."""
+    n = target_uv.shape[0]
+    maps = torch.zeros(n, size, size, dtype=torch.float32, device=target_uv.device)
+    col = target_uv[:, 0].long().clamp(0, size - 1)
+    row = target_uv[:, 1].long().clamp(0, size - 1)
+    maps[torch.arange(n, device=target_uv.device), row, col] = 1.0
+    return maps
+
+
+def heatmap_loss(logits: torch.Tensor, target_uv: torch.Tensor, config: FocalLossConfig) -> torch.Tensor:
+    """Stage 2: (N, S, S) logits and (N, 2) positive pixels (col, row) -> scalar.
+
+    The mean over all pixels of the focal loss against the one-positive-pixel maps, times
+    ``config.scale`` (1000 in the paper: the unscaled mean is too small to train on).
+    """
+    targets = one_hot_maps(target_uv, logits.shape[-1])
+    return config.scale * focal_loss(logits, targets, config.alpha, config.gamma).mean()

@@ -1,0 +1,246 @@
+"""The grasp CNN: one feature extractor, a grasp-quality head and a grasp-pose (approach) decoder.
+
+Input: crops (N, 1, S, S) float32, the normalised depth of :mod:`model.crops`, the grasp
+rectangle centred and horizontal. Outputs are *logits*; apply a sigmoid for probabilities.
+
+- feature extractor: a stem convolution, then 4 stages x 2 residual blocks, strides 1, 2, 2, 2
+  (resolutions S, S/2, S/4, S/8), widths ``NetConfig.widths``.
+- quality head: global max pooling of stage 4, dense 512, dense 256, dense 1 (the logit of
+  "this grasp is feasible").
+- pose decoder: 3 stages of (transposed convolution x2 up, concatenation with the extractor
+  stage of the same size (stages 3, 2, 1, U-Net style), 2 residual blocks), then a 1x1
+  convolution to one logit per pixel: (N, S, S), whose peak is the crop pixel of the approach
+  vector's tip (METHOD.md).
+
+ReLU inside, batch normalisation after every convolution of the residual blocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import torch
+from torch import nn
+
+from store.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Shape of the network; stored with every checkpoint.
+
+    crop_size: S, side of the square input crop and of the heatmap, pixels; a multiple of 8
+        (three stride-2 stages and three x2 up-samplings must come back to S).
+    widths: channels of the 4 extractor stages (the decoder mirrors stages 3, 2, 1).
+    dense: units of the quality head's two dense layers (the paper: 512, 256).
+    """
+
+    crop_size: int = 48
+    widths: tuple[int, int, int, int] = (8, 16, 32, 64)
+    dense: tuple[int, int] = (512, 256)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.crop_size, int) or self.crop_size < 16 or self.crop_size % 8:
+            raise ConfigError(f"NetConfig.crop_size must be a multiple of 8 and >= 16, got {self.crop_size!r}")
+        widths = tuple(self.widths)
+        if len(widths) != 4 or not all(isinstance(w, int) and w > 0 for w in widths):
+            raise ConfigError(f"NetConfig.widths must be 4 positive integers, got {self.widths!r}")
+        dense = tuple(self.dense)
+        if len(dense) != 2 or not all(isinstance(d, int) and d > 0 for d in dense):
+            raise ConfigError(f"NetConfig.dense must be 2 positive integers, got {self.dense!r}")
+        object.__setattr__(self, "widths", widths)
+        object.__setattr__(self, "dense", dense)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["widths"] = list(self.widths)
+        d["dense"] = list(self.dense)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], origin: str = "NetConfig") -> NetConfig:
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"{origin}: unknown field(s) {', '.join(unknown)}")
+        values = dict(data)
+        for key in ("widths", "dense"):
+            if key in values:
+                values[key] = tuple(values[key])
+        return cls(**values)
+
+
+class ResidualBlock(nn.Module):
+    """conv3x3-BN-ReLU-conv3x3-BN plus a shortcut (1x1 conv + BN when the shape changes), then ReLU.
+
+    (N, c_in, H, W) -> (N, c_out, H / stride, W / stride).
+    """
+
+    def __init__(self, c_in: int, c_out: int, stride: int = 1) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1, bias=False)
+        self.bn1 = nn.BatchNorm2d(c_out)
+        self.conv2 = nn.Conv2d(c_out, c_out, 3, padding=1, bias=False)
+        self.bn2 = nn.BatchNorm2d(c_out)
+        self.relu = nn.ReLU(inplace=True)
+        self.shortcut: nn.Module = nn.Identity()
+        if stride != 1 or c_in != c_out:
+            self.shortcut = nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride=stride, bias=False), nn.BatchNorm2d(c_out))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.relu(self.bn1(self.conv1(x)))
+        y = self.bn2(self.conv2(y))
+        return self.relu(y + self.shortcut(x))
+
+
+def _stage(c_in: int, c_out: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(ResidualBlock(c_in, c_out, stride), ResidualBlock(c_out, c_out))
+
+
+class FeatureExtractor(nn.Module):
+    """(N, 1, S, S) -> the 4 stage outputs [(N, w1, S, S), (N, w2, S/2, S/2), (N, w3, S/4, S/4), (N, w4, S/8, S/8)]."""
+
+    def __init__(self, widths: tuple[int, int, int, int]) -> None:
+        super().__init__()
+        w1, w2, w3, w4 = widths
+        self.stem = nn.Sequential(nn.Conv2d(1, w1, 3, padding=1, bias=False), nn.BatchNorm2d(w1), nn.ReLU(inplace=True))
+        self.stages = nn.ModuleList([_stage(w1, w1, 1), _stage(w1, w2, 2), _stage(w2, w3, 2), _stage(w3, w4, 2)])
+
+    def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
+        outputs = []
+        y = self.stem(x)
+        for stage in self.stages:
+            y = stage(y)
+            outputs.append(y)
+        return outputs
+
+
+class QualityHead(nn.Module):
+    """Stage-4 features (N, w4, h, w) -> (N,) feasibility logits: global max pool, dense, dense, dense 1."""
+
+    def __init__(self, c_in: int, dense: tuple[int, int]) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(
+            nn.Linear(c_in, dense[0]),
+            nn.ReLU(inplace=True),
+            nn.Linear(dense[0], dense[1]),
+            nn.ReLU(inplace=True),
+            nn.Linear(dense[1], 1),
+        )
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        pooled = torch.amax(features, dim=(2, 3))
+        return self.mlp(pooled).squeeze(1)
+
+
+class UpStage(nn.Module):
+    """x2 transposed convolution, concatenation with the skip, 2 residual blocks."""
+
+    def __init__(self, c_in: int, c_skip: int, c_out: int) -> None:
+        super().__init__()
+        self.up = nn.ConvTranspose2d(c_in, c_out, 2, stride=2)
+        self.blocks = nn.Sequential(ResidualBlock(c_out + c_skip, c_out), ResidualBlock(c_out, c_out))
+
+    def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+        return self.blocks(torch.cat([self.up(x), skip], dim=1))
+
+
+class PoseDecoder(nn.Module):
+    """The 4 extractor outputs -> (N, S, S) per-pixel logits of the approach dot."""
+
+    def __init__(self, widths: tuple[int, int, int, int]) -> None:
+        super().__init__()
+        w1, w2, w3, w4 = widths
+        self.ups = nn.ModuleList([UpStage(w4, w3, w3), UpStage(w3, w2, w2), UpStage(w2, w1, w1)])
+        self.out = nn.Conv2d(w1, 1, 1)
+
+    def forward(self, features: list[torch.Tensor]) -> torch.Tensor:
+        y = features[3]
+        for up, skip in zip(self.ups, (features[2], features[1], features[0]), strict=True):
+            y = up(y, skip)
+        return self.out(y).squeeze(1)
+
+    def init_prior(self, num_pixels: int) -> None:
+        """Last bias so every pixel starts at probability 1 / num_pixels (METHOD.md, stage 2)."""
+        prior = 1.0 / num_pixels
+        nn.init.constant_(self.out.bias, -math.log((1.0 - prior) / prior))
+        nn.init.normal_(self.out.weight, std=1e-3)
+
+
+class GraspNet(nn.Module):
+    """The whole network. ``forward`` gives both outputs; ``quality`` and ``heatmap`` one each."""
+
+    def __init__(self, config: NetConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.extractor = FeatureExtractor(config.widths)
+        self.quality_head = QualityHead(config.widths[3], config.dense)
+        self.pose_decoder = PoseDecoder(config.widths)
+        self.pose_decoder.init_prior(config.crop_size**2)
+
+    def check_input(self, crops: torch.Tensor) -> None:
+        s = self.config.crop_size
+        if crops.ndim != 4 or crops.shape[1:] != (1, s, s):
+            raise ValueError(f"crops: expected (N, 1, {s}, {s}), got {tuple(crops.shape)}")
+
+    def quality(self, crops: torch.Tensor) -> torch.Tensor:
+        """(N, 1, S, S) -> (N,) feasibility logits (the extractor and the quality head only)."""
+        return self.quality_head(self.extractor(crops)[3])
+
+    def heatmap(self, crops: torch.Tensor) -> torch.Tensor:
+        """(N, 1, S, S) -> (N, S, S) approach-dot logits."""
+        return self.pose_decoder(self.extractor(crops))
+
+    def forward(self, crops: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 1, S, S) -> (quality logits (N,), heatmap logits (N, S, S))."""
+        features = self.extractor(crops)
+        return self.quality_head(features[3]), self.pose_decoder(features)
+
+
+def build_net(config: NetConfig, seed: int | None = None) -> GraspNet:
+    """A freshly initialised network; with ``seed`` the initial weights are reproducible."""
+    if seed is None:
+        return GraspNet(config)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return GraspNet(config)
+
+
+def count_flops(config: NetConfig, part: str = "quality") -> int:
+    """Multiply-adds x 2 for one crop through ``part`` ("quality": extractor + head; "heatmap": extractor + decoder).
+
+    Counts convolutions, transposed convolutions and dense layers (the dominant terms).
+    """
+    net = GraspNet(config)
+    total = 0
+
+    def conv_hook(module: nn.Module, inputs: tuple[torch.Tensor, ...], output: torch.Tensor) -> None:
+        nonlocal total
+        if isinstance(module, nn.Conv2d | nn.ConvTranspose2d):
+            k = module.kernel_size[0] * module.kernel_size[1]
+            out_pixels = output.shape[2] * output.shape[3]
+            if isinstance(module, nn.ConvTranspose2d):
+                out_pixels = inputs[0].shape[2] * inputs[0].shape[3]
+            total += 2 * k * module.in_channels * module.out_channels * out_pixels // module.groups
+        elif isinstance(module, nn.Linear):
+            total += 2 * module.in_features * module.out_features
+
+    handles = [
+        m.register_forward_hook(conv_hook)
+        for m in net.modules()
+        if isinstance(m, nn.Conv2d | nn.ConvTranspose2d | nn.Linear)
+    ]
+    net.eval()
+    with torch.no_grad():
+        x = torch.zeros(1, 1, config.crop_size, config.crop_size)
+        if part == "quality":
+            net.quality(x)
+        elif part == "heatmap":
+            net.heatmap(x)
+        else:
+            raise ValueError(f"part: expected 'quality' or 'heatmap', got {part!r}")
+    for h in handles:
+        h.remove()
+    return total
