@@ -85,7 +85,7 @@ def test_weights_that_do_not_fit_the_json_are_refused(tmp_path):
     meta = json.loads((folder / "model.json").read_text())
     meta["net"]["widths"] = [4, 4, 4, 8]
     (folder / "model.json").write_text(json.dumps(meta))
-    with pytest.raises(ConfigError, match="weights do not fit the network.*wrong shapes"):
+    with pytest.raises(ConfigError, match=r"weights do not fit the network.*wrong shapes"):
         load_checkpoint(folder)
 
 

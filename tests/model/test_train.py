@@ -148,7 +148,7 @@ def test_dataset_folder_round_trip(tmp_path):
 
 
 def test_dataset_errors_name_the_file(tmp_path):
-    with pytest.raises(DatasetError, match="no meta.json"):
+    with pytest.raises(DatasetError, match=r"no meta\.json"):
         read_meta(tmp_path)
     data = synthetic_crops(n=10, size=16)
     write_dataset(tmp_path, data, crop={"size_px": 16, "extent": 0.09}, gripper={"name": "g"}, shards=1)
