@@ -1,0 +1,130 @@
+"""The scenes an app serves: their files, loaded on demand into :class:`SceneGrasps` (cached).
+
+Reading, sampling and scoring sit behind plain callables, so tests hand in scenes made in memory
+and the command line hands in ``store.read``, ``model.sampling`` and ``model.inference``.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from annotator.grasps import Sampler, SceneGrasps, Scorer, build_scene_grasps
+from annotator.labels import LabelBook
+from model.gripper import Gripper
+from store.errors import BinpickError
+from store.scene import Scene
+
+SceneReader = Callable[[Path], Scene]
+
+
+@dataclass(frozen=True)
+class SceneEntry:
+    """One item of the scene list: a file (and a capture inside it), or a scene made in memory."""
+
+    name: str
+    path: Path | None = None
+    scene: Scene | None = None
+
+
+class SceneCatalog:
+    """Scene list plus a small cache of loaded scenes (scene -> candidates -> scores -> database)."""
+
+    def __init__(
+        self,
+        entries: list[SceneEntry],
+        reader: SceneReader | None,
+        sampler: Sampler,
+        scorer: Scorer,
+        gripper: Gripper,
+        book: LabelBook,
+        cache_size: int = 4,
+    ) -> None:
+        if not entries:
+            raise BinpickError("no scenes to serve")
+        self.entries = entries
+        self.reader = reader
+        self.sampler = sampler
+        self.scorer = scorer
+        self.gripper = gripper
+        self.book = book
+        self.cache_size = cache_size
+        self._cache: OrderedDict[int, SceneGrasps] = OrderedDict()
+        self._lock = threading.Lock()
+        self._loading: dict[int, threading.Lock] = {i: threading.Lock() for i in range(len(entries))}
+        self.errors: dict[int, str] = {}
+        #: candidates per scene once loaded (for the scene list's progress)
+        self.sizes: dict[int, int] = {}
+        #: scene id per scene once loaded (its labels stay in the LabelBook after the cache drops it)
+        self.scene_ids: dict[int, str] = {}
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def names(self) -> list[str]:
+        return [e.name for e in self.entries]
+
+    def is_loaded(self, index: int) -> bool:
+        return index in self._cache
+
+    def get(self, index: int) -> SceneGrasps:
+        """Load (or take from the cache) scene ``index``; raises BinpickError on a bad file."""
+        with self._lock:
+            if index in self._cache:
+                self._cache.move_to_end(index)
+                return self._cache[index]
+        with self._loading[index]:  # one loader per scene; a second caller waits for it
+            with self._lock:
+                if index in self._cache:
+                    return self._cache[index]
+            try:
+                grasps = self._load(self.entries[index])
+            except BinpickError as error:
+                self.errors[index] = str(error)
+                raise
+            with self._lock:
+                self._cache[index] = grasps
+                self.sizes[index] = len(grasps)
+                self.scene_ids[index] = grasps.scene_id
+                while len(self._cache) > self.cache_size:
+                    self._cache.popitem(last=False)
+            return grasps
+
+    def prefetch(self, index: int) -> None:
+        """Load scene ``index`` in a background thread (errors are kept in ``errors``)."""
+        if not 0 <= index < len(self.entries) or index in self._cache or index in self.errors:
+            return
+
+        def work() -> None:
+            try:
+                self.get(index)
+            except BinpickError:
+                pass
+
+        threading.Thread(target=work, name=f"prefetch-{index}", daemon=True).start()
+
+    def _load(self, entry: SceneEntry) -> SceneGrasps:
+        scene = entry.scene
+        if scene is None:
+            if self.reader is None or entry.path is None:
+                raise BinpickError(f"{entry.name}: no reader for this scene")
+            scene = self.reader(entry.path)
+        candidates = self.sampler(scene)
+        grasps = build_scene_grasps(scene, candidates, self.scorer, self.gripper)
+        self.book.register(scene, candidates, _predictions(grasps))
+        return grasps
+
+
+def _predictions(grasps: SceneGrasps) -> dict[str, Any] | None:
+    """Arguments of ``LabelStore.add_predictions`` for a CNN's scores (None for sampler quality)."""
+    if grasps.model_version is None:
+        return None
+    return {
+        "model_version": grasps.model_version,
+        "candidate_ids": grasps.candidates.ids,
+        "scores": grasps.scores,
+    }

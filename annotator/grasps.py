@@ -1,0 +1,161 @@
+"""One scene's grasps as the workflow sees them: candidates, scores, approach details, physics.
+
+The model sits behind the small :class:`Scorer` protocol, so the app works before (and without) a
+trained CNN: :class:`SamplerQualityScorer` ranks by the sampler's own quality and approaches
+straight along the camera axis (4-DoF).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from annotator.physics import PhysicsHints, friction_angles, physics_hints
+from annotator.poses import four_dof_poses, six_dof_poses
+from model.gripper import Gripper
+from store.candidates import Candidates
+from store.scene import Scene
+
+
+@dataclass(frozen=True)
+class GraspDetails:
+    """What the model says about K chosen candidates beyond the score.
+
+    v: (K, 3) approach pose vector in the camera frame (grasp centre -> its tip, opposite to the
+        approach, length L), NaN rows where the model gives none.
+    crops: (K, S, S) float32 the crops the CNN saw, or None.
+    peak_crop: (K, 2) crop pixels (u, v) of the predicted approach dot, NaN where none.
+    """
+
+    v: np.ndarray
+    crops: np.ndarray | None = None
+    peak_crop: np.ndarray | None = None
+
+
+class Scorer(Protocol):
+    """Scores candidates and, for a few, predicts their approach."""
+
+    @property
+    def version(self) -> str | None:
+        """Model version recorded with each label (None when no model is shown)."""
+        ...
+
+    def score(self, scene: Scene, candidates: Candidates) -> np.ndarray:
+        """(N,) float32 in [0, 1]: probability that each grasp succeeds."""
+        ...
+
+    def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
+        """Approach and crops for every candidate given (the caller passes only a few)."""
+        ...
+
+
+class SamplerQualityScorer:
+    """The stand-in before a CNN exists: the sampler's quality as the score, 4-DoF approach."""
+
+    version: str | None = None
+
+    def score(self, scene: Scene, candidates: Candidates) -> np.ndarray:
+        return np.clip(candidates.quality.astype(np.float32), 0.0, 1.0)
+
+    def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
+        return GraspDetails(v=np.full((len(candidates), 3), np.nan))
+
+
+class Sampler(Protocol):
+    def __call__(self, scene: Scene) -> Candidates: ...
+
+
+@dataclass(eq=False)
+class SceneGrasps:
+    """A scene with its candidates and what is known about them (in memory for the app).
+
+    scores: (N,) float32 shown score; score_kind: ``"cnn"`` or ``"sampler"``.
+    friction: (N, 2) radians, per-contact friction angles (physics hints, all candidates).
+    """
+
+    scene: Scene
+    candidates: Candidates
+    scores: np.ndarray
+    score_kind: str
+    model_version: str | None
+    friction: np.ndarray
+    gripper: Gripper
+    _points: np.ndarray | None = field(default=None, repr=False)
+    _details: dict[int, GraspDetails] = field(default_factory=dict, repr=False)
+    _hints: dict[tuple[int, bool], PhysicsHints] = field(default_factory=dict, repr=False)
+
+    @property
+    def scene_id(self) -> str:
+        return self.scene.scene_id
+
+    def __len__(self) -> int:
+        return len(self.candidates)
+
+    @property
+    def point_map(self) -> np.ndarray:
+        """(H, W, 3) float32 camera-frame points, NaN where invalid (cached)."""
+        if self._points is None:
+            self._points = self.scene.point_map()
+        return self._points
+
+    def points_near(self, index: int, radius_m: float) -> np.ndarray:
+        """(M, 3) float32 valid points whose pixels lie in a window that holds every point within
+        ``radius_m`` of candidate ``index``'s centre (cheap: a slice of the organised point map)."""
+        c = self.candidates
+        u, v = (float(a) for a in c.center_uv[index])
+        z_near = max(float(c.center_m[index, 2]) - radius_m, 0.05 * float(c.center_m[index, 2]) + 1e-3)
+        r_px = float(np.max(radius_m / np.asarray(self.scene.camera.pixel_size_at(np.array([z_near])))))
+        r0, r1 = int(max(v - r_px, 0)), int(min(v + r_px + 1, self.scene.height))
+        c0, c1 = int(max(u - r_px, 0)), int(min(u + r_px + 1, self.scene.width))
+        window = self.point_map[r0:r1, c0:c1].reshape(-1, 3)
+        return window[np.isfinite(window[:, 2])]
+
+    def index_of(self, candidate_id: int) -> int | None:
+        hits = np.flatnonzero(self.candidates.ids == candidate_id)
+        return int(hits[0]) if hits.size else None
+
+    def detail(self, index: int, scorer: Scorer) -> GraspDetails:
+        """The model's approach and crop for one candidate (computed once, then cached)."""
+        if index not in self._details:
+            self._details[index] = scorer.details(self.scene, self.candidates.subset(np.array([index])))
+        return self._details[index]
+
+    def pose(self, index: int, scorer: Scorer, six_dof: bool = True) -> np.ndarray:
+        """(4, 4) ``T_camera_gripper`` of one candidate, from the predicted approach or 4-DoF."""
+        c = self.candidates
+        centre, closing = c.center_m[index : index + 1], c.closing_m[index : index + 1]
+        if six_dof:
+            return six_dof_poses(centre, closing, self.detail(index, scorer).v[:1])[0]
+        return four_dof_poses(centre, closing)[0]
+
+    def hints(self, index: int, scorer: Scorer, six_dof: bool = True) -> PhysicsHints:
+        """Physics hints of one candidate at its 6-DoF (or 4-DoF) pose, cached."""
+        key = (index, six_dof)
+        if key not in self._hints:
+            a = self.friction[index]
+            g = self.gripper
+            reach = g.approach_length_m + 2 * g.finger_depth_m + g.palm_width_m
+            self._hints[key] = physics_hints(
+                self.points_near(index, reach),
+                self.pose(index, scorer, six_dof),
+                float(self.candidates.width_m[index]),
+                (float(a[0]), float(a[1])),
+                self.gripper,
+            )
+        return self._hints[key]
+
+
+def build_scene_grasps(scene: Scene, candidates: Candidates, scorer: Scorer, gripper: Gripper) -> SceneGrasps:
+    """Score the candidates and compute their friction angles."""
+    scores = np.asarray(scorer.score(scene, candidates), dtype=np.float32).reshape(len(candidates))
+    return SceneGrasps(
+        scene=scene,
+        candidates=candidates,
+        scores=scores,
+        score_kind="sampler" if scorer.version is None else "cnn",
+        model_version=scorer.version,
+        friction=friction_angles(scene, candidates) if len(candidates) else np.zeros((0, 2)),
+        gripper=gripper,
+    )

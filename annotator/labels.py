@@ -1,0 +1,206 @@
+"""The one place the app writes labels through, and the in-memory view of current labels.
+
+:class:`LabelBook` wraps the SQLite :class:`store.db.LabelStore` (every write returns only after
+the commit) and keeps, per scene, arrays of the overall current label, every operator's current
+label and the latest label's source, so colouring, filtering and queueing stay vectorised and
+never query the database per frame. It is shared by every client of one server and is
+thread-safe (viser runs callbacks in a thread pool).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from annotator.queue import DISPUTED, FEASIBLE, INFEASIBLE, LABEL_CODES, NONE, SKIP
+from store.candidates import Candidates
+from store.db import LabelEvent, LabelStore
+from store.scene import Scene
+
+
+@dataclass
+class LabelState:
+    """Current labels of one scene's candidates (index = candidate index in its ``Candidates``).
+
+    ids: (N,) int64; codes: (N,) int8 overall label (``annotator.queue`` codes; disputed when
+    operators disagree); by_operator: operator -> (N,) int8 that operator's current label;
+    sources, operators: (N,) object, source and operator of the latest effective event ("" if none).
+    """
+
+    ids: np.ndarray
+    codes: np.ndarray
+    sources: np.ndarray
+    operators: np.ndarray
+    by_operator: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, ids: np.ndarray) -> LabelState:
+        n = len(ids)
+        return cls(np.asarray(ids, np.int64), np.zeros(n, np.int8), np.full(n, "", object), np.full(n, "", object))
+
+    def operator_codes(self, operator: str) -> np.ndarray:
+        """(N,) int8 ``operator``'s current labels (all NONE for an operator without labels here)."""
+        codes = self.by_operator.get(operator)
+        return codes if codes is not None else np.zeros(len(self.ids), np.int8)
+
+    def counts(self) -> dict[str, int]:
+        return {name: int((self.codes == code).sum()) for name, code in LABEL_CODES.items()}
+
+    @property
+    def labelled(self) -> int:
+        return int((self.codes != NONE).sum())
+
+    def index(self, candidate_id: int) -> int | None:
+        hits = np.flatnonzero(self.ids == candidate_id)
+        return int(hits[0]) if hits.size else None
+
+
+def overall_code(codes: np.ndarray) -> int:
+    """Overall label from operators' codes of one candidate: skips are no opinion (as the store)."""
+    opinions = set(codes[(codes == FEASIBLE) | (codes == INFEASIBLE)].tolist())
+    if len(opinions) > 1:
+        return DISPUTED
+    if opinions:
+        return int(opinions.pop())
+    return SKIP if np.any(codes == SKIP) else NONE
+
+
+@dataclass(frozen=True)
+class Written:
+    """A label event as the app needs it back (from ``store.db.records.LabelEvent``)."""
+
+    event_id: int
+    candidate_id: int
+    label: str
+    operator: str
+    created_at: str
+    undoes_event_id: int | None = None
+
+
+class LabelBook:
+    """All label writes of the app, and the current labels of the scenes it has open."""
+
+    def __init__(self, store: LabelStore, source: str = "human") -> None:
+        self.store = store
+        self.source = source
+        self._lock = threading.RLock()
+        self._states: dict[str, LabelState] = {}
+        self._scene_of: dict[int, str] = {}
+
+    # scenes ------------------------------------------------------------------------------------
+
+    def register(self, scene: Scene, candidates: Candidates, predictions: dict[str, Any] | None = None) -> LabelState:
+        """Put a scene, its candidates (and a model's scores) in the database; load their labels."""
+        with self._lock:
+            self.store.add_scene(scene)
+            self.store.add_candidates(candidates)
+            if predictions is not None:
+                self.store.add_predictions(**predictions)
+            for cid in candidates.ids.tolist():
+                self._scene_of[cid] = scene.scene_id
+            self._states[scene.scene_id] = LabelState.empty(candidates.ids)
+            return self.refresh(scene.scene_id)
+
+    def state(self, scene_id: str) -> LabelState:
+        return self._states[scene_id]
+
+    def refresh(self, scene_id: str) -> LabelState:
+        """Re-read a scene's current labels from the database (after another process wrote)."""
+        with self._lock:
+            state = LabelState.empty(self._states[scene_id].ids)
+            pos = {cid: i for i, cid in enumerate(state.ids.tolist())}
+            for cid, label in self.store.current_labels(scene_id).items():
+                if cid in pos:
+                    state.codes[pos[cid]] = LABEL_CODES.get(label, NONE)
+            for operator in self.store.operators():
+                labels = self.store.current_labels(scene_id, operator=operator)
+                if not labels:
+                    continue
+                codes = np.zeros(len(state.ids), np.int8)
+                for cid, label in labels.items():
+                    if cid in pos:
+                        codes[pos[cid]] = LABEL_CODES.get(label, NONE)
+                state.by_operator[operator] = codes
+            labelled = state.ids[state.codes != NONE]
+            for cid in labelled.tolist():
+                self._set_latest(state, pos[cid], cid)
+            self._states[scene_id] = state
+            return state
+
+    def _set_latest(self, state: LabelState, i: int, candidate_id: int) -> None:
+        """Source and operator of the latest effective event of one candidate."""
+        cancelled = set()
+        latest: LabelEvent | None = None
+        for event in reversed(self.store.events(candidate_id=candidate_id)):
+            if event.undoes_event_id is not None:
+                cancelled.add(event.undoes_event_id)
+            elif event.id not in cancelled:
+                latest = event
+                break
+        state.sources[i] = latest.source if latest else ""
+        state.operators[i] = latest.operator if latest else ""
+
+    # writes -------------------------------------------------------------------------------------
+
+    def label(self, candidate_id: int, label: str, operator: str, model_version: str | None = None) -> Written:
+        """Append a label event; returns once it is committed, after updating the in-memory state."""
+        with self._lock:
+            event = self.store.append_label(
+                int(candidate_id), label, operator, source=self.source, model_version=model_version
+            )
+            scene_id = self._scene_of.get(int(candidate_id))
+            if scene_id is not None:
+                state = self._states[scene_id]
+                i = state.index(int(candidate_id))
+                if i is not None:
+                    if operator not in state.by_operator:
+                        state.by_operator[operator] = np.zeros(len(state.ids), np.int8)
+                    state.by_operator[operator][i] = LABEL_CODES[label]
+                    state.codes[i] = overall_code(np.array([c[i] for c in state.by_operator.values()]))
+                    state.sources[i], state.operators[i] = self.source, operator
+            return _written(event)
+
+    def undo(self, operator: str) -> Written | None:
+        """Undo the operator's last label (an undo event is appended); None when nothing to undo."""
+        with self._lock:
+            event = self.store.undo_last(operator, source=self.source)
+            if event is None:
+                return None
+            written = _written(event)
+            scene_id = self._scene_of.get(written.candidate_id)
+            if scene_id is not None:
+                state = self._states[scene_id]
+                i = state.index(written.candidate_id)
+                if i is not None:
+                    current = self.store.operator_labels(written.candidate_id)
+                    for name, codes in state.by_operator.items():
+                        codes[i] = LABEL_CODES.get(current.get(name, ""), NONE)
+                    state.codes[i] = overall_code(np.array([c[i] for c in state.by_operator.values()]))
+                    self._set_latest(state, i, written.candidate_id)
+            return written
+
+    # reads --------------------------------------------------------------------------------------
+
+    def operators(self) -> list[str]:
+        """Every operator with a current label in an open scene, sorted."""
+        with self._lock:
+            names = {name for s in self._states.values() for name, c in s.by_operator.items() if np.any(c != NONE)}
+        return sorted(names)
+
+    def stats(self, target: int) -> dict[str, Any]:
+        """The store's statistics (label events by operator and source, progress to ``target``)."""
+        return self.store.stats(target=target)
+
+
+def _written(event: LabelEvent) -> Written:
+    return Written(
+        event_id=int(event.id),
+        candidate_id=int(event.candidate_id),
+        label=str(event.label),
+        operator=str(event.operator),
+        created_at=str(event.created_at),
+        undoes_event_id=event.undoes_event_id,
+    )

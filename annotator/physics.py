@@ -1,0 +1,190 @@
+"""Physics hints shown beside a candidate, and the check of a label against them.
+
+Gripper frame (the frame ``T_camera_gripper`` places in the camera frame): origin at the grasp
+centre, x along the closing direction (contact 1 -> contact 2), z along the approach (from the
+gripper towards the part, i.e. ``-v``), y = z x x along the jaws. The fingers reach
+``finger_depth_m`` past the centre along +z and extend as far back again; before closing they
+stand open at :func:`pre_grasp_opening` (the contact width plus a margin, at most the stroke).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from model.gripper import Gripper
+from store.candidates import Candidates
+from store.scene import Scene
+
+#: extra opening beyond the contact width before the jaws close, metres (each side gets half)
+PRE_GRASP_MARGIN_M = 0.01
+#: how many points inside a finger or its approach path count as a collision (stereo noise)
+COLLISION_POINTS = 3
+#: how far around the gripper clearance is looked for, metres
+CLEARANCE_SEARCH_M = 0.03
+
+
+@dataclass(frozen=True)
+class PhysicsHints:
+    """What physics says about one candidate (angles in radians, lengths in metres).
+
+    width_in_range: the contact width lies inside the gripper's opening range.
+    friction_angle_rad: (2,) angle between each contact's outward image-plane normal and the
+        direction the finger pushes from, compared against ``friction_limit_rad`` = atan(mu).
+    closing_points: cloud points between the jaws (the material that would be grasped).
+    finger_points: cloud points inside the two open fingers at the grasp pose.
+    approach_points: cloud points in the fingers' swept volume along the last
+        ``approach_length_m`` of the approach (excluding the part between the jaws).
+    clearance_m: smallest distance from that swept volume to a cloud point around it
+        (0 when something is inside; ``CLEARANCE_SEARCH_M`` when nothing is near).
+    """
+
+    width_m: float
+    opening_min_m: float
+    opening_max_m: float
+    friction_angle_rad: tuple[float, float]
+    friction_limit_rad: float
+    closing_points: int
+    finger_points: int
+    approach_points: int
+    clearance_m: float
+
+    @property
+    def width_in_range(self) -> bool:
+        return self.opening_min_m <= self.width_m <= self.opening_max_m
+
+    @property
+    def in_friction_cone(self) -> bool:
+        return max(self.friction_angle_rad) <= self.friction_limit_rad
+
+    def problems(self) -> list[str]:
+        """Plain-language reasons this grasp should fail; empty when physics sees none."""
+        out = []
+        if not self.width_in_range:
+            out.append(
+                f"width {self.width_m * 1000:.1f} mm outside the stroke "
+                f"{self.opening_min_m * 1000:.0f}-{self.opening_max_m * 1000:.0f} mm"
+            )
+        if not self.in_friction_cone:
+            worst = math.degrees(max(self.friction_angle_rad))
+            out.append(f"contact {worst:.0f}° outside the friction cone ({math.degrees(self.friction_limit_rad):.0f}°)")
+        if self.closing_points == 0:
+            out.append("nothing between the jaws")
+        if self.finger_points >= COLLISION_POINTS:
+            out.append(f"a finger collides ({self.finger_points} points)")
+        if self.approach_points >= COLLISION_POINTS:
+            out.append(f"approach path blocked ({self.approach_points} points)")
+        return out
+
+    def contradiction(self, label: str) -> str | None:
+        """A message when ``label`` contradicts the hints (feasible while physics says it fails)."""
+        problems = self.problems()
+        if label == "feasible" and problems:
+            return "labelled feasible, but " + "; ".join(problems)
+        return None
+
+    def as_markdown(self) -> str:
+        ok, bad = "✅", "⚠️"
+        a1, a2 = (math.degrees(a) for a in self.friction_angle_rad)
+        lines = [
+            f"{ok if self.width_in_range else bad} opening {self.width_m * 1000:.1f} mm "
+            f"(stroke {self.opening_min_m * 1000:.0f}–{self.opening_max_m * 1000:.0f})",
+            f"{ok if self.in_friction_cone else bad} friction {a1:.0f}° / {a2:.0f}° "
+            f"(cone {math.degrees(self.friction_limit_rad):.0f}°)",
+            f"{ok if self.closing_points else bad} {self.closing_points} points between the jaws",
+            f"{ok if self.finger_points < COLLISION_POINTS else bad} {self.finger_points} points in the fingers",
+            f"{ok if self.approach_points < COLLISION_POINTS else bad} {self.approach_points} points on the approach,"
+            f" clearance {self.clearance_m * 1000:.1f} mm",
+        ]
+        return "  \n".join(lines)
+
+
+def contact_normals_2d(scene: Scene, contacts_uv: np.ndarray) -> np.ndarray:
+    """Outward image-plane normals at contact pixels, from the depth gradient.
+
+    contacts_uv: (N, 2, 2) pixels -> (N, 2, 2) unit vectors (u, v); outward = towards larger depth
+    (away from the part, which is nearer the camera than what surrounds it). Holes are filled with
+    the largest valid depth first, so a hole beside a part counts as "outside".
+    """
+    depth = scene.depth.copy()
+    if scene.valid.any():
+        depth[~scene.valid] = depth[scene.valid].max()
+    du = cv2.Sobel(depth, cv2.CV_32F, 1, 0, ksize=5)
+    dv = cv2.Sobel(depth, cv2.CV_32F, 0, 1, ksize=5)
+    px = np.rint(contacts_uv).astype(np.int64)
+    cols = np.clip(px[..., 0], 0, scene.width - 1)
+    rows = np.clip(px[..., 1], 0, scene.height - 1)
+    g = np.stack([du[rows, cols], dv[rows, cols]], axis=-1).astype(np.float64)
+    return g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)
+
+
+def friction_angles(scene: Scene, candidates: Candidates) -> np.ndarray:
+    """(N, 2) radians: angle between each contact's outward normal and the opposite of its push.
+
+    Finger 1 pushes from contact 1 towards contact 2 (along ``u``), so its contact's outward
+    normal should point along ``-u``; finger 2's along ``+u``.
+    """
+    normals = contact_normals_2d(scene, candidates.contacts_uv)
+    d = candidates.contacts_uv[:, 1].astype(np.float64) - candidates.contacts_uv[:, 0]
+    u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    cos1 = np.einsum("nk,nk->n", normals[:, 0], -u)
+    cos2 = np.einsum("nk,nk->n", normals[:, 1], u)
+    return np.arccos(np.clip(np.stack([cos1, cos2], axis=1), -1.0, 1.0))
+
+
+def pre_grasp_opening(width_m: float, gripper: Gripper) -> float:
+    """How far the jaws stand open before closing on a grasp of ``width_m``, metres."""
+    return float(min(gripper.opening_max_m, width_m + PRE_GRASP_MARGIN_M))
+
+
+def physics_hints(
+    points_camera: np.ndarray,
+    T_camera_gripper: np.ndarray,
+    width_m: float,
+    friction_angle_rad: tuple[float, float],
+    gripper: Gripper,
+) -> PhysicsHints:
+    """Hints for one candidate at one gripper pose.
+
+    points_camera: (M, 3) float32 valid cloud points, camera frame, metres.
+    T_camera_gripper: (4, 4) pose of the gripper frame (module docstring) in the camera frame.
+    """
+    reach = gripper.approach_length_m + 2 * gripper.finger_depth_m + gripper.palm_width_m
+    centre = T_camera_gripper[:3, 3]
+    near = points_camera[np.sum((points_camera - centre) ** 2, axis=1) < reach * reach]
+    R, t = T_camera_gripper[:3, :3], T_camera_gripper[:3, 3]
+    p = (near.astype(np.float64) - t) @ R  # points in the gripper frame
+    x, y, z = np.abs(p[:, 0]), np.abs(p[:, 1]), p[:, 2]
+    inner = pre_grasp_opening(width_m, gripper) / 2
+    outer = inner + gripper.finger_thickness_m
+    half_w = gripper.finger_width_m / 2
+    depth = gripper.finger_depth_m
+    in_jaw_y = y <= half_w
+    at_grasp = (z >= -depth) & (z <= depth)
+    swept = (z >= -depth - gripper.approach_length_m) & (z < -depth)
+    in_finger_x = (x >= inner) & (x <= outer)
+    closing = in_jaw_y & at_grasp & (x < width_m / 2)
+    finger = in_jaw_y & at_grasp & in_finger_x
+    approach = in_jaw_y & swept & in_finger_x
+    # distance from the swept finger boxes (grasp pose and approach path together) to each point
+    dx = np.maximum(np.maximum(inner - x, x - outer), 0.0)
+    dy = np.maximum(y - half_w, 0.0)
+    dz = np.maximum(np.maximum(-depth - gripper.approach_length_m - z, z - depth), 0.0)
+    dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+    between = (x < inner) & in_jaw_y & at_grasp  # the part being grasped is not an obstacle
+    obstacle = dist[~between]
+    clearance = float(min(obstacle.min(), CLEARANCE_SEARCH_M)) if obstacle.size else CLEARANCE_SEARCH_M
+    return PhysicsHints(
+        width_m=float(width_m),
+        opening_min_m=gripper.opening_min_m,
+        opening_max_m=gripper.opening_max_m,
+        friction_angle_rad=(float(friction_angle_rad[0]), float(friction_angle_rad[1])),
+        friction_limit_rad=gripper.friction_half_angle_rad,
+        closing_points=int(closing.sum()),
+        finger_points=int(finger.sum()),
+        approach_points=int(approach.sum()),
+        clearance_m=clearance,
+    )

@@ -1,0 +1,242 @@
+"""A labelling session: one operator (one browser client) working through a queue on one scene.
+
+Labels go through the shared :class:`annotator.labels.LabelBook`; each session keeps its own
+queue, its own place in it and its own list of recent decisions, so several operators label at
+once without stepping on each other.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from annotator.grasps import SceneGrasps, Scorer
+from annotator.labels import LabelBook, LabelState
+from annotator.queue import LABEL_FILTERS, NONE, CandidateFilter, queue_indices
+from store.errors import ConfigError
+
+RECENT = 10
+#: "anyone": the queue moves past candidates somebody labelled (operators split the work);
+#: "me": only past my own labels (several operators label the same grasps, for agreement)
+SKIP_LABELLED_BY = ("anyone", "me")
+ACTIONS = ("feasible", "infeasible", "skip")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One label this session gave (shown in the recent list; editable)."""
+
+    event_id: int
+    candidate_id: int
+    scene_id: str
+    index: int
+    label: str
+    created_at: str
+    at_s: float
+    flag: str | None = None
+
+
+class LabellingSession:
+    """Queue, position, labelling and undo for one operator on the currently open scene."""
+
+    def __init__(
+        self,
+        book: LabelBook,
+        scorer: Scorer,
+        operator: str,
+        order: str = "uncertain",
+        candidate_filter: CandidateFilter | None = None,
+        seed: int = 0,
+        skip_labelled_by: str = "anyone",
+    ) -> None:
+        self.book = book
+        self.skip_labelled_by = skip_labelled_by
+        self.scorer = scorer
+        self.operator = check_operator(operator)
+        self.order = order
+        self.filter = candidate_filter or CandidateFilter()
+        self.seed = seed
+        self.grasps: SceneGrasps | None = None
+        self.queue = np.zeros(0, np.int64)
+        self.position = 0
+        self.selected: int | None = None
+        self.recent: deque[Decision] = deque(maxlen=RECENT)
+        self.label_times: deque[float] = deque(maxlen=50)
+        self.labels_given = 0
+
+    # scene and queue -----------------------------------------------------------------------------
+
+    @property
+    def labels(self) -> LabelState:
+        assert self.grasps is not None
+        return self.book.state(self.grasps.scene_id)
+
+    def open_scene(self, grasps: SceneGrasps) -> int | None:
+        """Work on ``grasps``; selects the first candidate of the queue (returned, or None)."""
+        self.grasps = grasps
+        self.selected = None
+        self.rebuild_queue()
+        self.position = -1
+        first = self.next()
+        return first if first is not None else self._select_position(0)
+
+    def rebuild_queue(self, keep_selection: bool = True) -> None:
+        """Recompute the queue after a change of order or filter."""
+        if self.grasps is None:
+            return
+        s = self.labels
+        self.queue = queue_indices(
+            self.grasps.scores,
+            s.codes,
+            s.sources,
+            s.operator_codes(self.filter.operator),
+            self.order,
+            self.filter,
+            self.seed,
+        )
+        self.position = 0
+        if keep_selection and self.selected is not None:
+            hits = np.flatnonzero(self.queue == self.selected)
+            if hits.size:
+                self.position = int(hits[0])
+
+    def set_order(self, order: str) -> int | None:
+        self.order = order
+        self.rebuild_queue(keep_selection=False)
+        return self._select_position(0)
+
+    def set_filter(self, candidate_filter: CandidateFilter) -> int | None:
+        self.filter = candidate_filter
+        self.rebuild_queue()
+        if self.selected is not None and np.any(self.queue == self.selected):
+            return self.selected
+        return self._select_position(0)
+
+    def set_operator(self, operator: str) -> None:
+        self.operator = check_operator(operator)
+
+    def visible_mask(self) -> np.ndarray:
+        """(N,) bool: candidates that pass this session's filter."""
+        assert self.grasps is not None
+        s = self.labels
+        return self.filter.mask(self.grasps.scores, s.codes, s.sources, s.operator_codes(self.filter.operator))
+
+    # navigation ---------------------------------------------------------------------------------
+
+    def _select_position(self, position: int) -> int | None:
+        if not len(self.queue):
+            self.selected = None
+            return None
+        self.position = int(np.clip(position, 0, len(self.queue) - 1))
+        self.selected = int(self.queue[self.position])
+        return self.selected
+
+    def next(self) -> int | None:
+        """Move to the next queued candidate; in the unlabelled queue, one nobody has labelled meanwhile."""
+        if not len(self.queue):
+            return None
+        start = self.position + 1
+        if NONE in LABEL_FILTERS[self.filter.label]:
+            # skip what others labelled meanwhile; wrap round to ones passed over with N
+            order = np.roll(np.arange(len(self.queue)), -start)
+            free = order[self.pending_codes()[self.queue[order]] == NONE]
+            return self._select_position(int(free[0])) if free.size else None
+        return self._select_position(min(start, len(self.queue) - 1))
+
+    def previous(self) -> int | None:
+        return self._select_position(self.position - 1)
+
+    def select(self, index: int) -> int:
+        """Select a candidate by its index (a click in 3D); its queue position is kept when queued."""
+        assert self.grasps is not None
+        if not 0 <= index < len(self.grasps):
+            raise ValueError(f"index: {index} outside 0..{len(self.grasps) - 1}")
+        self.selected = int(index)
+        hits = np.flatnonzero(self.queue == index)
+        if hits.size:
+            self.position = int(hits[0])
+        return self.selected
+
+    @property
+    def finished(self) -> bool:
+        """True when the unlabelled queue has nothing left to label."""
+        if self.grasps is None:
+            return True
+        return not bool(np.any(self.pending_codes()[self.queue] == NONE)) if len(self.queue) else True
+
+    def pending_codes(self) -> np.ndarray:
+        """(N,) label codes that decide what is still to label: anyone's labels, or only mine."""
+        s = self.labels
+        return s.codes if self.skip_labelled_by == "anyone" else s.operator_codes(self.operator)
+
+    def set_skip_labelled_by(self, who: str) -> None:
+        if who not in SKIP_LABELLED_BY:
+            raise ConfigError(f"skip labelled by {who!r}: choose one of {', '.join(SKIP_LABELLED_BY)}")
+        self.skip_labelled_by = who
+
+    # labelling ----------------------------------------------------------------------------------
+
+    def label(self, label: str, index: int | None = None, advance: bool = True) -> Decision:
+        """Label the selected candidate (or ``index``); then move to the next one."""
+        if label not in ACTIONS:
+            raise ConfigError(f"label {label!r}: choose one of {', '.join(ACTIONS)}")
+        assert self.grasps is not None
+        index = self.selected if index is None else index
+        if index is None:
+            raise ConfigError("nothing selected to label")
+        candidate_id = int(self.grasps.candidates.ids[index])
+        written = self.book.label(candidate_id, label, self.operator, model_version=self.grasps.model_version)
+        flag = self.grasps.hints(index, self.scorer).contradiction(label)
+        decision = Decision(
+            written.event_id, candidate_id, self.grasps.scene_id, index, label, written.created_at, time.time(), flag
+        )
+        self._remember(decision)
+        self.labels_given += 1
+        self.label_times.append(decision.at_s)
+        if advance and index == self.selected:
+            self.next()
+        return decision
+
+    def relabel(self, event_id: int, label: str) -> Decision:
+        """Change one of the recent decisions: a new event for the same candidate, selected again."""
+        old = next((d for d in self.recent if d.event_id == event_id), None)
+        if old is None:
+            raise ConfigError(f"decision {event_id} is not among the last {RECENT}")
+        if self.grasps is None or old.scene_id != self.grasps.scene_id:
+            raise ConfigError("that decision belongs to another scene; open it first")
+        self.recent.remove(old)
+        return self.label(label, index=old.index, advance=False)
+
+    def undo(self) -> Decision | None:
+        """Undo this operator's last label and go back to its candidate; None when nothing to undo."""
+        written = self.book.undo(self.operator)
+        if written is None:
+            return None
+        undone = next((d for d in self.recent if d.event_id == written.undoes_event_id), None)
+        if undone is not None:
+            self.recent.remove(undone)
+        if self.grasps is not None:
+            index = self.grasps.index_of(written.candidate_id)
+            if index is not None:
+                self.select(index)
+        return undone
+
+    def _remember(self, decision: Decision) -> None:
+        self.recent.appendleft(decision)
+
+    def rate_per_hour(self) -> float:
+        """Labels per hour over this session's recent labels (0 before the second label)."""
+        if len(self.label_times) < 2:
+            return 0.0
+        span = self.label_times[-1] - self.label_times[0]
+        return 3600.0 * (len(self.label_times) - 1) / span if span > 0 else 0.0
+
+
+def check_operator(name: str) -> str:
+    name = name.strip()
+    if not name or len(name) > 64 or any(not (ch.isalnum() or ch in "-_.@ ") for ch in name):
+        raise ConfigError(f"operator {name!r}: use 1-64 letters, digits, spaces or - _ . @")
+    return name

@@ -1,0 +1,574 @@
+"""The binpick app: one :class:`BinpickApp` per server, one :class:`ClientView` per browser client.
+
+Thin by design: each client view owns a :class:`LabellingSession` (the workflow) and the helpers
+that draw (scene view, candidate overlay, prediction overlay, gripper preview); GUI callbacks
+are one line calling the plain methods below, which tests call without a browser.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+
+from annotator.catalog import SceneCatalog
+from annotator.grasps import SceneGrasps, Scorer
+from annotator.hotkeys import Hotkeys
+from annotator.labels import LabelBook
+from annotator.poses import VIEW_AXIS
+from annotator.progress import Progress, progress_summary
+from annotator.queue import ANY, LABEL_FILTERS, ORDERS, CandidateFilter
+from annotator.session import LabellingSession
+from store.errors import BinpickError
+from viewer.candidate_overlay import CandidateOverlay, legend_markdown
+from viewer.crop_view import fallback_crop, render_crop
+from viewer.frames import transform
+from viewer.gripper_preview import GripperPreview
+from viewer.prediction_overlay import PredictionOverlay
+from viewer.scene_view import DEFAULT_MAX_POINTS, SceneView
+from viewer.state import CLOUD_COLORS, COLOR_BY, GuiState
+
+SOURCES = (ANY, "human", "robot", "import", "synthetic")
+#: how far (metres) from a click's ray a candidate's centre may lie to be picked
+CLICK_RADIUS_M = 0.02
+#: the view is pulled in to at most this distance from the selected candidate, metres
+VIEW_DISTANCE_M = 0.45
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """What ``binpick serve`` decides for every client."""
+
+    operator: str = "operator"
+    hotkeys: Hotkeys = field(default_factory=Hotkeys)
+    target: int = 24_000
+    order: str = "uncertain"
+    max_points: int = DEFAULT_MAX_POINTS
+
+
+class BinpickApp:
+    """Serves a scene catalog to every browser client that connects to ``server``."""
+
+    def __init__(self, server: viser.ViserServer, catalog: SceneCatalog, config: AppConfig | None = None) -> None:
+        self.server = server
+        self.catalog = catalog
+        self.book: LabelBook = catalog.book
+        self.scorer: Scorer = catalog.scorer
+        self.config = config or AppConfig()
+        self.clients: dict[int, ClientView] = {}
+        self._lock = threading.Lock()
+        server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
+        server.scene.set_up_direction("+z")
+        server.on_client_connect(self.connect)
+        server.on_client_disconnect(lambda client: self.disconnect(client.client_id))
+
+    def connect(self, client: viser.ClientHandle) -> ClientView | None:
+        """Build a client's GUI and scene; its first queued candidate is selected at once."""
+        try:
+            view = ClientView(self, client)
+            with self._lock:
+                self.clients[client.client_id] = view
+            view.start()
+        except Exception:  # the server keeps serving the other clients
+            traceback.print_exc()
+            return None
+        return view
+
+    def disconnect(self, client_id: int) -> None:
+        with self._lock:
+            self.clients.pop(client_id, None)
+
+    def client(self, client_id: int) -> ClientView:
+        return self.clients[client_id]
+
+    def wait_for_clients(self, n: int, timeout_s: float = 20.0) -> list[ClientView]:
+        """Block until ``n`` clients are connected and built (for tests and benchmarks)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                views = [v for v in self.clients.values() if v.ready]
+            if len(views) >= n:
+                return views
+            time.sleep(0.02)
+        raise TimeoutError(f"{n} client(s) did not connect within {timeout_s} s")
+
+    def labels_changed(self, scene_id: str, source: ClientView) -> None:
+        """Another client labelled in ``scene_id``: recolour it everywhere else it is open."""
+        with self._lock:
+            others = [v for v in self.clients.values() if v is not source and v.scene_id == scene_id]
+        for view in others:
+            view.refresh_labels()
+
+    def progress(self, session: LabellingSession | None = None) -> Progress:
+        return progress_summary(self.catalog, self.book, self.config.target, session)
+
+
+class ClientView:
+    """One browser client: its GUI, its scene subtree and its labelling session."""
+
+    def __init__(self, app: BinpickApp, client: viser.ClientHandle) -> None:
+        self.app = app
+        self.client = client
+        cfg = app.config
+        self.state = GuiState(operator=cfg.operator, order=cfg.order)
+        self.session = LabellingSession(app.book, app.scorer, cfg.operator, order=cfg.order, seed=client.client_id)
+        self.grasps: SceneGrasps | None = None
+        self.scene_view = SceneView(client)
+        self.candidates = CandidateOverlay(client)
+        self.prediction = PredictionOverlay(client)
+        self.gripper = GripperPreview(client, app.catalog.gripper)
+        self.ready = False
+        self.camera_ready = False
+        self._lock = threading.RLock()
+        self.gui = _Gui(self)
+        client.camera.on_update(lambda _camera: self.on_camera_update())
+
+    @property
+    def scene_id(self) -> str | None:
+        return None if self.grasps is None else self.grasps.scene_id
+
+    def start(self) -> None:
+        self.open_scene(self.state.scene_index)
+        self.ready = True
+
+    # scenes -------------------------------------------------------------------------------------
+
+    def open_scene(self, index: int) -> None:
+        """Show scene ``index`` with its candidates; select the first of this client's queue."""
+        with self._lock:
+            try:
+                grasps = self.app.catalog.get(index)
+            except BinpickError as error:
+                self.notify("Cannot open scene", str(error), error=True)
+                return
+            self.state.scene_index = index
+            self.grasps = grasps
+            self.gui.scene.value = self.gui.scene_options()[index]
+            self.draw_cloud()
+            self.candidates.set_candidates(grasps.candidates, self.app.catalog.gripper.finger_width_m)
+            self.session.open_scene(grasps)
+            self.redraw_candidates()
+            self.show_selection()
+            self.app.catalog.prefetch(index + 1)
+
+    def draw_cloud(self) -> None:
+        assert self.grasps is not None
+        max_points = None if self.state.full_resolution else self.app.config.max_points
+        self.scene_view.show(self.grasps.scene, self.grasps.point_map, self.state.cloud_color, max_points)
+
+    def next_scene_with_work(self) -> int | None:
+        """The next scene in the list (after this one) that still has unlabelled candidates."""
+        n = len(self.app.catalog)
+        for step in range(1, n):
+            i = (self.state.scene_index + step) % n
+            size = self.app.catalog.sizes.get(i)
+            if size is None or self.app.progress().scenes[i].labelled < size:
+                return i
+        return None
+
+    # labelling ----------------------------------------------------------------------------------
+
+    def label(self, label: str) -> None:
+        """Label the selected candidate (F / X / S) and move on to the next one."""
+        with self._lock:
+            if self.grasps is None or self.session.selected is None:
+                return
+            labelled = self.session.selected
+            decision = self.session.label(label)
+            self.state.operator = self.session.operator
+            if decision.flag:
+                self.notify("Label contradicts physics", decision.flag, error=True)
+            self.recolor([labelled])
+            self.show_selection()
+            if self.session.finished:
+                self.notify("Scene done", "every candidate in this queue is labelled; open the next scene")
+        self.app.labels_changed(decision.scene_id, self)
+
+    def undo(self) -> None:
+        """Undo this operator's last label and go back to its candidate."""
+        with self._lock:
+            undone = self.session.undo()
+            if undone is None:
+                self.notify("Nothing to undo", f"{self.session.operator} has no label left to undo")
+                return
+            if self.grasps is not None and undone.scene_id == self.grasps.scene_id:
+                self.redraw_candidates()
+                self.show_selection()
+        self.app.labels_changed(undone.scene_id, self)
+
+    def relabel(self, row: int, label: str) -> None:
+        """Change the label of recent decision ``row`` (0 = newest)."""
+        with self._lock:
+            recent = list(self.session.recent)
+            if not 0 <= row < len(recent):
+                return
+            try:
+                self.session.relabel(recent[row].event_id, label)
+            except BinpickError as error:
+                self.notify("Cannot change that label", str(error), error=True)
+                return
+            self.redraw_candidates()
+            self.show_selection()
+        self.app.labels_changed(recent[row].scene_id, self)
+
+    def go_to_recent(self, row: int) -> None:
+        """Select the candidate of recent decision ``row`` (opening its scene when needed)."""
+        recent = list(self.session.recent)
+        if not 0 <= row < len(recent):
+            return
+        d = recent[row]
+        if d.scene_id != self.scene_id:
+            names = [
+                self.app.catalog.get(i).scene_id if self.app.catalog.is_loaded(i) else None
+                for i in range(len(self.app.catalog))
+            ]
+            if d.scene_id not in names:
+                return
+            self.open_scene(names.index(d.scene_id))
+        self.select(d.index)
+
+    def next(self) -> None:
+        with self._lock:
+            if self.session.next() is None and self.session.finished:
+                self.notify("Queue done", "nothing left to label in this scene with these filters")
+            self.show_selection()
+
+    def previous(self) -> None:
+        with self._lock:
+            self.session.previous()
+            self.show_selection()
+
+    def select(self, index: int) -> None:
+        """Select candidate ``index`` of the open scene (a click in 3D, a go-to)."""
+        with self._lock:
+            self.session.select(index)
+            self.show_selection()
+
+    def select_by_ray(self, origin_world: np.ndarray, direction_world: np.ndarray) -> int | None:
+        """Select the shown candidate whose centre lies nearest a click's ray; None if none is near."""
+        if self.grasps is None or not len(self.candidates.shown):
+            return None
+        T = self.scene_view.T_world_camera
+        centres = transform(T, self.grasps.candidates.center_m[self.candidates.shown])
+        d = np.asarray(direction_world, dtype=np.float64)
+        d = d / max(float(np.linalg.norm(d)), 1e-12)
+        rel = centres - np.asarray(origin_world, dtype=np.float64)
+        along = rel @ d
+        dist = np.linalg.norm(rel - along[:, None] * d, axis=1)
+        dist[along <= 0] = np.inf
+        best = int(np.argmin(dist))
+        if not np.isfinite(dist[best]) or dist[best] > CLICK_RADIUS_M:
+            return None
+        index = int(self.candidates.shown[best])
+        self.select(index)
+        return index
+
+    # view options -------------------------------------------------------------------------------
+
+    def set_operator(self, name: str) -> None:
+        if name == self.session.operator:
+            return
+        try:
+            self.session.set_operator(name)
+        except BinpickError as error:
+            self.notify("Operator name", str(error), error=True)
+            self.gui.operator.value = self.session.operator
+            return
+        self.state.operator = self.session.operator
+        self.gui.update_panel()
+
+    def set_order(self, order: str) -> None:
+        if order == self.state.order:
+            return
+        with self._lock:
+            self.state.order = order
+            self.session.set_order(order)
+            self.gui.order.value = order
+            self.show_selection()
+
+    def set_filter(
+        self,
+        label: str | None = None,
+        score_range: tuple[float, float] | None = None,
+        source: str | None = None,
+        operator: str | None = None,
+    ) -> None:
+        """Change any of the filters (None keeps one); the overlay and the queue follow."""
+        s = self.state
+        new = (
+            label or s.label_filter,
+            tuple(score_range) if score_range is not None else s.score_range,
+            source or s.source_filter,
+            operator or s.operator_filter,
+        )
+        if new == (s.label_filter, s.score_range, s.source_filter, s.operator_filter):
+            return
+        try:
+            f = CandidateFilter(new[0], (float(new[1][0]), float(new[1][1])), new[2], new[3])
+        except BinpickError as error:
+            self.notify("Filter", str(error), error=True)
+            return
+        with self._lock:
+            s.label_filter, s.score_range, s.source_filter, s.operator_filter = (
+                f.label,
+                f.score_range,
+                f.source,
+                f.operator,
+            )
+            self.gui.sync_filters()
+            self.session.set_filter(f)
+            self.redraw_candidates()
+            self.show_selection()
+
+    def set_color_by(self, color_by: str) -> None:
+        if color_by == self.state.color_by:
+            return
+        self.state.color_by = color_by
+        self.gui.color_by.value = color_by
+        self.redraw_candidates()
+
+    def set_cloud_color(self, cloud_color: str) -> None:
+        if cloud_color == self.state.cloud_color:
+            return
+        self.state.cloud_color = cloud_color
+        self.gui.cloud_color.value = cloud_color
+        self.draw_cloud()
+
+    def set_full_resolution(self, full: bool) -> None:
+        if full == self.state.full_resolution:
+            return
+        self.state.full_resolution = full
+        self.gui.full_resolution.value = full
+        self.draw_cloud()
+
+    def set_six_dof(self, six_dof: bool) -> None:
+        if six_dof == self.state.six_dof:
+            return
+        self.state.six_dof = six_dof
+        self.gui.six_dof.value = six_dof
+        self.show_selection()
+
+    # drawing ------------------------------------------------------------------------------------
+
+    def redraw_candidates(self) -> None:
+        """Draw every candidate passing the filters, coloured by label or score."""
+        if self.grasps is None:
+            return
+        shown = np.flatnonzero(self.session.visible_mask())
+        labels = self.session.labels
+        colors = self.candidates.colors(labels.codes, self.grasps.scores, self.state.color_by)
+        self.candidates.draw(shown, colors)
+        self.state.shown = len(shown)
+        self.gui.legend.content = legend_markdown(self.state.color_by, labels.counts())
+
+    def recolor(self, indices: list[int]) -> None:
+        """After a label: redraw (cheap: one message of line segments)."""
+        self.redraw_candidates()
+
+    def refresh_labels(self) -> None:
+        """Labels changed elsewhere: recolour, and update the panel (called from other clients)."""
+        with self._lock:
+            self.redraw_candidates()
+            self.gui.update_panel()
+
+    def show_selection(self) -> None:
+        """Highlight the selected candidate; its gripper, approach, crop and hints; turn the view to it."""
+        g = self.grasps
+        index = self.session.selected
+        self.state.selected = index
+        if g is None or index is None:
+            self.candidates.select(None)
+            self.gripper.hide()
+            self.prediction.hide()
+            self.gui.update_panel()
+            return
+        c = g.candidates
+        scorer = self.app.scorer
+        detail = g.detail(index, scorer)
+        T = g.pose(index, scorer, self.state.six_dof)
+        self.candidates.select(index)
+        self.gripper.show(T, float(c.width_m[index]))
+        L = g.gripper.approach_length_m
+        v4 = -L * VIEW_AXIS
+        v6 = detail.v[0] if np.all(np.isfinite(detail.v[0])) else None
+        shown_v = v6 if (self.state.six_dof and v6 is not None) else v4
+        self.prediction.show_approach(c.center_m[index], shown_v, v4 if self.state.six_dof else v6)
+        self.gui.show_crop(self._crop_image(index))
+        self.gui.update_panel()
+        self.turn_view_to(transform(self.scene_view.T_world_camera, c.center_m[index].astype(np.float64)))
+
+    def _crop_image(self, index: int) -> np.ndarray:
+        assert self.grasps is not None
+        g, c = self.grasps, self.grasps.candidates
+        detail = g.detail(index, self.app.scorer)
+        if detail.crops is not None:
+            crop = detail.crops[0]
+            peak = None if detail.peak_crop is None else detail.peak_crop[0]
+            return render_crop(crop, None, None, peak)
+        crop, scale = fallback_crop(g.scene, c, index)
+        return render_crop(crop, float(c.width_px[index]) * scale, float(c.finger_px[index]) * scale, None)
+
+    def turn_view_to(self, point_world: np.ndarray) -> None:
+        """Turn this client's camera to ``point_world`` (pulled in to VIEW_DISTANCE_M at most)."""
+        self.state.camera_look_at = tuple(float(a) for a in point_world)
+        if not self.camera_ready:
+            return
+        cam = self.client.camera
+        offset = np.asarray(cam.position) - point_world
+        dist = float(np.linalg.norm(offset))
+        if dist > VIEW_DISTANCE_M:
+            cam.position = point_world + offset * (VIEW_DISTANCE_M / dist)
+        cam.look_at = point_world
+
+    def on_camera_update(self) -> None:
+        """The browser reported its camera: from now on the view can be turned."""
+        if self.camera_ready:
+            return
+        self.camera_ready = True
+        if self.state.camera_look_at is not None:
+            self.turn_view_to(np.asarray(self.state.camera_look_at))
+
+    def notify(self, title: str, body: str, error: bool = False) -> None:
+        self.state.status = f"{title}: {body}"
+        self.client.add_notification(title, body, auto_close_seconds=6.0, color="red" if error else None)
+
+
+class _Gui:
+    """The controls of one client; each callback is one line calling a ClientView method."""
+
+    def __init__(self, view: ClientView) -> None:
+        self.view = view
+        gui, keys = view.client.gui, view.app.config.hotkeys
+        self.gui = gui
+        self._register_hotkeys(keys)
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Label"):
+            self.operator = gui.add_text("Operator", initial_value=view.state.operator)
+            self.operator.on_update(lambda e: view.set_operator(e.target.value))
+            self.progress = gui.add_progress_bar(0.0)
+            self.summary = gui.add_markdown("")
+            buttons = gui.add_button_group(
+                "Label", [f"{keys.feasible} feasible", f"{keys.infeasible} infeasible", f"{keys.skip} skip"]
+            )
+            buttons.on_click(lambda e: view.label(e.target.value.split()[1]))
+            nav = gui.add_button_group("Move", [f"{keys.previous} prev", f"{keys.next} next", f"{keys.undo} undo"])
+            nav.on_click(lambda e: self.navigate(e.target.value.split()[1]))
+            self.crop = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="CNN crop (dot: predicted approach)")
+            self.candidate = gui.add_markdown("")
+            self.hints = gui.add_markdown("")
+            with gui.add_folder("Last ten decisions"):
+                self.recent = [gui.add_button_group("-", ["F", "X", "S", "go"], visible=False) for _ in range(10)]
+                for row, handle in enumerate(self.recent):
+                    handle.on_click(lambda e, row=row: self.edit_recent(row, e.target.value))
+        with tabs.add_tab("Scenes"):
+            self.scene = gui.add_dropdown("Scene", self.scene_options(), initial_value=self.scene_options()[0])
+            self.scene.on_update(lambda e: self.choose_scene(e.target.value))
+            self.scene_table = gui.add_markdown("")
+            self.operators_table = gui.add_markdown("")
+        with tabs.add_tab("View"):
+            self.color_by = gui.add_dropdown("Colour grasps by", COLOR_BY, initial_value=view.state.color_by)
+            self.color_by.on_update(lambda e: view.set_color_by(e.target.value))
+            self.legend = gui.add_html("")
+            self.cloud_color = gui.add_dropdown("Colour cloud by", CLOUD_COLORS, initial_value=view.state.cloud_color)
+            self.cloud_color.on_update(lambda e: view.set_cloud_color(e.target.value))
+            self.full_resolution = gui.add_checkbox("Full resolution cloud", initial_value=False)
+            self.full_resolution.on_update(lambda e: view.set_full_resolution(e.target.value))
+            self.six_dof = gui.add_checkbox("6-DoF pose (off: 4-DoF)", initial_value=True)
+            self.six_dof.on_update(lambda e: view.set_six_dof(e.target.value))
+        with tabs.add_tab("Queue"):
+            self.order = gui.add_dropdown("Order", ORDERS, initial_value=view.state.order)
+            self.order.on_update(lambda e: view.set_order(e.target.value))
+            self.label_filter = gui.add_dropdown("Label", tuple(LABEL_FILTERS), initial_value=view.state.label_filter)
+            self.label_filter.on_update(lambda e: view.set_filter(label=e.target.value))
+            self.score_range = gui.add_multi_slider("Score", 0.0, 1.0, 0.01, (0.0, 1.0))
+            self.score_range.on_update(lambda e: view.set_filter(score_range=e.target.value))
+            self.source = gui.add_dropdown("Source", SOURCES, initial_value=ANY)
+            self.source.on_update(lambda e: view.set_filter(source=e.target.value))
+            self.operator_filter = gui.add_dropdown("Labelled by", (ANY,), initial_value=ANY)
+            self.operator_filter.on_update(lambda e: view.set_filter(operator=e.target.value))
+        view.client.scene.on_click()(lambda e: view.select_by_ray(np.array(e.ray_origin), np.array(e.ray_direction)))
+
+    def _register_hotkeys(self, keys: Hotkeys) -> None:
+        actions = {
+            "feasible": lambda: self.view.label("feasible"),
+            "infeasible": lambda: self.view.label("infeasible"),
+            "skip": lambda: self.view.label("skip"),
+            "undo": self.view.undo,
+            "next": self.view.next,
+            "previous": self.view.previous,
+        }
+        self.commands = {}
+        for action, key in keys.actions().items():
+            handle = self.gui.add_command(action.capitalize(), hotkey=key, description=f"hotkey {key}")  # type: ignore[arg-type]
+            handle.on_trigger(lambda _e, run=actions[action]: run())
+            self.commands[action] = handle
+
+    def navigate(self, what: str) -> None:
+        {"prev": self.view.previous, "next": self.view.next, "undo": self.view.undo}[what]()
+
+    def edit_recent(self, row: int, what: str) -> None:
+        if what == "go":
+            self.view.go_to_recent(row)
+        else:
+            self.view.relabel(row, {"F": "feasible", "X": "infeasible", "S": "skip"}[what])
+
+    def choose_scene(self, option: str) -> None:
+        index = self.scene_options().index(option) if option in self.scene_options() else None
+        if index is not None and index != self.view.state.scene_index:
+            self.view.open_scene(index)
+
+    def scene_options(self) -> list[str]:
+        return [f"{i + 1}. {name}" for i, name in enumerate(self.view.app.catalog.names())]
+
+    def sync_filters(self) -> None:
+        s = self.view.state
+        self.label_filter.value = s.label_filter
+        self.score_range.value = s.score_range
+        self.source.value = s.source_filter
+        self.operator_filter.value = s.operator_filter
+
+    def show_crop(self, image: np.ndarray) -> None:
+        self.crop.image = image
+
+    def update_panel(self) -> None:
+        """Progress, the selected candidate, its physics hints and the recent decisions."""
+        view, s = self.view, self.view.state
+        p = view.app.progress(view.session)
+        self.progress.value = min(100.0, 100.0 * p.total_labelled / max(p.target, 1))
+        self.summary.content = p.headline_markdown(view.session.operator)
+        self.scene_table.content = p.scenes_markdown(s.scene_index)
+        self.operators_table.content = p.operators_markdown()
+        ops = (ANY, *view.app.book.operators())
+        if tuple(self.operator_filter.options) != ops:
+            self.operator_filter.options = ops
+        g, index = view.grasps, s.selected
+        if g is None or index is None:
+            self.candidate.content = "*no candidate selected*"
+            self.hints.content = ""
+        else:
+            c = g.candidates
+            code = int(view.session.labels.codes[index])
+            label = ("unlabelled", "feasible", "infeasible", "skip")[code]
+            who = view.session.labels.operators[index]
+            pos = f"{view.session.position + 1}/{len(view.session.queue)}"
+            kind = "CNN score" if g.score_kind == "cnn" else "sampler quality"
+            self.candidate.content = (
+                f"**candidate** `{int(c.ids[index]) & 0xFFFFFFFFFFFFFFFF:016x}` · queue {pos}  \n"
+                f"{kind} **{g.scores[index]:.2f}** · width {c.width_m[index] * 1000:.1f} mm · "
+                f"label **{label}**{f' ({who})' if who else ''}"
+            )
+            hints = g.hints(index, view.app.scorer, s.six_dof)
+            self.hints.content = "**physics** " + ("6-DoF" if s.six_dof else "4-DoF") + "  \n" + hints.as_markdown()
+        recent = list(view.session.recent)
+        for row, handle in enumerate(self.recent):
+            if row < len(recent):
+                d = recent[row]
+                flag = " ⚠" if d.flag else ""
+                handle.label = f"{d.label[:4]} {d.candidate_id & 0xFFFFFFFFFFFFFFFF:016x}"[:22] + flag
+                handle.visible = True
+            else:
+                handle.visible = False

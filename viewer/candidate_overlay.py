@@ -1,0 +1,123 @@
+"""Candidates as grasp rectangles in 3D at their contact depth, coloured by label or by score."""
+
+from __future__ import annotations
+
+import numpy as np
+import viser
+
+from annotator.queue import DISPUTED, FEASIBLE, INFEASIBLE, NONE, SKIP
+from store.candidates import Candidates
+from viewer.frames import hex_color, score_colors
+
+LABEL_COLORS: dict[int, tuple[int, int, int]] = {
+    NONE: (235, 235, 235),
+    FEASIBLE: (40, 200, 80),
+    INFEASIBLE: (230, 50, 50),
+    SKIP: (250, 180, 30),
+    DISPUTED: (150, 80, 230),
+}
+LABEL_NAMES = {NONE: "unlabelled", FEASIBLE: "feasible", INFEASIBLE: "infeasible", SKIP: "skip", DISPUTED: "disputed"}
+HIGHLIGHT = (255, 0, 255)
+
+
+def rectangle_segments(candidates: Candidates, jaw_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Jaws and sides of each grasp rectangle, camera frame.
+
+    jaw_m: the jaw (finger) width, metres. Returns jaws (N, 2, 2, 3) (two segments per candidate,
+    one through each contact, perpendicular to the closing direction and to the view ray) and
+    sides (N, 2, 2, 3) joining the jaw ends, all in metres.
+    """
+    c = candidates.contacts_m.astype(np.float64)
+    closing = candidates.closing_m
+    ray = candidates.center_m.astype(np.float64)
+    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
+    ray[~np.isfinite(ray).all(axis=1)] = (0.0, 0.0, 1.0)
+    jaw = np.cross(ray, closing)
+    jaw /= np.maximum(np.linalg.norm(jaw, axis=1, keepdims=True), 1e-12)
+    half = (jaw_m / 2) * jaw[:, None, :]  # (N, 1, 3)
+    ends = np.stack([c - half, c + half], axis=2)  # (N, contact, end, 3)
+    sides = ends.transpose(0, 2, 1, 3)  # (N, end, contact, 3)
+    return ends, sides
+
+
+class CandidateOverlay:
+    """Owns ``{root}``: every shown candidate's rectangle and the highlighted selection."""
+
+    def __init__(self, target: viser.ViserServer | viser.ClientHandle, root: str = "/bin/candidates") -> None:
+        self.api = target.scene
+        self.root = root
+        self.jaws: viser.LineSegmentsHandle | None = None
+        self.sides: viser.LineSegmentsHandle | None = None
+        self.highlight: viser.LineSegmentsHandle | None = None
+        self.shown = np.zeros(0, np.int64)
+        self._jaw_segments = np.zeros((0, 2, 2, 3))
+        self._side_segments = np.zeros((0, 2, 2, 3))
+
+    def set_candidates(self, candidates: Candidates, jaw_m: float) -> None:
+        """Precompute the rectangles of a scene's candidates (drawn by :meth:`draw`)."""
+        self._jaw_segments, self._side_segments = rectangle_segments(candidates, jaw_m)
+        self._thickness = max(jaw_m / 10, 5e-4)
+
+    def colors(self, codes: np.ndarray, scores: np.ndarray, color_by: str) -> np.ndarray:
+        """(N, 3) uint8 colour per candidate: by current label code or by score."""
+        if color_by == "score":
+            return score_colors(scores)
+        table = np.array([LABEL_COLORS[k] for k in sorted(LABEL_COLORS)], np.uint8)
+        return table[np.clip(codes, 0, len(table) - 1)]
+
+    def draw(self, shown: np.ndarray, colors: np.ndarray) -> None:
+        """Draw the candidates ``shown`` (K,) int64 indices with ``colors`` (N, 3) uint8."""
+        self.shown = np.asarray(shown, dtype=np.int64)
+        k = len(self.shown)
+        if k == 0:
+            self.clear_rectangles()
+            return
+        col = colors[self.shown].astype(np.uint8)
+        jaws = self._jaw_segments[self.shown].reshape(-1, 2, 3)
+        jaw_colors = np.broadcast_to(col[:, None, None, :], (k, 2, 2, 3)).reshape(-1, 2, 3)
+        sides = self._side_segments[self.shown].reshape(-1, 2, 3)
+        side_colors = (jaw_colors.astype(np.float32) * 0.6).astype(np.uint8)
+        self.jaws = self.api.add_line_segments(f"{self.root}/jaws", jaws, jaw_colors, thickness=self._thickness * 1.5)
+        self.sides = self.api.add_line_segments(
+            f"{self.root}/sides", sides, side_colors, thickness=self._thickness * 0.6
+        )
+
+    def clear_rectangles(self) -> None:
+        for handle in (self.jaws, self.sides):
+            if handle is not None:
+                handle.remove()
+        self.jaws = self.sides = None
+
+    def select(self, index: int | None) -> None:
+        """Highlight candidate ``index`` (None: no highlight)."""
+        if index is None:
+            if self.highlight is not None:
+                self.highlight.remove()
+            self.highlight = None
+            return
+        segs = np.concatenate([self._jaw_segments[index], self._side_segments[index]])  # (4, 2, 3)
+        self.highlight = self.api.add_line_segments(
+            f"{self.root}/selected", segs, np.array(HIGHLIGHT, np.uint8), thickness=self._thickness * 3
+        )
+
+    def remove(self) -> None:
+        self.clear_rectangles()
+        self.select(None)
+
+
+def legend_markdown(color_by: str, counts: dict[str, int] | None = None) -> str:
+    """The legend for the current colouring, as markdown with coloured squares."""
+    if color_by == "score":
+        stops = [(0.0, "0"), (0.25, ""), (0.5, "0.5"), (0.75, ""), (1.0, "1")]
+        swatches = " ".join(
+            f'<span style="color:{hex_color(score_colors(np.array([v]))[0])}">■</span>{t}' for v, t in stops
+        )
+        return f"**score** {swatches}"
+    counts = counts or {}
+    parts = []
+    for code, name in LABEL_NAMES.items():
+        n = counts.get(name)
+        suffix = f" {n}" if n is not None else ""
+        parts.append(f'<span style="color:{hex_color(LABEL_COLORS[code])}">■</span> {name}{suffix}')
+    parts.append(f'<span style="color:{hex_color(HIGHLIGHT)}">■</span> selected')
+    return " · ".join(parts)

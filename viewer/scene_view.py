@@ -1,0 +1,128 @@
+"""The scene itself: the point cloud (by intensity or depth), the camera, the bin around it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from store.scene import Scene
+from viewer.frames import display_pose, turbo, wxyz_position
+
+#: points sent by default; viser and a software-rendered browser stay fluid up to about this
+DEFAULT_MAX_POINTS = 300_000
+
+
+@dataclass(frozen=True)
+class CloudSample:
+    """The points sent to the browser: camera-frame (M, 3) float32, colours (M, 3) uint8."""
+
+    points: np.ndarray
+    colors: np.ndarray
+    stride: int
+
+
+def sample_cloud(scene: Scene, point_map: np.ndarray, color_by: str, max_points: int | None) -> CloudSample:
+    """Valid points on a regular pixel grid (stride s in rows and columns) with at most ``max_points``.
+
+    point_map: (H, W, 3) float32 camera frame, NaN where invalid; color_by: ``"intensity"`` or
+    ``"depth"`` (intensity falls back to depth when the scene has none); ``None`` = every point.
+    """
+    n_valid = int(scene.valid.sum())
+    stride = 1 if max_points is None or n_valid <= max_points else int(np.ceil(np.sqrt(n_valid / max_points)))
+    valid = scene.valid[::stride, ::stride]
+    points = point_map[::stride, ::stride][valid]
+    if max_points is not None and len(points) > max_points:  # a ragged last step
+        keep = np.linspace(0, len(points) - 1, max_points).astype(np.int64)
+        points, pick = points[keep], keep
+    else:
+        pick = None
+    if color_by == "intensity" and scene.intensity is not None:
+        img = scene.intensity[::stride, ::stride][valid]
+        colors = np.repeat(img[:, None], 3, axis=1) if img.ndim == 1 else img[:, :3]
+        colors = _stretch(colors)
+    else:
+        z = points[:, 2] if pick is None else point_map[::stride, ::stride][valid][:, 2]
+        lo, hi = np.percentile(z, [1, 99]) if len(z) else (0.0, 1.0)
+        colors = turbo((z - lo) / max(hi - lo, 1e-6))
+    if pick is not None and len(colors) != len(points):
+        colors = colors[pick]
+    return CloudSample(points.astype(np.float32), np.ascontiguousarray(colors, dtype=np.uint8), stride)
+
+
+def _stretch(colors: np.ndarray) -> np.ndarray:
+    """Contrast stretch of grey or RGB uint8 values to the 1-99 % range (dark Ensenso images)."""
+    c = colors.astype(np.float32)
+    lo, hi = np.percentile(c, [1, 99]) if len(c) else (0.0, 255.0)
+    return np.clip((c - lo) * (255.0 / max(hi - lo, 1.0)), 0, 255).astype(np.uint8)
+
+
+class SceneView:
+    """Owns ``{root}``: the camera-frame node, the point cloud and the camera frustum."""
+
+    def __init__(self, target: viser.ViserServer | viser.ClientHandle, root: str = "/bin") -> None:
+        self.api = target.scene
+        self.root = root
+        self.frame: viser.FrameHandle | None = None
+        self.cloud: viser.PointCloudHandle | None = None
+        self.frustum: viser.CameraFrustumHandle | None = None
+        self.T_world_camera = np.eye(4)
+        self.sample: CloudSample | None = None
+
+    def show(
+        self,
+        scene: Scene,
+        point_map: np.ndarray,
+        color_by: str = "intensity",
+        max_points: int | None = DEFAULT_MAX_POINTS,
+    ) -> CloudSample:
+        """Draw ``scene``; replaces whatever scene was shown."""
+        self.T_world_camera = display_pose(scene.T_world_camera)
+        wxyz, position = wxyz_position(self.T_world_camera)
+        self.frame = self.api.add_frame(self.root, wxyz=wxyz, position=position, show_axes=False)
+        self.sample = sample_cloud(scene, point_map, color_by, max_points)
+        centre = np.nanmedian(self.sample.points, axis=0) if len(self.sample.points) else np.zeros(3)
+        spacing = _point_spacing(scene, float(centre[2]), self.sample.stride)
+        self.cloud = self.api.add_point_cloud(
+            f"{self.root}/cloud",
+            points=self.sample.points - centre.astype(np.float32),  # float16 keeps mm near the origin
+            colors=self.sample.colors,
+            point_size=spacing * 1.6,
+            point_shape="square",
+            precision="float16",
+            point_shading="flat",
+            position=centre,
+        )
+        self.frustum = self._add_frustum(scene, float(centre[2]))
+        return self.sample
+
+    def _add_frustum(self, scene: Scene, depth: float) -> viser.CameraFrustumHandle:
+        cam = scene.camera
+        fov = 2 * np.arctan2(cam.height / 2, getattr(cam, "fy", cam.height / 2 / np.tan(0.3)))
+        return self.api.add_camera_frustum(
+            f"{self.root}/camera",
+            fov=float(fov),
+            aspect=cam.width / cam.height,
+            scale=0.1 * max(depth, 0.2),
+            color=(120, 120, 140),
+            thickness=1.5,
+            thickness_units="screen",
+        )
+
+    def centre_world(self) -> np.ndarray:
+        """(3,) world position of the middle of the shown cloud."""
+        if self.cloud is None:
+            return np.zeros(3)
+        return self.T_world_camera[:3, :3] @ np.asarray(self.cloud.position) + self.T_world_camera[:3, 3]
+
+    def remove(self) -> None:
+        if self.frame is not None:
+            self.frame.remove()
+        self.frame = self.cloud = self.frustum = None
+
+
+def _point_spacing(scene: Scene, depth: float, stride: int) -> float:
+    """Metres between neighbouring sent points at ``depth`` (for the point size)."""
+    size = float(np.asarray(scene.camera.pixel_size_at(np.array([max(depth, 1e-3)])))[0])
+    return max(size * stride, 1e-4)
