@@ -1,0 +1,170 @@
+"""Heaps: copies of one part dropped into the bin with MuJoCo, seeded, until at rest.
+
+Parts fall in waves of a few at a time from just above the current heap (so that no two start
+overlapping and none falls far); parts waiting for their wave are parked far outside the bin. After
+the last wave the simulation runs until every part is at rest (or a time limit). Same seed, same
+heap: MuJoCo is deterministic on one thread.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sim.bin import BinConfig
+from sim.parts import CollisionShape, Part
+from store.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class HeapConfig:
+    """How a heap is made.
+
+    count_min / count_max: number of parts dropped, drawn uniformly in this range per heap.
+    per_wave: parts released together; wave_interval_s: simulated time between waves.
+    settle_time_s: the longest simulated time after the last wave; rest_speed_m_s /
+        rest_spin_rad_s: every part slower than this counts as at rest.
+    timestep_s: physics step; friction: sliding friction coefficient between parts and bin.
+    """
+
+    count_min: int = 20
+    count_max: int = 25
+    per_wave: int = 3
+    wave_interval_s: float = 0.35
+    settle_time_s: float = 4.0
+    rest_speed_m_s: float = 0.005
+    rest_spin_rad_s: float = 0.05
+    timestep_s: float = 0.002
+    friction: float = 0.6
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.count_min <= self.count_max:
+            raise ConfigError(f"heap: need 1 <= count_min <= count_max, got {self.count_min}, {self.count_max}")
+        if self.per_wave < 1:
+            raise ConfigError(f"heap: per_wave must be >= 1, got {self.per_wave}")
+        for key in ("wave_interval_s", "settle_time_s", "rest_speed_m_s", "rest_spin_rad_s", "timestep_s", "friction"):
+            if not getattr(self, key) > 0:
+                raise ConfigError(f"heap: {key} must be positive, got {getattr(self, key)!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True, eq=False)
+class Heap:
+    """A settled heap. T_world_object: (N, 4, 4) float64 poses of the parts inside the bin (world =
+    bin frame, metres); dropped: how many were dropped (some may have left the bin); sim_time_s:
+    simulated seconds; at_rest: whether every part came to rest before the time limit."""
+
+    T_world_object: np.ndarray
+    dropped: int
+    sim_time_s: float
+    at_rest: bool
+
+
+def _fmt(values: np.ndarray | tuple[float, ...]) -> str:
+    return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
+
+
+def _geom_xml(shape: CollisionShape, mesh_name: str | None, extra: str) -> str:
+    pose = f'pos="{_fmt(shape.pos)}" quat="{_fmt(shape.quat_wxyz)}"'
+    if shape.kind == "box":
+        return f'<geom type="box" size="{_fmt(shape.size)}" {pose} {extra}/>'
+    if shape.kind == "cylinder":
+        return f'<geom type="cylinder" size="{_fmt(shape.size)}" {pose} {extra}/>'
+    return f'<geom type="mesh" mesh="{mesh_name}" {extra}/>'
+
+
+def heap_mjcf(part: Part, bin_config: BinConfig, count: int, config: HeapConfig) -> str:
+    """The MuJoCo model (MJCF text) of the bin and ``count`` free copies of ``part``."""
+    assets, bin_geoms, part_geoms = [], [], []
+    for k, shape in enumerate(bin_config.collision_shapes()):
+        name = f"bin{k}"
+        if shape.kind == "mesh":
+            assets.append(f'<mesh name="{name}" vertex="{_fmt(shape.vertices)}"/>')  # type: ignore[arg-type]
+        bin_geoms.append(_geom_xml(shape, name, 'rgba="0.2 0.2 0.2 1"'))
+    density = f'density="{part.density_kg_m3:.6g}"'
+    for k, shape in enumerate(part.collision):
+        name = f"part{k}"
+        if shape.kind == "mesh":
+            assets.append(f'<mesh name="{name}" vertex="{_fmt(shape.vertices)}"/>')  # type: ignore[arg-type]
+        part_geoms.append(_geom_xml(shape, name, density))
+    bodies = [
+        f'<body name="p{i}" pos="{100 + 2 * i} 0 0"><freejoint/>{"".join(part_geoms)}</body>' for i in range(count)
+    ]
+    return f"""<mujoco model="heap">
+  <compiler angle="radian"/>
+  <option timestep="{config.timestep_s}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <default><geom friction="{config.friction} 0.005 0.0001" condim="3" solref="0.004 1"/></default>
+  <asset>{"".join(assets)}</asset>
+  <worldbody>{"".join(bin_geoms)}{"".join(bodies)}</worldbody>
+</mujoco>"""
+
+
+def simulate_heap(part: Part, bin_config: BinConfig, config: HeapConfig, rng: np.random.Generator) -> Heap:
+    """Drop ``count`` copies of ``part`` (count drawn from the config's range) into the bin."""
+    import mujoco
+
+    count = int(rng.integers(config.count_min, config.count_max + 1))
+    model = mujoco.MjModel.from_xml_string(heap_mjcf(part, bin_config, count, config))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    radius = part.bounding_radius_m
+    a = max(bin_config.inner_length_m / 2 - radius, 0.0)
+    b = max(bin_config.inner_width_m / 2 - radius, 0.0)
+    quats = Rotation.random(count, random_state=rng).as_quat(scalar_first=True)
+    steps_per_wave = max(1, round(config.wave_interval_s / config.timestep_s))
+    for start in range(0, count, config.per_wave):  # one iteration per wave, a handful in all
+        wave = range(start, min(start + config.per_wave, count))
+        top = _heap_top(data, start, bin_config)
+        for j, i in enumerate(wave):  # the few parts of this wave
+            x, y = rng.uniform(-a, a), rng.uniform(-b, b)
+            z = top + radius * (2 * j + 1.2)
+            adr = 7 * i
+            data.qpos[adr : adr + 7] = [x, y, z, *quats[i]]
+            data.qvel[6 * i : 6 * i + 6] = 0.0
+        mujoco.mj_step(model, data, nstep=steps_per_wave)
+    check_every = max(1, round(0.1 / config.timestep_s))
+    settle_steps = round(config.settle_time_s / config.timestep_s)
+    at_rest, done = False, 0
+    while done < settle_steps:
+        mujoco.mj_step(model, data, nstep=check_every)
+        done += check_every
+        v = data.qvel.reshape(count, 6)
+        if np.abs(v[:, :3]).max() < config.rest_speed_m_s and np.abs(v[:, 3:]).max() < config.rest_spin_rad_s:
+            at_rest = True
+            break
+    poses = _poses(data, count)
+    inside = _inside_bin(poses[:, :3, 3], bin_config)
+    return Heap(T_world_object=poses[inside], dropped=count, sim_time_s=float(data.time), at_rest=at_rest)
+
+
+def _heap_top(data: Any, placed: int, bin_config: BinConfig) -> float:
+    """Height to release the next wave from: above the highest part placed so far (or the rim)."""
+    if placed == 0:
+        return bin_config.base_rise_m
+    z = data.qpos.reshape(-1, 7)[:placed, 2]
+    return float(max(z.max(), bin_config.base_rise_m))
+
+
+def _poses(data: Any, count: int) -> np.ndarray:
+    q = np.asarray(data.qpos, dtype=np.float64).reshape(count, 7)
+    T = np.tile(np.eye(4), (count, 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(q[:, 3:], scalar_first=True).as_matrix()
+    T[:, :3, 3] = q[:, :3]
+    return T
+
+
+def _inside_bin(positions: np.ndarray, bin_config: BinConfig) -> np.ndarray:
+    """(N, 3) world positions -> (N,) bool, inside the bin's walls and above its floor."""
+    x, y, z = positions.T
+    return (
+        (np.abs(x) < bin_config.inner_length_m / 2)
+        & (np.abs(y) < bin_config.inner_width_m / 2)
+        & (z > -bin_config.floor_thickness_m)
+        & (z < bin_config.wall_height_m + 0.5)
+        & np.isfinite(positions).all(axis=1)
+    )

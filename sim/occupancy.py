@@ -1,0 +1,164 @@
+"""Voxel occupancy for collision tests: one part in its object frame, and a whole heap in the bin.
+
+Collision of a gripper with the scene is tested by looking up points sampled inside the gripper's
+volume (spacing below the grid's smallest dilated feature) in these grids. Both grids are dilated
+by one voxel, so a lookup errs on the side of "collides" by at most one voxel.
+
+- :class:`ObjectGrid`: bool, the part's solid, object frame (the paper's "collision with the object
+  itself in the object's local coordinate").
+- :class:`HeapGrid`: int8 per voxel, world (bin) frame: -1 free, 0..125 the instance whose solid
+  is there, :data:`BIN_VOXEL` the bin, its floor and the table, :data:`SHARED_VOXEL` where two or
+  more solids meet (counts as a collision for every grasp).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from sim.bin import BinConfig
+from store.open3d_import import open3d
+
+FREE = -1
+BIN_VOXEL = 126
+SHARED_VOXEL = 127
+MAX_INSTANCES = 126
+
+
+def _dilate_bool(grid: np.ndarray) -> np.ndarray:
+    """3x3x3 dilation by one voxel (three separable passes)."""
+    out = grid.copy()
+    for axis in range(3):
+        shifted = out.copy()
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis], hi[axis] = slice(0, -1), slice(1, None)
+        shifted[tuple(lo)] |= out[tuple(hi)]
+        shifted[tuple(hi)] |= out[tuple(lo)]
+        out = shifted
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectGrid:
+    """The solid of a part. occupied: (X, Y, Z) bool, dilated by one voxel; origin: (3,) centre of
+    voxel [0, 0, 0], object frame, metres; voxel_m: edge length; solid_points: (M, 3) centres of the
+    undilated solid voxels (to place the part into a :class:`HeapGrid`)."""
+
+    occupied: np.ndarray
+    origin: np.ndarray
+    voxel_m: float
+    solid_points: np.ndarray
+
+    @classmethod
+    def from_mesh(cls, mesh: trimesh.Trimesh, voxel_m: float) -> ObjectGrid:
+        """Voxelise a watertight mesh (object frame) by open3d's inside test at voxel centres."""
+        o3d = open3d()
+        lo = mesh.bounds[0] - 2 * voxel_m
+        shape = np.ceil((mesh.bounds[1] + 2 * voxel_m - lo) / voxel_m).astype(int) + 1
+        idx = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), axis=-1).reshape(-1, 3)
+        centres = lo + idx * voxel_m
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(
+            o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32))
+        )
+        inside = scene.compute_occupancy(o3d.core.Tensor(centres.astype(np.float32)), nsamples=3).numpy() > 0.5
+        solid = inside.reshape(tuple(shape))
+        return cls(_dilate_bool(solid), lo, float(voxel_m), centres[inside])
+
+    def hits(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) object-frame points -> (...) bool, True inside the (dilated) solid."""
+        idx = np.rint((points - self.origin) / self.voxel_m).astype(np.int64)
+        shape = np.array(self.occupied.shape)
+        inside = np.all((idx >= 0) & (idx < shape), axis=-1)
+        idx = np.where(inside[..., None], idx, 0)
+        return inside & self.occupied[idx[..., 0], idx[..., 1], idx[..., 2]]
+
+
+@dataclass(frozen=True, eq=False)
+class HeapGrid:
+    """Which solid fills each voxel of the bin's volume (world frame, metres).
+
+    labels: (X, Y, Z) int8 (module docstring); origin: (3,) centre of voxel [0, 0, 0]; voxel_m;
+    table_z: world height of the table top (below it everything counts as the bin).
+    """
+
+    labels: np.ndarray
+    origin: np.ndarray
+    voxel_m: float
+    table_z: float
+
+    @classmethod
+    def build(
+        cls, bin_config: BinConfig, object_grid: ObjectGrid, T_world_object: np.ndarray, voxel_m: float,
+        margin_m: float = 0.06,
+    ) -> HeapGrid:  # fmt: skip
+        """Voxelise the bin (floor, walls, table) and every instance at its (N, 4, 4) pose."""
+        n = len(T_world_object)
+        if n > MAX_INSTANCES:
+            raise ValueError(f"HeapGrid: at most {MAX_INSTANCES} instances, got {n}")
+        a = bin_config.inner_length_m / 2 + bin_config.wall_thickness_m + margin_m
+        b = bin_config.inner_width_m / 2 + bin_config.wall_thickness_m + margin_m
+        table_z = -bin_config.floor_thickness_m
+        solid = object_grid.solid_points
+        world = np.einsum("nij,mj->nmi", T_world_object[:, :3, :3], solid) + T_world_object[:, None, :3, 3]
+        top = max(bin_config.wall_height_m, float(world[..., 2].max()) if n else 0.0) + margin_m
+        lo = np.array([-a, -b, table_z - 2 * voxel_m])
+        shape = np.ceil((np.array([a, b, top]) - lo) / voxel_m).astype(int) + 1
+        labels = np.full(tuple(shape), FREE, dtype=np.int8)
+        # the bin: below the floor surface inside, below the wall top outside the inner walls
+        axes = [lo[k] + np.arange(shape[k]) * voxel_m for k in range(3)]
+        X, Y = np.meshgrid(axes[0], axes[1], indexing="ij")
+        inner = (np.abs(X) <= bin_config.inner_length_m / 2) & (np.abs(Y) <= bin_config.inner_width_m / 2)
+        wall = (np.abs(X) <= bin_config.inner_length_m / 2 + bin_config.wall_thickness_m) & (
+            np.abs(Y) <= bin_config.inner_width_m / 2 + bin_config.wall_thickness_m
+        )
+        surface = np.where(
+            inner, bin_config.floor_height(np.stack([X, Y], -1)), np.where(wall, bin_config.wall_height_m, table_z)
+        )
+        labels[axes[2][None, None, :] <= surface[..., None]] = BIN_VOXEL
+        # the instances: voxels of one solid get its index, voxels of several get SHARED_VOXEL
+        idx = np.rint((world - lo) / voxel_m).astype(np.int64).reshape(-1, 3)
+        owner = np.repeat(np.arange(n), len(solid))
+        ok = np.all((idx >= 0) & (idx < shape), axis=1)
+        flat = np.ravel_multi_index(idx[ok].T, tuple(shape))
+        pairs = np.unique(np.stack([flat, owner[ok]], axis=1), axis=0)
+        cells, first, counts = np.unique(pairs[:, 0], return_index=True, return_counts=True)
+        values = np.where(counts > 1, SHARED_VOXEL, pairs[first, 1]).astype(np.int8)
+        flat_labels = labels.reshape(-1)
+        current = flat_labels[cells]
+        flat_labels[cells] = np.where(current == FREE, values, SHARED_VOXEL)
+        return cls(_dilate_labels(labels), lo, float(voxel_m), table_z)
+
+    def lookup(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) world points -> (...) int8 labels; outside the grid: free, or the bin below the table."""
+        idx = np.rint((points - self.origin) / self.voxel_m).astype(np.int64)
+        shape = np.array(self.labels.shape)
+        inside = np.all((idx >= 0) & (idx < shape), axis=-1)
+        idx = np.where(inside[..., None], idx, 0)
+        out = np.where(inside, self.labels[idx[..., 0], idx[..., 1], idx[..., 2]], FREE).astype(np.int8)
+        return np.where(points[..., 2] < self.table_z, np.int8(BIN_VOXEL), out)
+
+
+def _dilate_labels(labels: np.ndarray) -> np.ndarray:
+    """Grow every solid by one voxel (3x3x3); where two different solids grow into one voxel it
+    becomes :data:`SHARED_VOXEL`."""
+    out = labels
+    for axis in range(3):
+        grown = out.copy()
+        for src, dst in ((slice(1, None), slice(0, -1)), (slice(0, -1), slice(1, None))):
+            s = [slice(None)] * 3
+            d = [slice(None)] * 3
+            s[axis], d[axis] = src, dst
+            neighbour = out[tuple(s)]
+            mine = grown[tuple(d)]
+            merged = np.where(
+                neighbour == FREE,
+                mine,
+                np.where((mine == FREE) | (mine == neighbour), neighbour, np.int8(SHARED_VOXEL)),
+            )
+            grown[tuple(d)] = merged
+        out = grown
+    return out

@@ -1,0 +1,196 @@
+"""Ensenso-like depth by ray casting (open3d), with the artefacts of a real stereo camera.
+
+Ground truth first: the left camera's rays hit the instance and bin meshes (depth, instance id,
+surface normal per pixel). Then what a stereo camera makes of it: no depth where the right camera
+cannot see the point (stereo shadow) or where it falls outside the right image, none at grazing
+angles, depth noise growing with depth squared (a disparity error, quantised to the disparity
+step), and small random holes. Everything is in the left camera frame (OpenCV), metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import trimesh
+
+from sim.camera import StereoCameraConfig
+from store.camera import PinholeCamera, TelecentricCamera, pixel_grid
+from store.open3d_import import open3d
+
+#: instance-image values that are not a part: the bin, and nothing at all.
+BIN_ID = -2
+NO_HIT = -1
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruthImage:
+    """Noise-free render. depth: (H, W) float32 metres along z, inf where nothing is hit;
+    instance: (H, W) int16 part index, :data:`BIN_ID` or :data:`NO_HIT`; normal: (H, W, 3) float32
+    unit outward surface normals, camera frame (0 where nothing is hit)."""
+
+    depth: np.ndarray
+    instance: np.ndarray
+    normal: np.ndarray
+
+
+class SceneGeometry:
+    """The meshes of one heap in the camera frame, in one open3d ray-casting scene.
+
+    instance_meshes: N meshes (camera frame, metres), one per part instance; bin_mesh: the bin.
+    """
+
+    def __init__(self, instance_meshes: list[trimesh.Trimesh], bin_mesh: trimesh.Trimesh | None) -> None:
+        o3d = open3d()
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.count = len(instance_meshes)
+        ids = []
+        for mesh in [*instance_meshes, *([bin_mesh] if bin_mesh is not None else [])]:  # one per mesh
+            ids.append(
+                self.scene.add_triangles(
+                    o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
+                    o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+                )
+            )
+        # open3d's geometry id -> our instance id (BIN_ID for the bin)
+        self._id_map = np.full(max(ids) + 2, NO_HIT, dtype=np.int16)
+        self._id_map[ids[: self.count]] = np.arange(self.count)
+        if bin_mesh is not None:
+            self._id_map[ids[-1]] = BIN_ID
+
+    @classmethod
+    def from_poses(
+        cls, mesh: trimesh.Trimesh, T_camera_object: np.ndarray, bin_mesh_camera: trimesh.Trimesh | None
+    ) -> SceneGeometry:
+        """One ``mesh`` (object frame) placed at each of the (N, 4, 4) poses."""
+        meshes = [mesh.copy().apply_transform(T) for T in T_camera_object]  # one per instance
+        return cls(meshes, bin_mesh_camera)
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """First hits of rays (..., 3) + (..., 3) -> (t (...) in units of |direction|, inf if none;
+        instance id (...) int16; triangle normal (..., 3) float32)."""
+        o3d = open3d()
+        rays = np.concatenate([origins, directions], axis=-1).astype(np.float32)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays))
+        t = hit["t_hit"].numpy()
+        gid = hit["geometry_ids"].numpy().astype(np.int64)
+        gid = np.where(gid < len(self._id_map) - 1, gid, len(self._id_map) - 1)  # INVALID_ID -> NO_HIT slot
+        return t, self._id_map[gid], hit["primitive_normals"].numpy()
+
+    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closest surface points to (N, 3) query points -> (points (N, 3), instance id (N,) int16,
+        triangle normal (N, 3))."""
+        o3d = open3d()
+        res = self.scene.compute_closest_points(o3d.core.Tensor(np.asarray(points, dtype=np.float32)))
+        gid = res["geometry_ids"].numpy().astype(np.int64)
+        gid = np.where(gid < len(self._id_map) - 1, gid, len(self._id_map) - 1)
+        return res["points"].numpy(), self._id_map[gid], res["primitive_normals"].numpy()
+
+
+def render_ground_truth(geometry: SceneGeometry, camera: PinholeCamera | TelecentricCamera) -> GroundTruthImage:
+    """Ray-cast every pixel centre of ``camera`` into ``geometry``."""
+    uv = pixel_grid(camera.width, camera.height)
+    if isinstance(camera, PinholeCamera):
+        directions = camera.lift(uv, np.ones(uv.shape[:2]))  # z = 1, so t is the depth
+        origins = np.zeros_like(directions)
+        t, inst, normal = geometry.cast(origins, directions)
+        depth = t
+    else:
+        origins, directions = camera.rays(uv)
+        origins[..., 2] = -10.0  # start well above anything
+        t, inst, normal = geometry.cast(origins, directions)
+        depth = t - 10.0
+    hit = np.isfinite(depth)
+    normal = np.where(hit[..., None], normal, 0.0).astype(np.float32)
+    # face normals towards the camera: meshes are outward-oriented, but be safe on open user meshes
+    return GroundTruthImage(depth.astype(np.float32), inst.astype(np.int16), normal)
+
+
+@dataclass(frozen=True, eq=False)
+class StereoImage:
+    """A simulated Ensenso capture. depth: (H, W) float32 metres, 0 where invalid; valid: (H, W) bool;
+    points: (H, W, 3) float32 camera-frame metres, NaN where invalid; intensity: (H, W) uint8;
+    reasons: counts of pixels lost to each artefact."""
+
+    depth: np.ndarray
+    valid: np.ndarray
+    points: np.ndarray
+    intensity: np.ndarray
+    reasons: dict[str, int]
+
+
+def stereo_visible(
+    geometry: SceneGeometry, config: StereoCameraConfig, gt: GroundTruthImage
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which left-camera hits the right camera sees: (in its image (H, W) bool, not shadowed (H, W) bool)."""
+    left = config.left
+    hit = np.isfinite(gt.depth)
+    z = np.where(hit, gt.depth, 1.0).astype(np.float64)
+    X = left.lift(pixel_grid(left.width, left.height), z)
+    o_r = config.right_origin
+    rel = X - o_r
+    u_r = config.right.fx * rel[..., 0] / rel[..., 2] + config.right_cx
+    in_right = hit & (u_r >= -0.5) & (u_r < left.width - 0.5)
+    dist = np.linalg.norm(rel, axis=-1)
+    t, _, _ = geometry.cast(np.broadcast_to(o_r, rel.shape), rel / dist[..., None])
+    unshadowed = hit & (np.abs(t - dist) < config.shadow_tolerance_m)
+    return in_right, unshadowed
+
+
+def simulate_stereo(
+    geometry: SceneGeometry, config: StereoCameraConfig, gt: GroundTruthImage, rng: np.random.Generator
+) -> StereoImage:
+    """Turn a ground-truth render into what an Ensenso-like stereo camera measures."""
+    left = config.left
+    hit = np.isfinite(gt.depth)
+    in_right, unshadowed = stereo_visible(geometry, config, gt)
+    uv = pixel_grid(left.width, left.height)
+    rays = left.lift(uv, np.ones(uv.shape[:2]))
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    cos_view = np.abs(np.sum(rays * gt.normal, axis=-1))
+    not_grazing = cos_view > np.cos(np.deg2rad(config.grazing_limit_deg))
+    holes = _random_holes(left.height, left.width, config, rng)
+    valid = hit & in_right & unshadowed & not_grazing & ~holes
+
+    fb = left.fx * config.baseline_m
+    z_true = np.where(valid, gt.depth, 1.0).astype(np.float64)
+    disparity = fb / z_true + rng.normal(0.0, config.disparity_noise_px, size=z_true.shape)
+    disparity = np.round(disparity / config.disparity_step_px) * config.disparity_step_px
+    z = np.where(valid, fb / disparity, 0.0).astype(np.float32)
+    # 1/32 mm steps (far below the noise) keep the point-map TIFF compressible
+    points = (np.round(left.lift(uv, z) * 32000.0) / 32000.0).astype(np.float32)
+    points[~valid] = np.nan
+    z = np.where(valid, points[..., 2], 0.0).astype(np.float32)
+    reasons = {
+        "no_surface": int((~hit).sum()),
+        "outside_right_image": int((hit & ~in_right).sum()),
+        "stereo_shadow": int((hit & in_right & ~unshadowed).sum()),
+        "grazing": int((hit & in_right & unshadowed & ~not_grazing).sum()),
+        "holes": int((hit & in_right & unshadowed & not_grazing & holes).sum()),
+    }
+    return StereoImage(z, valid, points, _shade(gt, rays, config), reasons)
+
+
+def _random_holes(height: int, width: int, config: StereoCameraConfig, rng: np.random.Generator) -> np.ndarray:
+    """(H, W) bool mask of small round holes, Poisson-many at uniform places."""
+    n = int(rng.poisson(config.hole_rate * height * width / 1e6))
+    mask = np.zeros((height, width), np.uint8)
+    centres = np.stack([rng.integers(0, width, n), rng.integers(0, height, n)], axis=1)
+    radii = rng.integers(config.hole_radius_px[0], config.hole_radius_px[1] + 1, n)
+    for (x, y), r in zip(centres, radii, strict=True):  # a few dozen holes, not pixels
+        cv2.circle(mask, (int(x), int(y)), int(r), 1, thickness=-1)
+    return mask.astype(bool)
+
+
+def _shade(gt: GroundTruthImage, rays: np.ndarray, config: StereoCameraConfig) -> np.ndarray:
+    """(H, W) uint8 grey image: Lambertian shading lit from between the two cameras."""
+    hit = np.isfinite(gt.depth)
+    light = np.array([config.baseline_m / 2, 0.0, 0.0])
+    X = rays * np.where(hit, gt.depth, 1.0)[..., None] / np.maximum(rays[..., 2:3], 1e-6)
+    to_light = light - X
+    to_light /= np.linalg.norm(to_light, axis=-1, keepdims=True)
+    lambert = np.clip(np.abs(np.sum(to_light * gt.normal, axis=-1)), 0.0, 1.0)
+    albedo = np.where(gt.instance >= 0, 0.85, 0.3)
+    grey = 20 + 220 * albedo * lambert
+    return np.where(hit, np.clip(grey, 0, 255), 0).astype(np.uint8)
