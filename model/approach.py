@@ -1,0 +1,247 @@
+"""The approach pose vector: heatmap dot <-> 3D vector v <-> gripper pose.
+
+Definitions (METHOD.md, the paper's Sec. III-B). For a grasp with centre ``P`` (camera frame,
+metres) and unit closing (stroke) direction ``c``, the approach pose vector ``v`` starts at ``P``,
+points opposite to the approach direction (back towards where the gripper comes from), is
+perpendicular to ``c`` and has the fixed length ``L`` (``Gripper.approach_length_m``). Its tip
+``P + v`` projected into the image (then into the crop) is the dot the CNN predicts.
+
+Lifting a dot (pinhole): take the viewing ray through the dot's image pixel, the point ``Q`` on it
+with ``|Q - P| = L`` nearer the camera (the camera-side root), ``v = Q - P``, then remove the
+component along ``c`` and rescale to ``L``. When the ray misses the sphere of radius ``L`` about
+``P`` (a dot far off the grasp) the point of the ray nearest ``P`` is used. Telecentric: the ray
+is parallel to the view axis. Projection followed by lifting returns ``v`` exactly for every ``v``
+perpendicular to ``c`` whose tip is the camera-side root (``v`` pointing back towards the camera
+side of the sphere), which is every approach a gripper can take from above.
+
+The gripper frame of ``T_camera_gripper`` (4x4, the pose of the gripper in the camera frame):
+origin at the grasp centre ``P``; z = the approach direction ``-v / |v|`` (the way the fingers
+move in); x = the closing direction ``c`` (made exactly perpendicular to z); y = z x x.
+
+Euler angles (eqs. 4-9, corrected) are a boundary format only. They live in the view frame V:
+x_V = x_camera, y_V = -y_camera, z_V = -z_camera (z_V points back at the camera, "up"), so
+``v_V = Z(ψ_V) Y(θ) X(φ) [0, 0, |v|]`` with φ = θ = 0 the straight, 4-DoF approach. An image
+angle ``angle_rad`` (``Candidates.angle_rad``, from +u towards +v) is the rotation
+``ψ_V = -angle_rad`` about z_V. With ``v' = Z(ψ_V)^-1 v_V``: ``φ = arcsin(-v'_2 / |v|)``,
+``θ = arcsin(v'_1 / (|v| cos φ))`` (computed as ``atan2(v'_1, v'_3)``, equal wherever the arcsin
+form is defined).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from store.camera import Camera, PinholeCamera, TelecentricCamera
+
+
+def _rows(name: str, array: np.ndarray, size: int) -> np.ndarray:
+    a = np.asarray(array, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != size:
+        raise ValueError(f"{name}: expected shape (N, {size}), got {a.shape}")
+    return a
+
+
+def _unit(a: np.ndarray) -> np.ndarray:
+    return a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
+
+
+def _check_length(length_m: float) -> float:
+    if not np.isfinite(length_m) or length_m <= 0:
+        raise ValueError(f"length_m: must be a positive number of metres, got {length_m!r}")
+    return float(length_m)
+
+
+# --- heatmap -> dot ------------------------------------------------------------------------------
+
+
+def heatmap_peaks(heatmaps: np.ndarray, refine: bool = True) -> np.ndarray:
+    """Peak of each heatmap in crop pixels.
+
+    heatmaps: (N, S, S) or (N, 1, S, S) scores  ->  (N, 2) float64 crop pixels (u, v). With
+    ``refine`` the integer argmax is refined by the score-weighted centroid of its 3x3 window
+    (scores shifted so the window's minimum weighs zero).
+    """
+    h = np.asarray(heatmaps, dtype=np.float64)
+    if h.ndim == 4 and h.shape[1] == 1:
+        h = h[:, 0]
+    if h.ndim != 3:
+        raise ValueError(f"heatmaps: expected (N, S, S) or (N, 1, S, S), got {np.shape(heatmaps)}")
+    n, rows, cols = h.shape
+    flat = h.reshape(n, -1).argmax(axis=1)
+    peak = np.stack([flat % cols, flat // cols], axis=1).astype(np.float64)
+    if not refine or n == 0:
+        return peak
+    offsets = np.array([-1, 0, 1])
+    du, dv = np.meshgrid(offsets, offsets)  # (3, 3) each
+    uu = np.clip(peak[:, 0, None, None].astype(int) + du, 0, cols - 1)
+    vv = np.clip(peak[:, 1, None, None].astype(int) + dv, 0, rows - 1)
+    window = h[np.arange(n)[:, None, None], vv, uu]  # (N, 3, 3)
+    weight = window - window.reshape(n, -1).min(axis=1)[:, None, None]
+    total = weight.reshape(n, -1).sum(axis=1)
+    safe = np.where(total > 0, total, 1.0)
+    centroid = np.stack([(weight * uu).reshape(n, -1).sum(1) / safe, (weight * vv).reshape(n, -1).sum(1) / safe], 1)
+    return np.where(total[:, None] > 0, centroid, peak)
+
+
+# --- dot <-> vector ------------------------------------------------------------------------------
+
+
+def remove_stroke_component(v: np.ndarray, closing: np.ndarray, center_m: np.ndarray, length_m: float) -> np.ndarray:
+    """``v`` minus its component along the unit ``closing`` direction, rescaled to ``length_m``.
+
+    v, closing, center_m: (N, 3). Where ``v`` is (nearly) parallel to ``closing`` the direction
+    back towards the camera (``-P``) made perpendicular to ``closing`` is used instead.
+    """
+    c = _unit(closing)
+    out = v - np.sum(v * c, axis=1, keepdims=True) * c
+    norm = np.linalg.norm(out, axis=1)
+    degenerate = norm < 1e-9 * np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+    if np.any(degenerate):
+        back = -center_m[degenerate]
+        back = back - np.sum(back * c[degenerate], axis=1, keepdims=True) * c[degenerate]
+        out[degenerate] = back
+    return _unit(out) * length_m
+
+
+def lift_dot(
+    dot_uv: np.ndarray, center_m: np.ndarray, closing: np.ndarray, camera: Camera, length_m: float
+) -> np.ndarray:
+    """Approach vectors from their dots.
+
+    dot_uv: (N, 2) image pixels of the dots; center_m: (N, 3) grasp centres P (camera frame, m);
+    closing: (N, 3) closing directions (any length); length_m: L.  ->  v: (N, 3) metres,
+    perpendicular to ``closing``, of length L.
+    """
+    L = _check_length(length_m)
+    uv = _rows("dot_uv", dot_uv, 2)
+    P = _rows("center_m", center_m, 3)
+    c = _rows("closing", closing, 3)
+    origins, directions = camera.rays(uv)
+    delta = P - origins
+    b = np.sum(directions * delta, axis=1)  # ray parameter of the point nearest P
+    disc = b**2 - (np.sum(delta**2, axis=1) - L**2)
+    root = np.sqrt(np.maximum(disc, 0.0))
+    t_near = b - root
+    t = np.where(disc >= 0, np.where(t_near >= 0, t_near, b + root), b)
+    if isinstance(camera, TelecentricCamera):
+        t = np.where(disc >= 0, t_near, b)  # the ray starts on z = 0: the camera side is the smaller t
+    Q = origins + t[:, None] * directions
+    return remove_stroke_component(Q - P, c, P, L)
+
+
+def project_approach(v: np.ndarray, center_m: np.ndarray, camera: Camera) -> np.ndarray:
+    """Dots of approach vectors: (N, 3) v, (N, 3) P  ->  (N, 2) image pixels of the tip P + v."""
+    return camera.project(_rows("center_m", center_m, 3) + _rows("v", v, 3))
+
+
+def approach_dot_in_crop(v: np.ndarray, center_m: np.ndarray, camera: Camera, image_to_crop: np.ndarray) -> np.ndarray:
+    """Crop pixels (N, 2) of the dots of approach vectors ``v`` (N, 3) (stage-2 labels).
+
+    image_to_crop: (N, 2, 3), e.g. ``Crops.image_to_crop``.
+    """
+    from model.crops import apply_affines
+
+    return apply_affines(image_to_crop, project_approach(v, center_m, camera))
+
+
+def approach_from_crop_dot(
+    dot_crop: np.ndarray,
+    crop_to_image: np.ndarray,
+    center_m: np.ndarray,
+    closing: np.ndarray,
+    camera: Camera,
+    length_m: float,
+) -> np.ndarray:
+    """Approach vectors (N, 3) from dots in crop pixels (N, 2), e.g. :func:`heatmap_peaks` output."""
+    from model.crops import apply_affines
+
+    return lift_dot(apply_affines(crop_to_image, dot_crop), center_m, closing, camera, length_m)
+
+
+# --- vector -> pose ------------------------------------------------------------------------------
+
+
+def gripper_poses(center_m: np.ndarray, closing: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """T_camera_gripper: (N, 4, 4) float64 from centres P (N, 3), closing (N, 3) and v (N, 3).
+
+    Gripper frame: origin P, z = -v/|v| (approach direction), x = closing made perpendicular
+    to z, y = z x x (right-handed).
+    """
+    P = _rows("center_m", center_m, 3)
+    z = -_unit(_rows("v", v, 3))
+    c = _rows("closing", closing, 3)
+    x = c - np.sum(c * z, axis=1, keepdims=True) * z
+    bad = np.linalg.norm(x, axis=1) < 1e-9
+    if np.any(bad):  # closing along the approach: any x perpendicular to z
+        helper = np.where(np.abs(z[bad, 0:1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        x[bad] = np.cross(np.cross(z[bad], helper), z[bad])
+    x = _unit(x)
+    y = np.cross(z, x)
+    T = np.zeros((len(P), 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3] = x, y, z, P
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def four_dof_approach(n: int, length_m: float) -> np.ndarray:
+    """(N, 3) approach vectors straight back along the view axis: ``[0, 0, -L]``."""
+    v = np.zeros((n, 3))
+    v[:, 2] = -_check_length(length_m)
+    return v
+
+
+def four_dof_poses(center_m: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
+    """The 4-DoF baseline: (N, 4, 4) T_camera_gripper approaching along the camera's +z.
+
+    center_m: (N, 3); angle_rad: (N,) image angle ψ of the closing direction. The closing axis is
+    ``(cos ψ, sin ψ, 0)`` in the camera frame: a rotation about the view axis only.
+    """
+    P = _rows("center_m", center_m, 3)
+    psi = np.asarray(angle_rad, dtype=np.float64).reshape(-1)
+    closing = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
+    return gripper_poses(P, closing, four_dof_approach(len(P), 1.0))
+
+
+def default_view_axis_approach(camera: Camera, center_m: np.ndarray, length_m: float) -> np.ndarray:
+    """v along the viewing ray back to the camera (pinhole) or along -z (telecentric): (N, 3)."""
+    P = _rows("center_m", center_m, 3)
+    if isinstance(camera, PinholeCamera):
+        return -_unit(P) * _check_length(length_m)
+    return four_dof_approach(len(P), length_m)
+
+
+# --- Euler angles (boundary format) --------------------------------------------------------------
+
+_CAMERA_TO_VIEW = np.diag([1.0, -1.0, -1.0])  # x_V = x, y_V = -y, z_V = -z (its own inverse)
+
+
+def _rot_z(a: np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((*np.shape(a), 3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def euler_from_approach(v: np.ndarray, angle_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's Euler angles of approach vectors.
+
+    v: (N, 3) camera frame; angle_rad: (N,) the rectangle's image angle.  ->  (ψ_V, θ, φ), each
+    (N,) radians, with ``v_V = Z(ψ_V) Y(θ) X(φ) [0, 0, |v|]`` in the view frame V (module doc).
+    """
+    v_cam = _rows("v", v, 3)
+    psi_v = -np.asarray(angle_rad, dtype=np.float64).reshape(-1)
+    v_view = v_cam @ _CAMERA_TO_VIEW.T
+    v_prime = np.einsum("nji,nj->ni", _rot_z(psi_v), v_view)  # Z(ψ)^-1 v = Z(ψ)^T v
+    length = np.linalg.norm(v_cam, axis=1)
+    phi = np.arcsin(np.clip(-v_prime[:, 1] / np.maximum(length, 1e-300), -1.0, 1.0))
+    theta = np.arctan2(v_prime[:, 0], v_prime[:, 2])
+    return psi_v, theta, phi
+
+
+def approach_from_euler(psi_v: np.ndarray, theta: np.ndarray, phi: np.ndarray, length_m: float) -> np.ndarray:
+    """Inverse of :func:`euler_from_approach`: (N,) ψ_V, θ, φ and L  ->  v: (N, 3) camera frame."""
+    L = _check_length(length_m)
+    psi_v, theta, phi = (np.asarray(a, dtype=np.float64).reshape(-1) for a in (psi_v, theta, phi))
+    v_prime = np.stack([np.cos(phi) * np.sin(theta), -np.sin(phi), np.cos(phi) * np.cos(theta)], axis=1) * L
+    v_view = np.einsum("nij,nj->ni", _rot_z(psi_v), v_prime)
+    return v_view @ _CAMERA_TO_VIEW.T

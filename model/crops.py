@@ -1,0 +1,313 @@
+"""Grasp images: depth crops centred on a grasp and rotated so its rectangle is horizontal.
+
+Geometry of a crop (``S = CropConfig.size_px``): crop pixel ``(i, j)`` (column, row, same
+convention as image pixels, :mod:`store.camera`) maps to the image pixel
+
+    image = centre_uv + s * R(ψ) @ (crop - c0),        c0 = ((S - 1) / 2, (S - 1) / 2)
+
+with ``R(ψ)`` the rotation by the rectangle angle ψ (``Candidates.angle_rad``) and ``s`` image
+pixels per crop pixel. So the crop's +x axis is the closing direction (contact 1 -> contact 2),
+its centre is the grasp centre's pixel, and no crop is mirrored. ``s`` comes from the scale:
+
+- ``scale="metric"``: the crop spans ``extent`` metres at the grasp centre's depth,
+  ``s = (extent / S) / camera.pixel_size_at(z_centre)`` (pinhole: z / fx; telecentric: fixed).
+  Objects look the same size in every crop whatever their distance: use it for a homogeneous heap.
+- ``scale="pixel"``: the crop spans ``extent`` image pixels, ``s = extent / S``.
+
+Depth normalisation (the pixel values the CNN sees): the height above the grasp centre,
+
+    value = clip((z_centre - z) / depth_range_m, -1, 1)
+
+so 0 is the grasp centre's depth, +1 is ``depth_range_m`` (or more) nearer the camera (e.g. a
+neighbour lying on top), -1 is that much (or more) farther (the bin floor). Depth is resampled
+bilinearly; a crop pixel whose interpolation touches a hole (or lies outside the image) gets
+``invalid_value``: holes are never smeared into made-up depth. ``CropConfig.to_dict`` is stored with every model checkpoint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal, Protocol
+
+import cv2
+import numpy as np
+
+from store.camera import Camera
+from store.errors import ConfigError
+from store.scene import Scene
+
+Scale = Literal["metric", "pixel"]
+Method = Literal["remap", "grid_sample", "warp_affine"]
+_CV_MAX_ROWS = 32767
+
+
+@dataclass(frozen=True)
+class CropConfig:
+    """How grasp images are cut out and normalised; validated, serialisable (stored with a model).
+
+    size_px: S, the crop is S x S pixels.
+    extent: what the crop spans across: metres at the grasp centre's depth (``scale="metric"``)
+        or image pixels (``scale="pixel"``).
+    scale: ``"metric"`` or ``"pixel"`` (see the module docstring).
+    depth_range_m: the height above / below the grasp centre that maps to +1 / -1.
+    invalid_value: the value of pixels without valid depth (holes, outside the image); the
+        default -1 reads "nothing measured here, as far as the bin floor".
+    """
+
+    size_px: int
+    extent: float
+    scale: Scale = "metric"
+    depth_range_m: float = 0.05
+    invalid_value: float = -1.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.size_px, bool) or not isinstance(self.size_px, int) or not 8 <= self.size_px <= 1024:
+            raise ConfigError(f"crop: size_px must be an integer in [8, 1024], got {self.size_px!r}")
+        if self.scale not in ("metric", "pixel"):
+            raise ConfigError(f"crop: scale must be 'metric' or 'pixel', got {self.scale!r}")
+        _positive("extent", self.extent)
+        _positive("depth_range_m", self.depth_range_m)
+        if not isinstance(self.invalid_value, int | float) or not np.isfinite(self.invalid_value):
+            raise ConfigError(f"crop: invalid_value must be a finite number, got {self.invalid_value!r}")
+
+    @classmethod
+    def for_gripper(cls, opening_max_m: float, size_px: int = 64, margin: float = 1.5, **kwargs: Any) -> CropConfig:
+        """A metric crop spanning ``margin`` times the gripper's largest opening."""
+        return cls(size_px=size_px, extent=float(margin * opening_max_m), scale="metric", **kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CropConfig:
+        """Inverse of :meth:`to_dict`; unknown or missing keys raise :class:`ConfigError`."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"crop: unknown field(s) {', '.join(unknown)}")
+        for key in ("size_px", "extent"):
+            if key not in data:
+                raise ConfigError(f"crop: missing field {key}")
+        return cls(**data)
+
+
+def _positive(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) or value <= 0:
+        raise ConfigError(f"crop: {name} must be a positive number, got {value!r}")
+
+
+class GraspLike(Protocol):
+    """Anything with grasp centres and angles: ``Candidates`` or ``GraspRectangles``."""
+
+    center_uv: np.ndarray  # (N, 2) pixels
+    center_m: np.ndarray  # (N, 3) camera frame, metres
+    angle_rad: np.ndarray  # (N,) radians
+
+
+# --- the affine maps -----------------------------------------------------------------------------
+
+
+def image_px_per_crop_px(camera: Camera, center_depth_m: np.ndarray, config: CropConfig) -> np.ndarray:
+    """s: (N,) image pixels per crop pixel for grasp centres at ``center_depth_m`` (N,) metres."""
+    z = np.asarray(center_depth_m, dtype=np.float64)
+    if config.scale == "pixel":
+        return np.full(z.shape, config.extent / config.size_px)
+    return (config.extent / config.size_px) / camera.pixel_size_at(z)
+
+
+def crop_affines(
+    center_uv: np.ndarray, angle_rad: np.ndarray, scale: np.ndarray, size_px: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-candidate affine maps between image and crop pixels.
+
+    center_uv: (N, 2) image pixels; angle_rad: (N,) ψ; scale: (N,) image pixels per crop pixel.
+    Returns (image_to_crop (N, 2, 3), crop_to_image (N, 2, 3)), float64: ``p' = A[:, :2] p + A[:, 2]``.
+    """
+    c = np.asarray(center_uv, dtype=np.float64).reshape(-1, 2)
+    psi = np.asarray(angle_rad, dtype=np.float64).reshape(-1)
+    s = np.asarray(scale, dtype=np.float64).reshape(-1)
+    if not (len(c) == len(psi) == len(s)):
+        raise ValueError(f"crop_affines: lengths differ: center_uv {len(c)}, angle_rad {len(psi)}, scale {len(s)}")
+    if np.any(~np.isfinite(s)) or np.any(s <= 0):
+        raise ValueError("crop_affines: scale must be positive and finite")
+    cos, sin = np.cos(psi), np.sin(psi)
+    c0 = (size_px - 1) / 2.0
+    c2i = np.empty((len(c), 2, 3))
+    c2i[:, 0, 0], c2i[:, 0, 1] = s * cos, -s * sin
+    c2i[:, 1, 0], c2i[:, 1, 1] = s * sin, s * cos
+    c2i[:, :, 2] = c - (c2i[:, :, 0] + c2i[:, :, 1]) * c0
+    i2c = np.empty_like(c2i)
+    i2c[:, 0, 0], i2c[:, 0, 1] = cos / s, sin / s
+    i2c[:, 1, 0], i2c[:, 1, 1] = -sin / s, cos / s
+    i2c[:, :, 2] = c0 - np.einsum("nij,nj->ni", i2c[:, :, :2], c)
+    return i2c, c2i
+
+
+def apply_affines(affines: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Map points through per-candidate affines.
+
+    affines: (N, 2, 3); uv: (N, 2) or (N, K, 2) pixels  ->  same shape as ``uv``, float64.
+    """
+    A = np.asarray(affines, dtype=np.float64)
+    p = np.asarray(uv, dtype=np.float64)
+    if A.ndim != 3 or A.shape[1:] != (2, 3):
+        raise ValueError(f"affines: expected (N, 2, 3), got {A.shape}")
+    if p.shape[-1:] != (2,) or p.shape[0] != A.shape[0] or p.ndim not in (2, 3):
+        raise ValueError(f"uv: expected ({A.shape[0]}, 2) or ({A.shape[0]}, K, 2), got {p.shape}")
+    if p.ndim == 2:
+        return np.einsum("nij,nj->ni", A[:, :, :2], p) + A[:, :, 2]
+    return np.einsum("nij,nkj->nki", A[:, :, :2], p) + A[:, None, :, 2]
+
+
+def invert_affines(affines: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) -> (N, 2, 3) inverse affine maps."""
+    A = np.asarray(affines, dtype=np.float64)
+    inv = np.linalg.inv(A[:, :, :2])
+    return np.concatenate([inv, -np.einsum("nij,nj->ni", inv, A[:, :, 2])[:, :, None]], axis=2)
+
+
+# --- the crops -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Crops:
+    """A batch of grasp images and the maps between their pixels and the scene's image pixels.
+
+    images: (N, 1, S, S) float32 normalised depth (see the module docstring).
+    image_to_crop: (N, 2, 3) float64; crop_to_image: (N, 2, 3) float64.
+    center_depth_m: (N,) float64 depth of each grasp centre (the normalisation's zero).
+    config: the :class:`CropConfig` used.
+    """
+
+    images: np.ndarray
+    image_to_crop: np.ndarray
+    crop_to_image: np.ndarray
+    center_depth_m: np.ndarray
+    config: CropConfig
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def to_image(self, uv_crop: np.ndarray) -> np.ndarray:
+        """Crop pixels (N, 2) or (N, K, 2) -> image pixels, same shape."""
+        return apply_affines(self.crop_to_image, uv_crop)
+
+    def to_crop(self, uv_image: np.ndarray) -> np.ndarray:
+        """Image pixels (N, 2) or (N, K, 2) -> crop pixels, same shape."""
+        return apply_affines(self.image_to_crop, uv_image)
+
+
+def extract_crops(scene: Scene, grasps: GraspLike, config: CropConfig, method: Method = "warp_affine") -> Crops:
+    """Grasp images of ``grasps`` (``Candidates`` or ``GraspRectangles``) on ``scene``.
+
+    Returns :class:`Crops` with images (N, 1, S, S) float32. ``method`` picks the resampler:
+    "warp_affine" (one small S x S cv2.warpAffine per candidate; the fastest measured here, see
+    ``binpick bench``), "remap" (one cv2.remap on stacked per-candidate maps) or "grid_sample"
+    (torch); they agree to float32 rounding of the sampling positions.
+    """
+    center_uv = np.asarray(grasps.center_uv, dtype=np.float64).reshape(-1, 2)
+    depth_c = np.asarray(grasps.center_m, dtype=np.float64).reshape(-1, 3)[:, 2]
+    scale = image_px_per_crop_px(scene.camera, depth_c, config)
+    i2c, c2i = crop_affines(center_uv, np.asarray(grasps.angle_rad), scale, config.size_px)
+    images = sample_crops(scene.depth, scene.valid, c2i, depth_c, config, method)
+    return Crops(images=images, image_to_crop=i2c, crop_to_image=c2i, center_depth_m=depth_c, config=config)
+
+
+def sample_crops(
+    depth: np.ndarray,
+    valid: np.ndarray,
+    crop_to_image: np.ndarray,
+    center_depth_m: np.ndarray,
+    config: CropConfig,
+    method: Method = "warp_affine",
+) -> np.ndarray:
+    """Resample and normalise crops.
+
+    depth: (H, W) metres; valid: (H, W) bool; crop_to_image: (N, 2, 3); center_depth_m: (N,).
+    Returns (N, 1, S, S) float32.
+    """
+    S = config.size_px
+    n = len(crop_to_image)
+    if n == 0:
+        return np.zeros((0, 1, S, S), np.float32)
+    if method not in ("remap", "grid_sample", "warp_affine"):
+        raise ValueError(f"method: expected 'remap', 'grid_sample' or 'warp_affine', got {method!r}")
+    # NaN at holes and outside: bilinear interpolation then marks every crop pixel that touches one
+    depth_nan = np.where(valid, depth, np.float32(np.nan)).astype(np.float32, copy=False)
+    # crops in image-row order read the source image with far fewer cache misses
+    order = np.argsort(crop_to_image[:, 1, 2], kind="stable")
+    sample = {"remap": _sample_remap, "grid_sample": _sample_grid_sample, "warp_affine": _sample_warp_affine}[method]
+    z = np.empty((n, S, S), np.float32)
+    z[order] = sample(depth_nan, crop_to_image[order], S)
+    return _normalise(z, np.asarray(center_depth_m, dtype=np.float32), config)[:, None]
+
+
+def _normalise(z: np.ndarray, center_depth_m: np.ndarray, config: CropConfig) -> np.ndarray:
+    """Resampled (N, S, S) depth in metres, NaN where invalid -> (N, S, S) normalised height, in place."""
+    np.subtract(center_depth_m[:, None, None], z, out=z)
+    z *= np.float32(1.0 / config.depth_range_m)
+    np.minimum(z, np.float32(1.0), out=z)
+    np.maximum(z, np.float32(-1.0), out=z)
+    return np.where(np.isnan(z), np.float32(config.invalid_value), z)
+
+
+def _crop_maps(crop_to_image: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2, 3) -> map_x, map_y: (N, S, S) float32 image coordinates of every crop pixel."""
+    A = crop_to_image.astype(np.float32)
+    j = np.arange(S, dtype=np.float32)
+    # separable: x[n, row, col] = a00 * col + (a01 * row + a02)
+    map_x = (A[:, 0, 0, None] * j)[:, None, :] + (A[:, 0, 1, None] * j + A[:, 0, 2, None])[:, :, None]
+    map_y = (A[:, 1, 0, None] * j)[:, None, :] + (A[:, 1, 1, None] * j + A[:, 1, 2, None])[:, :, None]
+    return map_x, map_y
+
+
+def _sample_remap(image: np.ndarray, crop_to_image: np.ndarray, S: int) -> np.ndarray:
+    """(H, W) float32 -> (N, S, S) float32 through cv2.remap on stacked maps; NaN outside."""
+    map_x, map_y = _crop_maps(crop_to_image, S)
+    n = len(crop_to_image)
+    out = np.empty((n, S, S), np.float32)
+    per_call = max(1, (_CV_MAX_ROWS - 1) // S)  # cv2.remap takes maps of under 32767 rows
+    for start in range(0, n, per_call):  # a handful of batches, not a loop over candidates
+        stop = min(n, start + per_call)
+        out[start:stop] = cv2.remap(
+            image,
+            map_x[start:stop].reshape(-1, S),
+            map_y[start:stop].reshape(-1, S),
+            interpolation=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=float("nan"),
+        ).reshape(stop - start, S, S)
+    return out
+
+
+def _sample_grid_sample(image: np.ndarray, crop_to_image: np.ndarray, S: int) -> np.ndarray:
+    """(H, W) float32 -> (N, S, S) float32 through one torch grid_sample; NaN outside."""
+    import torch
+
+    h, w = image.shape
+    map_x, map_y = _crop_maps(crop_to_image, S)
+    n = len(crop_to_image)
+    outside = (map_x < -0.5) | (map_x > w - 0.5) | (map_y < -0.5) | (map_y > h - 0.5)
+    # align_corners=True: -1 and +1 are the centres of the first and last pixels
+    grid = np.stack([map_x * (2.0 / (w - 1)) - 1.0, map_y * (2.0 / (h - 1)) - 1.0], axis=-1)
+    out = torch.nn.functional.grid_sample(
+        torch.from_numpy(image)[None, None],
+        torch.from_numpy(grid.reshape(1, n * S, S, 2)),
+        mode="bilinear",
+        padding_mode="border",
+        align_corners=True,
+    )[0, 0].numpy()
+    out = out.reshape(n, S, S)
+    out[outside] = np.nan
+    return out
+
+
+def _sample_warp_affine(image: np.ndarray, crop_to_image: np.ndarray, S: int) -> np.ndarray:
+    """(H, W) float32 -> (N, S, S) float32, one small cv2.warpAffine per candidate; NaN outside."""
+    out = np.empty((len(crop_to_image), S, S), np.float32)
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    for k, A in enumerate(crop_to_image):  # the one accepted per-candidate call: a small S x S warp
+        cv2.warpAffine(
+            image, A, (S, S), dst=out[k], flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan")
+        )
+    return out
