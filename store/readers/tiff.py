@@ -51,6 +51,8 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
     T = side.T_world_camera if side else None
     if array.ndim == 3:
         points = common.to_metres(array, 0.001)
+        if not (np.isfinite(points).all(axis=-1) & (points[..., 2] != 0)).any():
+            raise SceneFormatError(f"{path}: point map has no valid pixel (all NaN)")
         if telecentric:
             assert intrinsics is not None
             return [common.scene_from_points(points, intrinsics.camera(w, h), source, T, intensity, path)]

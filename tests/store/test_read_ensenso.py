@@ -1,0 +1,171 @@
+"""Ensenso file camera: the real N35 capture, several captures, both distortion layouts, bad files."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from store.errors import SceneFormatError
+from store.read import ReadOptions, find_scenes, read_scene, read_scenes
+from store.readers import ensenso
+from store.scene import Scene
+from tests.conftest import ENSENSO_ZIP, require_real
+
+BASE = "13126031178767_150457"
+pytestmark = pytest.mark.real_data
+
+
+@pytest.fixture(scope="module")
+def members() -> dict[str, bytes]:
+    with zipfile.ZipFile(require_real(ENSENSO_ZIP)) as archive:
+        return {name: archive.read(name) for name in archive.namelist()}
+
+
+@pytest.fixture(scope="module")
+def scene() -> Scene:
+    return read_scene(require_real(ENSENSO_ZIP))
+
+
+def write_zip(path: Path, files: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in files.items():
+            archive.writestr(name, data)
+    return path
+
+
+def plate_points(scene: Scene) -> np.ndarray:
+    rows, cols = slice(260, 600), slice(470, 820)
+    return scene.point_map()[rows, cols][scene.valid[rows, cols]].astype(np.float64)
+
+
+def plane_rms_after_dropping_worst(points: np.ndarray, drop: float = 0.05) -> tuple[float, np.ndarray]:
+    """Fit a plane, drop the worst ``drop`` of the residuals, refit: (RMS metres, centroid)."""
+    for _ in range(2):
+        centre = points.mean(axis=0)
+        normal = np.linalg.svd(points - centre, full_matrices=False)[2][2]
+        residual = np.abs((points - centre) @ normal)
+        points = points[residual <= np.quantile(residual, 1 - drop)] if _ == 0 else points
+    return float(np.sqrt(np.mean(residual**2))), centre
+
+
+def test_real_capture_is_1280x1024_pinhole_with_plausible_depth(scene):
+    assert (scene.width, scene.height) == (1280, 1024)
+    assert scene.camera.model == "pinhole"
+    assert scene.valid_fraction >= 0.15
+    assert 0.45 <= float(np.median(scene.depth[scene.valid])) <= 0.65
+    assert scene.source.format == "ensenso-filecamera" and scene.source.capture is None
+    assert scene.intensity is not None and scene.intensity.shape == (1024, 1280)
+    np.testing.assert_array_equal(scene.T_world_camera, np.eye(4))
+
+
+def test_calibration_plate_is_a_plane_at_half_a_metre(scene):
+    points = plate_points(scene)
+    assert len(points) > 0.5 * 340 * 350
+    rms, centre = plane_rms_after_dropping_worst(points)
+    assert rms <= 0.001
+    assert 0.50 <= centre[2] <= 0.51
+
+
+def test_depth_is_zero_exactly_where_invalid_and_points_agree(scene):
+    assert (scene.depth[~scene.valid] == 0).all() and (scene.depth[scene.valid] > 0).all()
+    np.testing.assert_allclose(scene.point_map()[scene.valid][:, 2], scene.depth[scene.valid])
+
+
+def test_folder_and_enscam_give_the_same_scene(scene, members, tmp_path):
+    folder = tmp_path / "camera"
+    folder.mkdir()
+    for name, data in members.items():
+        (folder / name).write_bytes(data)
+    enscam = shutil.copy(ENSENSO_ZIP, tmp_path / "capture.enscam")
+    for other in (read_scene(folder), read_scene(enscam)):
+        assert other.source.content_hash == scene.source.content_hash
+        np.testing.assert_array_equal(other.depth, scene.depth)
+    assert find_scenes(tmp_path) == [folder, Path(enscam)]
+
+
+def test_several_captures_in_one_archive_each_become_a_scene(members, tmp_path):
+    second = "13126031200000_150457"
+    files = dict(members)
+    files.update({name.replace(BASE, second): data for name, data in members.items()})
+    path = write_zip(tmp_path / "two.zip", files)
+    scenes = read_scenes(path)
+    assert [s.source.capture for s in scenes] == [BASE, second]
+    assert read_scene(path, ReadOptions(capture=second)).source.capture == second
+    assert read_scene(path, ReadOptions(capture=1)).source.capture == second
+    with pytest.raises(SceneFormatError, match="no capture named 'nope'"):
+        read_scenes(path, ReadOptions(capture="nope"))
+
+
+def test_newer_distortion_dict_layout_gives_the_same_depth(scene, members, tmp_path):
+    node = json.loads(members[f"{BASE}_calib.json"])
+    for side in ("Left", "Right"):
+        k1, k2, p1, p2, k3 = node["Calibration"]["Monocular"][side]["Distortion"]
+        node["Calibration"]["Monocular"][side]["Distortion"] = {
+            "K1": k1, "K2": k2, "K3": k3, "T1": p1, "T2": p2, "Rx": 1e-3, "Ry": -1e-3,
+        }  # fmt: skip
+    files = dict(members) | {f"{BASE}_calib.json": json.dumps(node).encode()}
+    other = read_scene(write_zip(tmp_path / "new.zip", files))
+    np.testing.assert_array_equal(other.depth, scene.depth)
+
+
+def test_apply_link_sets_the_world_pose_from_the_link(members, tmp_path):
+    node = json.loads(members[f"{BASE}_calib.json"])
+    linked = read_scene(ENSENSO_ZIP, ReadOptions(apply_link=True))
+    R, t = linked.T_world_camera[:3, :3], linked.T_world_camera[:3, 3]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(t * 1000, node["Link"]["Translation"])
+    axis = np.array(node["Link"]["Rotation"]["Axis"])
+    np.testing.assert_allclose(R @ axis, axis, atol=1e-9)  # the axis is the rotation's fixed direction
+    np.testing.assert_allclose(np.arccos((np.trace(R) - 1) / 2), node["Link"]["Rotation"]["Angle"], atol=1e-9)
+
+
+def test_rectification_maps_are_cached_per_calibration(members):
+    node = json.loads(members[f"{BASE}_calib.json"])
+    calib = ensenso.parse_calibration(node, "test")
+    assert ensenso.rectification_maps(calib) is ensenso.rectification_maps(ensenso.parse_calibration(node, "again"))
+
+
+@pytest.mark.parametrize(
+    "key",
+    ["Calibration/Stereo/Reprojection", "Calibration/Monocular/Right/Distortion", "Sensor/Size",
+     "Parameters/DisparityMap/StereoMatching/NumberOfDisparities"],
+)  # fmt: skip
+def test_calibration_with_a_key_missing_names_the_key(members, tmp_path, key):
+    node = json.loads(members[f"{BASE}_calib.json"])
+    parent = node
+    *path, last = key.split("/")
+    for part in path:
+        parent = parent[part]
+    del parent[last]
+    files = dict(members) | {f"{BASE}_calib.json": json.dumps(node).encode()}
+    with pytest.raises(SceneFormatError, match=f"missing the key {key}"):
+        read_scene(write_zip(tmp_path / "bad.zip", files))
+
+
+def test_truncated_archive_is_reported(tmp_path):
+    data = require_real(ENSENSO_ZIP).read_bytes()
+    path = tmp_path / "cut.zip"
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(SceneFormatError, match=r"cut\.zip"):
+        read_scene(path)
+
+
+def test_corrupt_member_is_reported(members, tmp_path):
+    path = write_zip(tmp_path / "ok.zip", members)
+    raw = bytearray(path.read_bytes())
+    start = raw.find(members[f"{BASE}_left.png"][100:140])
+    raw[start : start + 2000] = bytes(2000)
+    path.write_bytes(bytes(raw))
+    with pytest.raises(SceneFormatError, match=r"ok\.zip"):
+        read_scene(path)
+
+
+def test_archive_without_a_capture_is_reported(tmp_path):
+    path = write_zip(tmp_path / "other.zip", {"readme.txt": b"hello"})
+    with pytest.raises(SceneFormatError, match="no Ensenso capture"):
+        read_scene(path)
