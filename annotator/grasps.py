@@ -14,6 +14,7 @@ import numpy as np
 
 from annotator.physics import PhysicsHints, friction_angles, physics_hints
 from annotator.poses import four_dof_poses, six_dof_poses
+from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
 from store.candidates import Candidates
 from store.scene import Scene
@@ -27,11 +28,13 @@ class GraspDetails:
         approach, length L), NaN rows where the model gives none.
     crops: (K, S, S) float32 the crops the CNN saw, or None.
     peak_crop: (K, 2) crop pixels (u, v) of the predicted approach dot, NaN where none.
+    image_to_crop: (K, 2, 3) affine from image pixels to crop pixels, or None.
     """
 
     v: np.ndarray
     crops: np.ndarray | None = None
     peak_crop: np.ndarray | None = None
+    image_to_crop: np.ndarray | None = None
 
 
 class Scorer(Protocol):
@@ -52,15 +55,24 @@ class Scorer(Protocol):
 
 
 class SamplerQualityScorer:
-    """The stand-in before a CNN exists: the sampler's quality as the score, 4-DoF approach."""
+    """The stand-in before a CNN exists: the sampler's quality as the score, 4-DoF approach.
+
+    Crops are cut as a model would (metric, 1.5 x the gripper's largest opening) for the view.
+    """
 
     version: str | None = None
+
+    def __init__(self, gripper: Gripper) -> None:
+        self.crop = CropConfig.for_gripper(gripper.opening_max_m)
 
     def score(self, scene: Scene, candidates: Candidates) -> np.ndarray:
         return np.clip(candidates.quality.astype(np.float32), 0.0, 1.0)
 
     def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
-        return GraspDetails(v=np.full((len(candidates), 3), np.nan))
+        crops = extract_crops(scene, candidates, self.crop)
+        return GraspDetails(
+            v=np.full((len(candidates), 3), np.nan), crops=crops.images[:, 0], image_to_crop=crops.image_to_crop
+        )
 
 
 class Sampler(Protocol):

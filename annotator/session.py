@@ -208,7 +208,9 @@ class LabellingSession:
         if self.grasps is None or old.scene_id != self.grasps.scene_id:
             raise ConfigError("that decision belongs to another scene; open it first")
         self.recent.remove(old)
-        return self.label(label, index=old.index, advance=False)
+        decision = self.label(label, index=old.index, advance=False)
+        self.select(old.index)
+        return decision
 
     def undo(self) -> Decision | None:
         """Undo this operator's last label and go back to its candidate; None when nothing to undo."""

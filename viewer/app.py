@@ -25,7 +25,7 @@ from annotator.queue import ANY, LABEL_FILTERS, ORDERS, CandidateFilter
 from annotator.session import LabellingSession
 from store.errors import BinpickError
 from viewer.candidate_overlay import CandidateOverlay, legend_markdown
-from viewer.crop_view import fallback_crop, render_crop
+from viewer.crop_view import render_crop
 from viewer.frames import transform
 from viewer.gripper_preview import GripperPreview
 from viewer.prediction_overlay import PredictionOverlay
@@ -122,10 +122,8 @@ class ClientView:
         self.prediction = PredictionOverlay(client)
         self.gripper = GripperPreview(client, app.catalog.gripper)
         self.ready = False
-        self.camera_ready = False
         self._lock = threading.RLock()
         self.gui = _Gui(self)
-        client.camera.on_update(lambda _camera: self.on_camera_update())
 
     @property
     def scene_id(self) -> str | None:
@@ -402,35 +400,34 @@ class ClientView:
         self.turn_view_to(transform(self.scene_view.T_world_camera, c.center_m[index].astype(np.float64)))
 
     def _crop_image(self, index: int) -> np.ndarray:
+        """The selected candidate's crop with its jaws and (with a model) the predicted dot."""
         assert self.grasps is not None
         g, c = self.grasps, self.grasps.candidates
         detail = g.detail(index, self.app.scorer)
-        if detail.crops is not None:
-            crop = detail.crops[0]
-            peak = None if detail.peak_crop is None else detail.peak_crop[0]
-            return render_crop(crop, None, None, peak)
-        crop, scale = fallback_crop(g.scene, c, index)
-        return render_crop(crop, float(c.width_px[index]) * scale, float(c.finger_px[index]) * scale, None)
+        if detail.crops is None:
+            return np.zeros((8, 8, 3), np.uint8)
+        contacts = None
+        jaw = 0.0
+        if detail.image_to_crop is not None:
+            A = detail.image_to_crop[0]
+            contacts = c.contacts_uv[index].astype(np.float64) @ A[:, :2].T + A[:, 2]
+            jaw = float(c.finger_px[index]) * float(np.linalg.norm(A[:, 0]))
+        peak = None if detail.peak_crop is None else detail.peak_crop[0]
+        return render_crop(detail.crops[0], contacts, jaw, peak)
 
     def turn_view_to(self, point_world: np.ndarray) -> None:
-        """Turn this client's camera to ``point_world`` (pulled in to VIEW_DISTANCE_M at most)."""
+        """Turn this client's camera to ``point_world`` (pulled in to VIEW_DISTANCE_M at most).
+
+        viser counts a client as connected once it has reported its camera, so the camera of
+        every ClientView is known here.
+        """
         self.state.camera_look_at = tuple(float(a) for a in point_world)
-        if not self.camera_ready:
-            return
         cam = self.client.camera
         offset = np.asarray(cam.position) - point_world
         dist = float(np.linalg.norm(offset))
         if dist > VIEW_DISTANCE_M:
             cam.position = point_world + offset * (VIEW_DISTANCE_M / dist)
         cam.look_at = point_world
-
-    def on_camera_update(self) -> None:
-        """The browser reported its camera: from now on the view can be turned."""
-        if self.camera_ready:
-            return
-        self.camera_ready = True
-        if self.state.camera_look_at is not None:
-            self.turn_view_to(np.asarray(self.state.camera_look_at))
 
     def notify(self, title: str, body: str, error: bool = False) -> None:
         self.state.status = f"{title}: {body}"

@@ -59,12 +59,12 @@ def _stretch(colors: np.ndarray) -> np.ndarray:
 
 
 class SceneView:
-    """Owns ``{root}``: the camera-frame node, the point cloud and the camera frustum."""
+    """Owns ``{root}`` (the camera-frame node everything else hangs under), the cloud and the frustum."""
 
     def __init__(self, target: viser.ViserServer | viser.ClientHandle, root: str = "/bin") -> None:
         self.api = target.scene
         self.root = root
-        self.frame: viser.FrameHandle | None = None
+        self.frame = self.api.add_frame(root, show_axes=False)
         self.cloud: viser.PointCloudHandle | None = None
         self.frustum: viser.CameraFrustumHandle | None = None
         self.T_world_camera = np.eye(4)
@@ -80,7 +80,7 @@ class SceneView:
         """Draw ``scene``; replaces whatever scene was shown."""
         self.T_world_camera = display_pose(scene.T_world_camera)
         wxyz, position = wxyz_position(self.T_world_camera)
-        self.frame = self.api.add_frame(self.root, wxyz=wxyz, position=position, show_axes=False)
+        self.frame.wxyz, self.frame.position = wxyz, position
         self.sample = sample_cloud(scene, point_map, color_by, max_points)
         centre = np.nanmedian(self.sample.points, axis=0) if len(self.sample.points) else np.zeros(3)
         spacing = _point_spacing(scene, float(centre[2]), self.sample.stride)
@@ -117,9 +117,10 @@ class SceneView:
         return self.T_world_camera[:3, :3] @ np.asarray(self.cloud.position) + self.T_world_camera[:3, 3]
 
     def remove(self) -> None:
-        if self.frame is not None:
-            self.frame.remove()
-        self.frame = self.cloud = self.frustum = None
+        for handle in (self.cloud, self.frustum):
+            if handle is not None:
+                handle.remove()
+        self.cloud = self.frustum = None
 
 
 def _point_spacing(scene: Scene, depth: float, stride: int) -> float:

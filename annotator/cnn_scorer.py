@@ -1,0 +1,60 @@
+"""The trained grasp CNN as a :class:`annotator.grasps.Scorer` (``model.inference`` behind it)."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from annotator.grasps import GraspDetails
+from model.crops import extract_crops
+from model.gripper import Gripper
+from model.inference import GraspModel, approach_for, load_model, score_candidates
+from store.candidates import Candidates
+from store.scene import Scene
+
+
+def model_version(folder: Path) -> str:
+    """``<folder name>-<12 hex of the sha256 over the folder's files>``: names the exact weights."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in Path(folder).iterdir() if p.is_file()):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return f"{Path(folder).name}-{digest.hexdigest()[:12]}"
+
+
+class CnnScorer:
+    """Scores with the quality head; approach (pose decoder) and crops only for candidates shown."""
+
+    def __init__(self, model: GraspModel, gripper: Gripper, version: str) -> None:
+        self.model = model
+        self.gripper = gripper
+        self._version = version
+
+    @classmethod
+    def load(cls, folder: Path | str | None, gripper: Gripper) -> CnnScorer:
+        model = load_model(folder)
+        path = model.checkpoint.path or Path(folder or ".")
+        return cls(model, gripper, model_version(path if path.is_dir() else path.parent))
+
+    @property
+    def version(self) -> str | None:
+        return self._version
+
+    def score(self, scene: Scene, candidates: Candidates) -> np.ndarray:
+        if not len(candidates):
+            return np.zeros(0, np.float32)
+        scores, _crops = score_candidates(self.model, scene, candidates)
+        return np.asarray(scores, dtype=np.float32)
+
+    def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
+        index = np.arange(len(candidates))
+        approach = approach_for(self.model, scene, candidates, index, self.gripper)
+        crops = extract_crops(scene, candidates, self.model.crop)
+        return GraspDetails(
+            v=np.asarray(approach.vector_m, dtype=np.float64),
+            crops=crops.images[:, 0],
+            peak_crop=np.asarray(approach.dot_crop, dtype=np.float64),
+            image_to_crop=crops.image_to_crop,
+        )

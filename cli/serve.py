@@ -1,0 +1,177 @@
+"""``binpick serve [SCENES...] [--db FILE] [--model CKPT] [--operator NAME] [--host H] [--port P]``.
+
+Runs the labelling and inspection app (viser) in the browser. With no arguments it serves
+``sample_scenes/`` with the database ``var/binpick.db`` and the default model. It binds
+127.0.0.1 unless ``--host`` says otherwise, and then warns that anyone who can reach the port
+can label. Hotkeys can be remapped with ``--hotkeys FILE`` (see :mod:`annotator.hotkeys`).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from annotator.catalog import SceneCatalog, SceneEntry
+from annotator.grasps import SamplerQualityScorer, Scorer
+from annotator.hotkeys import Hotkeys
+from annotator.labels import LabelBook
+from annotator.queue import ORDERS
+from annotator.session import check_operator
+from cli.scene_args import SceneArgs
+from model.gripper import Gripper
+from store.errors import ConfigError
+from store.read import ReadOptions, find_scenes, read_scene
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE_SCENES = ROOT / "sample_scenes"
+DEFAULT_GRIPPER = SAMPLE_SCENES / "gripper.toml"
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+@dataclass
+class ServeArgs:
+    """Label and inspect grasps in the browser."""
+
+    scenes: tyro.conf.Positional[list[Path]] = field(default_factory=list)
+    """Scene files, Ensenso file cameras or folders (default: sample_scenes/)."""
+    db: Path = Path("var/binpick.db")
+    """The label database (created when missing)."""
+    model: Path | None = None
+    """A model checkpoint folder (default: the committed default model, model/default/)."""
+    no_model: bool = False
+    """Show the sampler's quality instead of a CNN's score (no model is loaded)."""
+    operator: str = ""
+    """Operator name given to each browser client at first (default: $USER); each client can change it."""
+    host: str = "127.0.0.1"
+    """Address to bind; anything but localhost lets others on the network label."""
+    port: int = 8080
+    """Port to serve on (0: any free port)."""
+    gripper: Path = DEFAULT_GRIPPER
+    """The gripper file (TOML or JSON)."""
+    hotkeys: Path | None = None
+    """A TOML file remapping the hotkeys ([hotkeys] feasible = "F", ...)."""
+    order: str = "uncertain"
+    """Queue order: uncertain (score nearest 0.5 first), score, random or scene."""
+    target: int = 24_000
+    """Number of labels aimed for (progress bar)."""
+    max_points: int = 300_000
+    """Points of a scene sent to the browser by default (full resolution on request in the app)."""
+    scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
+
+
+def scene_entries(paths: list[Path]) -> list[SceneEntry]:
+    """One list entry per scene file (folders are searched), in the order given."""
+    entries: list[SceneEntry] = []
+    for path in paths or [SAMPLE_SCENES]:
+        if not path.exists():
+            raise ConfigError(f"{path}: no such file or folder")
+        files = find_scenes(path) if path.is_dir() and not _is_file_camera(path) else [path]
+        entries += [SceneEntry(name=_short_name(f, path), path=f) for f in files]
+    if not entries:
+        raise ConfigError(f"no scenes found in {', '.join(map(str, paths or [SAMPLE_SCENES]))}")
+    return entries
+
+
+def _is_file_camera(path: Path) -> bool:
+    from store.readers.ensenso import is_file_camera_folder
+
+    return is_file_camera_folder(path)
+
+
+def _short_name(file: Path, given: Path) -> str:
+    try:
+        return str(file.relative_to(given)) if file != given else file.name
+    except ValueError:
+        return file.name
+
+
+def make_reader(options: ReadOptions):
+    return lambda path: read_scene(path, options)
+
+
+def make_sampler(gripper: Gripper):
+    """The candidate sampler of ``model.sampling`` for this gripper."""
+    from model.sampling import SamplerConfig, sample_candidates
+
+    config = SamplerConfig()
+    return lambda scene: sample_candidates(scene, gripper, config)
+
+
+def make_scorer(args: ServeArgs, gripper: Gripper) -> Scorer:
+    if args.no_model:
+        return SamplerQualityScorer(gripper)
+    from annotator.cnn_scorer import CnnScorer
+    from model.inference import DEFAULT_MODEL
+
+    if args.model is None and not DEFAULT_MODEL.exists():
+        print(f"binpick serve: no default model at {DEFAULT_MODEL}; showing the sampler's quality", file=sys.stderr)
+        return SamplerQualityScorer(gripper)
+    return CnnScorer.load(args.model, gripper)
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(ServeArgs, args=argv, prog="binpick serve")
+    if args.order not in ORDERS:
+        raise ConfigError(f"--order {args.order!r}: choose one of {', '.join(ORDERS)}")
+    if not 0 <= args.port <= 65535:
+        raise ConfigError(f"--port {args.port}: expected 0..65535")
+    if args.max_points <= 0:
+        raise ConfigError(f"--max-points {args.max_points}: must be positive")
+    operator = check_operator(args.operator or os.environ.get("USER") or "operator")
+    hotkeys = Hotkeys.load(args.hotkeys) if args.hotkeys else Hotkeys()
+    gripper = Gripper.load(args.gripper)
+    entries = scene_entries(args.scenes)
+    options = args.scene.read_options()
+    scorer = make_scorer(args, gripper)
+
+    import viser
+
+    from store.db import LabelStore
+    from viewer.app import AppConfig, BinpickApp
+
+    args.db.parent.mkdir(parents=True, exist_ok=True)
+    store = LabelStore.open(args.db)
+    book = LabelBook(store)
+    catalog = SceneCatalog(entries, make_reader(options), make_sampler(gripper), scorer, gripper, book)
+    catalog.get(0)  # the first scene is ready before anyone connects (a bad file fails here)
+    server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+    config = AppConfig(
+        operator=operator, hotkeys=hotkeys, target=args.target, order=args.order, max_points=args.max_points
+    )
+    BinpickApp(server, catalog, config)
+    port = server.get_port()
+    model = scorer.version or "none (sampler quality)"
+    print(
+        f"binpick serve: http://{args.host}:{port}  ({len(entries)} scene(s), db {args.db}, model {model})", flush=True
+    )
+    if args.host not in LOCAL_HOSTS:
+        print(
+            f"binpick serve: WARNING: listening on {args.host}: anyone who can reach port {port} can label "
+            "(there is no login)",
+            file=sys.stderr,
+            flush=True,
+        )
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+        store.close()
+    return 0
+
+
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+__all__ = ["ServeArgs", "main", "scene_entries"]

@@ -1,0 +1,59 @@
+"""A real ViserServer on a free port serving two in-memory box scenes, and fake browsers for it."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import viser
+
+from annotator.catalog import SceneCatalog, SceneEntry
+from annotator.grasps import SamplerQualityScorer
+from annotator.hotkeys import Hotkeys
+from annotator.labels import LabelBook
+from store.db import LabelStore
+from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
+from tests.viewer.fake_browser import FakeBrowser
+from viewer.app import AppConfig, BinpickApp, ClientView
+
+
+@dataclass
+class Served:
+    server: viser.ViserServer
+    app: BinpickApp
+    store: LabelStore
+    db_path: Path
+    browsers: list[FakeBrowser] = field(default_factory=list)
+
+    def connect(self, operator: str | None = None) -> ClientView:
+        """Open one more fake browser tab; returns its view once its first candidate is selected."""
+        before = set(self.app.clients)
+        self.browsers.append(FakeBrowser(self.server.get_port()))
+        views = self.app.wait_for_clients(len(before) + 1)
+        view = next(v for v in views if v.client.client_id not in before)
+        if operator:
+            view.set_operator(operator)
+        return view
+
+
+def serve(tmp_path: Path, hotkeys: Hotkeys | None = None, scenes: int = 2) -> Served:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    db_path = tmp_path / "labels.db"
+    store = LabelStore.open(db_path)
+    book = LabelBook(store)
+    entries = [SceneEntry(f"box-{i}", scene=box_scene(i)) for i in range(scenes)]
+    catalog = SceneCatalog(entries, None, box_candidates, SamplerQualityScorer(GRIPPER), GRIPPER, book)
+    app = BinpickApp(server, catalog, AppConfig(operator="ana", hotkeys=hotkeys or Hotkeys()))
+    return Served(server, app, store, db_path)
+
+
+@pytest.fixture
+def served(tmp_path: Path) -> Iterator[Served]:
+    s = serve(tmp_path)
+    yield s
+    for b in s.browsers:
+        b.close()
+    s.server.stop()
+    s.store.close()
