@@ -17,6 +17,7 @@ ReLU inside, batch normalisation after every convolution of the residual blocks.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
@@ -244,3 +245,25 @@ def count_flops(config: NetConfig, part: str = "quality") -> int:
     for h in handles:
         h.remove()
     return total
+
+
+def fuse_for_inference(net: GraspNet) -> GraspNet:
+    """An eval-only copy with every batch norm folded into the convolution before it.
+
+    Same outputs up to float rounding, fewer passes over memory (a measured speed-up on the CPU).
+    The copy must not be trained.
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    fused = copy.deepcopy(net).eval()
+    for module in fused.modules():
+        if isinstance(module, ResidualBlock):
+            module.conv1 = fuse_conv_bn_eval(module.conv1, module.bn1)  # type: ignore[assignment]
+            module.conv2 = fuse_conv_bn_eval(module.conv2, module.bn2)  # type: ignore[assignment]
+            module.bn1 = nn.Identity()  # type: ignore[assignment]
+            module.bn2 = nn.Identity()  # type: ignore[assignment]
+            if isinstance(module.shortcut, nn.Sequential):
+                module.shortcut = fuse_conv_bn_eval(module.shortcut[0], module.shortcut[1])  # type: ignore[arg-type]
+    stem = fused.extractor.stem
+    fused.extractor.stem = nn.Sequential(fuse_conv_bn_eval(stem[0], stem[1]), stem[2])  # type: ignore[arg-type]
+    return fused

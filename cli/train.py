@@ -1,0 +1,152 @@
+"""``binpick train --stage 1|2 --data DIR --out CKPT_DIR [--config paper|default] [--resume] ...``
+
+Stage 1 builds a new network (``--widths``; crop size from the dataset) and trains the extractor
+and the quality head; stage 2 starts from the stage-1 checkpoint (``--init``, default ``--out``),
+freezes the extractor and trains the pose decoder. Both write ``CKPT_DIR/model.safetensors`` and
+``model.json`` (configs, data description, held-out metrics) and a resumable per-epoch state
+``CKPT_DIR/train-stage{N}.pt``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import tyro
+
+from store.errors import ConfigError
+
+
+@dataclass
+class TrainArgs:
+    """Train the grasp CNN, one stage at a time."""
+
+    stage: int
+    """1: extractor + quality head on feasible/infeasible crops; 2: pose decoder on approach labels."""
+    data: Path
+    """Dataset folder (meta.json, stage1/ and stage2/ shards, as `binpick dataset` writes them)."""
+    out: Path
+    """Checkpoint folder to write (model.safetensors, model.json, train-stage{N}.pt)."""
+    config: Literal["paper", "default"] = "default"
+    """Recipe: 'paper' (SGD lr 1e-3, 30/40 epochs, batch 2/1) or 'default' (AdamW, batch 64, cosine, flips)."""
+    resume: bool = False
+    """Go on from CKPT_DIR/train-stage{N}.pt (same recipe) instead of starting the stage again."""
+    init: Path | None = None
+    """Stage 2: checkpoint with the stage-1 weights (default: --out)."""
+    widths: tuple[int, int, int, int] | None = None
+    """Stage 1: channels of the 4 extractor stages (default: NetConfig's)."""
+    epochs: int | None = None
+    """Override the recipe's number of epochs."""
+    batch_size: int | None = None
+    """Override the recipe's batch size."""
+    lr: float | None = None
+    """Override the recipe's learning rate."""
+    max_minutes: float | None = None
+    """Stop (resumably) after this many minutes of training."""
+    seed: int | None = None
+    """Seed for weights, shuffling, augmentation and the split by scene (default 0)."""
+    val_fraction: float | None = None
+    """Share of scenes held out for validation (default 0.15)."""
+    threads: int | None = None
+    """Torch CPU threads (default: every core this process may use)."""
+    device: str | None = None
+    """Torch device (default: cuda when available, else cpu)."""
+    quiet: bool = False
+    """No progress bars."""
+
+
+def train(args: TrainArgs) -> dict[str, Any]:
+    """Run one stage and write the checkpoint; returns the checkpoint's JSON."""
+    from model.checkpoint import Checkpoint, load_checkpoint, read_meta, save_checkpoint
+    from model.crops import CropConfig
+    from model.data import load_stage
+    from model.data import read_meta as read_dataset_meta
+    from model.net import NetConfig, build_net
+    from model.train import named_config, pick_device, train_stage
+
+    if args.stage not in (1, 2):
+        raise ConfigError(f"--stage must be 1 or 2, got {args.stage}")
+    meta = read_dataset_meta(args.data)
+    crop = CropConfig.from_dict(meta.crop)
+    config = named_config(
+        args.config,
+        args.stage,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        max_minutes=args.max_minutes,
+        seed=args.seed,
+        val_fraction=args.val_fraction,
+        threads=args.threads,
+    )
+    data = load_stage(args.data, args.stage)
+    if data.crop_size != crop.size_px:
+        raise ConfigError(f"{args.data}: crops are {data.crop_size} px but meta.json says crop.size_px {crop.size_px}")
+    if args.stage == 1:
+        net_config = NetConfig(crop_size=crop.size_px, **({"widths": tuple(args.widths)} if args.widths else {}))
+        net = build_net(net_config, seed=config.seed)
+        previous: dict[str, Any] = {"metrics": {}, "training": {}, "data": {}}
+    else:
+        init = args.init or args.out
+        previous = read_meta(init)
+        if 1 not in previous.get("stages", []):
+            raise ConfigError(
+                f"{init}: stage 2 needs a checkpoint trained in stage 1 (its stages: {previous.get('stages')})"
+            )
+        net = load_checkpoint(init, expect_crop=crop, expect_gripper=meta.gripper).net
+    metres_per_px = crop.extent / crop.size_px if crop.scale == "metric" else None
+    length = meta.gripper.get("approach_length_m")
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    result = train_stage(
+        net,
+        data,
+        config,
+        state_path=args.out / f"train-stage{args.stage}.pt",
+        resume=args.resume,
+        device=pick_device(args.device),
+        progress=not args.quiet,
+        metres_per_px=metres_per_px,
+        length_m=length,
+        log=log,
+    )
+    net.cpu().eval()
+    key = f"stage{args.stage}"
+    metrics = {**previous.get("metrics", {}), key: {**result.metrics, "split": result.split}}
+    training = {
+        **previous.get("training", {}),
+        key: {
+            "config": config.to_dict(),
+            "epochs_done": result.epochs_done,
+            "finished": result.finished,
+            "seconds": round(result.seconds, 1),
+            "history": result.history,
+            "command": "binpick train " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train"] else sys.argv[1:]),
+        },
+    }
+    data_description = {
+        **previous.get("data", {}),
+        key: {"folder": str(args.data), **data.describe(), "dataset_seed": meta.seed, "dataset_parts": meta.parts},
+    }
+    checkpoint = Checkpoint(
+        net=net,
+        crop=crop.to_dict(),
+        gripper=meta.gripper,
+        stages=[1] if args.stage == 1 else [1, 2],
+        data=data_description,
+        training=training,
+        metrics=metrics,
+    )
+    save_checkpoint(checkpoint, args.out)
+    return checkpoint.meta()
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(TrainArgs, args=argv, prog="binpick train")
+    meta = train(args)
+    key = f"stage{args.stage}"
+    summary = {k: v for k, v in meta["metrics"][key].items() if k != "split"}
+    print(json.dumps({"out": str(args.out), "stage": args.stage, "metrics": summary}, indent=2))
+    return 0

@@ -1,0 +1,141 @@
+"""CNN benchmarks for ``binpick bench`` (section ``cnn``): ``run(quick) -> dict``.
+
+Keys:
+
+- ``score_crops_per_s``: crops scored per second by the quality path (extractor + quality head,
+  the inference copy of :class:`model.inference.GraspModel`), batches of 64, median of repeats.
+- ``heatmap_crops_per_s``: the same for the pose decoder path.
+- ``flop_fraction``: the scoring path's achieved FLOP rate (counted FLOPs per crop x crops/s)
+  over this machine's measured float32 matrix-multiply rate (``matmul_gflops``, a 2048² x 2048²
+  torch matmul, median).
+- ``pipeline_200_ms``: a sample scene -> ranked 6-DoF grasps (sampling, crops, scores of 200
+  candidates, pose decoder and lift for the top 10), median.
+- ``train_crops_per_s``: stage-1 training steps (default recipe: batch 64, AdamW), crops per second.
+
+The network is the committed default model when there is one, else a fresh network of the
+default :class:`model.net.NetConfig`; ``cnn_model`` says which.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from model.net import NetConfig, build_net, count_flops
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _median_time(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
+    """Measured float32 GFLOP/s of an (n x n) @ (n x n) torch matmul on the CPU."""
+    a = torch.randn(n, n)
+    b = torch.randn(n, n)
+    seconds = _median_time(lambda: a @ b, repeats)
+    return 2.0 * n**3 / seconds / 1e9
+
+
+def _model():
+    from model.checkpoint import Checkpoint
+    from model.crops import CropConfig
+    from model.inference import DEFAULT_MODEL, GraspModel, load_model
+
+    if (DEFAULT_MODEL / "model.json").exists():
+        return load_model(DEFAULT_MODEL, device="cpu"), "default"
+    config = NetConfig()
+    crop = CropConfig(size_px=config.crop_size, extent=0.09)
+    net = build_net(config, seed=0).eval()
+    ckpt = Checkpoint(net=net, crop=crop.to_dict(), gripper={})
+    return GraspModel(checkpoint=ckpt, crop=crop, device=torch.device("cpu")), "untrained NetConfig()"
+
+
+def _pipeline_ms(model, repeats: int) -> tuple[float | None, str]:
+    """Median ms of scene -> ranked grasps over 200 candidates on the first sample scene."""
+    try:
+        from model.gripper import Gripper
+        from model.inference import predict_scene
+        from model.sampling import sample_for_prediction
+        from store.read import find_scenes, read_scene
+    except ImportError as error:
+        return None, f"missing: {error}"
+    scenes = find_scenes(ROOT / "sample_scenes")
+    if not scenes:
+        return None, "no sample scenes"
+    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    scene = read_scene(scenes[0])
+
+    def full():
+        candidates = _cap(sample_for_prediction(scene, gripper, None), 200)
+        return predict_scene(scene, model, gripper, top_k=10, candidates=candidates)
+
+    n = len(full().candidates)
+    seconds = _median_time(full, repeats)
+    return seconds * 1000.0, f"{scenes[0].name}, {n} candidates"
+
+
+def _cap(candidates, n: int):
+    return candidates.subset(np.arange(n)) if len(candidates) > n else candidates
+
+
+def _train_crops_per_s(config: NetConfig, steps: int) -> float:
+    from model.loss import FocalLossConfig, quality_loss
+
+    net = build_net(config, seed=0).train()
+    opt = torch.optim.AdamW(list(net.extractor.parameters()) + list(net.quality_head.parameters()), lr=1e-3)
+    s = config.crop_size
+    x = torch.randn(64, 1, s, s)
+    y = (torch.rand(64) > 0.5).float()
+    focal = FocalLossConfig()
+
+    def step():
+        loss = quality_loss(net.quality(x), y, focal)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    seconds = _median_time(step, steps)
+    return 64.0 / seconds
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    from model.train import set_threads
+
+    threads = set_threads(None)
+    repeats = 3 if quick else 10
+    model, which = _model()
+    config = model.net.config
+    s = config.crop_size
+    crops = np.random.default_rng(0).uniform(-1, 1, size=(256 if quick else 1024, 1, s, s)).astype(np.float32)
+    score_s = _median_time(lambda: model.score_crops(crops), repeats)
+    heat_s = _median_time(lambda: model.heatmaps(crops[:256]), max(2, repeats // 2))
+    score_rate = len(crops) / score_s
+    gflops = matmul_gflops(repeats=3 if quick else 7)
+    flops = count_flops(config, "quality")
+    pipeline_ms, pipeline_what = _pipeline_ms(model, 3 if quick else 7)
+    return {
+        "cnn_model": which,
+        "cnn_net": config.to_dict(),
+        "cnn_threads": threads,
+        "score_crops_per_s": round(score_rate, 1),
+        "heatmap_crops_per_s": round(256 / heat_s, 1),
+        "score_mflop_per_crop": round(flops / 1e6, 2),
+        "matmul_gflops": round(gflops, 1),
+        "flop_fraction": round(flops * score_rate / (gflops * 1e9), 4),
+        "pipeline_200_ms": None if pipeline_ms is None else round(pipeline_ms, 1),
+        "pipeline_200_scene": pipeline_what,
+        "train_crops_per_s": round(_train_crops_per_s(config, 3 if quick else 10), 1),
+    }

@@ -1,0 +1,279 @@
+"""Inference with a trained grasp CNN: score candidates in batches, approach for the best few.
+
+Entry points (what the app and the commands use)::
+
+    model = load_model()                          # model/default/, or load_model(path)
+    scores, crops = score_candidates(model, scene, candidates)          # (N,) probabilities
+    approach = approach_for(model, scene, candidates, indices, gripper)  # poses of a few candidates
+    ranked = predict_scene(scene, model, gripper, sampler_config, top_k=10)
+
+Ranking needs only the quality head, so :func:`predict_scene` scores every candidate with the
+extractor and quality head and runs the pose decoder on the top K alone (METHOD.md, step 7).
+The CPU is the default device; a CUDA GPU is used when available (or ``device=``). Scoring uses a
+copy of the network with batch norms folded into the convolutions and channels-last memory
+(measured faster on the CPU; outputs equal up to float rounding).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from model.approach import approach_from_crop_dot, gripper_poses, heatmap_peaks
+from model.checkpoint import Checkpoint, load_checkpoint
+from model.crops import CropConfig, Crops, extract_crops
+from model.gripper import Gripper
+from model.net import GraspNet, fuse_for_inference
+from store.candidates import Candidates, id_to_hex
+from store.errors import ConfigError
+from store.scene import Scene
+
+#: the committed default model (a checkpoint folder)
+DEFAULT_MODEL = Path(__file__).resolve().parent / "default"
+
+
+@dataclass
+class GraspModel:
+    """A checkpoint ready for inference on ``device``.
+
+    checkpoint: what was loaded (network, configs, metrics); crop: the crop configuration the
+    network was trained with (crops must be cut with it); batch_size: crops per forward pass.
+    """
+
+    checkpoint: Checkpoint
+    crop: CropConfig
+    device: torch.device
+    batch_size: int = 64
+    _scorer: GraspNet | None = field(default=None, repr=False)
+
+    @property
+    def net(self) -> GraspNet:
+        return self.checkpoint.net
+
+    @property
+    def gripper(self) -> Gripper | None:
+        """The gripper the model was trained for, when the checkpoint names a complete one."""
+        try:
+            return Gripper.from_dict(self.checkpoint.gripper, origin="checkpoint gripper")
+        except ConfigError:
+            return None
+
+    @property
+    def scorer(self) -> GraspNet:
+        if self._scorer is None:
+            fused = fuse_for_inference(self.net).to(self.device)
+            if self.device.type == "cpu":
+                fused = fused.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            self._scorer = fused
+        return self._scorer
+
+    def _batches(self, images: np.ndarray):
+        s = self.crop.size_px
+        x = np.asarray(images, dtype=np.float32)
+        if x.ndim != 4 or x.shape[1:] != (1, s, s):
+            raise ValueError(f"images: expected (N, 1, {s}, {s}), got {x.shape}")
+        for start in range(0, len(x), self.batch_size):
+            batch = torch.from_numpy(np.ascontiguousarray(x[start : start + self.batch_size])).to(self.device)
+            if self.device.type == "cpu":
+                batch = batch.contiguous(memory_format=torch.channels_last)
+            yield batch
+
+    @torch.inference_mode()
+    def score_crops(self, images: np.ndarray) -> np.ndarray:
+        """(N, 1, S, S) crops -> (N,) float32 feasibility probabilities (quality head only)."""
+        out = [torch.sigmoid(self.scorer.quality(b)).float().cpu().numpy() for b in self._batches(images)]
+        return np.concatenate(out) if out else np.zeros(0, np.float32)
+
+    @torch.inference_mode()
+    def heatmaps(self, images: np.ndarray) -> np.ndarray:
+        """(N, 1, S, S) crops -> (N, S, S) float32 approach-dot probabilities (pose decoder)."""
+        out = [torch.sigmoid(self.scorer.heatmap(b)).float().cpu().numpy() for b in self._batches(images)]
+        s = self.crop.size_px
+        return np.concatenate(out) if out else np.zeros((0, s, s), np.float32)
+
+
+def pick_device(device: str | torch.device | None = None) -> torch.device:
+    """``device`` when given, else CUDA when available, else the CPU."""
+    if device is not None:
+        return torch.device(device)
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def load_model(
+    path: Path | str | None = None, device: str | torch.device | None = None, batch_size: int = 64
+) -> GraspModel:
+    """A checkpoint folder (default: :data:`DEFAULT_MODEL`) as a :class:`GraspModel`.
+
+    Raises :class:`ConfigError` naming the folder when it is not a usable checkpoint, or when its
+    crop configuration does not fit its network.
+    """
+    folder = Path(path) if path is not None else DEFAULT_MODEL
+    checkpoint = load_checkpoint(folder)
+    crop = CropConfig.from_dict(checkpoint.crop)
+    if crop.size_px != checkpoint.net_config.crop_size:
+        raise ConfigError(
+            f"{folder}: crop.size_px {crop.size_px} differs from the network's crop_size {checkpoint.net_config.crop_size}"
+        )
+    if 2 not in checkpoint.stages:
+        # a stage-1-only model ranks but its approach map is untrained; allowed, and said so in the JSON
+        pass
+    dev = pick_device(device)
+    checkpoint.net.to(dev)
+    return GraspModel(checkpoint=checkpoint, crop=crop, device=dev, batch_size=batch_size)
+
+
+def score_candidates(model: GraspModel, scene: Scene, candidates: Candidates) -> tuple[np.ndarray, Crops]:
+    """Crops of every candidate and their (N,) float32 feasibility probabilities."""
+    crops = extract_crops(scene, candidates, model.crop)
+    return model.score_crops(crops.images), crops
+
+
+@dataclass(frozen=True, eq=False)
+class Approach:
+    """The predicted approach of K candidates (camera frame, metres).
+
+    index: (K,) positions in the candidates; heatmaps: (K, S, S) probabilities;
+    dot_crop / dot_uv: (K, 2) the heatmap peak in crop / image pixels;
+    vector_m: (K, 3) the approach pose vector v (grasp centre -> tip, length L, pointing back
+    towards where the gripper comes from); approach: (K, 3) unit direction the gripper moves in
+    (= -v / |v|, the gripper frame's z); T_camera_gripper: (K, 4, 4).
+    """
+
+    index: np.ndarray
+    heatmaps: np.ndarray
+    dot_crop: np.ndarray
+    dot_uv: np.ndarray
+    vector_m: np.ndarray
+    approach: np.ndarray
+    T_camera_gripper: np.ndarray
+
+
+def approach_for(
+    model: GraspModel,
+    scene: Scene,
+    candidates: Candidates,
+    indices: np.ndarray | list[int],
+    gripper: Gripper,
+    crops: Crops | None = None,
+) -> Approach:
+    """Run the pose decoder on the candidates at ``indices`` and lift their dots to 6-DoF poses.
+
+    crops: the crops of *all* candidates when already cut (from :func:`score_candidates`).
+    """
+    index = np.asarray(indices, dtype=np.int64).reshape(-1)
+    if len(index) and (index.min() < 0 or index.max() >= len(candidates)):
+        raise ValueError(f"indices: must lie in [0, {len(candidates)}), got {index.min()}..{index.max()}")
+    chosen = candidates.subset(index)
+    if crops is None:
+        crops = extract_crops(scene, chosen, model.crop)
+        images, c2i = crops.images, crops.crop_to_image
+    else:
+        images, c2i = crops.images[index], crops.crop_to_image[index]
+    maps = model.heatmaps(images)
+    dot_crop = heatmap_peaks(maps)
+    center = chosen.center_m.astype(np.float64)
+    closing = chosen.closing_m
+    v = approach_from_crop_dot(dot_crop, c2i, center, closing, scene.camera, gripper.approach_length_m)
+    from model.crops import apply_affines
+
+    dot_uv = apply_affines(c2i, dot_crop) if len(index) else np.zeros((0, 2))
+    T = gripper_poses(center, closing, v)
+    return Approach(
+        index=index,
+        heatmaps=maps,
+        dot_crop=dot_crop,
+        dot_uv=dot_uv,
+        vector_m=v,
+        approach=T[:, :3, 2].copy(),
+        T_camera_gripper=T,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class RankedGrasps:
+    """The best K grasps of a scene, best first, and the scores of all its candidates.
+
+    candidates: every sampled candidate; scores: (N,) their probabilities; approach: the K best
+    (``approach.index`` ranks them); seconds: wall time per step (sample, crop+score, approach).
+    """
+
+    scene_id: str
+    candidates: Candidates
+    scores: np.ndarray
+    approach: Approach
+    seconds: dict[str, float]
+
+    def __len__(self) -> int:
+        return len(self.approach.index)
+
+    @property
+    def index(self) -> np.ndarray:
+        return self.approach.index
+
+    def to_json(self) -> list[dict[str, Any]]:
+        """One JSON-able dict per grasp: rank, candidate id (16 hex), score, T_camera_gripper, approach, ..."""
+        a, c = self.approach, self.candidates
+        rows = []
+        for rank, k in enumerate(a.index.tolist()):
+            rows.append(
+                {
+                    "rank": rank + 1,
+                    "candidate": id_to_hex(int(c.ids[k])),
+                    "score": round(float(self.scores[k]), 6),
+                    "T_camera_gripper": np.round(a.T_camera_gripper[rank], 6).tolist(),
+                    "approach": np.round(a.approach[rank], 6).tolist(),
+                    "closing": np.round(c.closing_m[k], 6).tolist(),
+                    "width_m": round(float(c.width_m[k]), 6),
+                    "center_m": np.round(c.center_m[k].astype(np.float64), 6).tolist(),
+                    "center_uv": np.round(c.center_uv[k].astype(np.float64), 2).tolist(),
+                    "dot_uv": np.round(a.dot_uv[rank], 2).tolist(),
+                    "angle_rad": round(float(c.angle_rad[k]), 6),
+                }
+            )
+        return rows
+
+
+def rank(scores: np.ndarray, top_k: int) -> np.ndarray:
+    """Indices of the ``top_k`` highest scores, best first (ties: lower index first)."""
+    if top_k < 0:
+        raise ValueError(f"top_k must be >= 0, got {top_k}")
+    order = np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable")
+    return order[:top_k]
+
+
+def predict_scene(
+    scene: Scene,
+    model: GraspModel,
+    gripper: Gripper,
+    sampler_config: Any = None,
+    top_k: int = 10,
+    candidates: Candidates | None = None,
+) -> RankedGrasps:
+    """Scene -> ranked 6-DoF grasps: sample (unless ``candidates`` are given), crop, score all,
+    decode the approach of the ``top_k`` best, lift to ``T_camera_gripper``.
+
+    sampler_config: the sampler's configuration (:mod:`model.sampling`; None: its defaults for
+    ``gripper``).
+    """
+    seconds: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if candidates is None:
+        from model.sampling import sample_for_prediction
+
+        candidates = sample_for_prediction(scene, gripper, sampler_config)
+    t1 = time.perf_counter()
+    seconds["sample"] = t1 - t0
+    scores, crops = score_candidates(model, scene, candidates)
+    t2 = time.perf_counter()
+    seconds["score"] = t2 - t1
+    best = rank(scores, top_k)
+    approach = approach_for(model, scene, candidates, best, gripper, crops=crops)
+    seconds["approach"] = time.perf_counter() - t2
+    return RankedGrasps(
+        scene_id=scene.scene_id, candidates=candidates, scores=scores, approach=approach, seconds=seconds
+    )
