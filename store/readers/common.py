@@ -42,7 +42,15 @@ def read_bytes(path: Path) -> bytes:
 
 
 def to_metres(values: np.ndarray, unit_m: float) -> np.ndarray:
-    """float array in file units -> float32 metres, computed in float64 then rounded once."""
+    """float array in file units -> float32 metres, rounded once from the exact quotient or product.
+
+    When ``1 / unit_m`` is an integer (mm, 1/32 mm, ...) this is one correctly rounded float32
+    division (fast); otherwise float64 arithmetic rounded once to float32.
+    """
+    divisor = 1.0 / unit_m
+    if divisor == round(divisor) and divisor <= 2**24:
+        out = np.asarray(values, dtype=np.float32) / np.float32(round(divisor))
+        return out.astype(np.float32, copy=False)
     return (np.asarray(values, dtype=np.float64) * unit_m).astype(np.float32)
 
 
@@ -71,13 +79,19 @@ def scene_from_points(
     points_m: np.ndarray, camera: Camera, source: SceneSource, T_world_camera: np.ndarray | None,
     intensity: np.ndarray | None, path: Path,
 ) -> Scene:  # fmt: skip
-    """Organized camera-frame point map (H, W, 3) float32 metres -> Scene (depth = z)."""
-    valid = np.isfinite(points_m).all(axis=-1) & (points_m[..., 2] > 0)
+    """Organized camera-frame point map (H, W, 3) float32 metres -> Scene (depth = z).
+
+    ``points_m`` is taken over (NaN is written into it where a pixel is invalid).
+    """
+    x, y, z = points_m[..., 0], points_m[..., 1], points_m[..., 2]
+    valid = np.isfinite(x) & np.isfinite(y) & np.isfinite(z) & (z > 0)
     if not valid.any():
         raise SceneFormatError(f"{path}: point map has no valid pixel (all NaN or z <= 0)")
-    points = points_m.astype(np.float32, copy=True)
-    points[~valid] = np.nan
-    depth = np.where(valid, points[..., 2], np.float32(0)).astype(np.float32)
+    points = points_m if points_m.dtype == np.float32 else points_m.astype(np.float32)
+    stale = ~valid & ~(np.isnan(x) & np.isnan(y) & np.isnan(z))
+    if stale.any():
+        points[stale] = np.nan
+    depth = np.where(valid, points[..., 2], np.float32(0)).astype(np.float32, copy=False)
     return Scene(depth, valid, camera, source, _pose(T_world_camera), intensity, points)
 
 
@@ -104,6 +118,8 @@ def fit_pinhole(points_m: np.ndarray, path: Path) -> tuple[float, float, float, 
     """
     h, w, _ = points_m.shape
     valid = np.isfinite(points_m).all(axis=-1) & (points_m[..., 2] > 0)
+    if not valid.any():
+        raise SceneFormatError(f"{path}: point map has no valid pixel (all NaN)")
     if valid.sum() < 10:
         raise SceneFormatError(f"{path}: point map has too few valid pixels to recover intrinsics")
     uv = pixel_grid(w, h)[valid]

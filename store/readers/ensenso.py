@@ -229,9 +229,10 @@ def rectification_maps(calib: StereoCalibration) -> tuple[tuple[np.ndarray, np.n
 
 
 def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np.ndarray:
-    image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
-    if image is None:
+    decoded = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    if decoded is None:
         raise SceneFormatError(f"{path}: {name} is not a readable PNG")
+    image = np.asarray(decoded)
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
     if image.dtype == np.uint16:
@@ -248,7 +249,7 @@ def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np
 def disparity(left: np.ndarray, right: np.ndarray, calib: StereoCalibration) -> tuple[np.ndarray, np.ndarray]:
     """SGBM on rectified (scaled) images -> (disparity float32 full-res pixels, valid bool), scaled size."""
     block = 5
-    matcher = cv2.StereoSGBM_create(
+    matcher = cv2.StereoSGBM.create(
         minDisparity=calib.min_disparity,
         numDisparities=calib.num_disparities,
         blockSize=block,

@@ -17,6 +17,7 @@ brought back to the camera frame, and ``T_world_camera`` becomes the link. A ``<
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -51,8 +52,6 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
     T = side.T_world_camera if side else None
     if array.ndim == 3:
         points = common.to_metres(array, 0.001)
-        if not (np.isfinite(points).all(axis=-1) & (points[..., 2] != 0)).any():
-            raise SceneFormatError(f"{path}: point map has no valid pixel (all NaN)")
         if telecentric:
             assert intrinsics is not None
             return [common.scene_from_points(points, intrinsics.camera(w, h), source, T, intensity, path)]
@@ -72,7 +71,7 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
 def _decode(path: Path, raw: bytes) -> np.ndarray:
     """The first image of a TIFF as (H, W) or (H, W, 3) float, checked before allocating."""
     try:
-        with tifffile.TiffFile(path) as tif:
+        with tifffile.TiffFile(io.BytesIO(raw), name=path.name) as tif:
             page = tif.pages[0]
             shape, dtype = tuple(page.shape), np.dtype(page.dtype)
             common.check_pixels(path, int(np.prod(shape[:2])) if shape else 0)

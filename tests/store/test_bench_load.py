@@ -1,0 +1,16 @@
+"""The ``load`` bench section runs and reports its keys (no timing thresholds here)."""
+
+from __future__ import annotations
+
+import pytest
+
+from store import bench
+from tests.conftest import ENSENSO_ZIP, require_real
+
+
+@pytest.mark.real_data
+def test_load_bench_reports_both_medians_in_milliseconds():
+    require_real(ENSENSO_ZIP)
+    results = bench.run(quick=True)
+    assert results["load_ensenso_ms"] > 0 and results["load_tiff_ms"] > 0
+    assert results["load_ensenso_cold_ms"] > 0
