@@ -236,7 +236,7 @@ def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
     if image.dtype == np.uint16:
-        image = (image >> 8).astype(np.uint8)
+        image = (image // 256).astype(np.uint8)
     if image.dtype != np.uint8:
         raise SceneFormatError(f"{path}: {name} must be an 8-bit grey image, got {image.dtype}")
     if (image.shape[1], image.shape[0]) != size:
