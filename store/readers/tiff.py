@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import tifffile
 
-from store.camera import PinholeCamera
+from store.camera import PinholeCamera, TelecentricCamera
 from store.errors import SceneFormatError
-from store.readers import common, ensenso_json, sidecar
+from store.readers import common, ensenso_json, sidecar, telecentric
 from store.readers.options import ReadOptions
 from store.scene import Scene, SceneSource
 
@@ -45,27 +45,58 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
     intensity, intensity_raw = common.registered_image(path, array.shape[:2])
     if intensity_raw is not None:
         hash_parts.append(intensity_raw)
-    telecentric = intrinsics is not None and intrinsics.model == "telecentric"
-    fmt = TELECENTRIC_FORMAT if telecentric else POINTMAP_FORMAT if array.ndim == 3 else DEPTH_FORMAT
-    source = SceneSource(path, fmt, common.sha256_bytes(*hash_parts))
     h, w = array.shape[:2]
     T = side.T_world_camera if side else None
+    camera_frame_file = side is not None and ("binpick_format" in side.data or "binpick" in side.data)
+
+    def source(fmt: str) -> SceneSource:
+        return SceneSource(path, fmt, common.sha256_bytes(*hash_parts))
+
     if array.ndim == 3:
         points = common.to_metres(array, 0.001)
-        if telecentric:
-            assert intrinsics is not None
-            return [common.scene_from_points(points, intrinsics.camera(w, h), source, T, intensity, path)]
+        if intrinsics is not None and intrinsics.model == "telecentric":
+            if camera_frame_file:
+                camera = intrinsics.camera(w, h)
+                return [common.scene_from_points(points, camera, source(TELECENTRIC_FORMAT), T, intensity, path)]
+            return [
+                _render_scene(telecentric.xyz_render(points, intrinsics.pixel_size_m, path), source, intensity, path)
+            ]
         points, T = _to_camera_frame(points, side, T, path)
-        camera = intrinsics.camera(w, h) if intrinsics else _fitted_camera(points, path)
-        return [common.scene_from_points(points, camera, source, T, intensity, path)]
+        if intrinsics is not None:
+            camera = intrinsics.camera(w, h)
+        else:
+            camera = _fitted_camera(points, path)
+            if camera is None:
+                return [_render_scene(telecentric.xyz_render(points, None, path), source, intensity, path)]
+        return [common.scene_from_points(points, camera, source(POINTMAP_FORMAT), T, intensity, path)]
     if intrinsics is None:
         raise SceneFormatError(
             f"{path}: a one-channel float TIFF is a depth image; give its camera "
             "(--fx --fy --cx --cy, or --pixel-size-m) or a sidecar JSON/YAML with the intrinsics"
         )
-    scale = options.depth_scale_m or (side.depth_scale_m if side else None) or (0.001 if telecentric else 1.0)
-    depth = common.to_metres(array, scale)
-    return [common.scene_from_depth(depth, intrinsics.camera(w, h), source, T, intensity, path)]
+    is_render = intrinsics.model == "telecentric"
+    scale = options.depth_scale_m or (side.depth_scale_m if side else None) or (0.001 if is_render else 1.0)
+    values = common.to_metres(array, scale)
+    camera = intrinsics.camera(w, h)
+    if is_render and not camera_frame_file:
+        assert isinstance(camera, TelecentricCamera)
+        try:
+            view = telecentric.z_render(values, camera)
+        except SceneFormatError as error:
+            raise SceneFormatError(f"{path}: {error}") from None
+        return [_render_scene(view, source, intensity, path)]
+    fmt = TELECENTRIC_FORMAT if is_render else DEPTH_FORMAT
+    return [common.scene_from_depth(values, camera, source(fmt), T, intensity, path)]
+
+
+def _render_scene(view: telecentric.TopView, source, intensity: np.ndarray | None, path: Path) -> Scene:
+    """Scene of a world-frame telecentric render (flipping the intensity with the render)."""
+    if intensity is not None and view.flipped:
+        intensity = np.ascontiguousarray(intensity[::-1])
+    src = source(TELECENTRIC_FORMAT)
+    if view.points is not None:
+        return common.scene_from_points(view.points, view.camera, src, view.T_world_camera, intensity, path)
+    return common.scene_from_depth(view.depth, view.camera, src, view.T_world_camera, intensity, path)
 
 
 def _decode(path: Path, raw: bytes) -> np.ndarray:
@@ -108,12 +139,15 @@ def _to_camera_frame(
     return camera_points, link
 
 
-def _fitted_camera(points: np.ndarray, path: Path) -> PinholeCamera:
+def _fitted_camera(points: np.ndarray, path: Path) -> PinholeCamera | None:
+    """Pinhole intrinsics fitted to a camera-frame point map; ``None`` for a telecentric render."""
     h, w, _ = points.shape
     fx, fy, cx, cy, rms = common.fit_pinhole(points, path)
-    if not (rms <= FIT_TOLERANCE_PX and fx > 0 and fy > 0):
-        raise SceneFormatError(
-            f"{path}: point map is not in a pinhole camera frame (fit RMS {rms:.2f} px); give the camera "
-            "(--fx --fy --cx --cy), a <stem>_calib.json, or --pixel-size-m for a telecentric render"
-        )
-    return PinholeCamera(w, h, fx, fy, cx, cy)
+    if rms <= FIT_TOLERANCE_PX and fx > 0 and fy > 0:
+        return PinholeCamera(w, h, fx, fy, cx, cy)
+    if telecentric.looks_like_render(points) is not None:
+        return None
+    raise SceneFormatError(
+        f"{path}: point map is neither in a pinhole camera frame (fit RMS {rms:.2f} px) nor a telecentric "
+        "render; give the camera (--fx --fy --cx --cy, or --pixel-size-m) or a <stem>_calib.json"
+    )

@@ -96,13 +96,6 @@ def test_integer_tiff_is_reported(tmp_path):
         read_scene(tmp_path / "int.tiff")
 
 
-def test_telecentric_z_render_with_pixel_size_given_is_in_millimetres(tmp_path):
-    tifffile.imwrite(tmp_path / "render.tif", np.full((3, 4), 750.0, dtype=np.float32))
-    scene = read_scene(tmp_path / "render.tif", ReadOptions(camera=TelecentricCamera(1, 1, 0.0005)))
-    assert scene.camera == TelecentricCamera(4, 3, 0.0005) and scene.source.format == "telecentric-tiff"
-    np.testing.assert_allclose(scene.depth, 0.75)
-
-
 def test_eight_bit_png_is_the_wrong_bit_depth(tmp_path):
     cv2.imwrite(str(tmp_path / "grey.png"), np.zeros((4, 5), dtype=np.uint8))
     with pytest.raises(SceneFormatError, match="expected a 16-bit single-channel depth PNG, got 8-bit grey"):
@@ -165,3 +158,43 @@ def test_folder_that_is_not_a_file_camera_is_not_a_scene(tmp_path):
     with pytest.raises(SceneFormatError, match="not an Ensenso file camera"):
         read_scene(tmp_path)
     assert Path(tmp_path).is_dir()
+
+
+def world_render(h: int = 5, w: int = 7, ps: float = 0.0005, rows_along_minus_y: bool = True) -> np.ndarray:
+    """An Ensenso-like xyz render in world millimetres: a ramp rising along x, z up."""
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    x = 0.1 + u * ps
+    y = 0.2 + (-v if rows_along_minus_y else v) * ps
+    z = 0.05 + 0.002 * u
+    world = np.stack([x, y, z], axis=-1) * 1000
+    world[1, 2] = np.nan
+    return world.astype(np.float32)
+
+
+@pytest.mark.parametrize("rows_along_minus_y", [True, False])
+def test_world_xyz_render_becomes_a_downward_camera_recovering_the_pixel_size(tmp_path, rows_along_minus_y):
+    world = world_render(rows_along_minus_y=rows_along_minus_y)
+    tifffile.imwrite(tmp_path / "render.tiff", world, photometric="rgb")
+    scene = read_scene(tmp_path / "render.tiff")
+    assert scene.source.format == "telecentric-tiff" and isinstance(scene.camera, TelecentricCamera)
+    assert scene.camera.pixel_size_m == pytest.approx(0.0005, rel=1e-5)
+    np.testing.assert_allclose(scene.T_world_camera[:3, 2], [0, 0, -1])  # looking down
+    assert np.linalg.det(scene.T_world_camera[:3, :3]) == pytest.approx(1.0)
+    # camera points map back to the file's world points (flipped vertically when rows run along +y)
+    expected = world[::-1] if not rows_along_minus_y else world
+    back = scene.valid_points().astype(np.float64) @ scene.T_world_camera[:3, :3].T + scene.T_world_camera[:3, 3]
+    np.testing.assert_allclose(back * 1000, expected[scene.valid], atol=1e-3)
+    # higher points are nearer the camera; pixels project back where they are
+    z = scene.depth
+    assert z[0, 0] > z[0, -1] > 0
+    uv = scene.camera.project(scene.valid_points().astype(np.float64))
+    v, u = np.nonzero(scene.valid)
+    np.testing.assert_allclose(uv, np.stack([u, v], axis=1), atol=1e-3)
+
+
+def test_world_z_render_with_the_pixel_size_given_has_heights_turned_into_depth(tmp_path):
+    heights_mm = np.array([[10.0, 20.0], [30.0, np.nan]], dtype=np.float32)
+    tifffile.imwrite(tmp_path / "z.tif", heights_mm)
+    scene = read_scene(tmp_path / "z.tif", ReadOptions(camera=TelecentricCamera(1, 1, 0.001)))
+    np.testing.assert_allclose(scene.depth, [[0.03, 0.02], [0.01, 0.0]], atol=1e-7)
+    assert not scene.valid[1, 1] and scene.T_world_camera[2, 3] == pytest.approx(0.04)
