@@ -147,6 +147,7 @@ class ClientView:
             self.grasps = grasps
             self.gui.scene.value = self.gui.scene_options()[index]
             self.draw_cloud()
+            self.look_at_scene()
             self.candidates.set_candidates(grasps.candidates, self.app.catalog.gripper.finger_width_m)
             self.session.open_scene(grasps)
             self.redraw_candidates()
@@ -157,6 +158,16 @@ class ClientView:
         assert self.grasps is not None
         max_points = None if self.state.full_resolution else self.app.config.max_points
         self.scene_view.show(self.grasps.scene, self.grasps.point_map, self.state.cloud_color, max_points)
+
+    def look_at_scene(self) -> None:
+        """Put this client's view where the sensor was, looking at the middle of the scene."""
+        position, look_at = self.scene_view.viewpoint()
+        initial = self.app.server.initial_camera  # "reset view", and where new tabs start
+        initial.position, initial.look_at = position, look_at
+        cam = self.client.camera
+        cam.up_direction = (0.0, 0.0, 1.0)
+        cam.position = position
+        cam.look_at = look_at
 
     def next_scene_with_work(self) -> int | None:
         """The next scene in the list (after this one) that still has unlabelled candidates."""

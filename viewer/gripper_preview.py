@@ -10,8 +10,8 @@ from annotator.physics import pre_grasp_opening
 from model.gripper import Gripper
 from viewer.frames import wxyz_position
 
-FINGER_RGBA = (150, 170, 210, 255)
-PALM_RGBA = (110, 120, 150, 255)
+FINGER_RGBA = (150, 170, 210, 140)
+PALM_RGBA = (110, 120, 150, 110)
 PALM_DEPTH_M = 0.015
 
 

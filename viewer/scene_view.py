@@ -24,30 +24,25 @@ class CloudSample:
 
 
 def sample_cloud(scene: Scene, point_map: np.ndarray, color_by: str, max_points: int | None) -> CloudSample:
-    """Valid points on a regular pixel grid (stride s in rows and columns) with at most ``max_points``.
+    """At most ``max_points`` valid points, evenly spread over the valid pixels in row-major order.
 
     point_map: (H, W, 3) float32 camera frame, NaN where invalid; color_by: ``"intensity"`` or
     ``"depth"`` (intensity falls back to depth when the scene has none); ``None`` = every point.
+    ``stride`` of the result: valid pixels per sent point (rounded up).
     """
-    n_valid = int(scene.valid.sum())
-    stride = 1 if max_points is None or n_valid <= max_points else int(np.ceil(np.sqrt(n_valid / max_points)))
-    valid = scene.valid[::stride, ::stride]
-    points = point_map[::stride, ::stride][valid]
-    if max_points is not None and len(points) > max_points:  # a ragged last step
-        keep = np.linspace(0, len(points) - 1, max_points).astype(np.int64)
-        points, pick = points[keep], keep
-    else:
-        pick = None
+    flat = np.flatnonzero(scene.valid.reshape(-1))
+    n = len(flat)
+    if max_points is not None and n > max_points:
+        flat = flat[np.linspace(0, n - 1, max_points).astype(np.int64)]
+    points = point_map.reshape(-1, 3)[flat]
     if color_by == "intensity" and scene.intensity is not None:
-        img = scene.intensity[::stride, ::stride][valid]
-        colors = np.repeat(img[:, None], 3, axis=1) if img.ndim == 1 else img[:, :3]
-        colors = _stretch(colors)
+        img = scene.intensity.reshape(len(scene.valid.reshape(-1)), -1)[flat]
+        colors = _stretch(np.repeat(img[:, :1], 3, axis=1) if img.shape[1] == 1 else img[:, :3])
     else:
-        z = points[:, 2] if pick is None else point_map[::stride, ::stride][valid][:, 2]
-        lo, hi = np.percentile(z, [1, 99]) if len(z) else (0.0, 1.0)
+        z = points[:, 2]
+        lo, hi = np.percentile(z, [0.5, 99]) if len(z) else (0.0, 1.0)
         colors = turbo((z - lo) / max(hi - lo, 1e-6))
-    if pick is not None and len(colors) != len(points):
-        colors = colors[pick]
+    stride = int(np.ceil(n / max(len(flat), 1)))
     return CloudSample(points.astype(np.float32), np.ascontiguousarray(colors, dtype=np.uint8), stride)
 
 
@@ -104,11 +99,20 @@ class SceneView:
             f"{self.root}/camera",
             fov=float(fov),
             aspect=cam.width / cam.height,
-            scale=0.1 * max(depth, 0.2),
+            scale=0.05 * max(depth, 0.2),
             color=(120, 120, 140),
             thickness=1.5,
             thickness_units="screen",
         )
+
+    def viewpoint(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position, look_at) in the world: from the sensor's side of the scene, tilted a little
+        towards the image's bottom edge so the image's top is far away, as in the depth image."""
+        look_at = self.centre_world()
+        T = self.T_world_camera
+        dist = float(np.linalg.norm(look_at - T[:3, 3]))
+        position = T[:3, 3] + T[:3, :3] @ np.array([0.0, 0.35 * dist, 0.0])
+        return position, look_at
 
     def centre_world(self) -> np.ndarray:
         """(3,) world position of the middle of the shown cloud."""
@@ -126,4 +130,4 @@ class SceneView:
 def _point_spacing(scene: Scene, depth: float, stride: int) -> float:
     """Metres between neighbouring sent points at ``depth`` (for the point size)."""
     size = float(np.asarray(scene.camera.pixel_size_at(np.array([max(depth, 1e-3)])))[0])
-    return max(size * stride, 1e-4)
+    return max(size * np.sqrt(stride), 1e-4)

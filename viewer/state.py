@@ -24,7 +24,7 @@ class GuiState:
     source_filter: str = "any"
     operator_filter: str = "any"
     color_by: str = "label"
-    cloud_color: str = "intensity"
+    cloud_color: str = "depth"
     full_resolution: bool = False
     six_dof: bool = True
     selected: int | None = None

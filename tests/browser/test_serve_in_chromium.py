@@ -1,0 +1,53 @@
+"""``binpick serve`` in headless Chromium: the page connects, the scene renders, F reaches the database."""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from pathlib import Path
+
+import pytest
+
+from store.read import find_scenes
+from viewer.browser_check import CHROMIUM, canvas_variance, chromium_page, open_and_render, serve_subprocess
+
+ROOT = Path(__file__).resolve().parents[2]
+SCREENSHOTS = ROOT / "var" / "screenshots"
+
+
+def a_sample_scene(tmp_path: Path) -> Path:
+    """The first scene of sample_scenes/; a synthetic box written as a point-map TIFF if there is none."""
+    found = find_scenes(ROOT / "sample_scenes")
+    if found:
+        return found[0]
+    from store.write import write_point_map_tiff
+    from tests.annotator.synthetic import box_scene
+
+    path = tmp_path / "box.tiff"
+    write_point_map_tiff(path, box_scene(0, 640, 512))
+    return path
+
+
+def label_events(db: Path) -> list[tuple[str, str]]:
+    with sqlite3.connect(db) as conn:
+        return conn.execute("SELECT label, operator FROM label_events ORDER BY id").fetchall()
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_press_f_in_the_browser_labels_in_the_database(tmp_path):
+    assert CHROMIUM.exists(), f"{CHROMIUM} missing: apt-get install -y chromium"
+    db = tmp_path / "labels.db"
+    scene = a_sample_scene(tmp_path)
+    with serve_subprocess([str(scene), "--db", str(db), "--operator", "browser-op"]) as served, chromium_page() as page:
+        run = open_and_render(page, served.url)
+        assert any("Connected" in line for line in run.console)
+        assert canvas_variance(run.screenshot) > 60.0  # the 3D view is not blank
+        SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+        (SCREENSHOTS / "browser_test.png").write_bytes(run.screenshot)
+        assert label_events(db) == []
+        page.keyboard.press("f")
+        deadline = time.monotonic() + 30
+        while not label_events(db) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert label_events(db) == [("feasible", "browser-op")]
