@@ -33,6 +33,7 @@ from store.camera import PinholeCamera
 from store.errors import SceneFormatError
 from store.readers import common, ensenso_json
 from store.readers.options import ReadOptions
+from store.readers.png import png_header
 from store.scene import Scene, SceneSource
 
 FORMAT = "ensenso-filecamera"
@@ -79,6 +80,11 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
     """Every selected capture of a file camera, reconstructed (see the module docstring)."""
     members = _Members(path)
     captures = captures_in(members.names)
+    if not captures and any(_CALIB.match(PurePosixPath(n).name) for n in members.names):
+        raise SceneFormatError(
+            f"{path}: holds a camera JSON but no <base>_left.png / <base>_right.png pair "
+            "(a mono camera or incomplete capture: binpick needs a stereo pair for depth)"
+        )
     if not captures:
         raise SceneFormatError(
             f"{path}: no Ensenso capture inside (expected <base>_left.png, <base>_right.png and <base>_calib.json)"
@@ -229,6 +235,11 @@ def rectification_maps(calib: StereoCalibration) -> tuple[tuple[np.ndarray, np.n
 
 
 def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np.ndarray:
+    header = png_header(raw)
+    if header is None:
+        raise SceneFormatError(f"{path}: {name} is not a PNG file")
+    if (header[0], header[1]) != size:
+        raise SceneFormatError(f"{path}: {name} is {header[0]}x{header[1]}, the camera JSON says {size[0]}x{size[1]}")
     decoded = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
     if decoded is None:
         raise SceneFormatError(f"{path}: {name} is not a readable PNG")

@@ -169,3 +169,18 @@ def test_archive_without_a_capture_is_reported(tmp_path):
     path = write_zip(tmp_path / "other.zip", {"readme.txt": b"hello"})
     with pytest.raises(SceneFormatError, match="no Ensenso capture"):
         read_scene(path)
+
+
+def test_archive_with_only_a_left_image_says_a_stereo_pair_is_needed(members, tmp_path):
+    files = {k: v for k, v in members.items() if not k.endswith("_right.png")}
+    with pytest.raises(SceneFormatError, match="needs a stereo pair"):
+        read_scene(write_zip(tmp_path / "mono.zip", files))
+
+
+def test_image_of_the_wrong_size_is_refused_before_decoding(members, tmp_path):
+    import cv2
+
+    _, small = cv2.imencode(".png", np.zeros((10, 12), dtype=np.uint8))
+    files = dict(members) | {f"{BASE}_right.png": small.tobytes()}
+    with pytest.raises(SceneFormatError, match="is 12x10, the camera JSON says 1280x1024"):
+        read_scene(write_zip(tmp_path / "small.zip", files))
