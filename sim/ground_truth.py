@@ -9,7 +9,7 @@ Layout (JSON, metres, row-major 4x4 matrices, camera frame = the depth image's, 
                "source": "procedural", "units": "m"},
       "instances": [{"T_camera_object": [[...], ...]}, ...],   # one per part in the bin
       "T_world_camera": [[...], ...],               # world = bin frame (z up, gravity -z)
-      "bin": {BinConfig fields},                    # the bin, in the world frame
+      "bin": {BinConfig fields} or null,            # the bin, in the world frame
       "camera": {StereoCameraConfig fields},        # left = the depth image's pinhole camera
       "heap": {HeapConfig fields, "dropped": n, "sim_time_s": t, "at_rest": true},
       "view": {ViewConfig fields}, "seed": [base seed, scene index],
@@ -51,7 +51,7 @@ class GroundTruth:
     mesh: trimesh.Trimesh
     T_camera_object: np.ndarray
     T_world_camera: np.ndarray
-    bin: BinConfig
+    bin: BinConfig | None
     camera: StereoCameraConfig
     part: dict[str, Any]
     scene_file: str
@@ -66,7 +66,10 @@ class GroundTruth:
         """(3,) unit world "up" (against gravity) in the camera frame."""
         return self.T_world_camera[2, :3].copy()
 
-    def bin_mesh_camera(self) -> trimesh.Trimesh:
+    def bin_mesh_camera(self) -> trimesh.Trimesh | None:
+        """The bin and its table in the camera frame (None for a scene without a bin)."""
+        if self.bin is None:
+            return None
         return self.bin.mesh().apply_transform(np.linalg.inv(self.T_world_camera))
 
     def to_json(self, mesh_file: str) -> dict[str, Any]:
@@ -77,7 +80,7 @@ class GroundTruth:
             "part": {**self.part, "mesh": mesh_file},
             "instances": [{"T_camera_object": T.tolist()} for T in self.T_camera_object],
             "T_world_camera": self.T_world_camera.tolist(),
-            "bin": self.bin.to_dict(),
+            "bin": None if self.bin is None else self.bin.to_dict(),
             "camera": self.camera.to_dict(),
             **self.extra,
         }
@@ -126,7 +129,7 @@ def read_ground_truth(path: Path | str) -> GroundTruth:
             mesh=mesh,
             T_camera_object=poses,
             T_world_camera=np.array(data["T_world_camera"], dtype=np.float64),
-            bin=BinConfig.from_dict(data["bin"]),
+            bin=None if data["bin"] is None else BinConfig.from_dict(data["bin"]),
             camera=StereoCameraConfig.from_dict(data["camera"]),
             part=dict(data["part"]),
             scene_file=str(data["scene"]),

@@ -76,6 +76,25 @@ class ObjectGrid:
         idx = np.where(inside[..., None], idx, 0)
         return inside & self.occupied[idx[..., 0], idx[..., 1], idx[..., 2]]
 
+    def hits_t(self, points_t: np.ndarray) -> np.ndarray:
+        """Like :meth:`hits` for points stored as (..., 3, M) (coordinates on axis -2) -> (..., M)."""
+        index, inside = _flat_index(points_t, self.origin, self.voxel_m, self.occupied.shape)
+        return inside & np.take(self.occupied.reshape(-1), index)
+
+
+def _flat_index(
+    points_t: np.ndarray, origin: np.ndarray, voxel_m: float, shape: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points (..., 3, M) -> (flat voxel index (..., M), inside the grid (..., M))."""
+    inv = np.float32(1.0 / voxel_m)
+    index = np.zeros(points_t.shape[:-2] + points_t.shape[-1:], np.int64)
+    inside = np.ones(index.shape, bool)
+    for axis in range(3):  # three coordinates
+        i = np.rint((points_t[..., axis, :] - np.float32(origin[axis])) * inv).astype(np.int64)
+        inside &= (i >= 0) & (i < shape[axis])
+        index = index * shape[axis] + np.clip(i, 0, shape[axis] - 1)
+    return index, inside
+
 
 @dataclass(frozen=True, eq=False)
 class HeapGrid:
@@ -92,33 +111,33 @@ class HeapGrid:
 
     @classmethod
     def build(
-        cls, bin_config: BinConfig, object_grid: ObjectGrid, T_world_object: np.ndarray, voxel_m: float,
+        cls, bin_config: BinConfig | None, object_grid: ObjectGrid, T_world_object: np.ndarray, voxel_m: float,
         margin_m: float = 0.06,
     ) -> HeapGrid:  # fmt: skip
-        """Voxelise the bin (floor, walls, table) and every instance at its (N, 4, 4) pose."""
+        """Voxelise the bin (floor, walls, table) and every instance at its (N, 4, 4) pose.
+
+        Without a bin (``bin_config`` None) the grid spans the instances only and nothing else is solid.
+        """
         n = len(T_world_object)
         if n > MAX_INSTANCES:
             raise ValueError(f"HeapGrid: at most {MAX_INSTANCES} instances, got {n}")
-        a = bin_config.inner_length_m / 2 + bin_config.wall_thickness_m + margin_m
-        b = bin_config.inner_width_m / 2 + bin_config.wall_thickness_m + margin_m
-        table_z = -bin_config.floor_thickness_m
         solid = object_grid.solid_points
         world = np.einsum("nij,mj->nmi", T_world_object[:, :3, :3], solid) + T_world_object[:, None, :3, 3]
-        top = max(bin_config.wall_height_m, float(world[..., 2].max()) if n else 0.0) + margin_m
-        lo = np.array([-a, -b, table_z - 2 * voxel_m])
-        shape = np.ceil((np.array([a, b, top]) - lo) / voxel_m).astype(int) + 1
+        if bin_config is None:
+            flat = world.reshape(-1, 3)
+            lo = (flat.min(axis=0) if len(flat) else np.zeros(3)) - margin_m
+            hi = (flat.max(axis=0) if len(flat) else np.zeros(3)) + margin_m
+            table_z = -np.inf
+        else:
+            a = bin_config.inner_length_m / 2 + bin_config.wall_thickness_m + margin_m
+            b = bin_config.inner_width_m / 2 + bin_config.wall_thickness_m + margin_m
+            table_z = -bin_config.floor_thickness_m
+            top = max(bin_config.wall_height_m, float(world[..., 2].max()) if n else 0.0) + margin_m
+            lo, hi = np.array([-a, -b, table_z - 2 * voxel_m]), np.array([a, b, top])
+        shape = np.ceil((hi - lo) / voxel_m).astype(int) + 1
         labels = np.full(tuple(shape), FREE, dtype=np.int8)
-        # the bin: below the floor surface inside, below the wall top outside the inner walls
-        axes = [lo[k] + np.arange(shape[k]) * voxel_m for k in range(3)]
-        X, Y = np.meshgrid(axes[0], axes[1], indexing="ij")
-        inner = (np.abs(X) <= bin_config.inner_length_m / 2) & (np.abs(Y) <= bin_config.inner_width_m / 2)
-        wall = (np.abs(X) <= bin_config.inner_length_m / 2 + bin_config.wall_thickness_m) & (
-            np.abs(Y) <= bin_config.inner_width_m / 2 + bin_config.wall_thickness_m
-        )
-        surface = np.where(
-            inner, bin_config.floor_height(np.stack([X, Y], -1)), np.where(wall, bin_config.wall_height_m, table_z)
-        )
-        labels[axes[2][None, None, :] <= surface[..., None]] = BIN_VOXEL
+        if bin_config is not None:
+            _fill_bin(labels, lo, voxel_m, bin_config)
         # the instances: voxels of one solid get its index, voxels of several get SHARED_VOXEL
         idx = np.rint((world - lo) / voxel_m).astype(np.int64).reshape(-1, 3)
         owner = np.repeat(np.arange(n), len(solid))
@@ -130,7 +149,7 @@ class HeapGrid:
         flat_labels = labels.reshape(-1)
         current = flat_labels[cells]
         flat_labels[cells] = np.where(current == FREE, values, SHARED_VOXEL)
-        return cls(_dilate_labels(labels), lo, float(voxel_m), table_z)
+        return cls(_dilate_labels(labels), lo, float(voxel_m), float(table_z))
 
     def lookup(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) world points -> (...) int8 labels; outside the grid: free, or the bin below the table."""
@@ -140,6 +159,29 @@ class HeapGrid:
         idx = np.where(inside[..., None], idx, 0)
         out = np.where(inside, self.labels[idx[..., 0], idx[..., 1], idx[..., 2]], FREE).astype(np.int8)
         return np.where(points[..., 2] < self.table_z, np.int8(BIN_VOXEL), out)
+
+    def lookup_t(self, points_t: np.ndarray) -> np.ndarray:
+        """Like :meth:`lookup` for points stored as (..., 3, M) -> (..., M) int8."""
+        index, inside = _flat_index(points_t, self.origin, self.voxel_m, self.labels.shape)
+        out = np.where(inside, np.take(self.labels.reshape(-1), index), np.int8(FREE))
+        return np.where(points_t[..., 2, :] < self.table_z, np.int8(BIN_VOXEL), out)
+
+
+def _fill_bin(labels: np.ndarray, lo: np.ndarray, voxel_m: float, bin_config: BinConfig) -> None:
+    """Mark the bin: below the floor surface inside it, below the wall top over the walls, and
+    below the table top elsewhere."""
+    shape = labels.shape
+    table_z = -bin_config.floor_thickness_m
+    axes = [lo[k] + np.arange(shape[k]) * voxel_m for k in range(3)]
+    X, Y = np.meshgrid(axes[0], axes[1], indexing="ij")
+    inner = (np.abs(X) <= bin_config.inner_length_m / 2) & (np.abs(Y) <= bin_config.inner_width_m / 2)
+    wall = (np.abs(X) <= bin_config.inner_length_m / 2 + bin_config.wall_thickness_m) & (
+        np.abs(Y) <= bin_config.inner_width_m / 2 + bin_config.wall_thickness_m
+    )
+    surface = np.where(
+        inner, bin_config.floor_height(np.stack([X, Y], -1)), np.where(wall, bin_config.wall_height_m, table_z)
+    )
+    labels[axes[2][None, None, :] <= surface[..., None]] = BIN_VOXEL
 
 
 def _dilate_labels(labels: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ the run or in which order.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -21,6 +22,7 @@ from sim.ground_truth import GroundTruth, gt_path_for, write_ground_truth
 from sim.heap import Heap, HeapConfig, simulate_heap
 from sim.parts import Part
 from sim.render import SceneGeometry, StereoImage, render_ground_truth, simulate_stereo
+from store.candidates import hash_str64
 from store.errors import ConfigError
 from store.scene import Scene, SceneSource, sha256_arrays
 
@@ -95,12 +97,39 @@ def make_scene(
     heap = simulate_heap(part, bin_config, heap_config, rng)
     t1 = time.perf_counter()
     T_world_camera = camera_pose(camera, view, rng)
+    extra = {
+        "heap": {
+            **heap_config.to_dict(),
+            "dropped": heap.dropped,
+            "sim_time_s": heap.sim_time_s,
+            "at_rest": heap.at_rest,
+        },
+        "view": asdict(view),
+        "seed": [int(seed), int(index)],
+    }
+    synth = capture(part, bin_config, heap.T_world_object, camera, T_world_camera, rng, scene_file, extra)
+    t2 = time.perf_counter()
+    return SynthScene(synth.scene, synth.gt, synth.stereo, heap, {"heap_s": t1 - t0, "render_s": t2 - t1})
+
+
+def capture(
+    part: Part,
+    bin_config: BinConfig | None,
+    T_world_object: np.ndarray,
+    camera: StereoCameraConfig,
+    T_world_camera: np.ndarray,
+    rng: np.random.Generator,
+    scene_file: str = "scene.tif",
+    extra: dict[str, Any] | None = None,
+) -> SynthScene:
+    """Render parts at given poses (N, 4, 4) (world frame) in the bin (or with no bin at all)."""
+    t0 = time.perf_counter()
     T_camera_world = np.linalg.inv(T_world_camera)
-    T_camera_object = T_camera_world @ heap.T_world_object
-    geometry = SceneGeometry.from_poses(part.mesh, T_camera_object, bin_config.mesh().apply_transform(T_camera_world))
+    T_camera_object = T_camera_world @ np.asarray(T_world_object, dtype=np.float64).reshape(-1, 4, 4)
+    bin_mesh = bin_config.mesh().apply_transform(T_camera_world) if bin_config is not None else None
+    geometry = SceneGeometry.from_poses(part.mesh, T_camera_object, bin_mesh)
     gt_image = render_ground_truth(geometry, camera.left)
     stereo = simulate_stereo(geometry, camera, gt_image, rng)
-    t2 = time.perf_counter()
     source = SceneSource(Path(scene_file), "synthetic", sha256_arrays(stereo.points))
     scene = Scene(
         depth=stereo.depth,
@@ -114,7 +143,7 @@ def make_scene(
     gt = GroundTruth(
         mesh=part.mesh,
         T_camera_object=T_camera_object,
-        T_world_camera=T_world_camera,
+        T_world_camera=np.asarray(T_world_camera, dtype=np.float64),
         bin=bin_config,
         camera=camera,
         part={
@@ -125,20 +154,10 @@ def make_scene(
             "units": "m",
         },
         scene_file=scene_file,
-        extra={
-            "heap": {
-                **heap_config.to_dict(),
-                "dropped": heap.dropped,
-                "sim_time_s": heap.sim_time_s,
-                "at_rest": heap.at_rest,
-            },
-            "view": asdict(view),
-            "seed": [int(seed), int(index)],
-            "artefacts": stereo.reasons,
-            "valid_fraction": float(stereo.valid.mean()),
-        },
+        extra={**(extra or {}), "artefacts": stereo.reasons, "valid_fraction": float(stereo.valid.mean())},
     )
-    return SynthScene(scene, gt, stereo, heap, {"heap_s": t1 - t0, "render_s": t2 - t1})
+    heap = Heap(T_world_object=np.asarray(T_world_object), dropped=len(T_world_object), sim_time_s=0.0, at_rest=True)
+    return SynthScene(scene, gt, stereo, heap, {"render_s": time.perf_counter() - t0})
 
 
 def write_synth_scene(path: Path, synth: SynthScene, compress: bool = True) -> dict[str, Any]:
@@ -150,3 +169,73 @@ def write_synth_scene(path: Path, synth: SynthScene, compress: bool = True) -> d
     written = write_point_map_tiff(path, synth.scene, compress=compress)
     gt_path = write_ground_truth(gt_path_for(path), synth.gt)
     return {"scene": str(path), "ground_truth": str(gt_path), "files": [str(p) for p in written]}
+
+
+@dataclass(frozen=True)
+class SynthJob:
+    """One scene to make in a worker process (everything picklable)."""
+
+    part: str
+    units: str
+    bin_config: BinConfig
+    heap: HeapConfig
+    camera: StereoCameraConfig
+    view: ViewConfig
+    seed: int
+    index: int
+    path: Path
+
+
+@functools.cache
+def _part(name_or_path: str, units: str) -> Part:
+    from sim.parts import get_part
+
+    return get_part(name_or_path, units)
+
+
+def part_seed(seed: int, part_name: str) -> int:
+    """Base seed of one part's scenes in a run (different parts draw different heaps)."""
+    return int(np.random.SeedSequence([int(seed), hash_str64(part_name)]).generate_state(1)[0])
+
+
+def run_job(job: SynthJob) -> dict[str, Any]:
+    """Make and write one scene; returns its statistics (for the progress bar and the summary)."""
+    t0 = time.perf_counter()
+    part = _part(job.part, job.units)
+    synth = make_scene(
+        part, job.bin_config, job.heap, job.camera, job.view, job.seed, job.index, scene_file=job.path.name
+    )
+    t1 = time.perf_counter()
+    write_synth_scene(job.path, synth)
+    return {
+        "path": str(job.path),
+        "part": part.name,
+        "parts_in_bin": synth.gt.count,
+        "dropped": synth.heap.dropped,
+        "at_rest": synth.heap.at_rest,
+        "valid_fraction": round(float(synth.scene.valid.mean()), 4),
+        "seconds": {**{k: round(v, 3) for k, v in synth.timings_s.items()}, "write_s": round(time.perf_counter() - t1, 3),
+                    "total_s": round(time.perf_counter() - t0, 3)},
+    }  # fmt: skip
+
+
+def run_jobs(jobs: list[SynthJob], workers: int, progress: bool = True) -> list[dict[str, Any]]:
+    """Run ``jobs`` in ``workers`` spawned processes (1: here), with a progress bar; results in job order."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(jobs), desc="synth", unit="scene", disable=not progress)
+    results: list[dict[str, Any]] = []
+    if workers <= 1:
+        for job in jobs:  # one scene at a time
+            results.append(run_job(job))
+            bar.update(1)
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            for result in pool.map(run_job, jobs):
+                results.append(result)
+                bar.update(1)
+    bar.close()
+    return results

@@ -1,0 +1,88 @@
+"""``binpick dataset --scenes DIR --out DIR [--gripper FILE] [--crop-size S] [--workers K]``
+
+Turns synthetic scenes (``binpick synth`` output: scene files with ``*.gt.json`` ground truth) into
+labelled crops for both training stages, in the layout :mod:`model.data` reads (see
+:mod:`sim.dataset`): stage 1 feasible / infeasible, stage 2 the approach dot of feasible grasps.
+Prints the counts and the crops per minute.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+from store.errors import ConfigError
+
+DEFAULT_GRIPPER = Path(__file__).resolve().parent.parent / "sample_scenes" / "gripper.toml"
+
+
+@dataclass
+class DatasetArgs:
+    """Turn synthetic scenes into labelled crops for both training stages."""
+
+    scenes: Path
+    """Folder of synthetic scenes (searched recursively for *.gt.json)."""
+    out: Path
+    """New dataset folder (meta.json, stage1/, stage2/)."""
+    gripper: Path = DEFAULT_GRIPPER
+    """Gripper file (TOML or JSON)."""
+    crop_size: int = 64
+    """Crop size S in pixels."""
+    crop_extent_m: float | None = None
+    """Metres the crop spans at the grasp centre (default: 2 x the gripper's largest opening, so that
+    approach dots tilted by up to about 30 degrees fall inside the crop)."""
+    depth_range_m: float = 0.05
+    """Height above / below the grasp centre that maps to +1 / -1 in a crop."""
+    max_candidates: int = 2000
+    """At most this many candidates per scene."""
+    seed: int = 0
+    """Sampler seed."""
+    approach_samples: int = 36
+    """Approach vectors sampled around each stroke for the stage-2 label."""
+    max_tilt_deg: float = 60.0
+    """Approaches tilted further than this from straight up are never used."""
+    workers: int = 1
+    """Worker processes."""
+    limit: int | None = None
+    """Use only the first N scenes."""
+    json: bool = False
+    """Print meta.json's counts as JSON."""
+    quiet: bool = False
+    """No progress bar."""
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(DatasetArgs, args=argv, prog="binpick dataset")
+    from model.crops import CropConfig
+    from model.gripper import Gripper
+    from model.sampling import SamplerConfig
+    from sim.dataset import DatasetConfig, build_dataset, find_synthetic_scenes
+    from sim.labels import LabelConfig
+
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+    gripper = Gripper.load(args.gripper)
+    extent = args.crop_extent_m if args.crop_extent_m is not None else 2.0 * gripper.opening_max_m
+    config = DatasetConfig(
+        crop=CropConfig(size_px=args.crop_size, extent=extent, scale="metric", depth_range_m=args.depth_range_m),
+        gripper=gripper,
+        sampler=SamplerConfig(max_candidates=args.max_candidates, seed=args.seed),
+        labels=LabelConfig(approach_samples=args.approach_samples, max_tilt_deg=args.max_tilt_deg),
+    )
+    paths = find_synthetic_scenes(args.scenes)
+    if args.limit is not None:
+        paths = paths[: args.limit]
+    meta = build_dataset(paths, args.out, config, workers=args.workers, progress=not args.quiet)
+    counts = meta["counts"]
+    if args.json:
+        print(json.dumps({"out": str(args.out), **counts}))
+    else:
+        print(
+            f"{args.out}: {counts['scenes']} scenes, stage 1 {counts['stage1']} crops "
+            f"({counts['stage1_feasible']} feasible), stage 2 {counts['stage2']} crops; "
+            f"{counts['crops_per_min']:.0f} crops/min"
+        )
+    return 0

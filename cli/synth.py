@@ -1,0 +1,122 @@
+"""``binpick synth --out DIR --part NAME|MESH [...] --scenes N --seed S [--workers K]``
+
+Synthetic Ensenso-like bins: heaps of 20-25 copies of a part dropped into a bin (MuJoCo), captured
+by a simulated Ensenso N35 (ray casting, stereo shadow, depth noise, holes). Each scene is written
+as ``DIR/<part>-<index>.tif`` (point map, millimetres) + ``_calib.json`` + ``_left.png``, with its
+ground truth in ``<part>-<index>.gt.json`` and the part mesh in ``<part>.gt.ply``. The same seed gives
+the same scenes, whatever ``--workers``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tyro
+
+from store.errors import ConfigError
+
+
+@dataclass
+class SynthArgs:
+    """Generate synthetic Ensenso-like bins with ground truth."""
+
+    out: Path
+    """Folder to write the scenes into (created if missing)."""
+    part: list[str] = field(default_factory=list)
+    """Part(s): tee, bracket, flange, channel, or a mesh file (.stl/.obj/.ply, needs --units)."""
+    scenes: int = 1
+    """Scenes per part."""
+    seed: int = 0
+    """Base seed: scene i of a part draws from (seed, part, i)."""
+    workers: int = 1
+    """Worker processes."""
+    units: str | None = None
+    """Length unit of mesh files: m, cm, mm or in."""
+    start_index: int = 0
+    """Index of the first scene (to add scenes to a folder without overwriting)."""
+    camera: str = "ensenso-n35-150457"
+    """Camera preset (intrinsics, baseline and artefacts)."""
+    count_min: int = 20
+    """Fewest parts dropped per heap."""
+    count_max: int = 25
+    """Most parts dropped per heap."""
+    distance_m: float = 0.75
+    """Camera distance above the bin floor's centre, metres."""
+    tilt_max_deg: float = 4.0
+    """Largest random camera tilt from straight down, degrees."""
+    bin_length_m: float | None = None
+    """Inside length of the bin (default 0.40)."""
+    bin_width_m: float | None = None
+    """Inside width of the bin (default 0.30)."""
+    base_rise_m: float | None = None
+    """How far the bin floor rises from its centre to the walls (default 0.025; 0 = flat)."""
+    json: bool = False
+    """Print a JSON summary instead of a line per part."""
+    quiet: bool = False
+    """No progress bar."""
+
+
+def build_jobs(args: SynthArgs) -> list:
+    from sim.bin import STANDARD_BIN
+    from sim.camera import get_camera
+    from sim.heap import HeapConfig
+    from sim.parts import MESH_UNITS, PROCEDURAL
+    from sim.synth import SynthJob, ViewConfig, part_seed
+
+    if not args.part:
+        raise ConfigError(f"--part: give at least one of {', '.join(PROCEDURAL)} or a mesh file")
+    if args.scenes < 1:
+        raise ConfigError(f"--scenes must be at least 1, got {args.scenes}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+    if args.start_index < 0:
+        raise ConfigError(f"--start-index must be >= 0, got {args.start_index}")
+    camera = get_camera(args.camera)
+    overrides = {
+        "inner_length_m": args.bin_length_m,
+        "inner_width_m": args.bin_width_m,
+        "base_rise_m": args.base_rise_m,
+    }
+    bin_config = dataclasses.replace(STANDARD_BIN, **{k: v for k, v in overrides.items() if v is not None})
+    heap = HeapConfig(count_min=args.count_min, count_max=args.count_max)
+    view = ViewConfig(distance_m=args.distance_m, tilt_max_deg=args.tilt_max_deg)
+    jobs = []
+    for spec in args.part:  # a few parts
+        is_mesh = spec not in PROCEDURAL
+        if is_mesh and args.units is None:
+            raise ConfigError(f"--part {spec}: a mesh file needs --units ({', '.join(MESH_UNITS)})")
+        units = args.units or "m"
+        name = Path(spec).stem if is_mesh else spec
+        if is_mesh:
+            from sim.parts import get_part
+
+            get_part(spec, units)  # fail here, with one clear line, before any worker starts
+        seed = part_seed(args.seed, name)
+        for index in range(args.start_index, args.start_index + args.scenes):
+            path = args.out / f"{name}-{index:05d}.tif"
+            jobs.append(SynthJob(spec, units, bin_config, heap, camera, view, seed, index, path))
+    return jobs
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(SynthArgs, args=argv, prog="binpick synth")
+    from sim.synth import run_jobs
+
+    jobs = build_jobs(args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = run_jobs(jobs, args.workers, progress=not args.quiet)
+    if args.json:
+        print(json.dumps({"out": str(args.out), "scenes": results}))
+    else:
+        for r in results:
+            s = r["seconds"]
+            print(
+                f"{r['path']}: {r['parts_in_bin']} parts in the bin ({r['dropped']} dropped), "
+                f"valid {r['valid_fraction']:.0%}, {s['total_s']:.1f} s"
+            )
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,238 @@
+"""Labelled crops for both training stages from synthetic scenes (``binpick dataset``).
+
+Per scene: read it with the same reader as a real export (:func:`store.read.read_scene`), sample
+candidates with the grasp sampler inside the bin (the inner rim projected into the image is the
+region of interest), label them from the ground truth (:mod:`sim.labels`), cut crops
+(:func:`model.crops.extract_crops`) and project the approach labels into them.
+
+The dataset folder (read by :mod:`model.data`)::
+
+    meta.json              {"crop": CropConfig dict, "gripper": Gripper dict, "parts": [names],
+                            "seed": sampler seed, "sampler": ..., "labels": LabelConfig dict,
+                            "scenes": [...], "counts": {...}}
+    stage1/shard-00000.npz crops float16 (N, 1, S, S), label uint8 (N,) (1 = feasible),
+                           scene <U64 (N,), part <U32 (N,); also reason uint8 (N,) (index into
+                           sim.labels.REASONS), candidate_id int64 (N,)
+    stage2/shard-00000.npz crops float16 (N, 1, S, S), target_uv int16 (N, 2) crop pixel (col, row)
+                           of the approach label, scene, part; also approach_v float32 (N, 3)
+                           (camera frame, metres), tilt_deg float32 (N,), candidate_id int64 (N,)
+
+Stage 2 holds the feasible candidates whose approach dot falls inside the crop.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from model.approach import approach_dot_in_crop
+from model.crops import CropConfig, extract_crops
+from model.gripper import Gripper
+from model.sampling import RegionOfInterest, SamplerConfig, sample_candidates
+from sim.ground_truth import GT_SUFFIX, GroundTruth, read_ground_truth
+from sim.labels import LabelConfig, SceneLabeller
+from store.errors import BinpickError
+from store.read import read_scene
+
+SHARD_SIZE = 8192
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Everything that decides a dataset's content (stored in its meta.json)."""
+
+    crop: CropConfig
+    gripper: Gripper
+    sampler: SamplerConfig
+    labels: LabelConfig
+
+
+def bin_roi(gt: GroundTruth) -> RegionOfInterest | None:
+    """The bin's inner rim projected into the image: contacts outside it are not sampled."""
+    if gt.bin is None:
+        return None
+    a, b, h = gt.bin.inner_length_m / 2, gt.bin.inner_width_m / 2, gt.bin.wall_height_m
+    rim = np.array([[a, b, h], [-a, b, h], [-a, -b, h], [a, -b, h]])
+    T = np.linalg.inv(gt.T_world_camera)
+    uv = gt.camera.left.project(rim @ T[:3, :3].T + T[:3, 3])
+    return RegionOfInterest(polygon_uv=tuple((float(u), float(v)) for u, v in uv))
+
+
+def find_synthetic_scenes(folder: Path) -> list[Path]:
+    """Scene files with a ground-truth sidecar under ``folder`` (recursively), sorted."""
+    if not folder.is_dir():
+        raise BinpickError(f"--scenes: {folder} is not a folder")
+    found = []
+    for gt_path in sorted(folder.rglob(f"*{GT_SUFFIX}")):  # one per scene file
+        data = json.loads(gt_path.read_text())
+        scene_path = gt_path.with_name(str(data.get("scene", "")))
+        if scene_path.is_file():
+            found.append(scene_path)
+    if not found:
+        raise BinpickError(f"--scenes: no synthetic scenes (*{GT_SUFFIX} beside a scene file) under {folder}")
+    return found
+
+
+def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
+    """Crops and labels of one synthetic scene: arrays for stage 1 and stage 2, and statistics."""
+    t0 = time.perf_counter()
+    scene = read_scene(path)
+    gt = read_ground_truth(path)
+    candidates = sample_candidates(scene, config.gripper, config.sampler, bin_roi(gt))
+    t1 = time.perf_counter()
+    labeller = SceneLabeller(gt, config.gripper, config.labels)
+    labels = labeller.label(candidates)
+    t2 = time.perf_counter()
+    crops = extract_crops(scene, candidates, config.crop)
+    size = config.crop.size_px
+    name = f"{path.stem}@{scene.scene_id[:8]}"
+    part = str(gt.part["name"])
+    n = len(candidates)
+    stage1 = {
+        "crops": crops.images.astype(np.float16),
+        "label": labels.feasible.astype(np.uint8),
+        "scene": np.full(n, name, dtype="<U64"),
+        "part": np.full(n, part, dtype="<U32"),
+        "reason": labels.reason.astype(np.uint8),
+        "candidate_id": candidates.ids.astype(np.int64),
+    }
+    with_v = np.flatnonzero(labels.feasible & np.all(np.isfinite(labels.approach_v), axis=1))
+    dot = approach_dot_in_crop(
+        labels.approach_v[with_v],
+        candidates.center_m[with_v].astype(np.float64),
+        scene.camera,
+        crops.image_to_crop[with_v],
+    )
+    target = np.rint(dot).astype(np.int64)
+    inside = np.all((target >= 0) & (target < size), axis=1)
+    keep = with_v[inside]
+    stage2 = {
+        "crops": stage1["crops"][keep],
+        "target_uv": target[inside].astype(np.int16),
+        "scene": stage1["scene"][keep],
+        "part": stage1["part"][keep],
+        "approach_v": labels.approach_v[keep].astype(np.float32),
+        "tilt_deg": labels.tilt_deg[keep].astype(np.float32),
+        "candidate_id": stage1["candidate_id"][keep],
+    }
+    t3 = time.perf_counter()
+    stats = {
+        "scene": name,
+        "path": str(path),
+        "part": part,
+        "candidates": n,
+        "feasible": int(labels.feasible.sum()),
+        "stage2": len(keep),
+        "dot_outside_crop": int((~inside).sum()),
+        "free_4dof": int(labels.free_4dof.sum()),
+        "reasons": labels.reason_counts(),
+        "seconds": {"sample": t1 - t0, "label": t2 - t1, "crop": t3 - t2},
+    }
+    return {"stage1": stage1, "stage2": stage2, "stats": stats}
+
+
+class ShardWriter:
+    """Appends arrays and writes ``stage<k>/shard-NNNNN.npz`` files of ``shard_size`` rows."""
+
+    def __init__(self, folder: Path, shard_size: int = SHARD_SIZE) -> None:
+        self.folder, self.shard_size = folder, shard_size
+        self.pending: list[dict[str, np.ndarray]] = []
+        self.rows = 0
+        self.written = 0
+        self.total = 0
+        folder.mkdir(parents=True, exist_ok=True)
+
+    def add(self, arrays: dict[str, np.ndarray]) -> None:
+        if len(arrays["crops"]) == 0:
+            return
+        self.pending.append(arrays)
+        self.rows += len(arrays["crops"])
+        self.total += len(arrays["crops"])
+        while self.rows >= self.shard_size:
+            self._flush(self.shard_size)
+
+    def close(self) -> None:
+        while self.rows > 0:
+            self._flush(min(self.rows, self.shard_size))
+
+    def _flush(self, rows: int) -> None:
+        merged = {k: np.concatenate([p[k] for p in self.pending]) for k in self.pending[0]}
+        head = {k: v[:rows] for k, v in merged.items()}
+        rest = {k: v[rows:] for k, v in merged.items()}
+        path = self.folder / f"shard-{self.written:05d}.npz"
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, **head)
+        tmp.replace(path)
+        self.written += 1
+        self.rows -= rows
+        self.pending = [rest] if self.rows else []
+
+
+def _label_scene_job(job: tuple[Path, DatasetConfig]) -> dict[str, Any]:
+    return label_scene(*job)
+
+
+def iter_labelled(paths: list[Path], config: DatasetConfig, workers: int) -> Iterator[dict[str, Any]]:
+    """Labelled scenes in input order, made by ``workers`` processes (1: in this process)."""
+    if workers <= 1:
+        for path in paths:  # one scene at a time
+            yield label_scene(path, config)
+        return
+    import multiprocessing
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield from pool.map(_label_scene_job, [(p, config) for p in paths])
+
+
+def build_dataset(
+    paths: list[Path], out: Path, config: DatasetConfig, workers: int = 1, progress: bool = True
+) -> dict[str, Any]:
+    """Write the dataset folder ``out`` from synthetic scene files; returns meta.json's content."""
+    from tqdm import tqdm
+
+    if (out / "meta.json").exists() or (out / "stage1").exists():
+        raise BinpickError(f"--out: {out} already holds a dataset; choose a new folder")
+    t0 = time.perf_counter()
+    writers = {1: ShardWriter(out / "stage1"), 2: ShardWriter(out / "stage2")}
+    scenes, parts = [], []
+    bar = tqdm(total=len(paths), desc="dataset", unit="scene", disable=not progress)
+    for result in iter_labelled(paths, config, workers):
+        writers[1].add(result["stage1"])
+        writers[2].add(result["stage2"])
+        scenes.append(result["stats"])
+        if result["stats"]["part"] not in parts:
+            parts.append(result["stats"]["part"])
+        bar.update(1)
+        bar.set_postfix(crops=writers[1].total, stage2=writers[2].total)
+    bar.close()
+    for w in writers.values():
+        w.close()
+    seconds = time.perf_counter() - t0
+    stage1, stage2 = writers[1].total, writers[2].total
+    positives = sum(s["feasible"] for s in scenes)
+    meta = {
+        "crop": config.crop.to_dict(),
+        "gripper": config.gripper.to_dict(),
+        "parts": parts,
+        "seed": config.sampler.seed,
+        "sampler": config.sampler.to_dict(),
+        "labels": config.labels.to_dict(),
+        "counts": {
+            "scenes": len(scenes),
+            "stage1": stage1,
+            "stage1_feasible": positives,
+            "stage2": stage2,
+            "seconds": round(seconds, 2),
+            "crops_per_min": round(60 * (stage1 + stage2) / max(seconds, 1e-9), 1),
+        },
+        "scenes": scenes,
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    return meta

@@ -1,0 +1,227 @@
+"""The paper's picking experiment in simulation: 6-DoF (predicted approach) against 4-DoF
+(straight down the camera axis), top-1 grasp per attempt, judged against ground truth.
+
+For each part, ``heaps`` fresh heaps are simulated with seeds that no training dataset uses
+(:attr:`EvaluateConfig.seed`), captured with the Ensenso-like camera, and picked ``attempts``
+times each:
+
+1. sample candidates on the noisy depth image, score them all with the CNN, take the best one and
+   its predicted approach (:func:`model.inference.predict_scene` with ``top_k=1``);
+2. judge that one grasp twice with :meth:`sim.labels.SceneLabeller.judge`: with the predicted
+   approach vector (6-DoF) and with ``v = [0, 0, -L]`` (4-DoF: the same rectangle, the gripper
+   coming straight down the view axis). A pick succeeds when both fingers touch the same part,
+   the contacts lie on it inside the friction cone, it is not mostly occluded, and the gripper
+   sweeps in along its approach without touching anything else;
+3. remove the part that grasp targets (picked, or cleared by hand after a failure, so the same
+   grasp is not tried forever), re-capture the heap without it, and attempt again.
+
+An attempt where the sampler finds no candidate counts as a failure of both. Rates are
+successes over attempts. :func:`evaluate` returns ``{"per_part": {NAME: {"six_dof", "four_dof",
+"attempts", "wide", ...}}, ...}``.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from model.gripper import Gripper
+from store.errors import ConfigError
+
+#: the four procedural parts of sim.parts (two small, two wide)
+PARTS = ("tee", "bracket", "flange", "channel")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """parts: names (or mesh paths) for :func:`sim.parts.get_part`; heaps: heaps per part;
+    attempts: picks per heap (the targeted part removed between them); seed: base seed of the
+    held-out heaps; count_min / count_max: parts per heap; workers: processes (each scores on
+    one CPU thread); max_candidates: the sampler's cap."""
+
+    parts: tuple[str, ...] = PARTS
+    heaps: int = 50
+    attempts: int = 2
+    seed: int = 900_001
+    count_min: int = 20
+    count_max: int = 25
+    workers: int = 1
+    max_candidates: int = 1000
+
+    def __post_init__(self) -> None:
+        if not self.parts:
+            raise ConfigError("evaluate: need at least one part")
+        for key in ("heaps", "attempts", "workers", "max_candidates"):
+            if getattr(self, key) < 1:
+                raise ConfigError(f"evaluate: {key} must be >= 1, got {getattr(self, key)}")
+        if not 1 <= self.count_min <= self.count_max:
+            raise ConfigError(f"evaluate: need 1 <= count_min <= count_max, got {self.count_min}, {self.count_max}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["parts"] = list(self.parts)
+        return d
+
+
+def _part_seed(config: EvaluateConfig, part_index: int) -> int:
+    return config.seed + 7919 * part_index
+
+
+def evaluate_heap(
+    part_name: str, part_index: int, heap_index: int, config: EvaluateConfig, model_path: str | None, gripper: Gripper
+) -> list[dict[str, Any]]:
+    """All attempts on one held-out heap: a list of per-attempt dicts (see :func:`evaluate`)."""
+    import torch
+
+    from model.approach import four_dof_approach
+    from model.inference import load_model, predict_scene
+    from model.sampling import SamplerConfig
+    from sim.bin import STANDARD_BIN
+    from sim.camera import ENSENSO_N35_150457
+    from sim.heap import HeapConfig
+    from sim.labels import LabelConfig, SceneLabeller
+    from sim.parts import get_part
+    from sim.synth import ViewConfig, capture, make_scene, scene_rng
+
+    if config.workers > 1:
+        torch.set_num_threads(1)
+    model = _cached_model(model_path, load_model)
+    part = get_part(part_name)
+    heap_config = HeapConfig(count_min=config.count_min, count_max=config.count_max)
+    seed = _part_seed(config, part_index)
+    synth = make_scene(part, STANDARD_BIN, heap_config, ENSENSO_N35_150457, ViewConfig(), seed=seed, index=heap_index)
+    rng = scene_rng(seed + 1, heap_index)
+    T_world_object = np.asarray(synth.heap.T_world_object)
+    sampler = SamplerConfig(max_candidates=config.max_candidates)
+    labels = LabelConfig()
+    object_grid = None
+    rows = []
+    for attempt in range(config.attempts):
+        if len(T_world_object) == 0:
+            break
+        if attempt > 0:
+            synth = capture(part, STANDARD_BIN, T_world_object, ENSENSO_N35_150457, synth.gt.T_world_camera, rng)
+        labeller = SceneLabeller(synth.gt, gripper, labels, object_grid=object_grid)
+        object_grid = labeller.object_grid
+        ranked = predict_scene(synth.scene, model, gripper, sampler, top_k=1)
+        row: dict[str, Any] = {
+            "part": part_name,
+            "heap": heap_index,
+            "attempt": attempt,
+            "candidates": len(ranked.candidates),
+        }
+        if len(ranked) == 0:
+            rows.append(
+                {
+                    **row,
+                    "six_dof": False,
+                    "four_dof": False,
+                    "reason_six": "no_candidate",
+                    "reason_four": "no_candidate",
+                }
+            )
+            break
+        best = ranked.candidates.subset(ranked.index)
+        v6 = ranked.approach.vector_m
+        v4 = four_dof_approach(1, gripper.approach_length_m)
+        six = labeller.judge(best, v6)
+        four = labeller.judge(best, v4)
+        from sim.labels import REASONS
+
+        tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
+        rows.append(
+            {
+                **row,
+                "score": float(ranked.scores[ranked.index[0]]),
+                "tilt_deg": tilt,
+                "six_dof": bool(six["success"][0]),
+                "four_dof": bool(four["success"][0]),
+                "reason_six": REASONS[int(six["reason"][0])],
+                "reason_four": REASONS[int(four["reason"][0])],
+            }
+        )
+        target = int(six["instance"][0])
+        if target < 0:
+            _, ids, _ = labeller.geometry.closest(best.center_m.astype(np.float64))
+            target = int(ids[0])
+        if target < 0 or target >= len(T_world_object):
+            break  # the grasp was on the bin: nothing to remove, the next attempt would repeat it
+        T_world_object = np.delete(T_world_object, target, axis=0)
+    return rows
+
+
+_MODELS: dict[str | None, Any] = {}
+
+
+def _cached_model(path: str | None, load):
+    if path not in _MODELS:
+        _MODELS[path] = load(path, device="cpu")
+    return _MODELS[path]
+
+
+def summarise(rows: list[dict[str, Any]], wide: dict[str, bool]) -> dict[str, Any]:
+    """Per-part rates from per-attempt rows."""
+    per_part: dict[str, Any] = {}
+    for name in dict.fromkeys(r["part"] for r in rows):
+        mine = [r for r in rows if r["part"] == name]
+        n = len(mine)
+        six = sum(r["six_dof"] for r in mine)
+        four = sum(r["four_dof"] for r in mine)
+        reasons_six: dict[str, int] = {}
+        reasons_four: dict[str, int] = {}
+        for r in mine:
+            reasons_six[r["reason_six"]] = reasons_six.get(r["reason_six"], 0) + 1
+            reasons_four[r["reason_four"]] = reasons_four.get(r["reason_four"], 0) + 1
+        tilts = [r["tilt_deg"] for r in mine if "tilt_deg" in r]
+        per_part[name] = {
+            "six_dof": round(six / n, 4) if n else None,
+            "four_dof": round(four / n, 4) if n else None,
+            "attempts": n,
+            "heaps": len({r["heap"] for r in mine}),
+            "wide": bool(wide.get(name, False)),
+            "six_dof_successes": six,
+            "four_dof_successes": four,
+            "outcomes_six_dof": reasons_six,
+            "outcomes_four_dof": reasons_four,
+            "median_tilt_deg": round(float(np.median(tilts)), 2) if tilts else None,
+        }
+    return per_part
+
+
+def evaluate(
+    config: EvaluateConfig, gripper: Gripper, model_path: Path | str | None = None, progress: bool = True
+) -> dict[str, Any]:
+    """Run the experiment; returns ``{"per_part": ..., "config": ..., "model": ..., "seconds": ...}``."""
+    from tqdm import tqdm
+
+    from sim.parts import get_part
+
+    wide = {name: get_part(name).wide for name in config.parts}
+    jobs = [(name, i, h) for i, name in enumerate(config.parts) for h in range(config.heaps)]
+    path = None if model_path is None else str(model_path)
+    started = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=len(jobs), desc="evaluate-sim heaps", disable=not progress)
+    if config.workers == 1:
+        for name, i, h in jobs:
+            rows += evaluate_heap(name, i, h, config, path, gripper)
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=config.workers) as pool:
+            futures = [pool.submit(evaluate_heap, name, i, h, config, path, gripper) for name, i, h in jobs]
+            for future in futures:
+                rows += future.result()
+                bar.update(1)
+    bar.close()
+    return {
+        "per_part": summarise(rows, wide),
+        "config": config.to_dict(),
+        "model": path or "model/default",
+        "gripper": gripper.name,
+        "seconds": round(time.perf_counter() - started, 1),
+    }

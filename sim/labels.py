@@ -1,0 +1,381 @@
+"""Ground-truth labels of grasp candidates on a synthetic scene (both training stages).
+
+Stage 1 (feasible / infeasible), judged against the meshes and poses, not the noisy depth:
+
+1. *Contacts.* The fingers close along the candidate's closing direction ``u`` on the line through
+   ``P' = P + closing_depth_m * z`` (``P`` the candidate's centre, ``z`` the view axis: the pads
+   sit a little below the rim the depth edges show). Two rays cast inwards from the open fingers
+   (``width/2 + clearance_m`` either side of ``P'``) find what each finger touches first: both must
+   enter the *same part instance* (not the bin, not two parts), and the candidate's own contacts
+   (lifted from depth) must lie within ``contact_tolerance_m`` of that instance's surface.
+2. *Antipodal.* The outward mesh normals at those two touch points lie inside the friction cone
+   about the closing line (angle to ``-u`` at contact 1 and to ``u`` at contact 2 at most
+   ``atan(mu)``), and their distance is inside the gripper's opening range.
+3. *Occlusion.* At most ``max_occluded_fraction`` of the instance's camera-facing surface is hidden
+   from the camera by other parts or the bin.
+4. *Collision.* Some approach (below) moves the gripper in without touching anything.
+
+Stage 2 (the approach label, METHOD.md): approach vectors ``v`` are sampled on the plane
+perpendicular to the stroke (``approach_samples`` around the circle, those within ``max_tilt_deg``
+of "up" kept), and the gripper is swept in along each: first against the part itself in its
+object frame, then against the other parts and the bin in the heap. Of the collision-free ones the
+most upward (smallest dot product with gravity) is the label; its tip ``P + v`` projected into the
+crop (:func:`model.approach.approach_dot_in_crop`) is the positive pixel.
+
+The gripper's volume (gripper frame: origin between the touch points, z the approach direction, x
+the closing direction): two fingers (``finger_thickness_m`` along x outside the open width,
+``finger_width_m`` along y, ``finger_depth_m`` along z with the tips ``insertion_m`` past the
+closing line), a palm behind them (``palm_width_m`` along x, ``palm_thickness_m`` along z), and
+both swept back along the approach by ``approach_length_m`` (the approach stroke). Collision is a
+lookup of points filling that volume in voxel grids (:mod:`sim.occupancy`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from model.gripper import Gripper
+from sim.ground_truth import GroundTruth
+from sim.occupancy import FREE, HeapGrid, ObjectGrid
+from sim.render import GroundTruthImage, SceneGeometry, render_ground_truth
+from store.candidates import Candidates
+from store.errors import ConfigError
+
+#: why a candidate is infeasible (the first check it fails); 0 = feasible.
+REASONS = (
+    "feasible",
+    "no_touch",  # a finger's ray hits nothing, or starts inside a solid
+    "not_one_part",  # the fingers touch two parts, or the bin
+    "contact_off_part",  # the candidate's own contacts are not on that part
+    "not_antipodal",  # outside the friction cone
+    "width",  # outside the gripper's opening range
+    "occluded",  # the part is mostly hidden
+    "collision",  # every approach collides
+)
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """How ground-truth labels are computed (see the module docstring); stored with a dataset."""
+
+    contact_tolerance_m: float = 0.004
+    closing_depth_m: float = 0.004
+    clearance_m: float = 0.005
+    insertion_m: float = 0.010
+    palm_thickness_m: float = 0.020
+    approach_samples: int = 36
+    max_tilt_deg: float = 60.0
+    max_occluded_fraction: float = 0.5
+    object_voxel_m: float = 0.0015
+    heap_voxel_m: float = 0.002
+    point_spacing_m: float = 0.0035
+    surface_samples: int = 3000
+
+    def __post_init__(self) -> None:
+        for key, value in asdict(self).items():
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"labels: {key} must be positive, got {value!r}")
+        if not self.max_tilt_deg <= 90:
+            raise ConfigError(f"labels: max_tilt_deg must be at most 90, got {self.max_tilt_deg}")
+        if self.max_occluded_fraction > 1:
+            raise ConfigError(f"labels: max_occluded_fraction must be at most 1, got {self.max_occluded_fraction}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True, eq=False)
+class GraspLabels:
+    """Labels of N candidates, struct of arrays (camera frame, metres).
+
+    feasible: (N,) bool, the stage-1 label. reason: (N,) int8 index into :data:`REASONS`.
+    instance: (N,) int16 the part both fingers touch (-1 none). touch_m: (N, 2, 3) the touch
+    points (NaN where none). width_m: (N,) their distance. occluded_fraction: (N,) of that part.
+    approach_v: (N, 3) the stage-2 approach vector (length L), NaN where there is none.
+    tilt_deg: (N,) angle between ``approach_v`` and "up". free_4dof: (N,) bool, the straight
+    approach along the camera's z axis is collision-free (and the grasp passes checks 1-3).
+    """
+
+    feasible: np.ndarray
+    reason: np.ndarray
+    instance: np.ndarray
+    touch_m: np.ndarray
+    width_m: np.ndarray
+    occluded_fraction: np.ndarray
+    approach_v: np.ndarray
+    tilt_deg: np.ndarray
+    free_4dof: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.feasible)
+
+    def reason_counts(self) -> dict[str, int]:
+        counts = np.bincount(self.reason.astype(np.int64), minlength=len(REASONS))
+        return {name: int(c) for name, c in zip(REASONS, counts, strict=True)}
+
+
+def _unit(a: np.ndarray) -> np.ndarray:
+    return a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
+
+
+def _lattice(lo: np.ndarray, hi: np.ndarray, spacing: float) -> np.ndarray:
+    """Points filling the box [lo, hi] (both (3,)) with at most ``spacing`` between neighbours."""
+    axes = [np.linspace(lo[k], hi[k], max(2, int(np.ceil((hi[k] - lo[k]) / spacing)) + 1)) for k in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def gripper_volume(gripper: Gripper, config: LabelConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Points filling the swept gripper, gripper frame, for a zero opening.
+
+    Returns (points (M, 3), side (M,) float64: +1 right finger, -1 left finger, 0 palm). Finger
+    points are placed for an opening ``w`` (between the inner faces) at ``x + side * w / 2``.
+    """
+    g, c = gripper, config
+    sweep = g.approach_length_m
+    tip = c.insertion_m
+    base = tip - g.finger_depth_m
+    finger = _lattice(
+        np.array([0.0, -g.finger_width_m / 2, base - sweep]), np.array([g.finger_thickness_m, g.finger_width_m / 2, tip]),
+        c.point_spacing_m,
+    )  # fmt: skip
+    palm = _lattice(
+        np.array([-g.palm_width_m / 2, -g.finger_width_m / 2, base - c.palm_thickness_m - sweep]),
+        np.array([g.palm_width_m / 2, g.finger_width_m / 2, base]),
+        c.point_spacing_m,
+    )
+    points = np.concatenate([finger, finger * np.array([-1.0, 1.0, 1.0]), palm])
+    side = np.concatenate([np.ones(len(finger)), -np.ones(len(finger)), np.zeros(len(palm))])
+    return points, side
+
+
+def occluded_fractions(
+    geometry: SceneGeometry, gt: GroundTruth, image: GroundTruthImage, samples: int, tolerance_m: float = 0.002
+) -> np.ndarray:
+    """(N,) fraction of each instance's camera-facing surface hidden by other parts or the bin
+    (or outside the image), from ``samples`` fixed surface points per instance."""
+    points, faces = gt.mesh.sample(samples, return_index=True, seed=0)
+    normals = gt.mesh.face_normals[faces]
+    R, t = gt.T_camera_object[:, :3, :3], gt.T_camera_object[:, :3, 3]
+    X = np.einsum("nij,mj->nmi", R, points) + t[:, None]  # (N, M, 3)
+    n = np.einsum("nij,mj->nmi", R, normals)
+    facing = np.sum(n * X, axis=-1) < 0
+    camera = gt.camera.left
+    uv = camera.project(X)
+    col, row = np.rint(uv[..., 0]).astype(np.int64), np.rint(uv[..., 1]).astype(np.int64)
+    inside = (col >= 0) & (col < camera.width) & (row >= 0) & (row < camera.height) & (X[..., 2] > 0)
+    col, row = np.where(inside, col, 0), np.where(inside, row, 0)
+    seen_depth = image.depth[row, col]
+    seen_id = image.instance[row, col]
+    own = np.arange(len(X))[:, None]
+    hidden = ~inside | ((seen_depth < X[..., 2] - tolerance_m) & (seen_id != own))
+    return np.sum(facing & hidden, axis=1) / np.maximum(np.sum(facing, axis=1), 1)
+
+
+class SceneLabeller:
+    """Labels candidates on one synthetic scene from its ground truth.
+
+    Building it renders the noise-free scene, voxelises the part and the heap and computes every
+    instance's occluded fraction (about 2 s here); :meth:`label` and :meth:`judge` then take a
+    batch of candidates at a time. ``object_grid`` may be passed in to reuse it across scenes of
+    the same part.
+    """
+
+    def __init__(
+        self, gt: GroundTruth, gripper: Gripper, config: LabelConfig, object_grid: ObjectGrid | None = None
+    ) -> None:
+        self.gt, self.gripper, self.config = gt, gripper, config
+        self.geometry = SceneGeometry.from_poses(gt.mesh, gt.T_camera_object, gt.bin_mesh_camera())
+        self.image = render_ground_truth(self.geometry, gt.camera.left)
+        self.object_grid = object_grid or ObjectGrid.from_mesh(gt.mesh, config.object_voxel_m)
+        self.heap_grid = HeapGrid.build(
+            gt.bin, self.object_grid, gt.T_world_camera @ gt.T_camera_object, config.heap_voxel_m
+        )
+        self.occluded = occluded_fractions(self.geometry, gt, self.image, config.surface_samples)
+        self.volume, self.volume_side = gripper_volume(gripper, config)
+        self.up = _unit(gt.up_camera)
+
+    # --- checks 1-3 -------------------------------------------------------------------------------
+
+    def _touch(self, candidates: Candidates) -> dict[str, np.ndarray]:
+        """Checks 1-3 for every candidate: touch points, instance, width and the failing reason."""
+        g, c = self.gripper, self.config
+        n = len(candidates)
+        u = candidates.closing_m
+        centre = candidates.center_m.astype(np.float64)
+        P = centre + c.closing_depth_m * np.array([0.0, 0.0, 1.0])
+        r_open = np.minimum(candidates.width_m.astype(np.float64) / 2 + c.clearance_m, g.opening_max_m / 2)
+        origins = np.concatenate([P - u * r_open[:, None], P + u * r_open[:, None]])
+        dirs = np.concatenate([u, -u])
+        t, ids, normals = self.geometry.cast(origins, dirs)
+        t1, t2, id1, id2 = t[:n], t[n:], ids[:n], ids[n:]
+        n1, n2 = normals[:n].astype(np.float64), normals[n:].astype(np.float64)
+        entering = (np.sum(n1 * u, axis=1) < 0) & (np.sum(n2 * -u, axis=1) < 0)
+        touched = np.isfinite(t1) & np.isfinite(t2) & (t1 + t2 < 2 * r_open) & entering
+        one_part = touched & (id1 == id2) & (id1 >= 0)
+        instance = np.where(one_part, id1, -1).astype(np.int16)
+
+        near, near_id, _ = self.geometry.closest(candidates.contacts_m.reshape(-1, 3))
+        dist = np.linalg.norm(near.reshape(n, 2, 3) - candidates.contacts_m, axis=2)
+        on_part = np.all((near_id.reshape(n, 2) == instance[:, None]) & (dist <= c.contact_tolerance_m), axis=1)
+
+        cos_cone = np.cos(np.arctan(g.mu))
+        antipodal = (np.sum(n1 * -u, axis=1) >= cos_cone) & (np.sum(n2 * u, axis=1) >= cos_cone)
+        width = np.where(touched, 2 * r_open - t1 - t2, np.nan)
+        width_ok = (width >= g.opening_min_m) & (width <= g.opening_max_m)
+        occluded = np.where(instance >= 0, self.occluded[np.maximum(instance, 0)], np.nan)
+        visible = occluded <= c.max_occluded_fraction
+
+        reason = np.zeros(n, np.int8)
+        for code, passed in reversed(list(enumerate([touched, one_part, on_part, antipodal, width_ok, visible], 1))):
+            reason[~passed] = code  # six checks; the first failing one wins
+        touch = np.stack([origins[:n] + u * t1[:, None], origins[n:] - u * t2[:, None]], axis=1)
+        touch[~touched] = np.nan
+        return {"reason": reason, "instance": instance, "touch": touch, "width": width, "occluded": occluded, "u": u}
+
+    # --- collision ------------------------------------------------------------------------------
+
+    def collision_free(self, origin: np.ndarray, closing: np.ndarray, approach: np.ndarray, opening: np.ndarray,
+                       instance: np.ndarray) -> np.ndarray:  # fmt: skip
+        """Whether the gripper sweeps in without collision.
+
+        origin: (N, 3) point between the touch points, camera frame; closing: (N, 3) unit;
+        approach: (N, K, 3) unit approach directions (the way the fingers move in); opening: (N,)
+        distance between the open fingers' inner faces; instance: (N,) the grasped part (its own
+        solid is tested in its object frame, every other solid in the heap).  ->  (N, K) bool.
+        """
+        n, k = approach.shape[:2]
+        out = np.zeros((n, k), bool)
+        m = len(self.volume)
+        per_chunk = max(1, 2_000_000 // max(1, k * m))
+        vol = self.volume.astype(np.float32).T  # (3, M)
+        side = self.volume_side.astype(np.float32)
+        T_wc = self.gt.T_world_camera
+        for start in range(0, n, per_chunk):  # batches of candidates, each fully vectorised
+            sl = slice(start, min(n, start + per_chunk))
+            z = approach[sl]
+            x = _unit(closing[sl, None, :] - np.sum(closing[sl, None, :] * z, axis=-1, keepdims=True) * z)
+            R = np.stack([x, np.cross(z, x), z], axis=-1)  # (B, K, 3, 3) gripper -> camera
+            offset = (side[None, :] * opening[sl, None].astype(np.float32) / 2)[:, None, None, :]  # (B, 1, 1, M)
+            inst = instance[sl]
+            T_co = self.gt.T_camera_object[np.maximum(inst, 0)]
+            # object frame of the grasped part: R_oc (R p + o - t)
+            R_obj = np.einsum("bji,bkjl->bkil", T_co[:, :3, :3], R).astype(np.float32)
+            o_obj = np.einsum("bji,bj->bi", T_co[:, :3, :3], origin[sl] - T_co[:, :3, 3]).astype(np.float32)
+            pts = R_obj @ vol + R_obj[..., :, 0:1] * offset + o_obj[:, None, :, None]  # (B, K, 3, M)
+            hit_self = self.object_grid.hits_t(pts).any(axis=-1) & (inst >= 0)[:, None]
+            # world frame for the heap
+            R_w = (T_wc[:3, :3] @ R).astype(np.float32)
+            o_w = (origin[sl] @ T_wc[:3, :3].T + T_wc[:3, 3]).astype(np.float32)
+            pts = R_w @ vol + R_w[..., :, 0:1] * offset + o_w[:, None, :, None]
+            label = self.heap_grid.lookup_t(pts)
+            hit_other = ((label != FREE) & (label != inst[:, None, None])).any(axis=-1)
+            out[sl] = ~hit_self & ~hit_other
+        return out
+
+    def most_upward_free(
+        self, origin: np.ndarray, closing: np.ndarray, v_hat: np.ndarray, allowed: np.ndarray, opening: np.ndarray,
+        instance: np.ndarray,
+    ) -> np.ndarray:  # fmt: skip
+        """Index (N,) of the most upward collision-free allowed approach in ``v_hat`` (N, K, 3)
+        (-1 where none): directions are tried from the most upward down, each candidate stopping
+        at its first free one."""
+        n = len(origin)
+        upness = np.where(allowed, v_hat @ self.up, -np.inf)
+        order = np.argsort(-upness, axis=1, kind="stable")
+        best = np.full(n, -1, np.int64)
+        open_ = np.arange(n)
+        for rank in range(v_hat.shape[1]):  # rounds over directions; candidates batched in each
+            k = order[open_, rank]
+            usable = np.isfinite(upness[open_, k])
+            open_, k = open_[usable], k[usable]
+            if not len(open_):
+                break
+            a = -v_hat[open_, k][:, None, :]
+            free = self.collision_free(origin[open_], closing[open_], a, opening[open_], instance[open_])[:, 0]
+            best[open_[free]] = k[free]
+            open_ = open_[~free]
+        return best
+
+    def approach_directions(self, closing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Approach vectors on the plane perpendicular to each stroke, within the tilt limit.
+
+        closing: (N, 3) unit.  ->  (v_hat (N, K, 3) unit vectors (tip direction, against the
+        approach), allowed (N, K) bool), K = ``approach_samples``; index 0 is the most upward.
+        """
+        up = self.up
+        e1 = up - np.sum(closing * up, axis=1, keepdims=True) * closing
+        flat = np.linalg.norm(e1, axis=1) < 1e-6  # stroke along gravity: any perpendicular will do
+        e1[flat] = np.cross(closing[flat], [1.0, 0.0, 0.0])
+        e1 = _unit(e1)
+        e2 = np.cross(closing, e1)
+        theta = 2 * np.pi * np.arange(self.config.approach_samples) / self.config.approach_samples
+        v_hat = np.cos(theta)[None, :, None] * e1[:, None] + np.sin(theta)[None, :, None] * e2[:, None]
+        allowed = v_hat @ up >= np.cos(np.deg2rad(self.config.max_tilt_deg))
+        return v_hat, allowed
+
+    # --- public ---------------------------------------------------------------------------------
+
+    def label(self, candidates: Candidates) -> GraspLabels:
+        """Stage-1 and stage-2 labels of ``candidates`` (detected on this scene's depth image)."""
+        n = len(candidates)
+        touch = self._touch(candidates)
+        ok = touch["reason"] == 0
+        L = self.gripper.approach_length_m
+        approach_v = np.full((n, 3), np.nan)
+        tilt = np.full(n, np.nan)
+        free_4dof = np.zeros(n, bool)
+        has_free = np.zeros(n, bool)
+        idx = np.flatnonzero(ok)
+        if len(idx):
+            u = touch["u"][idx]
+            inst = touch["instance"][idx].astype(np.int64)
+            v_hat, allowed = self.approach_directions(u)
+            origin = touch["touch"][idx].mean(axis=1)
+            opening = np.minimum(touch["width"][idx] + 2 * self.config.clearance_m, self.gripper.opening_max_m)
+            straight = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (len(idx), 1, 3))
+            free_4dof[idx] = self.collision_free(origin, u, straight, opening, inst)[:, 0]
+            best = self.most_upward_free(origin, u, v_hat, allowed, opening, inst)
+            good = best >= 0
+            has_free[idx] = good
+            chosen = v_hat[np.arange(len(idx)), np.maximum(best, 0)]
+            approach_v[idx[good]] = L * chosen[good]
+            tilt[idx[good]] = np.rad2deg(np.arccos(np.clip(chosen[good] @ self.up, -1, 1)))
+        reason = touch["reason"].copy()
+        reason[ok & ~has_free] = REASONS.index("collision")
+        return GraspLabels(
+            feasible=reason == 0,
+            reason=reason,
+            instance=touch["instance"],
+            touch_m=touch["touch"],
+            width_m=touch["width"],
+            occluded_fraction=touch["occluded"],
+            approach_v=approach_v,
+            tilt_deg=tilt,
+            free_4dof=free_4dof & ok,
+        )
+
+    def judge(self, candidates: Candidates, approach_v: np.ndarray) -> dict[str, np.ndarray]:
+        """Would these grasps succeed with these approach vectors? (the simulated pick)
+
+        approach_v: (N, 3) camera frame (any length; against the approach direction, as
+        ``model.approach``). Returns ``success`` (N,) bool = checks 1-3 pass and the gripper sweeps
+        in along ``-approach_v`` without collision; ``reason`` (N,) int8 (:data:`REASONS`);
+        ``instance`` (N,) int16, the part that would be picked (-1 where none).
+        """
+        touch = self._touch(candidates)
+        ok = touch["reason"] == 0
+        idx = np.flatnonzero(ok)
+        free = np.zeros(len(candidates), bool)
+        if len(idx):
+            a = -_unit(np.asarray(approach_v, dtype=np.float64)[idx])[:, None, :]
+            origin = touch["touch"][idx].mean(axis=1)
+            opening = np.minimum(touch["width"][idx] + 2 * self.config.clearance_m, self.gripper.opening_max_m)
+            free[idx] = self.collision_free(
+                origin, touch["u"][idx], a, opening, touch["instance"][idx].astype(np.int64)
+            )[:, 0]
+        reason = touch["reason"].copy()
+        reason[ok & ~free] = REASONS.index("collision")
+        return {"success": reason == 0, "reason": reason, "instance": touch["instance"]}
