@@ -7,7 +7,9 @@ followed the queue, the slow case for it) and ``ben`` 4,000 random ones. Then:
 
 - ``import_24k_s``: ``import_labels`` of those 24,000 events (parse, check, one transaction).
 - ``label_write_ms``: median of durable ``append_label`` calls (committed, WAL fsynced).
-- ``queue_50_ms``: median of ``queue("ana", "uncertain", limit=50)``, which skips her 20,000.
+- ``queue_50_ms``: median of ``queue("ana", "uncertain", limit=50)`` as the app calls it again and
+  again; ``queue_50_cold_ms`` is its first call in a fresh process, which steps over her 20,000
+  labelled candidates (later calls resume where the labelled prefix ended).
 
 Also reported: ``label_write_p95_ms``, ``queue_50_random_ms``, ``queue_50_scene_ms``,
 ``current_labels_ms`` (overall labels of all candidates), ``stats_ms`` and the durability setting.
@@ -38,7 +40,9 @@ N_BEN = 4_000
 def _scene(index: int) -> Scene:
     depth = np.full((4, 4), 0.5 + index * 1e-4, dtype=np.float32)
     camera = PinholeCamera(width=4, height=4, fx=100.0, fy=100.0, cx=2.0, cy=2.0)
-    source = SceneSource(path=Path(f"/bench/scene{index:03d}.zip"), format="synthetic", content_hash=sha256_arrays(depth))
+    source = SceneSource(
+        path=Path(f"/bench/scene{index:03d}.zip"), format="synthetic", content_hash=sha256_arrays(depth)
+    )
     return Scene(depth=depth, valid=np.ones((4, 4), bool), camera=camera, source=source)
 
 
@@ -133,7 +137,9 @@ def run(quick: bool) -> dict[str, Any]:
             )
 
             queue = lambda order: store.queue("ana", order, limit=50, seed=1)  # noqa: E731
-            first = queue("uncertain")
+            t0 = time.perf_counter()
+            first = queue("uncertain")  # a fresh store walks over ana's 20,000 labelled candidates once
+            cold_ms = (time.perf_counter() - t0) * 1e3
             assert len(first) == 50 and not set(first) & set(store.current_labels(operator="ana"))
             queue_ms, _ = _median_ms(lambda: queue("uncertain"), queries)
             random_ms, _ = _median_ms(lambda: queue("random"), queries)
@@ -150,6 +156,7 @@ def run(quick: bool) -> dict[str, Any]:
             "queue_50_ms": round(queue_ms, 3),
             "import_24k_s": round(import_s, 3),
             "label_write_p95_ms": round(float(np.percentile(write_all, 95)), 3),
+            "queue_50_cold_ms": round(cold_ms, 3),
             "queue_50_random_ms": round(random_ms, 3),
             "queue_50_scene_ms": round(scene_ms, 3),
             "current_labels_ms": round(labels_ms, 1),

@@ -1,9 +1,10 @@
 """SQL of the labelling queue orders (see :meth:`store.db.LabelStore.queue`).
 
-Each query walks an index in the wanted order and stops after ``:limit`` rows that ``:operator``
-has not labelled, so its cost grows with the candidates skipped, not with the table size.
-Parameters: ``:operator``, ``:limit``, ``:scene`` (only where a scene filter is built in),
-``:model_version``, ``:start``.
+Each query walks an index in the wanted order from a resume key ``(:k1, :k2)`` (inclusive) and
+stops after ``:limit`` rows that ``:operator`` has not labelled, returning ``(id, key)`` rows.
+Its cost grows with the labelled candidates it steps over, so the store remembers where the
+labelled prefix of each queue ends (see ``LabelStore._prefix_queue``). Parameters:
+``:operator``, ``:limit``, ``:k1``, ``:k2``, ``:scene``, ``:model_version``.
 """
 
 from __future__ import annotations
@@ -11,37 +12,50 @@ from __future__ import annotations
 #: true when ``:operator`` has an effective (not undone) label event on candidate ``{c}``.
 _LABELLED = (
     "EXISTS (SELECT 1 FROM label_events e WHERE e.candidate_id = {c} AND e.operator = :operator"
-    " AND e.undoes_event_id IS NULL"
+    " AND +e.undoes_event_id IS NULL"  # unary +: look up by (candidate, operator), not by the NULLs
     " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id))"
 )
 
+#: queue order -> ascending key column of the predictions table.
+PREDICTION_KEYS = {"uncertain": "uncertainty", "score": "neg_score"}
 
-def by_prediction(order: str, scene_id: str | None) -> str:
-    """Candidates with a prediction of ``:model_version``: nearest 0.5 (``uncertain``) or highest score."""
-    key = "abs(p.score - 0.5), p.candidate_id" if order == "uncertain" else "p.score DESC, p.candidate_id"
-    scene = " AND c.scene_id = :scene" if scene_id else ""
-    join = " JOIN candidates c ON c.id = p.candidate_id" if scene_id else ""
+
+def by_prediction(order: str) -> str:
+    """All candidates with a prediction of ``:model_version``, by ``PREDICTION_KEYS[order]``."""
+    key = PREDICTION_KEYS[order]
     return (
-        f"SELECT p.candidate_id FROM predictions p{join}"
-        f" WHERE p.model_version = :model_version{scene} AND NOT {_LABELLED.format(c='p.candidate_id')}"
-        f" ORDER BY {key} LIMIT :limit"
+        f"SELECT p.candidate_id, p.{key} FROM predictions p"
+        f" WHERE p.model_version = :model_version AND (p.{key}, p.candidate_id) >= (:k1, :k2)"
+        f" AND NOT {_LABELLED.format(c='p.candidate_id')}"
+        f" ORDER BY p.{key}, p.candidate_id LIMIT :limit"
+    )
+
+
+def by_prediction_in_scene(order: str) -> str:
+    """Like :func:`by_prediction` within ``:scene``: the scene's few hundred rows are sorted, no walk."""
+    key = PREDICTION_KEYS[order]
+    return (
+        f"SELECT c.id, p.{key} FROM candidates c CROSS JOIN predictions p"
+        f" ON p.candidate_id = c.id AND p.model_version = :model_version"
+        f" WHERE c.scene_id = :scene AND NOT {_LABELLED.format(c='c.id')}"
+        f" ORDER BY p.{key}, c.id LIMIT :limit"
     )
 
 
 def by_quality(scene_id: str | None) -> str:
-    """Highest sampler quality first (all candidates, or one scene's)."""
+    """Highest sampler quality first (all candidates, or those of ``:scene``)."""
     scene = "c.scene_id = :scene AND " if scene_id else ""
     return (
-        f"SELECT c.id FROM candidates c WHERE {scene}NOT {_LABELLED.format(c='c.id')}"
-        " ORDER BY c.quality DESC, c.id LIMIT :limit"
+        f"SELECT c.id, c.neg_quality FROM candidates c WHERE {scene}(c.neg_quality, c.id) >= (:k1, :k2)"
+        f" AND NOT {_LABELLED.format(c='c.id')} ORDER BY c.neg_quality, c.id LIMIT :limit"
     )
 
 
 def from_id(scene_id: str | None, wrapped: bool) -> str:
-    """Id order from ``:start`` upwards, or (``wrapped``) from the smallest id up to ``:start``."""
+    """Id order from ``:k2`` upwards, or (``wrapped``) from the smallest id up to ``:k2``."""
     scene = " AND c.scene_id = :scene" if scene_id else ""
-    span = "c.id < :start" if wrapped else "c.id >= :start"
+    span = "c.id < :k2" if wrapped else "c.id >= :k2"
     return (
-        f"SELECT c.id FROM candidates c WHERE {span}{scene} AND NOT {_LABELLED.format(c='c.id')}"
+        f"SELECT c.id, c.id FROM candidates c WHERE {span}{scene} AND NOT {_LABELLED.format(c='c.id')}"
         " ORDER BY c.id LIMIT :limit"
     )

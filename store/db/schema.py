@@ -55,9 +55,11 @@ CREATE TABLE candidates (
     width_m   REAL NOT NULL,
     width_px  REAL NOT NULL,
     finger_px REAL NOT NULL,
-    quality   REAL NOT NULL
+    quality   REAL NOT NULL,
+    neg_quality REAL GENERATED ALWAYS AS (-quality) VIRTUAL  -- ascending key of "best first"
 );
-CREATE INDEX candidates_scene_quality ON candidates (scene_id, quality DESC);
+CREATE INDEX candidates_scene_quality ON candidates (scene_id, neg_quality, id);
+CREATE INDEX candidates_quality ON candidates (neg_quality, id);
 
 CREATE TABLE label_events (
     id              INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -87,9 +89,17 @@ WHEN NEW.undoes_event_id IS NOT NULL AND NOT EXISTS (
       AND e.operator = NEW.operator AND e.undoes_event_id IS NULL)
 BEGIN SELECT RAISE(ABORT, 'an undo must cancel a label event of the same operator and candidate'); END;
 
+-- Counters that change whenever a queue's order or its labelled prefix may have changed; the
+-- queue caches where its labelled prefix ends and trusts the cache while these stay the same.
+CREATE TABLE epochs (name TEXT PRIMARY KEY, value INTEGER NOT NULL);
+CREATE TRIGGER label_events_undo_epoch AFTER INSERT ON label_events WHEN NEW.undoes_event_id IS NOT NULL
+BEGIN
+    INSERT INTO epochs (name, value) VALUES ('undo', 1) ON CONFLICT (name) DO UPDATE SET value = value + 1;
+END;
+
 CREATE VIEW effective_label_events AS
 SELECT e.* FROM label_events e
-WHERE e.undoes_event_id IS NULL
+WHERE +e.undoes_event_id IS NULL  -- unary +: never scan the undo index for the NULLs
   AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id);
 
 CREATE VIEW operator_labels AS
@@ -138,10 +148,12 @@ CREATE TABLE predictions (
     approach_y    REAL,
     approach_z    REAL,
     created_at    TEXT NOT NULL,
+    uncertainty   REAL GENERATED ALWAYS AS (abs(score - 0.5)) VIRTUAL,  -- queue keys, ascending
+    neg_score     REAL GENERATED ALWAYS AS (-score) VIRTUAL,
     PRIMARY KEY (candidate_id, model_version)
 );
-CREATE INDEX predictions_uncertainty ON predictions (model_version, abs(score - 0.5));
-CREATE INDEX predictions_score ON predictions (model_version, score DESC);
+CREATE INDEX predictions_uncertainty ON predictions (model_version, uncertainty, candidate_id);
+CREATE INDEX predictions_score ON predictions (model_version, neg_score, candidate_id);
 CREATE INDEX predictions_created ON predictions (created_at);
 
 CREATE TABLE picks (

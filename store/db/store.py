@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import sqlite3
 import threading
 from collections.abc import Callable, Iterable, Sequence
@@ -116,6 +117,8 @@ class LabelStore:
         self.path = path
         self.db = Database(conn)
         self._lock = threading.RLock()
+        #: queue query -> (epoch marks, resume key) of its labelled prefix; see ``_prefix_queue``.
+        self._queue_starts: dict[tuple, tuple[tuple, tuple[float, int]]] = {}
 
     # ----------------------------------------------------------------------------- lifecycle
 
@@ -308,6 +311,7 @@ class LabelStore:
             ).fetchone()[0]
             if foreign:
                 raise StoreError(f"candidates of {scene_id!r}: {foreign} id(s) already belong to another scene")
+            _bump_epoch(conn, "candidates")
             return int(after - before)
 
         return self._write(upsert)
@@ -579,6 +583,7 @@ class LabelStore:
                 )
             except sqlite3.IntegrityError:
                 raise NotFoundError(f"add_predictions: some candidate ids are not in {self.path}") from None
+            _bump_epoch(conn, f"predictions:{model_version}")
             return len(rows)
 
         return self._write(upsert)
@@ -637,40 +642,59 @@ class LabelStore:
         operator = check_label_fields(LABELS[0], operator, "human")
         if limit <= 0:
             return []
-        if order in ("uncertain", "score"):
-            version = model_version or self.latest_model_version()
-            if version is None:
-                return self._read_ids(queue_sql.by_quality(scene_id), operator, limit, scene_id)
-            sql = queue_sql.by_prediction(order, scene_id)
-            return self._read_ids(sql, operator, limit, scene_id, {"model_version": version})
-        if order == "random":
-            start = int(np.random.default_rng(seed).integers(np.iinfo(np.int64).min, np.iinfo(np.int64).max))
-            ids = self._read_ids(
-                queue_sql.from_id(scene_id, wrapped=False), operator, limit, scene_id, {"start": start}
-            )
-            if len(ids) < limit:
-                ids += self._read_ids(
-                    queue_sql.from_id(scene_id, wrapped=True), operator, limit - len(ids), scene_id, {"start": start}
-                )
+        if order not in ("uncertain", "score", "random", "scene"):
+            raise ValueError(f"order: expected uncertain, score, random or scene, got {order!r}")
+        if scene_id is not None:
+            self.scene(scene_id)
+        with self._lock:
+            if order in ("uncertain", "score"):
+                version = model_version or self.latest_model_version()
+                if version is None:
+                    return self._prefix_queue(queue_sql.by_quality(scene_id), operator, limit, scene_id, None)
+                if scene_id is not None:
+                    sql = queue_sql.by_prediction_in_scene(order)
+                    return self._ids(sql, operator, limit, scene_id, {"model_version": version})
+                return self._prefix_queue(queue_sql.by_prediction(order), operator, limit, None, version)
+            if order == "random":
+                start = int(np.random.default_rng(seed).integers(np.iinfo(np.int64).min, np.iinfo(np.int64).max))
+                ids = self._ids(queue_sql.from_id(scene_id, wrapped=False), operator, limit, scene_id, {"k2": start})
+                if len(ids) < limit:
+                    sql = queue_sql.from_id(scene_id, wrapped=True)
+                    ids += self._ids(sql, operator, limit - len(ids), scene_id, {"k2": start})
+                return ids
+            ids = []
+            for sid in [scene_id] if scene_id else [s.scene_id for s in self.scenes()]:  # a loop over scenes
+                ids += self._prefix_queue(queue_sql.by_quality(sid), operator, limit - len(ids), sid, None)
+                if len(ids) >= limit:
+                    break
             return ids
-        if order == "scene":
-            return self._queue_by_scene(operator, limit, scene_id)
-        raise ValueError(f"order: expected uncertain, score, random or scene, got {order!r}")
 
-    def _read_ids(
+    def _ids(
         self, sql: str, operator: str, limit: int, scene_id: str | None, extra: dict[str, Any] | None = None
     ) -> list[int]:
         params = {"operator": operator, "limit": limit, "scene": scene_id, **(extra or {})}
-        return [r[0] for r in self._read(sql, params)]
+        return [r[0] for r in self._conn.execute(sql, params).fetchall()]
 
-    def _queue_by_scene(self, operator: str, limit: int, scene_id: str | None) -> list[int]:
-        scene_ids = [scene_id] if scene_id else [s.scene_id for s in self.scenes()]
-        ids: list[int] = []
-        for sid in scene_ids:  # a loop over scenes; each query walks one scene's index
-            ids += self._read_ids(queue_sql.by_quality(sid), operator, limit - len(ids), sid)
-            if len(ids) >= limit:
-                break
-        return ids
+    def _prefix_queue(
+        self, sql: str, operator: str, limit: int, scene_id: str | None, model_version: str | None
+    ) -> list[int]:
+        """Run a keyed queue query from where ``operator``'s labelled prefix of it ended last time.
+
+        Labels are only ever added, so candidates before the first unlabelled one stay labelled;
+        the remembered start is dropped when an undo, new predictions of ``model_version`` or new
+        candidates (for the quality orders) may have changed the order or the prefix, as
+        counted in the ``epochs`` table by every writer process.
+        """
+        names = ["undo", f"predictions:{model_version}" if model_version else "candidates"]
+        marks = tuple(self._conn.execute("SELECT name, value FROM epochs WHERE name IN (?, ?)", names).fetchall())
+        cache_key = (sql, operator, scene_id, model_version)
+        cached = self._queue_starts.get(cache_key)
+        k1, k2 = cached[1] if cached and cached[0] == marks else (-math.inf, np.iinfo(np.int64).min)
+        params = {"operator": operator, "limit": limit, "scene": scene_id, "model_version": model_version}
+        rows = self._conn.execute(sql, {**params, "k1": k1, "k2": k2}).fetchall()
+        start = (rows[0][1], rows[0][0]) if rows else (math.inf, np.iinfo(np.int64).max)
+        self._queue_starts[cache_key] = (marks, start)
+        return [r[0] for r in rows]
 
     # ----------------------------------------------------------------------------- models, picks, exports
 
@@ -814,6 +838,11 @@ class LabelStore:
             count = labels_io.write_file(self._conn, path, operator, scene_id)
         return self.record_export("label_events", path, count)
 
+    def label_lines(self, operator: str | None = None, scene_id: str | None = None) -> list[str]:
+        """The export of :meth:`export_labels` as a list of JSON lines (no trailing newlines)."""
+        with self._lock:
+            return [json.dumps(r, ensure_ascii=False) for r in labels_io.export_records(self._conn, operator, scene_id)]
+
     # ----------------------------------------------------------------------------- stats
 
     def stats(self, target: int = 24000) -> dict[str, Any]:
@@ -886,3 +915,9 @@ def _where(*terms: tuple[str, Any]) -> tuple[str, tuple[Any, ...]]:
     if not used:
         return "", ()
     return "WHERE " + " AND ".join(f"{column} = ?" for column, _ in used), tuple(v for _, v in used)
+
+
+def _bump_epoch(conn: sqlite3.Connection, name: str) -> None:
+    conn.execute(
+        "INSERT INTO epochs (name, value) VALUES (?, 1) ON CONFLICT (name) DO UPDATE SET value = value + 1", (name,)
+    )

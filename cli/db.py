@@ -1,0 +1,139 @@
+"""``binpick db init|stats|relink|import-labels|export-labels --db FILE``: the label database.
+
+- ``init``: create the database (or bring an older one up to date) and print its schema version.
+- ``stats [--json] [--target N]``: scenes, candidates, label events by source and operator,
+  labelled candidates, disagreements and progress towards the target (default 24,000).
+- ``relink DIR``: find moved scene files under DIR by content hash and record their new paths.
+- ``import-labels FILE``: append the label events of a JSON Lines file (``-``: stdin), all or
+  nothing; a bad line is reported as ``FILE:LINE: problem`` and nothing is written.
+- ``export-labels FILE [--operator NAME] [--scene-id ID]``: write the effective label events as
+  JSON Lines (``-``: stdout).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+from store.db import LabelStore
+
+
+@dataclass
+class Init:
+    """Create the database, or apply pending schema migrations to an existing one."""
+
+    db: Path
+    """The database file."""
+
+
+@dataclass
+class Stats:
+    """Counts of scenes, candidates and labels, and progress towards a target."""
+
+    db: Path
+    """The database file."""
+    json: bool = False
+    """Print one JSON object instead of a table."""
+    target: int = 24000
+    """Labelled candidates wanted (the paper's stage-1 set has 24,000)."""
+
+
+@dataclass
+class Relink:
+    """Find moved scene files under a folder by their content hash."""
+
+    directory: tyro.conf.Positional[Path]
+    """The folder to search (recursively)."""
+    db: Path
+    """The database file."""
+
+
+@dataclass
+class ImportLabels:
+    """Append label events from a JSON Lines file, all or nothing."""
+
+    file: tyro.conf.Positional[Path]
+    """The JSON Lines file; - for standard input / output."""
+    db: Path
+    """The database file."""
+
+
+@dataclass
+class ExportLabels:
+    """Write the effective label events as JSON Lines."""
+
+    file: tyro.conf.Positional[Path]
+    """The JSON Lines file; - for standard input / output."""
+    db: Path
+    """The database file."""
+    operator: str | None = None
+    """Only this operator's labels."""
+    scene_id: str | None = None
+    """Only labels of candidates of this scene."""
+
+
+SUBCOMMANDS = {
+    "init": Init,
+    "stats": Stats,
+    "relink": Relink,
+    "import-labels": ImportLabels,
+    "export-labels": ExportLabels,
+}
+
+
+def _table(stats: dict, prefix: str = "") -> list[str]:
+    lines = []
+    for key, value in stats.items():
+        if isinstance(value, dict) and value:
+            lines += _table(value, prefix=f"{prefix}{key}.")
+        else:
+            lines.append(f"{prefix + key:<32} {value if value != {} else '-'}")
+    return lines
+
+
+def run(args: object) -> int:
+    """Execute one parsed subcommand."""
+    if isinstance(args, Init):
+        with LabelStore.open(args.db) as store:
+            print(f"{args.db}: schema version {store.schema_version} (of {store.latest_schema_version()})")
+        return 0
+    if isinstance(args, Stats):
+        with LabelStore.open(args.db, create=False) as store:
+            stats = store.stats(target=args.target)
+        print(json.dumps(stats) if args.json else "\n".join(_table(stats)))
+        return 0
+    if isinstance(args, Relink):
+        with LabelStore.open(args.db, create=False) as store:
+            for result in store.relink(args.directory):
+                print(f"relinked {result.scene_id}: {result.old_path} -> {result.new_path}")
+            missing = store.missing_scenes()
+        for scene in missing:
+            print(f"still missing {scene.scene_id}: {scene.path}", file=sys.stderr)
+        return 0
+    if isinstance(args, ImportLabels):
+        with LabelStore.open(args.db, create=False) as store:
+            if str(args.file) == "-":
+                result = store.import_labels(sys.stdin, name="<stdin>")
+            else:
+                result = store.import_labels(args.file)
+        print(f"{result.source}: imported {result.imported} label events ({result.duplicates} already present)")
+        return 0
+    if isinstance(args, ExportLabels):
+        with LabelStore.open(args.db, create=False) as store:
+            if str(args.file) == "-":
+                for line in store.label_lines(operator=args.operator, scene_id=args.scene_id):
+                    print(line)
+                return 0
+            record = store.export_labels(args.file, operator=args.operator, scene_id=args.scene_id)
+        print(f"{record.path}: exported {record.count} label events (sha256 {record.sha256[:16]}...)")
+        return 0
+    raise AssertionError(f"unhandled subcommand {args!r}")
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.extras.subcommand_cli_from_dict(SUBCOMMANDS, prog="binpick db", args=argv)
+    return run(args)
