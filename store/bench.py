@@ -4,7 +4,8 @@
   rectified, stereo-matched and reprojected (warm: rectification maps cached, as when the same
   camera's captures are loaded one after another); ``load_ensenso_cold_ms`` the first load.
 - ``load_tiff_ms``: a 1280x1024 point-map TIFF (+ camera JSON + left image) written to a temp dir
-  from that capture (or from a synthetic plane when the shared data is absent).
+  from that capture (or from a synthetic plane when the shared data is absent), uncompressed as
+  NxLib writes it; ``load_tiff_zlib_ms`` the same file zlib-compressed (``compress=True``).
 """
 
 from __future__ import annotations
@@ -60,4 +61,7 @@ def run(quick: bool) -> dict[str, Any]:
         path = Path(tmp) / "pointmap.tiff"
         write_point_map_tiff(path, scene)
         results["load_tiff_ms"] = _median_ms(lambda: read_scene(path), repeats)
+        zipped = Path(tmp) / "pointmap-zlib.tiff"
+        write_point_map_tiff(zipped, scene, compress=True)
+        results["load_tiff_zlib_ms"] = _median_ms(lambda: read_scene(zipped), repeats)
     return results

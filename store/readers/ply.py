@@ -93,7 +93,7 @@ def _check_body(raw: bytes, header: PlyHeader, path: Path) -> None:
     body = len(raw) - header.data_offset
     if header.format == "ascii":
         holds = sum(1 for line in raw[header.data_offset :].splitlines() if line.strip())
-    elif header.vertex_bytes:
+    elif header.vertex_bytes and header.vertex_first:
         holds = body // header.vertex_bytes
     else:
         return
