@@ -198,3 +198,14 @@ def test_world_z_render_with_the_pixel_size_given_has_heights_turned_into_depth(
     scene = read_scene(tmp_path / "z.tif", ReadOptions(camera=TelecentricCamera(1, 1, 0.001)))
     np.testing.assert_allclose(scene.depth, [[0.03, 0.02], [0.01, 0.0]], atol=1e-7)
     assert not scene.valid[1, 1] and scene.T_world_camera[2, 3] == pytest.approx(0.04)
+
+
+def test_png_header_claiming_a_huge_image_is_refused_before_decoding(tmp_path):
+    import struct
+    import zlib
+
+    ihdr = struct.pack(">IIBBBBB", 100_000, 100_000, 16, 0, 0, 0, 0)
+    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    (tmp_path / "huge.png").write_bytes(b"\x89PNG\r\n\x1a\n" + chunk)
+    with pytest.raises(SceneFormatError, match="10,000,000,000 pixels"):
+        read_scene(tmp_path / "huge.png", ReadOptions(camera=CORNELL_CAMERA, depth_scale_m=0.001))
