@@ -141,6 +141,8 @@ def collect(paths: list[Path], options: ReadOptions) -> tuple[list[Scene], list[
 
 def main(argv: list[str]) -> int:
     args = tyro.cli(InspectArgs, args=argv, prog="binpick inspect")
+    if not args.paths:
+        raise ConfigError("give at least one PATH (a scene file, an Ensenso file camera or a folder)")
     options = args.scene.read_options()
     if args.preview is not None:
         if args.preview.suffix.lower() != ".png":

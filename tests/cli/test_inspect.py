@@ -183,3 +183,8 @@ def test_help_mentions_the_preview_index_suffix(capsys):
         main(["inspect", "--help"])
     assert exit_.value.code == 0
     assert "OUT-0.png" in capsys.readouterr().out
+
+
+def test_no_path_is_a_one_line_error(capsys):
+    code, out, err = run(capsys)
+    assert code == 2 and out == [] and len(err) == 1 and "at least one PATH" in err[0]
