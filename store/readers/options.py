@@ -24,6 +24,7 @@ class ReadOptions:
         the link target, e.g. a robot or workspace frame); without it the camera frame is the world.
     capture: which capture of a multi-capture source: its base name (``<timestamp>_<serial>``) or
         its index in name order; ``None`` means all (``read_scenes``) or the first (``read_scene``).
+        Single-capture formats ignore it.
     fit_view: for an unorganized cloud seen through a telecentric camera, choose the image size
         and principal point so the image just covers the cloud (only ``pixel_size_m`` is used).
     """
