@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from annotator.physics import PhysicsHints, friction_angles, physics_hints
+from annotator.physics import PhysicsHints, friction_angles, hint_region_corners, physics_hints
 from annotator.poses import four_dof_poses, six_dof_poses
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
@@ -112,15 +112,16 @@ class SceneGrasps:
             self._points = self.scene.point_map()
         return self._points
 
-    def points_near(self, index: int, radius_m: float) -> np.ndarray:
-        """(M, 3) float32 valid points whose pixels lie in a window that holds every point within
-        ``radius_m`` of candidate ``index``'s centre (cheap: a slice of the organised point map)."""
-        c = self.candidates
-        u, v = (float(a) for a in c.center_uv[index])
-        z_near = max(float(c.center_m[index, 2]) - radius_m, 0.05 * float(c.center_m[index, 2]) + 1e-3)
-        r_px = float(np.max(radius_m / np.asarray(self.scene.camera.pixel_size_at(np.array([z_near])))))
-        r0, r1 = int(max(v - r_px, 0)), int(min(v + r_px + 1, self.scene.height))
-        c0, c1 = int(max(u - r_px, 0)), int(min(u + r_px + 1, self.scene.width))
+    def points_in_view_of(self, corners_m: np.ndarray) -> np.ndarray:
+        """(M, 3) float32 valid points whose pixels lie in the image box covering ``corners_m``
+        (K, 3) camera-frame points: a slice of the organised point map, so cheap."""
+        uv = np.asarray(self.scene.camera.project(corners_m))
+        c0, r0 = np.floor(np.nanmin(uv, axis=0)).astype(int)
+        c1, r1 = np.ceil(np.nanmax(uv, axis=0)).astype(int) + 1
+        r0, r1 = max(r0, 0), min(r1, self.scene.height)
+        c0, c1 = max(c0, 0), min(c1, self.scene.width)
+        if r0 >= r1 or c0 >= c1:
+            return np.zeros((0, 3), np.float32)
         window = self.point_map[r0:r1, c0:c1].reshape(-1, 3)
         return window[np.isfinite(window[:, 2])]
 
@@ -147,12 +148,12 @@ class SceneGrasps:
         key = (index, six_dof)
         if key not in self._hints:
             a = self.friction[index]
-            g = self.gripper
-            reach = g.approach_length_m + 2 * g.finger_depth_m + g.palm_width_m
+            T = self.pose(index, scorer, six_dof)
+            width = float(self.candidates.width_m[index])
             self._hints[key] = physics_hints(
-                self.points_near(index, reach),
-                self.pose(index, scorer, six_dof),
-                float(self.candidates.width_m[index]),
+                self.points_in_view_of(hint_region_corners(T, width, self.gripper)),
+                T,
+                width,
                 (float(a[0]), float(a[1])),
                 self.gripper,
             )

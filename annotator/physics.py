@@ -87,7 +87,7 @@ class PhysicsHints:
         return None
 
     def as_markdown(self) -> str:
-        ok, bad = "✅", "⚠️"
+        ok, bad = "·", "⚠"
         a1, a2 = (math.degrees(a) for a in self.friction_angle_rad)
         lines = [
             f"{ok if self.width_in_range else bad} opening {self.width_m * 1000:.1f} mm "
@@ -140,6 +140,18 @@ def pre_grasp_opening(width_m: float, gripper: Gripper) -> float:
     return float(min(gripper.opening_max_m, width_m + PRE_GRASP_MARGIN_M))
 
 
+def hint_region_corners(T_camera_gripper: np.ndarray, width_m: float, gripper: Gripper) -> np.ndarray:
+    """(8, 3) camera-frame corners of the box (gripper frame) holding every point the hints look at:
+    the open fingers, their path along the approach and the clearance band around both."""
+    outer = pre_grasp_opening(width_m, gripper) / 2 + gripper.finger_thickness_m + CLEARANCE_SEARCH_M
+    half_y = gripper.finger_width_m / 2 + CLEARANCE_SEARCH_M
+    z0 = -gripper.finger_depth_m - gripper.approach_length_m - CLEARANCE_SEARCH_M
+    z1 = gripper.finger_depth_m + CLEARANCE_SEARCH_M
+    sx, sy, sz = np.meshgrid([-outer, outer], [-half_y, half_y], [z0, z1], indexing="ij")
+    corners = np.stack([sx.ravel(), sy.ravel(), sz.ravel()], axis=1)
+    return corners @ T_camera_gripper[:3, :3].T + T_camera_gripper[:3, 3]
+
+
 def physics_hints(
     points_camera: np.ndarray,
     T_camera_gripper: np.ndarray,
@@ -149,14 +161,12 @@ def physics_hints(
 ) -> PhysicsHints:
     """Hints for one candidate at one gripper pose.
 
-    points_camera: (M, 3) float32 valid cloud points, camera frame, metres.
+    points_camera: (M, 3) float32 valid cloud points, camera frame, metres (all of them, or at
+        least those inside :func:`hint_region_corners`'s box).
     T_camera_gripper: (4, 4) pose of the gripper frame (module docstring) in the camera frame.
     """
-    reach = gripper.approach_length_m + 2 * gripper.finger_depth_m + gripper.palm_width_m
-    centre = T_camera_gripper[:3, 3]
-    near = points_camera[np.sum((points_camera - centre) ** 2, axis=1) < reach * reach]
     R, t = T_camera_gripper[:3, :3], T_camera_gripper[:3, 3]
-    p = (near.astype(np.float64) - t) @ R  # points in the gripper frame
+    p = (points_camera.astype(np.float64) - t) @ R  # points in the gripper frame
     x, y, z = np.abs(p[:, 0]), np.abs(p[:, 1]), p[:, 2]
     inner = pre_grasp_opening(width_m, gripper) / 2
     outer = inner + gripper.finger_thickness_m

@@ -1,4 +1,4 @@
-"""A minimal stand-in for a browser tab: a websocket client speaking viser's protocol.
+"""A minimal stand-in for a browser tab (tests, benchmarks): a websocket client speaking viser's protocol.
 
 viser counts a client as connected once it has reported its camera; this client does that,
 then reads (and drops) everything the server sends, so server-side tests get real

@@ -15,7 +15,7 @@ from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from store.db import LabelStore
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
-from tests.viewer.fake_browser import FakeBrowser
+from viewer.fake_browser import FakeBrowser
 from viewer.app import AppConfig, BinpickApp, ClientView
 
 
