@@ -18,6 +18,12 @@ default :class:`model.net.NetConfig`; ``cnn_model`` says which.
 
 from __future__ import annotations
 
+import os
+
+# Before torch starts its OpenMP pool: threads that sleep instead of spinning when they wait. On a
+# small shared CPU the spinning default made convolutions 2-4x slower under load (measured).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import statistics
 import time
 from pathlib import Path
@@ -68,7 +74,7 @@ def _pipeline_ms(model, repeats: int) -> tuple[float | None, str]:
     try:
         from model.gripper import Gripper
         from model.inference import predict_scene
-        from model.sampling import sample_for_prediction
+        from model.sampling import SamplerConfig, sample_candidates
         from store.read import find_scenes, read_scene
     except ImportError as error:
         return None, f"missing: {error}"
@@ -79,7 +85,7 @@ def _pipeline_ms(model, repeats: int) -> tuple[float | None, str]:
     scene = read_scene(scenes[0])
 
     def full():
-        candidates = _cap(sample_for_prediction(scene, gripper, None), 200)
+        candidates = _cap(sample_candidates(scene, gripper, SamplerConfig()), 200)
         return predict_scene(scene, model, gripper, top_k=10, candidates=candidates)
 
     n = len(full().candidates)

@@ -16,6 +16,12 @@ copy of the network with batch norms folded into the convolutions and channels-l
 
 from __future__ import annotations
 
+import os
+
+# Before torch starts its OpenMP pool: threads that sleep instead of spinning when they wait. On a
+# small shared CPU the spinning default made convolutions 2-4x slower under load (measured).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -253,19 +259,20 @@ def predict_scene(
     sampler_config: Any = None,
     top_k: int = 10,
     candidates: Candidates | None = None,
+    roi: Any = None,
 ) -> RankedGrasps:
     """Scene -> ranked 6-DoF grasps: sample (unless ``candidates`` are given), crop, score all,
     decode the approach of the ``top_k`` best, lift to ``T_camera_gripper``.
 
-    sampler_config: the sampler's configuration (:mod:`model.sampling`; None: its defaults for
-    ``gripper``).
+    sampler_config: a :class:`model.sampling.SamplerConfig` (None: its defaults); roi: an
+    optional :class:`model.sampling.RegionOfInterest` (e.g. the inside of the bin).
     """
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     if candidates is None:
-        from model.sampling import sample_for_prediction
+        from model.sampling import SamplerConfig, sample_candidates
 
-        candidates = sample_for_prediction(scene, gripper, sampler_config)
+        candidates = sample_candidates(scene, gripper, sampler_config or SamplerConfig(), roi=roi)
     t1 = time.perf_counter()
     seconds["sample"] = t1 - t0
     scores, crops = score_candidates(model, scene, candidates)

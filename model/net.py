@@ -17,6 +17,12 @@ ReLU inside, batch normalisation after every convolution of the residual blocks.
 
 from __future__ import annotations
 
+import os
+
+# Before torch starts its OpenMP pool: threads that sleep instead of spinning when they wait. On a
+# small shared CPU the spinning default made convolutions 2-4x slower under load (measured).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import copy
 import math
 from dataclasses import asdict, dataclass, fields

@@ -24,8 +24,13 @@ the best validation epoch are kept. Seeds fix initialisation, shuffling and augm
 
 from __future__ import annotations
 
-import math
 import os
+
+# Before torch starts its OpenMP pool: threads that sleep instead of spinning when they wait. On a
+# small shared CPU the spinning default made convolutions 2-4x slower under load (measured).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace

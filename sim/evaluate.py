@@ -5,7 +5,8 @@ For each part, ``heaps`` fresh heaps are simulated with seeds that no training d
 (:attr:`EvaluateConfig.seed`), captured with the Ensenso-like camera, and picked ``attempts``
 times each:
 
-1. sample candidates on the noisy depth image, score them all with the CNN, take the best one and
+1. sample candidates on the noisy depth image inside the bin (its rim as the region of interest,
+   as the training data was sampled, :func:`sim.dataset.bin_roi`), score them all with the CNN, take the best one and
    its predicted approach (:func:`model.inference.predict_scene` with ``top_k=1``);
 2. judge that one grasp twice with :meth:`sim.labels.SceneLabeller.judge`: with the predicted
    approach vector (6-DoF) and with ``v = [0, 0, -L]`` (4-DoF: the same rectangle, the gripper
@@ -83,6 +84,7 @@ def evaluate_heap(
     from model.sampling import SamplerConfig
     from sim.bin import STANDARD_BIN
     from sim.camera import ENSENSO_N35_150457
+    from sim.dataset import bin_roi
     from sim.heap import HeapConfig
     from sim.labels import LabelConfig, SceneLabeller
     from sim.parts import get_part
@@ -108,7 +110,7 @@ def evaluate_heap(
             synth = capture(part, STANDARD_BIN, T_world_object, ENSENSO_N35_150457, synth.gt.T_world_camera, rng)
         labeller = SceneLabeller(synth.gt, gripper, labels, object_grid=object_grid)
         object_grid = labeller.object_grid
-        ranked = predict_scene(synth.scene, model, gripper, sampler, top_k=1)
+        ranked = predict_scene(synth.scene, model, gripper, sampler, top_k=1, roi=bin_roi(synth.gt))
         row: dict[str, Any] = {
             "part": part_name,
             "heap": heap_index,

@@ -1,0 +1,182 @@
+"""``binpick predict SCENE [--json] [--top K] [--preview OUT.png] [--model CKPT] [--gripper FILE]``
+
+Samples the scene's antipodal candidates, crops and scores all of them with the CNN's quality
+head, runs the pose decoder on the best K, lifts each heatmap peak to a 3D approach and prints
+the K grasps as 6-DoF poses. ``--json`` prints one object::
+
+    {"path", "scene_id", "model", "gripper", "candidates": N, "seconds": {"read", "sample", "score", "approach"},
+     "grasps": [{"rank", "candidate" (16 hex id), "score", "T_camera_gripper" (4x4, camera frame, m),
+                 "approach" (unit, the direction the gripper moves in), "closing" (unit),
+                 "width_m", "center_m", "center_uv", "dot_uv", "angle_rad", "tilt_deg"}, ...]}
+
+``--preview`` draws the depth image with the K grasp rectangles (the best in green, the others in
+yellow, numbered by rank; the jaws drawn thick) and each approach dot in red with a line from the
+rectangle's centre, like the paper's Fig. 10. The gripper is ``--gripper FILE`` or else the one
+stored with the model.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import tyro
+
+from cli.scene_args import SceneArgs
+from store.errors import ConfigError
+
+
+@dataclass
+class PredictArgs:
+    """Score a scene's candidates with the CNN and print the best 6-DoF grasps."""
+
+    path: tyro.conf.Positional[Path]
+    """Scene file or Ensenso file camera."""
+    json: bool = False
+    """Print one JSON object instead of text."""
+    top: int = 5
+    """How many grasps to print (K)."""
+    preview: Path | None = None
+    """Write a PNG of the depth image with the K grasps and their approach dots."""
+    model: Path | None = None
+    """Checkpoint folder (default: the committed model/default/)."""
+    gripper: Path | None = None
+    """Gripper file (TOML/JSON); default: the gripper stored with the model."""
+    max_candidates: int | None = None
+    """Cap on sampled candidates (the sampler's default otherwise)."""
+    device: str | None = None
+    """Torch device (default: cuda when available, else cpu)."""
+    scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
+
+
+def predict(args: PredictArgs) -> dict[str, Any]:
+    from dataclasses import replace
+
+    from model.gripper import Gripper
+    from model.inference import load_model, predict_scene
+    from model.sampling import SamplerConfig
+    from store.read import read_scene
+
+    if args.top < 1:
+        raise ConfigError(f"--top must be at least 1, got {args.top}")
+    options = args.scene.read_options()
+    t0 = time.perf_counter()
+    scene = read_scene(args.path, options)
+    read_s = time.perf_counter() - t0
+    model = load_model(args.model, device=args.device)
+    if args.gripper is not None:
+        gripper = Gripper.load(args.gripper)
+    else:
+        gripper = model.gripper
+        if gripper is None:
+            raise ConfigError(f"{model.checkpoint.path}: the model stores no complete gripper; pass --gripper FILE")
+    sampler = SamplerConfig()
+    if args.max_candidates is not None:
+        sampler = replace(sampler, max_candidates=args.max_candidates)
+    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top)
+    grasps = ranked.to_json()
+    for row, approach in zip(grasps, ranked.approach.approach, strict=True):
+        row["tilt_deg"] = round(float(np.degrees(np.arccos(np.clip(approach[2], -1.0, 1.0)))), 2)
+    result = {
+        "path": str(args.path),
+        "scene_id": scene.scene_id,
+        "model": str(model.checkpoint.path),
+        "gripper": gripper.name,
+        "candidates": len(ranked.candidates),
+        "seconds": {"read": round(read_s, 4), **{k: round(v, 4) for k, v in ranked.seconds.items()}},
+        "grasps": grasps,
+    }
+    if args.preview is not None:
+        write_preview(args.preview, scene, ranked)
+        result["preview"] = str(args.preview)
+    return result
+
+
+def depth_image(scene) -> np.ndarray:
+    """(H, W, 3) uint8 BGR: valid depth in grey (near bright), holes dark blue."""
+    z = scene.depth[scene.valid]
+    out = np.zeros((scene.height, scene.width, 3), np.uint8)
+    out[...] = (60, 20, 20)
+    if z.size:
+        lo, hi = np.percentile(z, [1, 99])
+        grey = np.clip((hi - scene.depth) / max(hi - lo, 1e-6), 0, 1) * 200 + 40
+        out[scene.valid] = grey[scene.valid, None].astype(np.uint8)
+    return out
+
+
+def rectangle_corners(
+    center_uv: np.ndarray, angle_rad: np.ndarray, width_px: np.ndarray, finger_px: np.ndarray
+) -> np.ndarray:
+    """(K, 4, 2) image pixels of grasp rectangles: jaw 1 (two corners), then jaw 2."""
+    e1 = np.stack([np.cos(angle_rad), np.sin(angle_rad)], axis=1)
+    e2 = np.stack([-np.sin(angle_rad), np.cos(angle_rad)], axis=1)
+    hw = (width_px / 2)[:, None] * e1
+    hd = (np.maximum(finger_px, 2.0) / 2)[:, None] * e2
+    c = center_uv
+    return np.stack([c - hw - hd, c - hw + hd, c + hw + hd, c + hw - hd], axis=1)
+
+
+def write_preview(path: Path, scene, ranked) -> None:
+    """Draw the ranked grasps on the depth image (see the module docstring) and write a PNG."""
+    import cv2
+
+    image = depth_image(scene)
+    a, c = ranked.approach, ranked.candidates
+    k = a.index
+    corners = rectangle_corners(
+        c.center_uv[k].astype(np.float64),
+        c.angle_rad[k].astype(np.float64),
+        c.width_px[k].astype(np.float64),
+        c.finger_px[k].astype(np.float64),
+    )
+    thick = max(1, round(scene.width / 640))
+    for rank in reversed(range(len(k))):  # best drawn last, on top
+        colour = (0, 220, 0) if rank == 0 else (0, 215, 255)
+        p = np.round(corners[rank]).astype(np.int32)
+        cv2.line(image, tuple(p[1]), tuple(p[2]), colour, thick)
+        cv2.line(image, tuple(p[3]), tuple(p[0]), colour, thick)
+        cv2.line(image, tuple(p[0]), tuple(p[1]), colour, 3 * thick)  # jaws
+        cv2.line(image, tuple(p[2]), tuple(p[3]), colour, 3 * thick)
+        centre = tuple(np.round(c.center_uv[k[rank]]).astype(np.int32))
+        dot = tuple(np.round(a.dot_uv[rank]).astype(np.int32))
+        cv2.line(image, centre, dot, (0, 0, 255), thick)
+        cv2.circle(image, dot, 3 * thick, (0, 0, 255), -1)
+        cv2.putText(image, str(rank + 1), tuple(p[2] + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick, colour, thick)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.png")
+    if not cv2.imwrite(str(tmp), image):
+        raise ConfigError(f"{path}: cannot write the preview")
+    tmp.replace(path)
+
+
+def _text(result: dict[str, Any]) -> str:
+    lines = [
+        f"{result['path']}: {result['candidates']} candidates, best {len(result['grasps'])} "
+        f"(model {result['model']}, gripper {result['gripper']}; "
+        + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in result["seconds"].items())
+        + ")"
+    ]
+    for g in result["grasps"]:
+        t = np.asarray(g["T_camera_gripper"])[:3, 3]
+        lines.append(
+            f"  #{g['rank']:<2} {g['candidate']}  score {g['score']:.3f}  width {g['width_m'] * 1000:.1f} mm  "
+            f"centre [{t[0]:+.3f} {t[1]:+.3f} {t[2]:.3f}] m  approach [{g['approach'][0]:+.3f} {g['approach'][1]:+.3f} "
+            f"{g['approach'][2]:+.3f}] (tilt {g['tilt_deg']:.1f} deg)"
+        )
+    if "preview" in result:
+        lines.append(f"preview: {result['preview']}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(PredictArgs, args=argv, prog="binpick predict")
+    result = predict(args)
+    print(json.dumps(result) if args.json else _text(result))
+    if not result["grasps"]:
+        print(f"binpick predict: {args.path}: no grasp candidates found", file=sys.stderr)
+    return 0

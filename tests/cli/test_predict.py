@@ -1,0 +1,78 @@
+"""``binpick predict`` on the real Ensenso capture and on every sample scene, with the default model."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from cli.main import main as binpick
+from store.read import find_scenes
+from tests.conftest import ENSENSO_ZIP, require_real
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE_SCENES = ROOT / "sample_scenes"
+
+
+def _predict(capsys, *argv: str) -> dict:
+    assert binpick(["predict", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def _check_grasps(result: dict, k: int) -> None:
+    grasps = result["grasps"]
+    assert len(grasps) == min(k, result["candidates"]) and len(grasps) == k
+    scores = [g["score"] for g in grasps]
+    assert scores == sorted(scores, reverse=True)
+    for g in grasps:
+        a, c = np.array(g["approach"]), np.array(g["closing"])
+        T = np.array(g["T_camera_gripper"])
+        assert abs(np.linalg.norm(a) - 1.0) < 1e-5, "approach is a unit vector"
+        assert abs(a @ c) < 1e-5, "approach is perpendicular to the closing direction"
+        np.testing.assert_allclose(T[:3, 2], a, atol=1e-5)
+        np.testing.assert_allclose(T[3], [0, 0, 0, 1])
+        assert 0 < g["width_m"] <= 0.06 + 1e-6
+        assert len(g["candidate"]) == 16
+
+
+@pytest.mark.real_data
+def test_predict_on_the_real_ensenso_capture(capsys, tmp_path):
+    path = require_real(ENSENSO_ZIP)
+    preview = tmp_path / "pred.png"
+    result = _predict(capsys, str(path), "--top", "5", "--preview", str(preview))
+    _check_grasps(result, 5)
+    image = cv2.imread(str(preview))
+    assert image.shape == (1024, 1280, 3)
+    red = (image[..., 2] > 200) & (image[..., 1] < 50) & (image[..., 0] < 50)
+    assert red.sum() > 20, "approach dots are drawn"
+
+
+def test_predict_on_every_sample_scene(capsys):
+    scenes = find_scenes(SAMPLE_SCENES)
+    assert len(scenes) >= 4, "sample_scenes/ holds one scene per part"
+    for path in scenes:
+        _check_grasps(_predict(capsys, str(path), "--top", "3"), 3)
+
+
+def test_text_output_lists_k_grasps(capsys):
+    path = find_scenes(SAMPLE_SCENES)[0]
+    assert binpick(["predict", str(path), "--top", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "#1 " in out and "#2 " in out and "#3 " not in out
+
+
+def test_missing_scene_is_one_line_and_exit_2(capsys, tmp_path):
+    assert binpick(["predict", str(tmp_path / "nope.tif")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "nope.tif" in err and len(err.splitlines()) == 1
+
+
+def test_bad_top_and_bad_model_are_refused(capsys, tmp_path):
+    path = str(require_real(ENSENSO_ZIP))
+    assert binpick(["predict", path, "--top", "0"]) == 2
+    assert "--top" in capsys.readouterr().err
+    assert binpick(["predict", path, "--model", str(tmp_path)]) == 2
+    assert "not a checkpoint" in capsys.readouterr().err
