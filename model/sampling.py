@@ -72,7 +72,9 @@ class SamplerConfig:
     smooth_px: float = 1.0
     holes: Literal["far", "ignore"] = "far"
     small_hole_px: int = 400
-    hole_fill_px: int = 15
+    hole_fill_px: int = 21
+    background_px: int = 150
+    min_height_m: float = 0.005
     depth_min_m: float | None = None
     depth_max_m: float | None = None
     max_seeds: int = 20000
@@ -98,6 +100,12 @@ class SamplerConfig:
             fail("edge_high_m", "below 0.32 m per pixel")
         if not isinstance(self.smooth_px, int | float) or not 0 <= self.smooth_px <= 20:
             fail("smooth_px", "a number in [0, 20]")
+        if (
+            isinstance(self.min_height_m, bool)
+            or not isinstance(self.min_height_m, int | float)
+            or not self.min_height_m >= 0
+        ):
+            fail("min_height_m", "a number of metres >= 0")
         for name in ("depth_min_m", "depth_max_m"):
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, int | float) or not value > 0):
@@ -111,6 +119,7 @@ class SamplerConfig:
         for name, low in (
             ("hole_fill_px", 1),
             ("small_hole_px", 0),
+            ("background_px", 3),
             ("max_seeds", 1),
             ("march_start_px", 1),
             ("max_march_px", 2),
@@ -138,24 +147,32 @@ class SamplerConfig:
 
 @dataclass(frozen=True)
 class RegionOfInterest:
-    """Where contacts may lie: a pixel polygon, a 3D box in the camera frame, or both (and).
+    """Where contacts may lie: pixel polygons, a 3D box in the camera frame, or both.
 
-    polygon_uv: ((u, v), ...) at least 3 vertices, pixels. box_min_m / box_max_m: opposite
-    corners (x, y, z) of an axis-aligned box in the camera frame, metres; a pixel is inside when
-    its measured 3D point is (pixels without depth are outside).
+    polygons_uv: one or more polygons (their union), each ((u, v), ...) with at least 3
+    vertices, pixels; e.g. the floor of each bin. box_min_m / box_max_m: opposite corners
+    (x, y, z) of an axis-aligned box in the camera frame, metres; a pixel is inside when its
+    measured 3D point is (pixels without depth are outside). With both, a pixel must be in a
+    polygon and in the box.
     """
 
-    polygon_uv: tuple[tuple[float, float], ...] | None = None
+    polygons_uv: tuple[tuple[tuple[float, float], ...], ...] | None = None
     box_min_m: tuple[float, float, float] | None = None
     box_max_m: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        if self.polygon_uv is None and self.box_min_m is None and self.box_max_m is None:
+        if self.polygons_uv is None and self.box_min_m is None and self.box_max_m is None:
             raise ConfigError("roi: give a polygon or a box")
-        if self.polygon_uv is not None:
-            poly = np.asarray(self.polygon_uv, dtype=np.float64)
-            if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.isfinite(poly).all():
-                raise ConfigError(f"roi: polygon_uv needs at least 3 finite (u, v) vertices, got {self.polygon_uv!r}")
+        if self.polygons_uv is not None:
+            if len(self.polygons_uv) == 0:
+                raise ConfigError("roi: polygons_uv is empty")
+            for k, polygon in enumerate(self.polygons_uv):
+                try:
+                    poly = np.asarray(polygon, dtype=np.float64)
+                except (TypeError, ValueError):
+                    poly = np.zeros((0,))
+                if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.isfinite(poly).all():
+                    raise ConfigError(f"roi: polygon {k} needs at least 3 finite (u, v) vertices, got {polygon!r}")
         if (self.box_min_m is None) != (self.box_max_m is None):
             raise ConfigError("roi: box_min_m and box_max_m go together")
         if self.box_min_m is not None and self.box_max_m is not None:
@@ -172,11 +189,12 @@ class RegionOfInterest:
     def mask(self, scene: Scene) -> np.ndarray:
         """(H, W) bool, True inside the region."""
         inside = np.ones((scene.height, scene.width), bool)
-        if self.polygon_uv is not None:
+        if self.polygons_uv is not None:
             poly = np.zeros((scene.height, scene.width), np.uint8)
             # fillPoly takes integer vertices: 8 fractional bits keep sub-pixel precision
-            vertices = np.round(np.asarray(self.polygon_uv) * 256).astype(np.int32)
-            cv2.fillPoly(poly, [vertices], 1, lineType=cv2.LINE_8, shift=8)
+            vertices = [np.round(np.asarray(p) * 256).astype(np.int32) for p in self.polygons_uv]
+            for v in vertices:  # a few polygons, filled one by one so overlaps stay inside
+                cv2.fillPoly(poly, [v], 1, lineType=cv2.LINE_8, shift=8)
             inside &= poly.astype(bool)
         if self.box_min_m is not None and self.box_max_m is not None:
             points = scene.point_map()
@@ -220,17 +238,60 @@ def _unit2(g: np.ndarray) -> np.ndarray:
     return (g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)).astype(np.float32)
 
 
+@dataclass(frozen=True, eq=False)
+class Background:
+    """The farthest usable depth within about ``window_px`` of each pixel, on a coarse grid.
+
+    coarse: (ceil(H / block), ceil(W / block)) float32 metres, 0 where no depth is that near.
+    """
+
+    coarse: np.ndarray
+    block: int
+    shape: tuple[int, int]
+
+    def at(self, uv: np.ndarray) -> np.ndarray:
+        """(K,) background depth at pixels ``uv`` (K, 2)."""
+        u = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, self.shape[1] - 1) // self.block
+        v = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, self.shape[0] - 1) // self.block
+        return self.coarse[v, u]
+
+    def full(self) -> np.ndarray:
+        """(H, W) float32 at every pixel."""
+        h, w = self.shape
+        hb, wb = self.coarse.shape
+        up = cv2.resize(self.coarse, (wb * self.block, hb * self.block), interpolation=cv2.INTER_NEAREST)
+        return up[:h, :w]
+
+
+def local_background(depth: np.ndarray, usable: np.ndarray, window_px: int) -> Background:
+    """:class:`Background` of the usable depth: 2x2 max-pooling down to blocks of about a tenth
+    of the window, then a max filter of the window's size on that grid."""
+    h, w = depth.shape
+    levels = max(0, int(math.log2(max(1, window_px // 10))))
+    block = 2**levels
+    hb, wb = -(-h // block), -(-w // block)
+    coarse = np.zeros((hb * block, wb * block), np.float32)
+    coarse[:h, :w] = np.where(usable, depth, np.float32(0.0))
+    for _ in range(levels):  # log2(block) halvings of the image, not a loop over pixels
+        coarse = np.maximum(
+            np.maximum(coarse[0::2, 0::2], coarse[1::2, 0::2]), np.maximum(coarse[0::2, 1::2], coarse[1::2, 1::2])
+        )
+    k = 2 * (window_px // (2 * block)) + 1
+    return Background(cv2.dilate(coarse, np.ones((k, k), np.uint8)), block, (h, w))
+
+
 def fill_holes(
-    depth: np.ndarray, usable: np.ndarray, small_hole_px: int, window_px: int
+    depth: np.ndarray, usable: np.ndarray, small_hole_px: int, window_px: int, background: Background
 ) -> tuple[np.ndarray, np.ndarray]:
     """Depth with its holes filled for edge detection.
 
     Holes (connected regions without usable depth) of at most ``small_hole_px`` pixels are
-    filled with the farthest depth within ``window_px`` around them (two dilation passes): they
-    are dropouts on a surface and make no edges. Larger holes are mostly stereo shadows and
-    unlit background: they get the farthest depth measured in the scene, so an object next to
-    one has an edge there. Returns (filled (H, W) float32, known (H, W) bool); nothing is
-    unknown in this scheme, the mask is for symmetry with ``holes="ignore"``.
+    filled with the farthest depth within ``window_px``: they are dropouts on a surface and
+    make no edges (a small hole wider than the window is treated as a large one). Larger holes are mostly stereo shadows and
+    unlit background: they get the local ``background`` depth (the farthest measured nearby;
+    the farthest in the scene where nothing is near), so an object standing out of its
+    surroundings next to one has an edge there. Returns (filled (H, W) float32, known (H, W)
+    bool); nothing is unknown in this scheme, the mask is for symmetry with ``holes="ignore"``.
     """
     filled = np.where(usable, depth, np.float32(0.0)).astype(np.float32)
     if not usable.any():
@@ -239,14 +300,11 @@ def fill_holes(
     _, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=8)
     is_small = stats[:, cv2.CC_STAT_AREA] <= small_hole_px
     is_small[0] = False  # label 0: the usable pixels
-    far = np.float32(depth[usable].max())
-    kernel = np.ones((window_px, window_px), np.uint8)
-    for _ in range(2):  # two dilation passes, not a loop over pixels
-        filled = np.where(filled == 0, cv2.dilate(filled, kernel), filled)
-    # large holes (and small ones the dilation did not close) are far background
-    keep = is_small[labels] | usable
-    keep &= filled > 0
-    return np.where(keep, filled, far), np.ones_like(usable)
+    far = background.full()
+    far = np.where(far > 0, far, np.float32(background.coarse.max()))
+    near_surface = cv2.dilate(filled, np.ones((window_px, window_px), np.uint8))
+    hole_value = np.where(is_small[labels] & (near_surface > 0), near_surface, far)
+    return np.where(usable, filled, hole_value), np.ones_like(usable)
 
 
 def usable_depth(scene: Scene, config: SamplerConfig) -> np.ndarray:
@@ -260,15 +318,22 @@ def usable_depth(scene: Scene, config: SamplerConfig) -> np.ndarray:
 
 
 def detect_edges(
-    scene: Scene, config: SamplerConfig, roi_mask: np.ndarray | None = None, usable: np.ndarray | None = None
+    scene: Scene,
+    config: SamplerConfig,
+    roi_mask: np.ndarray | None = None,
+    usable: np.ndarray | None = None,
+    background: Background | None = None,
 ) -> EdgeMap:
     """Canny edges and depth gradient of ``scene`` (step 1 of the module docstring).
 
-    usable: (H, W) bool pixels whose depth counts (default :func:`usable_depth`).
+    usable: (H, W) bool pixels whose depth counts (default :func:`usable_depth`); background:
+    the scene's :func:`local_background` (computed when not given).
     """
     usable = usable_depth(scene, config) if usable is None else usable
     if config.holes == "far":
-        filled, known = fill_holes(scene.depth, usable, config.small_hole_px, config.hole_fill_px)
+        if background is None:
+            background = local_background(scene.depth, usable, config.background_px)
+        filled, known = fill_holes(scene.depth, usable, config.small_hole_px, config.hole_fill_px, background)
     else:
         filled, known = np.where(usable, scene.depth, np.float32(0.0)).astype(np.float32), usable
     fill_value = float(filled[known].max()) if known.any() else 1.0
@@ -288,6 +353,7 @@ def detect_edges(
     ).astype(bool)
     edges[[0, -1], :] = False
     edges[:, [0, -1]] = False
+    edges &= cv2.dilate(usable.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)  # none deep inside holes
     if roi_mask is not None:
         edges &= roi_mask
     return EdgeMap(edges=edges, grad_u=gu, grad_v=gv)
@@ -525,7 +591,8 @@ def sample_candidates(
     t0 = time.perf_counter()
     roi_mask = roi.mask(scene) if roi is not None else None
     usable = usable_depth(scene, config)
-    edge_map = detect_edges(scene, config, roi_mask, usable)
+    background = local_background(scene.depth, usable, config.background_px)
+    edge_map = detect_edges(scene, config, roi_mask, usable, background)
     t1 = time.perf_counter()
     pairs = find_pairs(scene, edge_map, gripper, config, usable, roi_mask)
     uv = pairs.contacts_uv.astype(np.float64)
@@ -548,12 +615,13 @@ def sample_candidates(
     angle = np.where(angle >= np.pi / 2, angle - np.pi, angle)  # rounding at exactly +pi/2
     center_m = contacts_m.mean(axis=1)
     center_uv = scene.camera.project(center_m)
+    good = center_m[:, 2] <= background.at(center_uv) - config.min_height_m
     if config.require_valid_center:
         cu = np.clip(np.rint(center_uv[:, 0]).astype(np.int64), 0, scene.width - 1)
         cv_ = np.clip(np.rint(center_uv[:, 1]).astype(np.int64), 0, scene.height - 1)
-        good = usable[cv_, cu]
-        uv, contacts_m, width_m, cone = uv[good], contacts_m[good], width_m[good], cone[good]
-        angle, center_m, center_uv = angle[good], center_m[good], center_uv[good]
+        good &= usable[cv_, cu]
+    uv, contacts_m, width_m, cone = uv[good], contacts_m[good], width_m[good], cone[good]
+    angle, center_m, center_uv = angle[good], center_m[good], center_uv[good]
     quality = 1.0 - cone.max(axis=1) / half_angle
     t2 = time.perf_counter()
     # ties in quality are broken by a geometric key, so the input order of pairs does not matter

@@ -1,0 +1,226 @@
+"""``binpick sample PATH [--json] [--preview OUT.png] [--gripper FILE] [--save OUT.npz]``.
+
+Samples antipodal grasp candidates on one scene (any format ``store.read`` knows; the scene
+flags of :mod:`cli.scene_args` apply) and prints how many were found and how long it took.
+
+- ``--gripper FILE`` (TOML / JSON, default ``sample_scenes/gripper.toml``) and single-field
+  overrides ``--opening-max-m 0.05``, ``--mu 0.4``, ...
+- Sampler flags (:class:`model.sampling.SamplerConfig`): ``--edge-low-m``, ``--edge-high-m``,
+  ``--holes far|ignore``, ``--depth-max-m``, ``--max-candidates``, ``--seed``, ...
+- Region of interest (contacts only inside): ``--roi-polygon U V U V U V ...`` (pixels) and/or
+  ``--roi-box-min X Y Z --roi-box-max X Y Z`` (camera frame, metres).
+- ``--json``: one object ``{"path", "capture", "scene_id", "candidates", "seconds", "timings_ms",
+  "on_valid_depth", "gripper", "sampler", "roi", "best"}``; ``best`` lists the first 10
+  candidates (id hex, centre, angle, width, quality).
+- ``--preview OUT.png``: the depth image (grey, near = bright, holes white) with the depth
+  edges in black and every candidate as a blue closing line with its two jaws (the paper's
+  Fig. 2); the region of interest in green.
+- ``--save OUT.npz``: the candidates' arrays (``Candidates.arrays()``) plus ``scene_id`` and
+  the sampler parameters as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import cv2
+import numpy as np
+import tyro
+
+from cli.scene_args import SceneArgs
+from model.gripper import Gripper
+from model.sampling import EdgeMap, RegionOfInterest, SamplerConfig, detect_edges, sample_candidates, usable_depth
+from store.candidates import Candidates, id_to_hex
+from store.errors import ConfigError
+from store.read import read_scene
+from store.scene import Scene
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_GRIPPER = ROOT / "sample_scenes" / "gripper.toml"
+
+
+@dataclass
+class GripperOverrides:
+    """Single gripper fields that replace the gripper file's values (metres; mu unitless)."""
+
+    opening_min_m: float | None = None
+    opening_max_m: float | None = None
+    finger_width_m: float | None = None
+    finger_depth_m: float | None = None
+    finger_thickness_m: float | None = None
+    palm_width_m: float | None = None
+    mu: float | None = None
+    approach_length_m: float | None = None
+
+
+@dataclass
+class RoiArgs:
+    """Region of interest: contacts only inside it."""
+
+    roi_polygon: list[str] = field(default_factory=list)
+    """Pixel polygons (their union), each one quoted string "U,V U,V U,V ..." of at least 3 vertices."""
+    roi_box_min: tuple[float, float, float] | None = None
+    """Corner X Y Z (camera frame, metres) of a box that contains the contacts."""
+    roi_box_max: tuple[float, float, float] | None = None
+    """Opposite corner X Y Z of the box."""
+
+    def region(self) -> RegionOfInterest | None:
+        if not self.roi_polygon and self.roi_box_min is None and self.roi_box_max is None:
+            return None
+        if (self.roi_box_min is None) != (self.roi_box_max is None):
+            raise ConfigError("--roi-box-min and --roi-box-max go together")
+        polygons = tuple(parse_polygon(text) for text in self.roi_polygon) or None
+        return RegionOfInterest(polygons_uv=polygons, box_min_m=self.roi_box_min, box_max_m=self.roi_box_max)
+
+
+def parse_polygon(text: str) -> tuple[tuple[float, float], ...]:
+    """ "U,V U,V U,V ..." -> ((u, v), ...); :class:`ConfigError` naming the flag otherwise."""
+    try:
+        vertices = tuple((float(u), float(v)) for u, v in (pair.split(",") for pair in text.split()))
+    except ValueError:
+        raise ConfigError(f'--roi-polygon: expected "U,V U,V U,V ...", got {text!r}') from None
+    if len(vertices) < 3 or not np.isfinite(vertices).all():
+        raise ConfigError(f"--roi-polygon: need at least 3 finite vertices, got {text!r}")
+    return vertices
+
+
+@dataclass
+class SampleArgs:
+    """Sample antipodal grasp candidates on a scene."""
+
+    path: tyro.conf.Positional[Path]
+    """The scene file, Ensenso file camera (zip / folder) or depth image."""
+    json: bool = False
+    """Print one JSON object instead of a line of text."""
+    preview: Path | None = None
+    """Write the depth image with edges and candidates (PNG) here."""
+    save: Path | None = None
+    """Write the candidates (npz) here."""
+    gripper: Path = DEFAULT_GRIPPER
+    """Gripper file (TOML or JSON)."""
+    overrides: Annotated[GripperOverrides, tyro.conf.OmitArgPrefixes] = field(default_factory=GripperOverrides)
+    sampler: Annotated[SamplerConfig, tyro.conf.OmitArgPrefixes] = field(default_factory=SamplerConfig)
+    roi: Annotated[RoiArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=RoiArgs)
+    scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
+
+
+def on_valid_depth(scene: Scene, uv: np.ndarray) -> np.ndarray:
+    """(...) bool: whether the pixels ``uv`` (..., 2), rounded, have valid depth."""
+    u = np.clip(np.rint(uv[..., 0]).astype(np.int64), 0, scene.width - 1)
+    v = np.clip(np.rint(uv[..., 1]).astype(np.int64), 0, scene.height - 1)
+    return scene.valid[v, u]
+
+
+def summary(scene: Scene, candidates: Candidates, seconds: float, timings: dict[str, float]) -> dict[str, Any]:
+    n = len(candidates)
+    best = [
+        {
+            "id": hex_id,
+            "center_uv": [round(float(x), 2) for x in candidates.center_uv[k]],
+            "center_m": [round(float(x), 5) for x in candidates.center_m[k]],
+            "angle_rad": round(float(candidates.angle_rad[k]), 4),
+            "width_m": round(float(candidates.width_m[k]), 5),
+            "quality": round(float(candidates.quality[k]), 4),
+        }
+        for k, hex_id in enumerate(id_to_hex(candidates.ids[:10]))
+    ]
+    return {
+        "path": str(scene.source.path),
+        "capture": scene.source.capture,
+        "scene_id": scene.scene_id,
+        "candidates": n,
+        "seconds": round(seconds, 4),
+        "timings_ms": {k: round(v, 2) for k, v in timings.items()},
+        "on_valid_depth": {
+            "centers": float(on_valid_depth(scene, candidates.center_uv).mean()) if n else None,
+            "contacts": float(on_valid_depth(scene, candidates.contacts_uv).mean()) if n else None,
+        },
+        "gripper": candidates.sampler["gripper"],
+        "sampler": candidates.sampler["config"],
+        "roi": candidates.sampler["roi"],
+        "best": best,
+    }
+
+
+def render_preview(
+    scene: Scene, candidates: Candidates, edges: EdgeMap, roi: RegionOfInterest | None = None
+) -> np.ndarray:
+    """(H, W, 3) uint8 BGR: grey depth (near = bright, holes white), edges black, candidates blue."""
+    z = scene.depth[scene.valid]
+    lo, hi = np.percentile(z, [1, 95]) if z.size else (0.0, 1.0)  # robust to far stereo outliers
+    grey = np.clip((hi - scene.depth) / max(hi - lo, 1e-6) * 175 + 40, 40, 215).astype(np.uint8)
+    grey[~scene.valid] = 255
+    image = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    image[edges.edges] = 0
+    if roi is not None:
+        outline = roi.mask(scene).astype(np.uint8)
+        contours, _ = cv2.findContours(outline, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(image, contours, -1, (0, 170, 0), 2)
+    if len(candidates):
+        c = candidates.contacts_uv.astype(np.float64)
+        e = c[:, 1] - c[:, 0]
+        e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-9)
+        p = np.stack([-e[:, 1], e[:, 0]], axis=1) * (candidates.finger_px[:, None] / 2)
+        closing = np.round(c).astype(np.int32)
+        jaws = np.round(np.stack([c - p[:, None], c + p[:, None]], axis=2)).astype(np.int32).reshape(-1, 2, 2)
+        cv2.polylines(image, list(jaws), False, (140, 30, 0), 1, cv2.LINE_AA)
+        cv2.polylines(image, list(closing), False, (240, 110, 30), 1, cv2.LINE_AA)
+    return image
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """Write ``image`` to ``path`` atomically (a temporary file renamed into place)."""
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise ConfigError(f"--preview: folder {folder} does not exist")
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise ConfigError(f"--preview: cannot encode {path}")
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".png.tmp")
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data.tobytes())
+    os.replace(tmp, path)
+
+
+def save_npz(path: Path, candidates: Candidates) -> None:
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise ConfigError(f"--save: folder {folder} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".npz.tmp")
+    with os.fdopen(fd, "wb") as fh:
+        np.savez(
+            fh,
+            **candidates.arrays(),
+            scene_id=np.array(candidates.scene_id),
+            sampler_json=np.array(json.dumps(candidates.sampler)),
+        )
+    os.replace(tmp, path)
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(SampleArgs, args=argv, prog="binpick sample")
+    overrides = {k: v for k, v in vars(args.overrides).items() if v is not None}
+    gripper = Gripper.load(args.gripper).with_overrides(**overrides)
+    roi = args.roi.region()
+    scene = read_scene(args.path, args.scene.read_options())
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    candidates = sample_candidates(scene, gripper, args.sampler, roi, timings=timings)
+    seconds = time.perf_counter() - start
+    if args.preview is not None:
+        edges = detect_edges(scene, args.sampler, roi.mask(scene) if roi else None, usable_depth(scene, args.sampler))
+        write_png(args.preview, render_preview(scene, candidates, edges, roi))
+    if args.save is not None:
+        save_npz(args.save, candidates)
+    if args.json:
+        print(json.dumps(summary(scene, candidates, seconds, timings)))
+    else:
+        where = f"{scene.source.path}" + (f" [{scene.source.capture}]" if scene.source.capture else "")
+        print(f"{where}: {len(candidates)} candidates in {seconds:.3f} s")
+    return 0
