@@ -432,7 +432,8 @@ class ClientView:
         viser counts a client as connected once it has reported its camera, so the camera of
         every ClientView is known here.
         """
-        self.state.camera_look_at = tuple(float(a) for a in point_world)
+        x, y, z = (float(a) for a in point_world)
+        self.state.camera_look_at = (x, y, z)
         cam = self.client.camera
         offset = np.asarray(cam.position) - point_world
         dist = float(np.linalg.norm(offset))

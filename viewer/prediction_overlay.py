@@ -26,7 +26,7 @@ class PredictionOverlay:
         """
         c = np.asarray(center_m, dtype=np.float64)
         starts = [c + v]
-        colors = [APPROACH_RGB]
+        colors: list[tuple[int, int, int]] = [APPROACH_RGB]
         if v_four_dof is not None and not np.allclose(v_four_dof, v):
             starts.append(c + v_four_dof)
             colors.append(FOUR_DOF_RGB)

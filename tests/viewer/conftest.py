@@ -15,8 +15,8 @@ from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from store.db import LabelStore
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
-from viewer.fake_browser import FakeBrowser
 from viewer.app import AppConfig, BinpickApp, ClientView
+from viewer.fake_browser import FakeBrowser
 
 
 @dataclass

@@ -1,0 +1,54 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from annotator.grasps import SamplerQualityScorer, build_scene_grasps
+from annotator.physics import COLLISION_POINTS, friction_angles
+from annotator.poses import four_dof_poses
+from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
+
+
+def grasps():
+    scene = box_scene(0)
+    return build_scene_grasps(scene, box_candidates(scene), SamplerQualityScorer(GRIPPER), GRIPPER)
+
+
+def test_a_grasp_across_the_box_passes_every_check():
+    g = grasps()
+    h = g.hints(5, SamplerQualityScorer(GRIPPER), six_dof=False)  # the row nearest the middle
+    assert h.width_in_range and h.in_friction_cone
+    assert max(h.friction_angle_rad) < math.radians(10)
+    assert h.closing_points > 100 and h.finger_points < COLLISION_POINTS and h.approach_points < COLLISION_POINTS
+    assert h.problems() == [] and h.contradiction("feasible") is None
+    assert 0 < h.clearance_m <= 0.03
+
+
+def test_a_grasp_wider_than_the_stroke_on_the_floor_is_flagged():
+    g = grasps()
+    wide = int(np.flatnonzero(g.candidates.width_m > GRIPPER.opening_max_m)[0])
+    h = g.hints(wide, SamplerQualityScorer(GRIPPER), six_dof=False)
+    assert not h.width_in_range
+    assert h.finger_points >= COLLISION_POINTS  # fingers 40 mm out from the centre sink into the floor
+    message = h.contradiction("feasible")
+    assert message and "outside the stroke" in message and "finger collides" in message
+    assert h.contradiction("infeasible") is None
+
+
+def test_friction_angles_across_the_box_are_small_and_pushing_from_inside_is_large():
+    g = grasps()
+    c = g.candidates.subset(np.arange(1, 6))
+    assert np.all(friction_angles(g.scene, c) < math.radians(20))  # near the corners the 5x5 gradient tilts
+    uv = c.contacts_uv.copy()
+    uv[:, 1] = 2 * uv[:, 0] - uv[:, 1]  # contact 2 mirrored to the far side of contact 1: closing points outwards
+    outwards = type(c)(**{**c.arrays(), "contacts_uv": uv}, scene_id=c.scene_id)
+    assert np.all(friction_angles(g.scene, outwards)[:, 0] > math.radians(160))
+
+
+def test_four_dof_pose_approaches_along_the_view_axis_with_x_along_closing():
+    g = grasps()
+    T = four_dof_poses(g.candidates.center_m, g.candidates.closing_m)
+    assert np.allclose(T[:, :3, 2], (0, 0, 1))
+    assert np.allclose(np.abs(T[:, 0, 0]), 1.0, atol=1e-6)  # the box grasps close along x
+    assert np.allclose(np.einsum("nij,nik->njk", T[:, :3, :3], T[:, :3, :3]), np.eye(3), atol=1e-9)
