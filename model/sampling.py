@@ -54,8 +54,8 @@ class SamplerConfig:
         depth measured: an object beside one has an edge there; smaller holes are filled from
         their surroundings and make no edges) or "ignore" (no gradient where its window
         touches a hole: only measured depth steps are edges). Holes are never contacts.
-    small_hole_px: area (pixels) up to which a hole is a dropout on a surface.
-    hole_fill_px: window (pixels) from which small holes are filled.
+    small_hole_px: area (pixels) up to which a hole is a dropout on a surface (filled from the
+        surface around it).
     depth_min_m / depth_max_m: depth outside this range (stereo outliers, the floor beyond the
         bin) is treated as a hole; None = no limit.
     max_seeds: at most this many edge pixels start a march (a seeded random subset).
@@ -72,7 +72,6 @@ class SamplerConfig:
     smooth_px: float = 1.0
     holes: Literal["far", "ignore"] = "far"
     small_hole_px: int = 400
-    hole_fill_px: int = 21
     background_px: int = 150
     min_height_m: float = 0.005
     depth_min_m: float | None = None
@@ -117,7 +116,6 @@ class SamplerConfig:
         if self.nms_angle_rad > math.pi / 2:
             fail("nms_angle_rad", "at most pi/2")
         for name, low in (
-            ("hole_fill_px", 1),
             ("small_hole_px", 0),
             ("background_px", 3),
             ("max_seeds", 1),
@@ -281,30 +279,30 @@ def local_background(depth: np.ndarray, usable: np.ndarray, window_px: int) -> B
 
 
 def fill_holes(
-    depth: np.ndarray, usable: np.ndarray, small_hole_px: int, window_px: int, background: Background
-) -> tuple[np.ndarray, np.ndarray]:
-    """Depth with its holes filled for edge detection.
+    depth: np.ndarray, usable: np.ndarray, small_hole_px: int, background: Background, window_px: int = 21
+) -> np.ndarray:
+    """(H, W) float32 depth with its holes filled, for edge detection only.
 
     Holes (connected regions without usable depth) of at most ``small_hole_px`` pixels are
-    filled with the farthest depth within ``window_px``: they are dropouts on a surface and
-    make no edges (a small hole wider than the window is treated as a large one). Larger holes are mostly stereo shadows and
-    unlit background: they get the local ``background`` depth (the farthest measured nearby;
-    the farthest in the scene where nothing is near), so an object standing out of its
-    surroundings next to one has an edge there. Returns (filled (H, W) float32, known (H, W)
-    bool); nothing is unknown in this scheme, the mask is for symmetry with ``holes="ignore"``.
+    dropouts on a surface: they take the nearest-to-camera depth measured within ``window_px``
+    around them, so a dropout inside a part never looks like a step down to the floor and makes
+    no edge (a small hole wider than the window is treated as a large one). Larger holes are
+    mostly stereo shadows and unlit background: they get the local ``background`` depth (the
+    farthest measured nearby; the farthest in the scene where nothing is near), so an object
+    standing out of its surroundings next to one has an edge there.
     """
-    filled = np.where(usable, depth, np.float32(0.0)).astype(np.float32)
-    if not usable.any():
-        return filled, usable
+    if not usable.any() or usable.all():
+        return np.where(usable, depth, np.float32(0.0)).astype(np.float32)
     holes = (~usable).view(np.uint8)
     _, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=8)
     is_small = stats[:, cv2.CC_STAT_AREA] <= small_hole_px
     is_small[0] = False  # label 0: the usable pixels
+    unknown = np.float32(1e6)
+    nearest = cv2.erode(np.where(usable, depth, unknown).astype(np.float32), np.ones((window_px, window_px), np.uint8))
     far = background.full()
     far = np.where(far > 0, far, np.float32(background.coarse.max()))
-    near_surface = cv2.dilate(filled, np.ones((window_px, window_px), np.uint8))
-    hole_value = np.where(is_small[labels] & (near_surface > 0), near_surface, far)
-    return np.where(usable, filled, hole_value), np.ones_like(usable)
+    small = is_small[labels] & (nearest < unknown)
+    return np.where(usable, depth, np.where(small, nearest, far)).astype(np.float32, copy=False)
 
 
 def usable_depth(scene: Scene, config: SamplerConfig) -> np.ndarray:
@@ -333,18 +331,17 @@ def detect_edges(
     if config.holes == "far":
         if background is None:
             background = local_background(scene.depth, usable, config.background_px)
-        filled, known = fill_holes(scene.depth, usable, config.small_hole_px, config.hole_fill_px, background)
+        filled = fill_holes(scene.depth, usable, config.small_hole_px, background)
     else:
-        filled, known = np.where(usable, scene.depth, np.float32(0.0)).astype(np.float32), usable
-    fill_value = float(filled[known].max()) if known.any() else 1.0
-    filled = np.where(known, filled, np.float32(fill_value))
+        fill_value = np.float32(scene.depth[usable].max() if usable.any() else 1.0)
+        filled = np.where(usable, scene.depth, fill_value).astype(np.float32)
     if config.smooth_px > 0:
         filled = cv2.GaussianBlur(filled, (0, 0), config.smooth_px)
     gu = cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
     gv = cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3, scale=1 / 8)
     if config.holes == "ignore":  # no gradient where the smoothing and Sobel windows reach a hole
         reach = 3 + 2 * math.ceil(3 * config.smooth_px)
-        measured = cv2.erode(known.view(np.uint8), np.ones((reach, reach), np.uint8))
+        measured = cv2.erode(usable.view(np.uint8), np.ones((reach, reach), np.uint8))
         gu *= measured
         gv *= measured
     du, dv = (_to_int16(g * np.float32(1 / _GRADIENT_QUANTUM_M)) for g in (gu, gv))
@@ -448,22 +445,26 @@ def _snap_to_edge(edges: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray
 
 
 def _near_side(
-    depth: np.ndarray, usable: np.ndarray, uv: np.ndarray, outward: np.ndarray, step_m: float
+    depth: np.ndarray, usable: np.ndarray, uv: np.ndarray, outward: np.ndarray, step_m: float, reach_px: int = 3
 ) -> tuple[np.ndarray, np.ndarray]:
     """Move contacts onto the near side of their depth step.
 
     uv: (K, 2) int edge pixels; outward: (K, 2) unit normals. Canny may mark the pixel on the far
-    side of a step (or a hole pixel beside the object); then the pixel one step inward is the
-    contact. Returns ((K, 2) int pixels, (K,) bool): a contact is valid only on usable depth.
+    side of a step, or a hole pixel beside the object (hole filling moves edges into holes); the
+    contact is then the first usable pixel up to ``reach_px`` steps inward. Returns ((K, 2) int
+    pixels, (K,) bool): a contact is valid only on usable depth.
     """
     h, w = depth.shape
-    inner = np.rint(uv - outward).astype(np.int64)
-    inner[:, 0] = np.clip(inner[:, 0], 0, w - 1)
-    inner[:, 1] = np.clip(inner[:, 1], 0, h - 1)
-    z_here, ok_here = depth[uv[:, 1], uv[:, 0]], usable[uv[:, 1], uv[:, 0]]
-    z_in, ok_in = depth[inner[:, 1], inner[:, 0]], usable[inner[:, 1], inner[:, 0]]
-    use_inner = ok_in & (~ok_here | (z_here - z_in > step_m))
-    return np.where(use_inner[:, None], inner, uv), ok_here | ok_in
+    k = np.arange(reach_px + 1, dtype=np.float64)
+    probe = np.rint(uv[:, None, :] - k[None, :, None] * outward[:, None, :]).astype(np.int64)  # (K, R, 2)
+    probe[..., 0] = np.clip(probe[..., 0], 0, w - 1)
+    probe[..., 1] = np.clip(probe[..., 1], 0, h - 1)
+    z = depth[probe[..., 1], probe[..., 0]]
+    ok = usable[probe[..., 1], probe[..., 0]].copy()
+    ok[:, 0] &= ~(ok[:, 1] & (z[:, 0] - z[:, 1] > step_m))  # the far side of a measured step
+    first = ok.argmax(axis=1)
+    rows = np.arange(len(uv))
+    return probe[rows, first], ok.any(axis=1)
 
 
 def _depth_at(depth: np.ndarray, usable: np.ndarray, uv: np.ndarray) -> np.ndarray:
