@@ -62,7 +62,7 @@ def bin_roi(gt: GroundTruth) -> RegionOfInterest | None:
     rim = np.array([[a, b, h], [-a, b, h], [-a, -b, h], [a, -b, h]])
     T = np.linalg.inv(gt.T_world_camera)
     uv = gt.camera.left.project(rim @ T[:3, :3].T + T[:3, 3])
-    return RegionOfInterest(polygon_uv=tuple((float(u), float(v)) for u, v in uv))
+    return RegionOfInterest(polygons_uv=(tuple((float(u), float(v)) for u, v in uv),))
 
 
 def find_synthetic_scenes(folder: Path) -> list[Path]:

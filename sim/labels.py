@@ -32,16 +32,19 @@ lookup of points filling that volume in voxel grids (:mod:`sim.occupancy`).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import trimesh
 
 from model.gripper import Gripper
 from sim.ground_truth import GroundTruth
 from sim.occupancy import FREE, HeapGrid, ObjectGrid
 from sim.render import GroundTruthImage, SceneGeometry, render_ground_truth
-from store.candidates import Candidates
+from store.camera import PinholeCamera
+from store.candidates import Candidates, candidate_ids
 from store.errors import ConfigError
 
 #: why a candidate is infeasible (the first check it fails); 0 = feasible.
@@ -174,6 +177,22 @@ def occluded_fractions(
     return np.sum(facing & hidden, axis=1) / np.maximum(np.sum(facing, axis=1), 1)
 
 
+_OBJECT_GRIDS: dict[tuple[str, float], ObjectGrid] = {}
+
+
+def cached_object_grid(mesh: trimesh.Trimesh, voxel_m: float) -> ObjectGrid:
+    """:meth:`ObjectGrid.from_mesh`, remembered per mesh geometry and voxel size in this process."""
+    digest = hashlib.sha256(
+        np.asarray(mesh.vertices, np.float64).tobytes() + np.asarray(mesh.faces, np.int64).tobytes()
+    )
+    key = (digest.hexdigest(), float(voxel_m))
+    if key not in _OBJECT_GRIDS:
+        if len(_OBJECT_GRIDS) > 8:
+            _OBJECT_GRIDS.clear()
+        _OBJECT_GRIDS[key] = ObjectGrid.from_mesh(mesh, voxel_m)
+    return _OBJECT_GRIDS[key]
+
+
 class SceneLabeller:
     """Labels candidates on one synthetic scene from its ground truth.
 
@@ -189,7 +208,7 @@ class SceneLabeller:
         self.gt, self.gripper, self.config = gt, gripper, config
         self.geometry = SceneGeometry.from_poses(gt.mesh, gt.T_camera_object, gt.bin_mesh_camera())
         self.image = render_ground_truth(self.geometry, gt.camera.left)
-        self.object_grid = object_grid or ObjectGrid.from_mesh(gt.mesh, config.object_voxel_m)
+        self.object_grid = object_grid or cached_object_grid(gt.mesh, config.object_voxel_m)
         self.heap_grid = HeapGrid.build(
             gt.bin, self.object_grid, gt.T_world_camera @ gt.T_camera_object, config.heap_voxel_m
         )
@@ -231,7 +250,8 @@ class SceneLabeller:
         reason = np.zeros(n, np.int8)
         for code, passed in reversed(list(enumerate([touched, one_part, on_part, antipodal, width_ok, visible], 1))):
             reason[~passed] = code  # six checks; the first failing one wins
-        touch = np.stack([origins[:n] + u * t1[:, None], origins[n:] - u * t2[:, None]], axis=1)
+        t1f, t2f = np.where(np.isfinite(t1), t1, 0.0), np.where(np.isfinite(t2), t2, 0.0)
+        touch = np.stack([origins[:n] + u * t1f[:, None], origins[n:] - u * t2f[:, None]], axis=1)
         touch[~touched] = np.nan
         return {"reason": reason, "instance": instance, "touch": touch, "width": width, "occluded": occluded, "u": u}
 
@@ -379,3 +399,34 @@ class SceneLabeller:
         reason = touch["reason"].copy()
         reason[ok & ~free] = REASONS.index("collision")
         return {"success": reason == 0, "reason": reason, "instance": touch["instance"]}
+
+
+def candidates_from_contacts(
+    contacts_m: np.ndarray, camera: PinholeCamera, scene_id: str, finger_width_m: float
+) -> Candidates:
+    """Candidates from 3D contact pairs (N, 2, 3) in the camera frame (for ground-truth grasps and
+    tests); the closing direction is contact 1 -> contact 2, angles wrapped as the sampler's."""
+    c = np.asarray(contacts_m, dtype=np.float64).reshape(-1, 2, 3)
+    uv = camera.project(c)
+    d = uv[:, 1] - uv[:, 0]
+    swap = np.abs(np.arctan2(d[:, 1], d[:, 0])) > np.pi / 2
+    c[swap], uv[swap] = c[swap][:, ::-1], uv[swap][:, ::-1]
+    d = uv[:, 1] - uv[:, 0]
+    angle = np.arctan2(d[:, 1], d[:, 0])
+    angle = np.where(angle >= np.pi / 2, angle - np.pi, angle)
+    centre = c.mean(axis=1)
+    f32 = np.float32
+    return Candidates(
+        ids=candidate_ids(scene_id, uv),
+        contacts_uv=uv.astype(f32),
+        contacts_m=c.astype(f32),
+        center_uv=camera.project(centre).astype(f32),
+        center_m=centre.astype(f32),
+        angle_rad=angle.astype(f32),
+        width_m=np.linalg.norm(c[:, 1] - c[:, 0], axis=1).astype(f32),
+        width_px=np.linalg.norm(d, axis=1).astype(f32),
+        finger_px=(finger_width_m / camera.pixel_size_at(centre[:, 2])).astype(f32),
+        quality=np.ones(len(c), f32),
+        scene_id=scene_id,
+        sampler={"method": "ground-truth contacts"},
+    )

@@ -7,6 +7,7 @@ the run or in which order.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from dataclasses import asdict, dataclass
@@ -167,7 +168,7 @@ def write_synth_scene(path: Path, synth: SynthScene, compress: bool = True) -> d
 
     path.parent.mkdir(parents=True, exist_ok=True)
     written = write_point_map_tiff(path, synth.scene, compress=compress)
-    gt_path = write_ground_truth(gt_path_for(path), synth.gt)
+    gt_path = write_ground_truth(gt_path_for(path), dataclasses.replace(synth.gt, scene_file=path.name))
     return {"scene": str(path), "ground_truth": str(gt_path), "files": [str(p) for p in written]}
 
 

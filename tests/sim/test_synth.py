@@ -1,0 +1,72 @@
+"""Whole synthetic scenes: determinism, files read back by the real readers, the commands."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sim.bin import STANDARD_BIN
+from sim.camera import ENSENSO_N35_150457
+from sim.ground_truth import gt_path_for, read_ground_truth
+from sim.parts import make_tee
+from sim.synth import ViewConfig, make_scene, write_synth_scene
+from store.read import find_scenes, read_scene
+from tests.sim.conftest import SMALL_HEAP
+
+
+def test_same_seed_gives_the_same_scene(tee_scene):
+    again = make_scene(make_tee(), STANDARD_BIN, SMALL_HEAP, ENSENSO_N35_150457, ViewConfig(), seed=11, index=0)
+    np.testing.assert_array_equal(again.gt.T_camera_object, tee_scene.gt.T_camera_object)
+    np.testing.assert_array_equal(again.scene.points, tee_scene.scene.points)
+    np.testing.assert_array_equal(again.scene.valid, tee_scene.scene.valid)
+    assert again.scene.source.content_hash == tee_scene.scene.source.content_hash
+
+
+def test_another_index_gives_another_scene(tee_scene):
+    other = make_scene(make_tee(), STANDARD_BIN, SMALL_HEAP, ENSENSO_N35_150457, ViewConfig(), seed=11, index=1)
+    assert not np.allclose(other.gt.T_camera_object[:, :3, 3].mean(0), tee_scene.gt.T_camera_object[:, :3, 3].mean(0))
+
+
+def test_written_scene_reads_back_with_the_real_readers(tee_scene, tmp_path):
+    path = tmp_path / "tee-00000.tif"
+    written = write_synth_scene(path, tee_scene)
+    scene = read_scene(path)
+    assert scene.source.format == "pointmap-tiff"
+    np.testing.assert_array_equal(scene.valid, tee_scene.scene.valid)
+    np.testing.assert_array_equal(scene.depth, tee_scene.scene.depth)
+    assert scene.camera == tee_scene.scene.camera
+    np.testing.assert_allclose(scene.T_world_camera, tee_scene.scene.T_world_camera)
+    assert find_scenes(tmp_path) == [path], "ground truth and the part mesh are not scenes"
+    gt = read_ground_truth(path)
+    assert gt_path_for(path).name == "tee-00000.gt.json" and written["ground_truth"].endswith(".gt.json")
+    np.testing.assert_array_equal(gt.T_camera_object, tee_scene.gt.T_camera_object)
+    assert gt.camera == tee_scene.gt.camera and gt.bin == tee_scene.gt.bin
+    np.testing.assert_array_equal(gt.mesh.faces, tee_scene.gt.mesh.faces)
+    np.testing.assert_allclose(gt.mesh.vertices, tee_scene.gt.mesh.vertices, atol=1e-7)
+    data = json.loads(gt_path_for(path).read_text())
+    assert data["scene"] == "tee-00000.tif" and len(data["instances"]) == gt.count
+
+
+@pytest.mark.slow
+def test_synth_then_dataset_commands_make_crops_the_trainer_reads(tmp_path, capsys):
+    from cli import dataset, synth
+    from model.data import load_stage, read_meta
+
+    scenes, data = tmp_path / "scenes", tmp_path / "data"
+    assert synth.main(["--out", str(scenes), "--part", "channel", "--scenes", "1", "--seed", "2",
+                       "--count-min", "10", "--count-max", "10", "--quiet"]) == 0  # fmt: skip
+    assert sorted(p.name for p in scenes.iterdir()) == [
+        "channel-00000.gt.json", "channel-00000.tif", "channel-00000_calib.json", "channel-00000_left.png",
+        "channel.gt.ply",
+    ]  # fmt: skip
+    assert dataset.main(["--scenes", str(scenes), "--out", str(data), "--quiet", "--json"]) == 0
+    counts = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    meta = read_meta(data)
+    assert meta.parts == ["channel"] and meta.crop["size_px"] == 64
+    stage1, stage2 = load_stage(data, 1), load_stage(data, 2)
+    assert len(stage1) == counts["stage1"] > 0 and set(np.unique(stage1.label)) <= {0, 1}
+    assert stage1.label.sum() >= len(stage2) == counts["stage2"]
+    if len(stage2):
+        assert stage2.target_uv.min() >= 0 and stage2.target_uv.max() < 64
