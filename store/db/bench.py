@@ -11,13 +11,16 @@ followed the queue, the slow case for it) and ``ben`` 4,000 random ones. Then:
   again; ``queue_50_cold_ms`` is its first call in a fresh process, which steps over her 20,000
   labelled candidates (later calls resume where the labelled prefix ended).
 
-Also reported: ``label_write_p95_ms``, ``queue_50_random_ms``, ``queue_50_scene_ms``,
+Also reported: ``label_write_normal_ms`` (the same with ``synchronous=NORMAL``, which skips the
+fsync), ``disk_fsync_ms`` (a bare 4 KiB write + fdatasync in the same folder: the disk's share of
+a durable commit, which varies with other I/O on the machine), ``label_write_p95_ms``, ``queue_50_random_ms``, ``queue_50_scene_ms``,
 ``current_labels_ms`` (overall labels of all candidates), ``stats_ms`` and the durability setting.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -112,6 +115,35 @@ def _median_ms(fn, repeats: int) -> tuple[float, list[float]]:
     return statistics.median(times), times
 
 
+def _write_ms_normal(path: Path, ids: np.ndarray, repeats: int) -> float:
+    """Median label write with ``synchronous=NORMAL`` on a second connection (for comparison)."""
+    other = LabelStore.open(path, synchronous="NORMAL")
+    try:
+        targets = iter(np.resize(ids, repeats + 20).tolist())
+        for _ in range(20):
+            other.append_label(next(targets), "skip", "dora")
+        return _median_ms(lambda: other.append_label(next(targets), "skip", "dora"), repeats)[0]
+    finally:
+        other.close()
+
+
+def _fsync_ms(directory: Path, repeats: int) -> float:
+    """Median time of writing 4 KiB in place and fdatasync-ing it: the disk's share of a durable commit."""
+    probe = directory / "fsync.probe"
+    fd = os.open(probe, os.O_RDWR | os.O_CREAT)
+    try:
+        os.write(fd, b"\0" * 4096)
+        os.fsync(fd)
+
+        def once() -> None:
+            os.pwrite(fd, os.urandom(4096), 0)
+            os.fdatasync(fd)
+
+        return _median_ms(once, repeats)[0]
+    finally:
+        os.close(fd)
+
+
 def run(quick: bool) -> dict[str, Any]:
     """Fill a temporary database and time writes, the queue and an import; see the module docstring."""
     rng = np.random.default_rng(0)
@@ -136,6 +168,9 @@ def run(quick: bool) -> dict[str, Any]:
                 lambda: store.append_label(next(targets), "infeasible", "carl", model_version="bench-v1"), writes
             )
 
+            normal_ms = _write_ms_normal(path, ids, writes)
+            fsync_ms = _fsync_ms(Path(tmp), writes)
+
             queue = lambda order: store.queue("ana", order, limit=50, seed=1)  # noqa: E731
             t0 = time.perf_counter()
             first = queue("uncertain")  # a fresh store walks over ana's 20,000 labelled candidates once
@@ -156,6 +191,8 @@ def run(quick: bool) -> dict[str, Any]:
             "queue_50_ms": round(queue_ms, 3),
             "import_24k_s": round(import_s, 3),
             "label_write_p95_ms": round(float(np.percentile(write_all, 95)), 3),
+            "label_write_normal_ms": round(normal_ms, 3),
+            "disk_fsync_ms": round(fsync_ms, 3),
             "queue_50_cold_ms": round(cold_ms, 3),
             "queue_50_random_ms": round(random_ms, 3),
             "queue_50_scene_ms": round(scene_ms, 3),

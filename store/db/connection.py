@@ -3,9 +3,10 @@
 - ``journal_mode=WAL``: readers never block the writer and the writer never blocks readers.
 - ``synchronous=FULL``: in WAL mode the WAL is fsynced at every commit, so a committed label
   survives a power cut as well as a killed process (``NORMAL`` would survive only the latter).
-- ``busy_timeout`` plus ``BEGIN IMMEDIATE`` for every write: a writer takes the write lock at the
-  start of its transaction and waits for it instead of failing half-way; :func:`write` retries
-  a bounded number of times and then raises :class:`StoreBusyError`.
+- ``BEGIN IMMEDIATE`` for every write: a writer takes the write lock at the start of its
+  transaction, waiting (polling, up to ``WRITE_PATIENCE_S``) instead of failing half-way; a
+  transaction that still meets a busy database is retried ``WRITE_ATTEMPTS`` times, then
+  :class:`StoreBusyError`. Reads wait through SQLite's ``busy_timeout``.
 - ``foreign_keys=ON``: a label cannot name a candidate that does not exist.
 
 The connection runs with ``isolation_level=None`` (no implicit transactions): a transaction is
@@ -14,6 +15,7 @@ open only inside :func:`write`, so nothing is ever left uncommitted by accident.
 
 from __future__ import annotations
 
+import random
 import sqlite3
 import time
 from collections.abc import Callable
@@ -27,6 +29,8 @@ T = TypeVar("T")
 
 #: how long one attempt waits for the write lock (SQLite's busy handler), seconds.
 BUSY_TIMEOUT_S = 10.0
+#: how long a writer waits for the write lock before :class:`StoreBusyError`, seconds.
+WRITE_PATIENCE_S = 60.0
 #: attempts at a write transaction before giving up with :class:`StoreBusyError`.
 WRITE_ATTEMPTS = 4
 #: WAL size kept on disk after a checkpoint; reusing the file keeps commits to one fsync.
@@ -59,8 +63,19 @@ def _is_busy(error: sqlite3.OperationalError) -> bool:
     return "locked" in message or "busy" in message
 
 
-def connect(path: Path | str, busy_timeout_s: float = BUSY_TIMEOUT_S) -> sqlite3.Connection:
-    """A connection to ``path`` (``":memory:"`` for a private in-memory database), configured as above."""
+#: accepted values of ``synchronous``: FULL (durable across power loss) or NORMAL (across crashes).
+SYNCHRONOUS = ("FULL", "NORMAL")
+
+
+def connect(path: Path | str, busy_timeout_s: float = BUSY_TIMEOUT_S, synchronous: str = "FULL") -> sqlite3.Connection:
+    """A connection to ``path`` (``":memory:"`` for a private in-memory database), configured as above.
+
+    synchronous: ``"FULL"`` (the default: a returned commit survives a power cut) or ``"NORMAL"``
+    (a returned commit survives the process being killed, but the last commits before a power
+    cut or kernel crash may be lost; commits then cost no fsync).
+    """
+    if synchronous not in SYNCHRONOUS:
+        raise StoreError(f"synchronous: expected FULL or NORMAL, got {synchronous!r}")
     try:
         conn = sqlite3.connect(str(path), timeout=busy_timeout_s, isolation_level=None, check_same_thread=False)
         conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
@@ -68,7 +83,7 @@ def connect(path: Path | str, busy_timeout_s: float = BUSY_TIMEOUT_S) -> sqlite3
             mode = _retry_busy(lambda: conn.execute("PRAGMA journal_mode = WAL").fetchone()[0], path)
             if str(mode).lower() != "wal":
                 raise StoreError(f"{path}: cannot switch the database to WAL mode (got {mode!r})")
-        conn.execute("PRAGMA synchronous = FULL")
+        conn.execute(f"PRAGMA synchronous = {synchronous}")
         conn.execute("PRAGMA foreign_keys = ON")
         conn.execute(f"PRAGMA journal_size_limit = {JOURNAL_SIZE_LIMIT}")
     except sqlite3.DatabaseError as error:
@@ -89,6 +104,34 @@ def _retry_busy(fn: Callable[[], T], path: Path | str) -> T:
     raise AssertionError("unreachable")
 
 
+def _begin_immediate(conn: sqlite3.Connection, path: Path | str, patience_s: float = WRITE_PATIENCE_S) -> None:
+    """``BEGIN IMMEDIATE``, polling for the write lock with short jittered sleeps.
+
+    SQLite's own busy handler sleeps in steps of up to 100 ms, far longer than a label commit
+    holds the lock, so under contention it wastes most of the time; polling every 0.2-5 ms
+    keeps several writers' throughput close to one writer's.
+    """
+    deadline = time.monotonic() + patience_s
+    conn.execute("PRAGMA busy_timeout = 0")
+    try:
+        pause = 0.0002
+        while True:
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as error:
+                if not _is_busy(error):
+                    raise
+                if time.monotonic() > deadline:
+                    raise StoreBusyError(
+                        f"{path}: another process held the write lock for over {patience_s:.0f} s"
+                    ) from None
+                time.sleep(random.uniform(pause, 2 * pause))
+                pause = min(pause * 1.5, 0.005)
+    finally:
+        conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
+
+
 def write(conn: sqlite3.Connection, fn: Callable[[sqlite3.Connection], T], path: Path | str) -> T:
     """Run ``fn(conn)`` in one ``BEGIN IMMEDIATE`` transaction and commit; return its result.
 
@@ -98,7 +141,7 @@ def write(conn: sqlite3.Connection, fn: Callable[[sqlite3.Connection], T], path:
     """
 
     def attempt() -> T:
-        conn.execute("BEGIN IMMEDIATE")
+        _begin_immediate(conn, path)
         try:
             result = fn(conn)
             conn.execute("COMMIT")

@@ -117,11 +117,12 @@ def insert_rows(conn: sqlite3.Connection, rows: list[Row], name: str) -> tuple[i
     """
     conn.execute(
         "CREATE TEMP TABLE IF NOT EXISTS import_rows (line INTEGER PRIMARY KEY, candidate_id INTEGER, scene_id TEXT,"
-        " label TEXT, operator TEXT, created_at TEXT, source TEXT, model_version TEXT, note TEXT, failure_cause TEXT)"
+        " label TEXT, operator TEXT, created_at TEXT, source TEXT, model_version TEXT, note TEXT, failure_cause TEXT,"
+        " present INTEGER NOT NULL DEFAULT 0)"
     )
     try:
         conn.execute("DELETE FROM import_rows")
-        conn.executemany("INSERT INTO import_rows VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
+        conn.executemany("INSERT INTO import_rows VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)", rows)
         bad = conn.execute(
             "SELECT r.line, r.candidate_id, r.scene_id, c.scene_id FROM import_rows r"
             " LEFT JOIN candidates c ON c.id = r.candidate_id"
@@ -136,12 +137,17 @@ def insert_rows(conn: sqlite3.Connection, rows: list[Row], name: str) -> tuple[i
             else:
                 problem = f"candidate {id_to_hex(candidate_id)} belongs to scene {actual!r}, not {claimed!r}"
             raise ImportFormatError(f"{name}:{line}: {problem}")
+        # duplicates are judged against the events stored before this import, not within the file
+        conn.execute(
+            "UPDATE import_rows SET present = EXISTS (SELECT 1 FROM label_events e"
+            " WHERE e.candidate_id = import_rows.candidate_id AND e.operator = import_rows.operator"
+            " AND e.created_at = import_rows.created_at AND e.label = import_rows.label"
+            " AND e.source = import_rows.source)"
+        )
         cursor = conn.execute(
             "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
             " failure_cause) SELECT r.candidate_id, r.label, r.operator, r.created_at, r.source, r.model_version,"
-            " r.note, r.failure_cause FROM import_rows r WHERE NOT EXISTS (SELECT 1 FROM label_events e"
-            " WHERE e.candidate_id = r.candidate_id AND e.operator = r.operator AND e.created_at = r.created_at"
-            " AND e.label = r.label AND e.source = r.source) ORDER BY r.line"
+            " r.note, r.failure_cause FROM import_rows r WHERE r.present = 0 ORDER BY r.line"
         )
         imported = cursor.rowcount
     finally:

@@ -123,12 +123,14 @@ class LabelStore:
     # ----------------------------------------------------------------------------- lifecycle
 
     @classmethod
-    def open(cls, path: Path | str, *, create: bool = True) -> LabelStore:
+    def open(cls, path: Path | str, *, create: bool = True, synchronous: str = "FULL") -> LabelStore:
         """Open (and with ``create`` make) the database at ``path`` and apply pending migrations.
 
         ``":memory:"`` gives a private in-memory database (tests). Raises
         :class:`SchemaVersionError` for a database written by a newer binpick, :class:`StoreError`
         for a missing file when ``create`` is False or a file that is not a database.
+        ``synchronous``: ``"FULL"`` (default; every acknowledged label survives a power cut) or
+        ``"NORMAL"`` (survives a killed process; see :func:`store.db.connection.connect`).
         """
         if str(path) != ":memory:":
             path = Path(path)
@@ -136,7 +138,7 @@ class LabelStore:
                 raise StoreError(f"{path}: no database here (create one with 'binpick db init --db {path}')")
             if path.is_dir():
                 raise StoreError(f"{path}: is a folder, expected a database file")
-        conn = connect(path)
+        conn = connect(path, synchronous=synchronous)
         store = cls(conn, path)
         try:
             store._migrate()

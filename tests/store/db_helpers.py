@@ -48,3 +48,14 @@ def make_candidates(scene_id: str, n: int, seed: int = 0, sampler: dict | None =
         scene_id=scene_id,
         sampler=sampler if sampler is not None else {"seed": seed, "friction": 0.4},
     )
+
+
+def seeded(store, n_scenes: int = 2, per_scene: int = 20) -> list[Candidates]:
+    """Add ``n_scenes`` scenes with ``per_scene`` candidates each to ``store``; returns the candidates."""
+    out = []
+    for k in range(n_scenes):
+        scene_id = store.add_scene(make_scene(k))
+        candidates = make_candidates(scene_id, per_scene, seed=k)
+        store.add_candidates(candidates)
+        out.append(candidates)
+    return out

@@ -1,0 +1,103 @@
+"""Durability and concurrency across processes: SIGKILL mid-burst, four writers at once."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from store.db import LabelStore
+from tests.store.db_helpers import seeded
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def writer(db: Path, operator: str, count: int) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "tests.store.db_writer", str(db), operator, str(count)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+@pytest.fixture
+def db(tmp_path) -> Path:
+    path = tmp_path / "labels.db"
+    with LabelStore.open(path) as store:
+        seeded(store, 2, 50)
+    return path
+
+
+def test_sigkill_mid_burst_keeps_every_acknowledged_label(db):
+    child = writer(db, "ana", 0)
+    assert child.stdout is not None
+    acknowledged = []
+    while len(acknowledged) < 300:
+        line = child.stdout.readline()
+        assert line, child.stderr.read() if child.stderr else "writer died"
+        acknowledged.append(line)
+    os.kill(child.pid, signal.SIGKILL)
+    acknowledged += child.stdout.readlines()  # everything acknowledged before the kill
+    assert child.wait() == -signal.SIGKILL
+    acked = {tuple(map(int, line.split())) for line in acknowledged if line.endswith("\n")}
+    with LabelStore.open(db, create=False) as store:
+        assert store.integrity_check() == "ok"
+        stored = {(e.id, e.candidate_id) for e in store.events()}
+        assert acked <= stored
+        assert len(stored) - len(acked) <= 1  # at most the commit that was in flight
+        assert store.stats()["label_events"]["total"] == len(stored)
+
+
+@pytest.mark.slow
+def test_four_concurrent_writers_leave_exactly_4000_events(db):
+    children = [writer(db, f"op{k}", 1000) for k in range(4)]
+    results = [child.communicate(timeout=240) for child in children]
+    for child, (out, err) in zip(children, results, strict=True):
+        assert child.returncode == 0, err
+        assert err == ""
+        assert len(out.splitlines()) == 1000
+    with LabelStore.open(db, create=False) as store:
+        assert store.integrity_check() == "ok"
+        stats = store.stats()
+        assert stats["label_events"]["total"] == 4000
+        assert stats["label_events"]["by_operator"] == {f"op{k}": 1000 for k in range(4)}
+        notes = {e.note for e in store.events()}
+        assert notes == {f"op{k}-{i}" for k in range(4) for i in range(1000)}
+
+
+def test_several_processes_creating_one_new_database_at_once(tmp_path):
+    path = tmp_path / "fresh.db"
+    code = "import sys; from store.db import LabelStore; LabelStore.open(sys.argv[1]).close()"
+    children = [
+        subprocess.Popen([sys.executable, "-c", code, str(path)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        for _ in range(4)
+    ]
+    for child in children:
+        _, err = child.communicate(timeout=60)
+        assert child.returncode == 0, err
+    with LabelStore.open(path, create=False) as store:
+        count = store.db.execute("SELECT count(*) FROM _sqlite_migrations").fetchone()[0]
+        assert count == store.latest_schema_version()
+
+
+def test_a_store_is_safe_to_share_between_threads(db):
+    from concurrent.futures import ThreadPoolExecutor
+
+    with LabelStore.open(db) as store:
+        ids = [int(i) for i in store.db.execute("SELECT id FROM candidates").fetchall() for i in i]
+
+        def label(k: int) -> int:
+            return store.append_label(ids[k % len(ids)], "feasible", f"t{k % 4}").id
+
+        start = time.perf_counter()
+        with ThreadPoolExecutor(8) as pool:
+            event_ids = list(pool.map(label, range(200)))
+        assert time.perf_counter() - start >= 0
+        assert len(set(event_ids)) == 200 == store.stats()["label_events"]["total"]

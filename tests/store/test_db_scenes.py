@@ -1,0 +1,108 @@
+"""Scenes, candidates (exact round trip of the struct of arrays) and relinking moved files."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from store.db import LabelStore, NotFoundError, StoreError
+from tests.store.db_helpers import make_candidates, make_scene
+
+
+@pytest.fixture
+def store():
+    with LabelStore.open(":memory:") as s:
+        yield s
+
+
+def test_scene_record_round_trip(store):
+    scene = make_scene(3)
+    assert store.add_scene(scene) == scene.scene_id
+    record = store.scene(scene.scene_id)
+    assert record.content_hash == scene.source.content_hash
+    assert record.camera == scene.camera.to_dict()
+    assert (record.width, record.height, record.format) == (scene.width, scene.height, "synthetic")
+    assert store.add_scene(scene) == scene.scene_id and len(store.scenes()) == 1
+
+
+def test_candidates_round_trip_exactly(store):
+    scene_id = store.add_scene(make_scene(0))
+    candidates = make_candidates(scene_id, 50, sampler={"friction": 0.3, "seed": np.int64(7)})
+    assert store.add_candidates(candidates) == 50
+    back = store.candidates_for_scene(scene_id)
+    order = np.argsort(candidates.ids)
+    for name in candidates.ARRAY_FIELDS:
+        a, b = getattr(candidates, name)[order], getattr(back, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert back.sampler == {"friction": 0.3, "seed": 7}
+
+
+def test_add_candidates_is_idempotent_and_counts_new_ones(store):
+    scene_id = store.add_scene(make_scene(0))
+    candidates = make_candidates(scene_id, 30)
+    assert store.add_candidates(candidates.subset(slice(0, 20))) == 20
+    assert store.add_candidates(candidates) == 10
+    assert store.add_candidates(candidates) == 0
+    assert len(store.candidates_for_scene(scene_id)) == 30
+    assert store.db.execute("SELECT count(*) FROM sampler_params").fetchone()[0] == 1
+
+
+def test_candidates_need_their_scene(store):
+    with pytest.raises(NotFoundError, match="scene"):
+        store.add_candidates(make_candidates("0123456789abcdef", 3))
+
+
+def test_an_id_of_another_scene_is_refused(store):
+    a = store.add_scene(make_scene(0))
+    b = store.add_scene(make_scene(1))
+    candidates = make_candidates(a, 5)
+    store.add_candidates(candidates)
+    stolen = make_candidates(b, 5)
+    stolen = type(stolen)(**{**stolen.arrays(), "ids": candidates.ids}, scene_id=b)
+    with pytest.raises(StoreError, match="another scene"):
+        store.add_candidates(stolen)
+    assert len(store.candidates_for_scene(b)) == 0
+
+
+def test_non_finite_geometry_is_refused(store):
+    scene_id = store.add_scene(make_scene(0))
+    candidates = make_candidates(scene_id, 4)
+    candidates.width_m[2] = np.nan
+    with pytest.raises(StoreError, match="row 2"):
+        store.add_candidates(candidates)
+
+
+def test_known_scene_with_no_candidates_is_empty(store):
+    scene_id = store.add_scene(make_scene(0))
+    assert len(store.candidates_for_scene(scene_id)) == 0
+    with pytest.raises(NotFoundError):
+        store.candidates_for_scene("nope")
+
+
+def test_relink_finds_a_moved_file_by_content_hash(tmp_path):
+    original = tmp_path / "captures" / "bin1.zip"
+    original.parent.mkdir()
+    original.write_bytes(b"ensenso capture bytes" * 50)
+    other = tmp_path / "captures" / "bin2.zip"
+    other.write_bytes(b"another capture" * 50)
+    with LabelStore.open(tmp_path / "a.db") as store:
+        moved_id = store.add_scene(make_scene(0, path=original))
+        kept_id = store.add_scene(make_scene(1, path=other))
+        archive = tmp_path / "archive" / "2026"
+        archive.mkdir(parents=True)
+        (archive / "decoy.zip").write_bytes(b"x" * original.stat().st_size)  # same size, other bytes
+        shutil.move(original, archive / "renamed.zip")
+        assert [s.scene_id for s in store.missing_scenes()] == [moved_id]
+        (result,) = store.relink(tmp_path / "archive")
+        assert (result.scene_id, result.old_path, result.new_path) == (moved_id, original, archive / "renamed.zip")
+        assert store.scene(moved_id).path == archive / "renamed.zip"
+        assert store.scene(kept_id).path == other
+        assert store.missing_scenes() == []
+        assert store.relink(tmp_path / "archive") == []
+
+
+def test_relink_of_a_missing_folder_is_an_error(tmp_path):
+    with LabelStore.open(tmp_path / "a.db") as store, pytest.raises(NotFoundError):
+        store.relink(tmp_path / "nowhere")
