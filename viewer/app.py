@@ -26,15 +26,17 @@ from annotator.session import LabellingSession
 from store.errors import BinpickError
 from viewer.candidate_overlay import CandidateOverlay, legend_markdown
 from viewer.crop_view import render_crop
-from viewer.frames import transform
+from viewer.frames import display_pose, transform
 from viewer.gripper_preview import GripperPreview
 from viewer.prediction_overlay import PredictionOverlay
-from viewer.scene_view import DEFAULT_MAX_POINTS, SceneView
+from viewer.scene_view import DEFAULT_MAX_POINTS, SceneView, scene_centre, scene_viewpoint
 from viewer.state import CLOUD_COLORS, COLOR_BY, GuiState
 
 SOURCES = (ANY, "human", "robot", "import", "synthetic")
 #: how far (metres) from a click's ray a candidate's centre may lie to be picked
 CLICK_RADIUS_M = 0.02
+#: where a browser keeps its operator name between visits
+OPERATOR_KEY = "binpick.operator"
 #: the view is pulled in to at most this distance from the selected candidate, metres
 VIEW_DISTANCE_M = 0.45
 
@@ -61,10 +63,20 @@ class BinpickApp:
         self.config = config or AppConfig()
         self.clients: dict[int, ClientView] = {}
         self._lock = threading.Lock()
-        server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
+        server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
+        if catalog.is_loaded(0):  # "reset view" and the first view of a new tab: the first scene
+            self.set_initial_camera(catalog.get(0))
         server.on_client_connect(self.connect)
         server.on_client_disconnect(lambda client: self.disconnect(client.client_id))
+
+    def set_initial_camera(self, grasps: SceneGrasps) -> None:
+        """Set viser's initial camera (sent to tabs before anything else) from a scene's viewpoint."""
+        T = display_pose(grasps.scene.T_world_camera)
+        centre = transform(T, scene_centre(grasps.scene, grasps.point_map))
+        position, look_at = scene_viewpoint(T, centre)
+        self.server.initial_camera.position = position
+        self.server.initial_camera.look_at = look_at
 
     def connect(self, client: viser.ClientHandle) -> ClientView | None:
         """Build a client's GUI and scene; its first queued candidate is selected at once."""
@@ -132,6 +144,16 @@ class ClientView:
     def start(self) -> None:
         self.open_scene(self.state.scene_index)
         self.ready = True
+        threading.Thread(target=self.restore_operator, name="operator-name", daemon=True).start()
+
+    def restore_operator(self, timeout_s: float = 5.0) -> None:
+        """Take the operator name this browser used last time (kept in its localStorage)."""
+        try:
+            name = self.client.local_storage.get_item(OPERATOR_KEY, timeout=timeout_s)
+        except (TimeoutError, RuntimeError):
+            return
+        if name:
+            self.set_operator(name)
 
     # scenes -------------------------------------------------------------------------------------
 
@@ -162,8 +184,6 @@ class ClientView:
     def look_at_scene(self) -> None:
         """Put this client's view where the sensor was, looking at the middle of the scene."""
         position, look_at = self.scene_view.viewpoint()
-        initial = self.app.server.initial_camera  # "reset view", and where new tabs start
-        initial.position, initial.look_at = position, look_at
         cam = self.client.camera
         cam.up_direction = (0.0, 0.0, 1.0)
         cam.position = position
@@ -288,6 +308,8 @@ class ClientView:
             self.gui.operator.value = self.session.operator
             return
         self.state.operator = self.session.operator
+        self.gui.operator.value = self.session.operator
+        self.client.local_storage.set_item(OPERATOR_KEY, self.session.operator)
         self.gui.update_panel()
 
     def set_order(self, order: str) -> None:

@@ -106,13 +106,8 @@ class SceneView:
         )
 
     def viewpoint(self) -> tuple[np.ndarray, np.ndarray]:
-        """(position, look_at) in the world: from the sensor's side of the scene, tilted a little
-        towards the image's bottom edge so the image's top is far away, as in the depth image."""
-        look_at = self.centre_world()
-        T = self.T_world_camera
-        dist = float(np.linalg.norm(look_at - T[:3, 3]))
-        position = T[:3, 3] + T[:3, :3] @ np.array([0.0, 0.35 * dist, 0.0])
-        return position, look_at
+        """(position, look_at) in the world for the shown scene (see :func:`scene_viewpoint`)."""
+        return scene_viewpoint(self.T_world_camera, self.centre_world())
 
     def centre_world(self) -> np.ndarray:
         """(3,) world position of the middle of the shown cloud."""
@@ -125,6 +120,22 @@ class SceneView:
             if handle is not None:
                 handle.remove()
         self.cloud = self.frustum = None
+
+
+def scene_viewpoint(T_world_display: np.ndarray, centre_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at): from the sensor's side of the scene, moved a little towards the image's
+    bottom edge so the image's top lies far away, as in the depth image."""
+    T = np.asarray(T_world_display, dtype=np.float64)
+    look_at = np.asarray(centre_world, dtype=np.float64)
+    dist = float(np.linalg.norm(look_at - T[:3, 3]))
+    position = T[:3, 3] + T[:3, :3] @ np.array([0.0, 0.35 * dist, 0.0])
+    return position, look_at
+
+
+def scene_centre(scene: Scene, point_map: np.ndarray) -> np.ndarray:
+    """(3,) camera-frame median of the valid points (zeros for an empty scene)."""
+    pts = point_map[scene.valid]
+    return np.median(pts, axis=0) if len(pts) else np.zeros(3)
 
 
 def _point_spacing(scene: Scene, depth: float, stride: int) -> float:
