@@ -86,7 +86,9 @@ def train(args: TrainArgs) -> dict[str, Any]:
     if data.crop_size != crop.size_px:
         raise ConfigError(f"{args.data}: crops are {data.crop_size} px but meta.json says crop.size_px {crop.size_px}")
     if args.stage == 1:
-        net_config = NetConfig(crop_size=crop.size_px, **({"widths": tuple(args.widths)} if args.widths else {}))
+        net_config = NetConfig(crop_size=crop.size_px)
+        if args.widths:
+            net_config = NetConfig(crop_size=crop.size_px, widths=args.widths)
         net = build_net(net_config, seed=config.seed)
         previous: dict[str, Any] = {"metrics": {}, "training": {}, "data": {}}
     else:

@@ -113,11 +113,12 @@ def read_meta(folder: Path | str) -> dict[str, Any]:
 def load_checkpoint(
     folder: Path | str,
     expect_net: NetConfig | None = None,
-    expect_crop: dict[str, Any] | None = None,
-    expect_gripper: dict[str, Any] | None = None,
+    expect_crop: Any = None,
+    expect_gripper: Any = None,
 ) -> Checkpoint:
     """Read a checkpoint; the network is in eval mode on the CPU.
 
+    expect_crop / expect_gripper: a ``CropConfig`` / ``Gripper`` or their ``to_dict()``.
     Raises :class:`ConfigError` when the files are missing or corrupt, when the weights do not fit
     the stored network configuration, or when an ``expect_*`` differs from what is stored (the
     message names each differing field: ``net.widths: checkpoint [8, 16, 32, 64], expected ...``).

@@ -179,3 +179,22 @@ def split_by_scene(scene: np.ndarray, val_fraction: float, seed: int) -> tuple[n
         held[np.argmax(key)] = False
     is_val = np.isin(scene, names[held])
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def resize_crops(data: CropSet, size: int) -> CropSet:
+    """The same crops resampled to ``size`` x ``size`` (area averaging when shrinking), the
+    stage-2 target pixels moved with them. For comparing crop sizes on one dataset; a model for
+    use is trained on crops cut at its own size."""
+    import torch
+    import torch.nn.functional as F
+
+    s = data.crop_size
+    if size == s:
+        return data
+    x = torch.from_numpy(data.crops.astype(np.float32))
+    mode = "area" if size < s else "bilinear"
+    y = F.interpolate(x, size=(size, size), mode=mode).numpy().astype(np.float16)
+    uv = None
+    if data.target_uv is not None:
+        uv = np.clip(np.floor((data.target_uv.astype(np.float64) + 0.5) * size / s), 0, size - 1).astype(np.int16)
+    return CropSet(crops=y, scene=data.scene, part=data.part, label=data.label, target_uv=uv)

@@ -172,6 +172,7 @@ class PoseDecoder(nn.Module):
     def init_prior(self, num_pixels: int) -> None:
         """Last bias so every pixel starts at probability 1 / num_pixels (METHOD.md, stage 2)."""
         prior = 1.0 / num_pixels
+        assert self.out.bias is not None
         nn.init.constant_(self.out.bias, -math.log((1.0 - prior) / prior))
         nn.init.normal_(self.out.weight, std=1e-3)
 

@@ -358,11 +358,12 @@ def train_stage(
         history = _history_from_tensor(saved.get("history_keys"), saved.get("history"))
         best_score = float(saved.get("best_score", -math.inf))
         best_state = saved.get("best_model")
-    labels = (
-        torch.from_numpy(train_set.label.astype(np.float32))
-        if stage == 1
-        else torch.from_numpy(train_set.target_uv.astype(np.int64))
-    )  # type: ignore[union-attr]
+    if stage == 1:
+        assert train_set.label is not None
+        labels = torch.from_numpy(train_set.label.astype(np.float32))
+    else:
+        assert train_set.target_uv is not None
+        labels = torch.from_numpy(train_set.target_uv.astype(np.int64))
     crops_all = torch.from_numpy(train_set.crops)
     started = time.perf_counter()
     budget_s = None if config.max_minutes is None else config.max_minutes * 60.0

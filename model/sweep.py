@@ -1,0 +1,100 @@
+"""A small measured sweep of the network's speed against its accuracy (crop size x channel widths).
+
+``python -m model.sweep --data DATASET [--epochs E] [--max-minutes M] [--out sweep.json]``
+
+Every configuration trains stage 1 with the default recipe for the same number of epochs (and at
+most ``--max-minutes``) on the dataset's crops resampled to its crop size
+(:func:`model.data.resize_crops`), the same split by scene for all; then its validation AP /
+ROC-AUC and its scoring speed (the fused inference copy, batches of 64, this machine) are
+recorded. Prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from model.checkpoint import Checkpoint
+from model.crops import CropConfig
+from model.data import load_stage, resize_crops
+from model.inference import GraspModel
+from model.net import NetConfig, build_net, count_flops
+from model.train import named_config, set_threads, train_stage
+
+CONFIGS: list[tuple[int, tuple[int, int, int, int]]] = [
+    (32, (8, 16, 32, 64)),
+    (48, (4, 8, 16, 32)),
+    (48, (8, 16, 32, 64)),
+    (48, (16, 32, 64, 128)),
+    (64, (8, 16, 32, 64)),
+]
+
+
+def scoring_speed(net, crop_size: int, repeats: int = 5) -> float:
+    """Crops per second of the inference path (median of ``repeats`` passes over 512 crops)."""
+    import torch
+
+    crop = CropConfig(size_px=crop_size, extent=0.12)
+    model = GraspModel(
+        checkpoint=Checkpoint(net=net, crop=crop.to_dict(), gripper={}), crop=crop, device=torch.device("cpu")
+    )
+    crops = np.random.default_rng(0).uniform(-1, 1, (512, 1, crop_size, crop_size)).astype(np.float32)
+    model.score_crops(crops)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        model.score_crops(crops)
+        times.append(time.perf_counter() - t)
+    return 512 / float(np.median(times))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--epochs", type=int, default=4)
+    parser.add_argument("--max-minutes", type=float, default=None)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    set_threads(None)
+    base = load_stage(args.data, 1)
+    rows = []
+    for size, widths in CONFIGS:
+        data = resize_crops(base, size)
+        config = NetConfig(crop_size=size, widths=widths)
+        net = build_net(config, seed=0)
+        result = train_stage(
+            net, data, named_config("default", 1, epochs=args.epochs, max_minutes=args.max_minutes), progress=False
+        )
+        net.eval()
+        row = {
+            "crop_size": size,
+            "widths": list(widths),
+            "mflop_per_crop": round(count_flops(config) / 1e6, 1),
+            "params_k": round(sum(p.numel() for p in net.parameters()) / 1e3, 1),
+            "score_crops_per_s": round(scoring_speed(net, size), 1),
+            "train_s": round(result.seconds, 1),
+            "epochs": result.epochs_done,
+            "val_ap": round(result.metrics["average_precision"], 4),
+            "val_roc_auc": round(result.metrics["roc_auc"], 4),
+            "val_accuracy": round(result.metrics["accuracy_at_0_5"], 4),
+        }
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    header = "| crop | widths | MFLOP/crop | params (k) | score crops/s | train s | epochs | val AP | val ROC-AUC |"
+    print(header)
+    print("|" + "---|" * 9)
+    for r in rows:
+        print(
+            f"| {r['crop_size']} | {r['widths']} | {r['mflop_per_crop']} | {r['params_k']} | {r['score_crops_per_s']} | "
+            f"{r['train_s']} | {r['epochs']} | {r['val_ap']} | {r['val_roc_auc']} |"
+        )
+    if args.out:
+        args.out.write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()
