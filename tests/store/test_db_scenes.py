@@ -106,3 +106,57 @@ def test_relink_finds_a_moved_file_by_content_hash(tmp_path):
 def test_relink_of_a_missing_folder_is_an_error(tmp_path):
     with LabelStore.open(tmp_path / "a.db") as store, pytest.raises(NotFoundError):
         store.relink(tmp_path / "nowhere")
+
+
+def _ensenso_like_zip(path, base="cap", extra=b""):
+    import zipfile
+
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in (
+            (f"{base}_left.png", b"L" + extra),
+            (f"{base}_right.png", b"R"),
+            (f"{base}_calib.json", b"{}"),
+        ):
+            archive.writestr(name, data)
+    return path
+
+
+def test_relink_finds_an_ensenso_file_camera_by_its_members(tmp_path):
+    from dataclasses import replace
+
+    from store.db.relink import ensenso_scene_ids
+    from store.readers.common import sha256_bytes
+
+    old = _ensenso_like_zip(tmp_path / "old.zip")
+    scene = make_scene(0, path=old)
+    source = replace(scene.source, format="ensenso-filecamera", content_hash=sha256_bytes(b"L", b"R", b"{}"))
+    scene = replace(scene, source=source)
+    assert ensenso_scene_ids(old) == [scene.scene_id]
+    with LabelStore.open(tmp_path / "a.db") as store:
+        store.add_scene(scene)
+        new_dir = tmp_path / "moved"
+        new_dir.mkdir()
+        _ensenso_like_zip(new_dir / "other.zip", extra=b"different")
+        old.rename(new_dir / "renamed.zip")
+        (result,) = store.relink(new_dir)
+        assert result.new_path == new_dir / "renamed.zip"
+
+
+@pytest.mark.real_data
+def test_relink_hashes_a_real_ensenso_capture_as_its_reader_does(tmp_path):
+    from store.db.relink import ensenso_scene_ids
+    from store.read import read_scene
+    from tests.conftest import ENSENSO_ZIP, require_real
+
+    real = read_scene(require_real(ENSENSO_ZIP))
+    assert ensenso_scene_ids(ENSENSO_ZIP) == [real.scene_id]
+    copy = tmp_path / "a.zip"
+    shutil.copy(ENSENSO_ZIP, copy)
+    with LabelStore.open(tmp_path / "a.db") as store:
+        from dataclasses import replace
+
+        store.add_scene(replace(real, source=replace(real.source, path=copy)))
+        (tmp_path / "later").mkdir()
+        copy.rename(tmp_path / "later" / "b.zip")
+        (result,) = store.relink(tmp_path / "later")
+        assert result.new_path == tmp_path / "later" / "b.zip"
