@@ -151,13 +151,13 @@ def summary(scene: Scene, candidates: Candidates, seconds: float, timings: dict[
 def render_preview(
     scene: Scene, candidates: Candidates, edges: EdgeMap, roi: RegionOfInterest | None = None
 ) -> np.ndarray:
-    """(H, W, 3) uint8 BGR: grey depth (near = bright, holes white), edges black, candidates blue."""
+    """(H, W, 3) uint8 BGR: grey depth (near = bright, holes white), candidates blue (closing line
+    and the two jaws), edges black on top, the region of interest outlined in green."""
     z = scene.depth[scene.valid]
     lo, hi = np.percentile(z, [1, 95]) if z.size else (0.0, 1.0)  # robust to far stereo outliers
     grey = np.clip((hi - scene.depth) / max(hi - lo, 1e-6) * 175 + 40, 40, 215).astype(np.uint8)
     grey[~scene.valid] = 255
     image = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    image[edges.edges] = 0
     if roi is not None:
         outline = roi.mask(scene).astype(np.uint8)
         contours, _ = cv2.findContours(outline, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -171,6 +171,7 @@ def render_preview(
         jaws = np.round(np.stack([c - p[:, None], c + p[:, None]], axis=2)).astype(np.int32).reshape(-1, 2, 2)
         cv2.polylines(image, list(jaws), False, (140, 30, 0), 1, cv2.LINE_AA)
         cv2.polylines(image, list(closing), False, (240, 110, 30), 1, cv2.LINE_AA)
+    image[edges.edges] = 0  # last, so candidates never hide an edge
     return image
 
 
@@ -194,12 +195,10 @@ def save_npz(path: Path, candidates: Candidates) -> None:
         raise ConfigError(f"--save: folder {folder} does not exist")
     fd, tmp = tempfile.mkstemp(dir=folder, suffix=".npz.tmp")
     with os.fdopen(fd, "wb") as fh:
-        np.savez(
-            fh,
-            **candidates.arrays(),
-            scene_id=np.array(candidates.scene_id),
-            sampler_json=np.array(json.dumps(candidates.sampler)),
-        )
+        arrays: dict[str, Any] = dict(candidates.arrays())
+        arrays["scene_id"] = np.array(candidates.scene_id)
+        arrays["sampler_json"] = np.array(json.dumps(candidates.sampler))
+        np.savez(fh, **arrays)
     os.replace(tmp, path)
 
 

@@ -99,9 +99,14 @@ def _positive(name: str, value: Any) -> None:
 class GraspLike(Protocol):
     """Anything with grasp centres and angles: ``Candidates`` or ``GraspRectangles``."""
 
-    center_uv: np.ndarray  # (N, 2) pixels
-    center_m: np.ndarray  # (N, 3) camera frame, metres
-    angle_rad: np.ndarray  # (N,) radians
+    @property
+    def center_uv(self) -> np.ndarray: ...  # (N, 2) pixels
+
+    @property
+    def center_m(self) -> np.ndarray: ...  # (N, 3) camera frame, metres
+
+    @property
+    def angle_rad(self) -> np.ndarray: ...  # (N,) radians
 
 
 # --- the affine maps -----------------------------------------------------------------------------

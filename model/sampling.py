@@ -168,7 +168,7 @@ class RegionOfInterest:
                 try:
                     poly = np.asarray(polygon, dtype=np.float64)
                 except (TypeError, ValueError):
-                    poly = np.zeros((0,))
+                    poly = np.zeros((0, 0))
                 if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.isfinite(poly).all():
                     raise ConfigError(f"roi: polygon {k} needs at least 3 finite (u, v) vertices, got {polygon!r}")
         if (self.box_min_m is None) != (self.box_max_m is None):
@@ -464,7 +464,7 @@ def _near_side(
     ok[:, 0] &= ~(ok[:, 1] & (z[:, 0] - z[:, 1] > step_m))  # the far side of a measured step
     first = ok.argmax(axis=1)
     rows = np.arange(len(uv))
-    return probe[rows, first], ok.any(axis=1)
+    return probe[rows, first], np.asarray(ok.any(axis=1))
 
 
 def _depth_at(depth: np.ndarray, usable: np.ndarray, uv: np.ndarray) -> np.ndarray:
