@@ -50,13 +50,21 @@ class GripperOverrides:
     """Single gripper fields that replace the gripper file's values (metres; mu unitless)."""
 
     opening_min_m: float | None = None
+    """Smallest opening (m)."""
     opening_max_m: float | None = None
+    """Largest opening (m)."""
     finger_width_m: float | None = None
+    """Finger extent along the jaw: the rectangle's d (m)."""
     finger_depth_m: float | None = None
+    """How far the fingertips reach past the grasp centre (m)."""
     finger_thickness_m: float | None = None
+    """Finger extent along the closing direction (m)."""
     palm_width_m: float | None = None
+    """Palm extent along the closing direction (m)."""
     mu: float | None = None
+    """Friction coefficient; the cone half-angle is atan(mu)."""
     approach_length_m: float | None = None
+    """Length L of the approach vector (m)."""
 
 
 @dataclass

@@ -1,21 +1,24 @@
 """Antipodal grasp candidates from depth edges (METHOD.md steps 1-4).
 
-1. **Edges.** Holes are filled with the farthest depth measured around them (a hole next to an
-   object is mostly its stereo shadow: background), the filled depth is smoothed, its Sobel
-   gradient (metres of depth per pixel) goes to ``cv2.Canny``'s 16-bit ``dx, dy`` overload
-   with hysteresis thresholds in metres per pixel. With ``holes="ignore"`` the gradient is
-   zeroed wherever its window touches a hole instead, so only measured depth steps are edges.
+1. **Edges.** Depth is filled for edge detection only: small holes (dropouts on a surface) from
+   the surface around them, large holes (stereo shadows, unlit background) with the local
+   background depth (the farthest measured within ``background_px``), so an object standing out
+   of its surroundings has an edge where it meets a shadow. The filled depth is smoothed; its
+   Sobel gradient (metres of depth per pixel) goes to ``cv2.Canny``'s 16-bit ``dx, dy``
+   overload with hysteresis thresholds in metres per pixel. With ``holes="ignore"`` the gradient
+   is zeroed wherever its window touches a hole instead: only measured steps are edges.
 2. **Normals** at edge pixels: the image-plane depth gradient, normalised. Depth grows away from
    an object standing out of its surroundings, so the gradient is the *outward* normal.
 3. **Pairs.** From each (sub-sampled) edge pixel ``c1`` the sampler steps along the inward
    normal ``-n1``, one pixel per step for a fixed number of vectorised steps (enough for the
    gripper's largest opening at that depth), and takes the first edge pixel met as ``c2``.
-   Both contacts are moved onto the near side of their depth step and must have valid depth
+   Both contacts are moved onto the near side of their depth step and must have usable depth
    (holes are never contacts); their 3D distance must lie in the gripper's opening range
    (metres); with ``u = (c2 - c1) / |c2 - c1|`` (image plane) both contacts must lie in the
    friction cone: ``angle(u, n2) <= atan(mu)`` and ``angle(-u, n1) <= atan(mu)``. The second
    test is what rejects the empty space between two adjacent objects, whose normals face each
-   other. The region of interest, if any, must contain both contacts.
+   other. The region of interest, if any, must contain both contacts; the grasp centre must
+   have valid depth and lie ``min_height_m`` above its local background (no grasps on the floor).
 4. **Suppression.** Near-duplicates (centres within ``nms_radius_px`` and angles within
    ``nms_angle_rad``) are suppressed in favour of the higher friction-cone margin, through a
    grid over centre and angle (no all-pairs matrix), then the best ``max_candidates`` are kept.
@@ -45,45 +48,46 @@ _GRADIENT_QUANTUM_M = 1e-5  # metres per pixel per int16 unit fed to cv2.Canny (
 
 @dataclass(frozen=True)
 class SamplerConfig:
-    """Parameters of the antipodal sampler (gripper geometry comes from :class:`Gripper`).
+    """Parameters of the antipodal sampler (the gripper's geometry comes from the gripper file).
 
-    edge_low_m / edge_high_m: Canny hysteresis thresholds on the depth gradient, metres of depth
-        per pixel (a step of 5 mm between neighbours is about 0.005).
-    smooth_px: Gaussian sigma (pixels) applied to the filled depth before the gradient; 0 = none.
-    holes: "far" (holes larger than ``small_hole_px`` are background, as far as the farthest
-        depth measured: an object beside one has an edge there; smaller holes are filled from
-        their surroundings and make no edges) or "ignore" (no gradient where its window
-        touches a hole: only measured depth steps are edges). Holes are never contacts.
-    small_hole_px: area (pixels) up to which a hole is a dropout on a surface (filled from the
-        surface around it).
-    depth_min_m / depth_max_m: depth outside this range (stereo outliers, the floor beyond the
-        bin) is treated as a hole; None = no limit.
-    max_seeds: at most this many edge pixels start a march (a seeded random subset).
-    march_start_px: the first step of a march (skips the start pixel's own edge).
-    max_march_px: the most steps a march takes, whatever the gripper's opening.
-    nms_radius_px / nms_angle_rad: candidates closer than both are duplicates.
-    max_candidates: at most this many candidates are returned (best friction margin first).
-    require_valid_center: drop candidates whose centre pixel has no valid depth.
-    seed: seed of the edge-pixel subset.
+    Pixel-valued fields suit 1280x1024 images of a bin about 0.5 m away; scale them with the
+    image for other cameras.
     """
 
     edge_low_m: float = 0.002
+    """Canny low threshold: depth gradient in metres of depth per pixel."""
     edge_high_m: float = 0.005
+    """Canny high threshold (a 5 mm step between neighbours is about 0.005)."""
     smooth_px: float = 1.0
+    """Gaussian sigma (pixels) on the hole-filled depth before the gradient; 0 = none."""
     holes: Literal["far", "ignore"] = "far"
+    """far: holes above small_hole_px are background (objects beside them have edges); ignore: only measured steps are edges."""
     small_hole_px: int = 400
+    """Area (pixels) up to which a hole is a dropout on a surface, filled from around it (no edges)."""
     background_px: int = 150
+    """Window (pixels) of the local background: the farthest depth measured around a pixel."""
     min_height_m: float = 0.005
+    """A grasp centre must be at least this much nearer the camera than its local background."""
     depth_min_m: float | None = None
+    """Depth nearer than this is treated as a hole (stereo outliers); None = no limit."""
     depth_max_m: float | None = None
+    """Depth farther than this is treated as a hole (outliers, the floor beyond the bin); None = no limit."""
     max_seeds: int = 20000
+    """At most this many edge pixels (a seeded random subset) start a march."""
     march_start_px: int = 3
+    """First step of a march (skips the start pixel's own edge)."""
     max_march_px: int = 400
+    """Most steps of a march, whatever the gripper's opening at that depth."""
     nms_radius_px: float = 6.0
+    """Candidates whose centres are closer than this ..."""
     nms_angle_rad: float = math.radians(15.0)
+    """... and whose angles differ by less than this are duplicates: the better one is kept."""
     max_candidates: int = 2000
+    """At most this many candidates, best friction-cone margin first."""
     require_valid_center: bool = True
+    """Drop candidates whose centre pixel has no valid depth."""
     seed: int = 0
+    """Seed of the edge-pixel subset (sampling is deterministic for a seed)."""
 
     def __post_init__(self) -> None:
         def fail(name: str, what: str) -> None:
