@@ -509,12 +509,33 @@ class LabelStore:
         (:data:`store.db.records.DISPUTED`) when they differ, ``skip`` when all operators skipped.
         Training should keep only ``feasible`` / ``infeasible``.
         """
-        scene_filter = " AND candidate_id IN (SELECT id FROM candidates WHERE scene_id = :scene)" if scene_id else ""
-        if operator is None:
-            sql = f"SELECT candidate_id, label FROM candidate_labels WHERE 1{scene_filter}"
-        else:
-            sql = f"SELECT candidate_id, label FROM operator_labels WHERE operator = :operator{scene_filter}"
-        return dict(self._read(sql, {"scene": scene_id, "operator": operator}))
+        params = {"scene": scene_id, "operator": operator}
+        if scene_id is None:
+            if operator is None:
+                return dict(self._read("SELECT candidate_id, label FROM candidate_labels", params))
+            return dict(
+                self._read("SELECT candidate_id, label FROM operator_labels WHERE operator = :operator", params)
+            )
+        # one scene: the same definitions as the views, over that scene's events only (fast)
+        per_operator = (
+            "SELECT e.candidate_id, e.operator, e.label, max(e.created_at || printf('%020d', e.id))"
+            " FROM candidates c CROSS JOIN label_events e ON e.candidate_id = c.id"
+            " WHERE c.scene_id = :scene AND +e.undoes_event_id IS NULL"
+            + (" AND e.operator = :operator" if operator is not None else "")
+            + " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id)"
+            " GROUP BY e.candidate_id, e.operator"
+        )
+        if operator is not None:
+            return {r[0]: r[2] for r in self._read(per_operator, params)}
+        return dict(
+            self._read(
+                f"SELECT candidate_id, CASE WHEN sum(label = 'feasible') > 0 AND sum(label = 'infeasible') > 0"
+                f" THEN '{DISPUTED}' WHEN sum(label = 'feasible') > 0 THEN 'feasible'"
+                f" WHEN sum(label = 'infeasible') > 0 THEN 'infeasible' ELSE 'skip' END"
+                f" FROM ({per_operator}) GROUP BY candidate_id",
+                params,
+            )
+        )
 
     def operator_labels(self, candidate_id: int) -> dict[str, str]:
         """Operator -> current label of one candidate (empty when nobody has labelled it)."""

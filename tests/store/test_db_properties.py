@@ -83,9 +83,12 @@ def test_label_history_round_trips_through_the_store_and_json_lines(history):
     store, ids = new_store()
     stacks = replay(store, ids, history)
     operators_seen = {o for (_, o) in stacks}
-    assert store.current_labels() == expected_labels(stacks)
+    scene_id = store.candidate_scene(ids[0])
+    assert store.current_labels() == expected_labels(stacks) == store.current_labels(scene_id=scene_id)
     for operator in operators_seen:
-        assert store.current_labels(operator=operator) == expected_labels(stacks, operator)
+        expected = expected_labels(stacks, operator)
+        assert store.current_labels(operator=operator) == expected
+        assert store.current_labels(scene_id=scene_id, operator=operator) == expected
     effective = sorted((e for s in stacks.values() for e in s), key=lambda e: e.id)
     assert store.recent_events("ana", limit=100) == [e for e in reversed(effective) if e.operator == "ana"]
 

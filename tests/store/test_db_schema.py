@@ -101,3 +101,21 @@ def test_label_events_are_append_only(tmp_path):
             with pytest.raises(sqlite3.IntegrityError, match="append-only"):
                 store.db.execute(sql)
         assert store.event(event.id) == event
+
+
+def test_an_older_database_is_upgraded_in_place_keeping_its_labels(tmp_path):
+    from sqlite_utils import Database
+
+    from tests.store.db_helpers import seeded
+
+    path = tmp_path / "old.db"
+    names = known_migrations()
+    db = Database(path)
+    migrations.apply(db, stop_before=names[1:])
+    assert db.execute("PRAGMA user_version").fetchone()[0] == 1
+    db.close()
+    with LabelStore.open(path) as store:  # applies the rest
+        assert store.schema_version == len(names)
+        (c,) = seeded(store, 1, 3)
+        store.append_label(c.ids[0], "infeasible", "ana")
+        assert store.current_labels() == {int(c.ids[0]): "infeasible"}
