@@ -125,6 +125,6 @@ def _predictions(grasps: SceneGrasps) -> dict[str, Any] | None:
         return None
     return {
         "model_version": grasps.model_version,
-        "candidate_ids": grasps.candidates.ids,
+        "ids": grasps.candidates.ids,
         "scores": grasps.scores,
     }

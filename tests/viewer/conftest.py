@@ -10,7 +10,7 @@ import pytest
 import viser
 
 from annotator.catalog import SceneCatalog, SceneEntry
-from annotator.grasps import SamplerQualityScorer
+from annotator.grasps import SamplerQualityScorer, Scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from store.db import LabelStore
@@ -38,13 +38,13 @@ class Served:
         return view
 
 
-def serve(tmp_path: Path, hotkeys: Hotkeys | None = None, scenes: int = 2) -> Served:
+def serve(tmp_path: Path, hotkeys: Hotkeys | None = None, scenes: int = 2, scorer: Scorer | None = None) -> Served:
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     db_path = tmp_path / "labels.db"
     store = LabelStore.open(db_path)
     book = LabelBook(store)
     entries = [SceneEntry(f"box-{i}", scene=box_scene(i)) for i in range(scenes)]
-    catalog = SceneCatalog(entries, None, box_candidates, SamplerQualityScorer(GRIPPER), GRIPPER, book)
+    catalog = SceneCatalog(entries, None, box_candidates, scorer or SamplerQualityScorer(GRIPPER), GRIPPER, book)
     app = BinpickApp(server, catalog, AppConfig(operator="ana", hotkeys=hotkeys or Hotkeys()))
     return Served(server, app, store, db_path)
 
@@ -57,3 +57,22 @@ def served(tmp_path: Path) -> Iterator[Served]:
         b.close()
     s.server.stop()
     s.store.close()
+
+
+@pytest.fixture
+def make_served(tmp_path: Path) -> Iterator:
+    """serve() with options; everything it started is stopped afterwards."""
+    started: list[Served] = []
+
+    def make(**kwargs) -> Served:
+        folder = tmp_path / f"s{len(started)}"
+        folder.mkdir()
+        started.append(serve(folder, **kwargs))
+        return started[-1]
+
+    yield make
+    for s in started:
+        for b in s.browsers:
+            b.close()
+        s.server.stop()
+        s.store.close()

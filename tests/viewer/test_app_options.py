@@ -1,0 +1,38 @@
+"""The app with a CNN (6-DoF arrow, crop dot, predictions stored) and with remapped hotkeys."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from annotator.cnn_scorer import CnnScorer
+from annotator.hotkeys import Hotkeys
+from tests.annotator.synthetic import GRIPPER
+from tests.annotator.test_cnn_scorer import tiny_checkpoint
+from viewer.crop_view import DOT_RGB
+
+
+def test_with_a_model_the_gripper_follows_the_predicted_approach(make_served, tmp_path):
+    scorer = CnnScorer.load(tiny_checkpoint(tmp_path / "tiny"), GRIPPER)
+    served = make_served(scorer=scorer)
+    view = served.connect()
+    index = view.state.selected
+    v = view.grasps.detail(index, scorer).v[0]
+    assert np.allclose(view.gripper.T_camera_gripper[:3, 2], -v / np.linalg.norm(v))
+    assert np.allclose(view.prediction.starts[0], view.grasps.candidates.center_m[index] + v, atol=1e-6)
+    assert len(view.prediction.starts) == 2  # the 4-DoF arrow beside it, for comparison
+    image = view.gui.crop.image
+    assert np.any(np.all(image == DOT_RGB, axis=-1))  # the predicted dot is drawn
+    ids, scores, _ = served.store.predictions(scorer.version, scene_id=view.scene_id)
+    assert len(ids) == len(view.grasps) and np.allclose(np.sort(scores), np.sort(view.grasps.scores), atol=1e-6)
+    view.label("feasible")
+    assert served.store.events()[0].model_version == scorer.version
+    assert "CNN score" in view.gui.candidate.content
+
+
+def test_remapped_hotkeys_are_registered_per_client(make_served):
+    served = make_served(hotkeys=Hotkeys(feasible="J", infeasible="K", next="arrowright"))
+    view = served.connect()
+    assert view.gui.commands["feasible"].hotkey == "J"
+    assert view.gui.commands["infeasible"].hotkey == "K"
+    assert view.gui.commands["next"].hotkey == "arrowright"
+    assert view.gui.commands["skip"].hotkey == "S"
