@@ -7,12 +7,13 @@ Keys (medians, milliseconds, wall clock): ``edges_normals_ms``, ``pairing_ms`` (
 and friction tests), ``suppression_ms``, ``sample_ms`` (the whole ``sample_candidates``, at most
 2,000 candidates), ``crops_1000_ms`` (1,000 crops with the default resampler), and one
 ``crops_1000_<method>_ms`` per resampler; ``sample_cpu_ms`` is the process CPU time (less
-sensitive to other load on a shared machine). With the shared Ensenso capture present,
+sensitive to other load on a shared machine; ``sample_load_avg_1min`` says how loaded it was). With the shared Ensenso capture present,
 ``sample_real_ms`` times the real scene too.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -104,6 +105,7 @@ def run(quick: bool) -> dict[str, Any]:
     scene = bench_scene()
     sampled = _sampling(scene, gripper, config, repeats)
     results: dict[str, Any] = {
+        "sample_load_avg_1min": round(os.getloadavg()[0], 2),
         "sample_scene": "synthetic bin 1280x1024, 40 parts, fx 1474 px, floor 0.65 m",
         "sample_valid_fraction": round(scene.valid_fraction, 3),
         "sample_candidates": sampled.pop("candidates"),

@@ -72,7 +72,7 @@ class SamplerConfig:
     """Depth nearer than this is treated as a hole (stereo outliers); None = no limit."""
     depth_max_m: float | None = None
     """Depth farther than this is treated as a hole (outliers, the floor beyond the bin); None = no limit."""
-    max_seeds: int = 20000
+    max_seeds: int = 10000
     """At most this many edge pixels (a seeded random subset) start a march."""
     march_start_px: int = 3
     """First step of a march (skips the start pixel's own edge)."""
