@@ -33,8 +33,10 @@ def stats(db, capsys, *extra):
 
 
 def test_init_prints_the_schema_version_and_is_repeatable(db, capsys):
+    capsys.readouterr()
     assert main(["db", "init", "--db", str(db)]) == 0
-    assert "schema version 1" in capsys.readouterr().out
+    version = LabelStore.latest_schema_version()
+    assert f"schema version {version} (of {version})" in capsys.readouterr().out
 
 
 def test_stats_json_keys(db, ids, capsys):
