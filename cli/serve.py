@@ -151,13 +151,9 @@ def main(argv: list[str]) -> int:
     print(
         f"binpick serve: http://{args.host}:{port}  ({len(entries)} scene(s), db {args.db}, model {model})", flush=True
     )
-    if args.host not in LOCAL_HOSTS:
-        print(
-            f"binpick serve: WARNING: listening on {args.host}: anyone who can reach port {port} can label "
-            "(there is no login)",
-            file=sys.stderr,
-            flush=True,
-        )
+    warning = exposure_warning(args.host, port)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         while True:
@@ -170,8 +166,17 @@ def main(argv: list[str]) -> int:
     return 0
 
 
+def exposure_warning(host: str, port: int) -> str | None:
+    """The warning printed when the app listens beyond this machine (None for localhost)."""
+    if host in LOCAL_HOSTS:
+        return None
+    return (
+        f"binpick serve: WARNING: listening on {host}: anyone who can reach port {port} can label (there is no login)"
+    )
+
+
 def _interrupt(_signum: int, _frame: object) -> None:
     raise KeyboardInterrupt
 
 
-__all__ = ["ServeArgs", "main", "scene_entries"]
+__all__ = ["ServeArgs", "exposure_warning", "main", "scene_entries"]

@@ -1,0 +1,56 @@
+"""``binpick serve`` flags and scene lists (the app itself: test_app.py, tests/browser)."""
+
+from __future__ import annotations
+
+import pytest
+
+from cli.main import main as binpick
+from cli.serve import SAMPLE_SCENES, exposure_warning, scene_entries
+from store.errors import ConfigError
+from store.write import write_point_map_tiff
+from tests.annotator.synthetic import box_scene
+
+
+def test_scene_list_from_files_and_folders(tmp_path):
+    for i in range(2):
+        write_point_map_tiff(tmp_path / "bins" / f"b{i}.tiff", box_scene(i))
+    single = tmp_path / "single.tiff"
+    write_point_map_tiff(single, box_scene(5))
+    entries = scene_entries([tmp_path / "bins", single])
+    assert [e.name for e in entries] == ["b0.tiff", "b1.tiff", "single.tiff"]
+    assert entries[2].path == single
+
+
+def test_no_arguments_means_the_sample_scenes():
+    try:
+        entries = scene_entries([])
+    except ConfigError as error:  # before sample_scenes/ holds scenes
+        assert str(SAMPLE_SCENES) in str(error)
+    else:
+        assert entries and all(SAMPLE_SCENES in e.path.parents for e in entries if e.path)
+
+
+def test_missing_scene_is_one_clear_error(tmp_path, capsys):
+    assert binpick(["serve", str(tmp_path / "nope.tiff"), "--db", str(tmp_path / "x.db"), "--no-model"]) == 2
+    err = capsys.readouterr().err
+    assert "nope.tiff: no such file or folder" in err and "Traceback" not in err
+    assert not (tmp_path / "x.db").exists()  # nothing half-made
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--order", "best"], "--order 'best'"),
+        (["--port", "70000"], "--port 70000"),
+        (["--operator", "a;b"], "operator"),
+    ],
+)
+def test_bad_flags(tmp_path, capsys, flags, message):
+    assert binpick(["serve", "--db", str(tmp_path / "x.db"), "--no-model", *flags]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_binding_beyond_localhost_warns():
+    assert exposure_warning("127.0.0.1", 8080) is None
+    message = exposure_warning("0.0.0.0", 8080)
+    assert message and "anyone who can reach port 8080 can label" in message
