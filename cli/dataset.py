@@ -44,6 +44,10 @@ class DatasetArgs:
     """Approach vectors sampled around each stroke for the stage-2 label."""
     max_tilt_deg: float = 60.0
     """Approaches tilted further than this from straight up are never used."""
+    gt_candidates: int = 300
+    """Extra candidates per scene from antipodal grasps sampled on the part's mesh (stage 2; 0 = none)."""
+    gt_in_stage1: bool = False
+    """Put those extra candidates into stage 1 as well (by default stage 1 holds the sampler's only)."""
     workers: int = 1
     """Worker processes."""
     limit: int | None = None
@@ -71,6 +75,8 @@ def main(argv: list[str]) -> int:
         gripper=gripper,
         sampler=SamplerConfig(max_candidates=args.max_candidates, seed=args.seed),
         labels=LabelConfig(approach_samples=args.approach_samples, max_tilt_deg=args.max_tilt_deg),
+        gt_candidates=args.gt_candidates,
+        gt_in_stage1=args.gt_in_stage1,
     )
     paths = find_synthetic_scenes(args.scenes)
     if args.limit is not None:

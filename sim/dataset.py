@@ -17,7 +17,9 @@ The dataset folder (read by :mod:`model.data`)::
                            of the approach label, scene, part; also approach_v float32 (N, 3)
                            (camera frame, metres), tilt_deg float32 (N,), candidate_id int64 (N,)
 
-Stage 2 holds the feasible candidates whose approach dot falls inside the crop.
+Stage 2 holds the feasible candidates whose approach dot falls inside the crop: the sampler's, and
+those from grasps sampled on the part's mesh (:mod:`sim.gt_grasps`; ``source`` says which).
+Both stages carry ``source`` <U12 (N,): ``sampler`` or ``ground-truth``.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from model.gripper import Gripper
 from model.sampling import RegionOfInterest, SamplerConfig, sample_candidates
 from sim.ground_truth import GT_SUFFIX, GroundTruth, read_ground_truth
 from sim.labels import LabelConfig, SceneLabeller
+from store.candidates import hash_str64
 from store.errors import BinpickError
 from store.read import read_scene
 
@@ -46,12 +49,19 @@ SHARD_SIZE = 8192
 
 @dataclass(frozen=True)
 class DatasetConfig:
-    """Everything that decides a dataset's content (stored in its meta.json)."""
+    """Everything that decides a dataset's content (stored in its meta.json).
+
+    gt_candidates: per scene, this many extra candidates from antipodal grasps sampled on the mesh
+    (:mod:`sim.gt_grasps`, the paper's stage-2 source); their feasible ones join stage 2, and
+    stage 1 too when ``gt_in_stage1``.
+    """
 
     crop: CropConfig
     gripper: Gripper
     sampler: SamplerConfig
     labels: LabelConfig
+    gt_candidates: int = 300
+    gt_in_stage1: bool = False
 
 
 def bin_roi(gt: GroundTruth) -> RegionOfInterest | None:
@@ -80,20 +90,10 @@ def find_synthetic_scenes(folder: Path) -> list[Path]:
     return found
 
 
-def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
-    """Crops and labels of one synthetic scene: arrays for stage 1 and stage 2, and statistics."""
-    t0 = time.perf_counter()
-    scene = read_scene(path)
-    gt = read_ground_truth(path)
-    candidates = sample_candidates(scene, config.gripper, config.sampler, bin_roi(gt))
-    t1 = time.perf_counter()
-    labeller = SceneLabeller(gt, config.gripper, config.labels)
-    labels = labeller.label(candidates)
-    t2 = time.perf_counter()
+def _crop_arrays(scene, candidates, labels, config: DatasetConfig, name: str, part: str, source: str):
+    """Stage-1 and stage-2 arrays of one batch of labelled candidates."""
     crops = extract_crops(scene, candidates, config.crop)
     size = config.crop.size_px
-    name = f"{path.stem}@{scene.scene_id[:8]}"
-    part = str(gt.part["name"])
     n = len(candidates)
     stage1 = {
         "crops": crops.images.astype(np.float16),
@@ -102,6 +102,7 @@ def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
         "part": np.full(n, part, dtype="<U32"),
         "reason": labels.reason.astype(np.uint8),
         "candidate_id": candidates.ids.astype(np.int64),
+        "source": np.full(n, source, dtype="<U12"),
     }
     with_v = np.flatnonzero(labels.feasible & np.all(np.isfinite(labels.approach_v), axis=1))
     dot = approach_dot_in_crop(
@@ -110,7 +111,7 @@ def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
         scene.camera,
         crops.image_to_crop[with_v],
     )
-    target = np.rint(dot).astype(np.int64)
+    target = np.rint(dot).astype(np.int64).reshape(-1, 2)
     inside = np.all((target >= 0) & (target < size), axis=1)
     keep = with_v[inside]
     stage2 = {
@@ -121,16 +122,48 @@ def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
         "approach_v": labels.approach_v[keep].astype(np.float32),
         "tilt_deg": labels.tilt_deg[keep].astype(np.float32),
         "candidate_id": stage1["candidate_id"][keep],
+        "source": stage1["source"][keep],
     }
+    return stage1, stage2, int((~inside).sum())
+
+
+def _concat(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {k: np.concatenate([a[k], b[k]]) for k in a}
+
+
+def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
+    """Crops and labels of one synthetic scene: arrays for stage 1 and stage 2, and statistics."""
+    from sim.gt_grasps import scene_candidates
+
+    t0 = time.perf_counter()
+    scene = read_scene(path)
+    gt = read_ground_truth(path)
+    candidates = sample_candidates(scene, config.gripper, config.sampler, bin_roi(gt))
+    t1 = time.perf_counter()
+    labeller = SceneLabeller(gt, config.gripper, config.labels)
+    labels = labeller.label(candidates)
+    rng = np.random.default_rng(np.random.SeedSequence([config.sampler.seed, hash_str64(scene.scene_id)]))
+    extra = scene_candidates(scene, gt, labeller.image, config.gripper, config.gt_candidates, rng)
+    extra_labels = labeller.label(extra)
+    t2 = time.perf_counter()
+    name = f"{path.stem}@{scene.scene_id[:8]}"
+    part = str(gt.part["name"])
+    s1, s2, outside = _crop_arrays(scene, candidates, labels, config, name, part, "sampler")
+    e1, e2, e_outside = _crop_arrays(scene, extra, extra_labels, config, name, part, "ground-truth")
+    stage1 = _concat(s1, e1) if config.gt_in_stage1 else s1
+    stage2 = _concat(s2, e2)
     t3 = time.perf_counter()
     stats = {
         "scene": name,
         "path": str(path),
         "part": part,
-        "candidates": n,
+        "candidates": len(candidates),
         "feasible": int(labels.feasible.sum()),
-        "stage2": len(keep),
-        "dot_outside_crop": int((~inside).sum()),
+        "gt_candidates": len(extra),
+        "gt_feasible": int(extra_labels.feasible.sum()),
+        "stage1": len(stage1["crops"]),
+        "stage2": len(stage2["crops"]),
+        "dot_outside_crop": outside + e_outside,
         "free_4dof": int(labels.free_4dof.sum()),
         "reasons": labels.reason_counts(),
         "seconds": {"sample": t1 - t0, "label": t2 - t1, "crop": t3 - t2},
@@ -147,12 +180,15 @@ class ShardWriter:
         self.rows = 0
         self.written = 0
         self.total = 0
+        self.positives = 0
         folder.mkdir(parents=True, exist_ok=True)
 
     def add(self, arrays: dict[str, np.ndarray]) -> None:
         if len(arrays["crops"]) == 0:
             return
         self.pending.append(arrays)
+        if "label" in arrays:
+            self.positives += int(arrays["label"].sum())
         self.rows += len(arrays["crops"])
         self.total += len(arrays["crops"])
         while self.rows >= self.shard_size:
@@ -216,7 +252,7 @@ def build_dataset(
         w.close()
     seconds = time.perf_counter() - t0
     stage1, stage2 = writers[1].total, writers[2].total
-    positives = sum(s["feasible"] for s in scenes)
+    positives = writers[1].positives
     meta = {
         "crop": config.crop.to_dict(),
         "gripper": config.gripper.to_dict(),
@@ -224,6 +260,8 @@ def build_dataset(
         "seed": config.sampler.seed,
         "sampler": config.sampler.to_dict(),
         "labels": config.labels.to_dict(),
+        "gt_candidates": config.gt_candidates,
+        "gt_in_stage1": config.gt_in_stage1,
         "counts": {
             "scenes": len(scenes),
             "stage1": stage1,

@@ -67,6 +67,10 @@ def test_synth_then_dataset_commands_make_crops_the_trainer_reads(tmp_path, caps
     assert meta.parts == ["channel"] and meta.crop["size_px"] == 64
     stage1, stage2 = load_stage(data, 1), load_stage(data, 2)
     assert len(stage1) == counts["stage1"] > 0 and set(np.unique(stage1.label)) <= {0, 1}
-    assert stage1.label.sum() >= len(stage2) == counts["stage2"]
-    if len(stage2):
-        assert stage2.target_uv.min() >= 0 and stage2.target_uv.max() < 64
+    assert len(stage2) == counts["stage2"] > 0
+    assert stage2.target_uv.min() >= 0 and stage2.target_uv.max() < 64
+    with np.load(data / "stage2" / "shard-00000.npz") as shard:
+        from_sampler = shard["source"] == "sampler"
+        assert set(shard["source"].tolist()) <= {"sampler", "ground-truth"}
+        assert from_sampler.sum() <= stage1.label.sum(), "stage 2 holds only feasible sampler candidates"
+        np.testing.assert_allclose(np.linalg.norm(shard["approach_v"], axis=1), 0.10, rtol=1e-5)
