@@ -21,8 +21,9 @@ from model.sampling import (
     sample_candidates,
     suppress_duplicates,
 )
+from store.camera import TelecentricCamera
 from store.errors import ConfigError
-from tests.model.synthetic import boxes_scene, camera
+from tests.model.synthetic import boxes_scene, camera, scene_from_depth
 
 GRIPPER = Gripper("test", 0.008, 0.060, 0.012, 0.03, 0.008, 0.09, 0.5, 0.1)
 CONFIG = SamplerConfig()
@@ -231,3 +232,30 @@ def test_config_round_trips_and_roi_errors():
         RegionOfInterest(box_min_m=(0.0, 0.0, 1.0), box_max_m=(1.0, 1.0, 0.5))
     with pytest.raises(ConfigError, match="polygon or a box"):
         RegionOfInterest()
+
+
+def test_a_telecentric_scene_is_sampled_in_metres():
+    cam = TelecentricCamera(640, 480, 0.0005, 320.0, 240.0)
+    scene = boxes_scene([(200, 150, 250, 300, 0.03)], cam=cam)  # 50 px = 25 mm across
+    c = sample_candidates(scene, GRIPPER, CONFIG)
+    straight = np.abs(c.angle_rad) < 0.01
+    assert straight.sum() >= 5
+    assert np.allclose(c.width_m[straight], 49 * 0.0005, atol=1e-6)
+    assert np.allclose(c.finger_px, GRIPPER.finger_width_m / 0.0005)
+
+
+def test_with_holes_ignored_only_measured_steps_are_edges():
+    # the box's right side borders a shadow: with holes="far" that border is an edge, with "ignore" it is not
+    scene = boxes_scene([BOX], holes=[(230, 100, 290, 350)])
+    far = detect_edges(scene, CONFIG).edges
+    ignore = detect_edges(scene, replace(CONFIG, holes="ignore")).edges
+    assert far[160:290, 227:231].any() and not ignore[160:290, 227:233].any()
+    assert ignore[160:290, 198:202].any()  # the measured step on the left
+    assert len(sample_candidates(scene, GRIPPER, CONFIG)) > 0
+    assert len(sample_candidates(scene, GRIPPER, replace(CONFIG, holes="ignore"))) == 0
+
+
+def test_empty_and_flat_scenes_give_no_candidates():
+    cam = camera()
+    for depth in (np.zeros((cam.height, cam.width)), np.full((cam.height, cam.width), 0.5)):
+        assert len(sample_candidates(scene_from_depth(depth, cam), GRIPPER, CONFIG)) == 0
