@@ -46,11 +46,15 @@ class Progress:
             return None
         return max(self.target - self.total_labelled, 0) / self.rate_per_hour
 
-    def headline_markdown(self, operator: str) -> str:
+    def headline_markdown(self, operator: str, scene: int | None = None) -> str:
         left = self.hours_left()
         eta = f" · {left:.1f} h to go at this rate" if left is not None else ""
+        here = ""
+        if scene is not None and self.scenes[scene].candidates is not None:
+            s = self.scenes[scene]
+            here = f" · this scene {s.labelled} / {s.candidates}"
         return (
-            f"**{self.total_labelled:,} / {self.target:,}** labelled ({100 * self.total_labelled / max(self.target, 1):.1f} %)  \n"
+            f"**{self.total_labelled:,} / {self.target:,}** labelled ({100 * self.total_labelled / max(self.target, 1):.1f} %){here}  \n"
             f"{operator}: {self.session_labels} this session · {self.rate_per_hour:.0f} / h{eta}"
         )
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 import time
 import traceback
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,6 +64,7 @@ class BinpickApp:
         self.config = config or AppConfig()
         self.clients: dict[int, ClientView] = {}
         self._lock = threading.Lock()
+        self._refresh_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="refresh")
         server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
         if catalog.is_loaded(0):  # "reset view" and the first view of a new tab: the first scene
@@ -112,8 +114,8 @@ class BinpickApp:
         """Another client labelled in ``scene_id``: recolour it everywhere else it is open."""
         with self._lock:
             others = [v for v in self.clients.values() if v is not source and v.scene_id == scene_id]
-        for view in others:
-            view.refresh_labels()
+        for view in others:  # off the labelling client's thread: its next candidate comes first
+            self._refresh_pool.submit(view.refresh_labels)
 
     def progress(self, session: LabellingSession | None = None) -> Progress:
         return progress_summary(self.catalog, self.book, self.config.target, session)
@@ -192,12 +194,20 @@ class ClientView:
     def next_scene_with_work(self) -> int | None:
         """The next scene in the list (after this one) that still has unlabelled candidates."""
         n = len(self.app.catalog)
+        scenes = self.app.progress().scenes
         for step in range(1, n):
             i = (self.state.scene_index + step) % n
-            size = self.app.catalog.sizes.get(i)
-            if size is None or self.app.progress().scenes[i].labelled < size:
+            if scenes[i].candidates is None or scenes[i].labelled < scenes[i].candidates:
                 return i
         return None
+
+    def open_next_scene(self) -> None:
+        """Open the next scene with work left (the "Next scene" button)."""
+        index = self.next_scene_with_work()
+        if index is None:
+            self.notify("All done", "every scene's candidates are labelled")
+            return
+        self.open_scene(index)
 
     # labelling ----------------------------------------------------------------------------------
 
@@ -214,7 +224,7 @@ class ClientView:
             self.recolor([labelled])
             self.show_selection()
             if self.session.finished:
-                self.notify("Scene done", "every candidate in this queue is labelled; open the next scene")
+                self.notify("Scene done", "every candidate in this queue is labelled: press 'Next scene'")
         self.app.labels_changed(decision.scene_id, self)
 
     def undo(self) -> None:
@@ -488,6 +498,7 @@ class _Gui:
             buttons.on_click(lambda e: view.label(e.target.value.split()[1]))
             nav = gui.add_button_group("Move", [f"{keys.previous} prev", f"{keys.next} next", f"{keys.undo} undo"])
             nav.on_click(lambda e: self.navigate(e.target.value.split()[1]))
+            gui.add_button("Next scene with work").on_click(lambda _e: view.open_next_scene())
             self.crop = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="CNN crop (dot: predicted approach)")
             self.candidate = gui.add_markdown("")
             self.hints = gui.add_markdown("")
@@ -570,7 +581,7 @@ class _Gui:
         view, s = self.view, self.view.state
         p = view.app.progress(view.session)
         self.progress.value = min(100.0, 100.0 * p.total_labelled / max(p.target, 1))
-        self.summary.content = p.headline_markdown(view.session.operator)
+        self.summary.content = p.headline_markdown(view.session.operator, s.scene_index)
         self.scene_table.content = p.scenes_markdown(s.scene_index)
         self.operators_table.content = p.operators_markdown()
         ops = (ANY, *view.app.book.operators())

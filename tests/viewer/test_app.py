@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from annotator.queue import FEASIBLE, NONE
@@ -172,3 +174,19 @@ def test_colour_by_score_and_cloud_options(served):
     view.set_full_resolution(True)
     cloud = view.client.scene.get_handle_by_name("/bin/cloud")
     assert len(cloud.points) == int(view.grasps.scene.valid.sum())
+
+
+def test_next_scene_with_work_and_other_clients_recoloured(served):
+    a, b = served.connect("ana"), served.connect("ben")
+    for _ in range(len(a.session.queue)):
+        a.label("feasible")
+    assert a.session.finished and a.state.status.startswith("Scene done")
+    a.open_next_scene()
+    assert a.state.scene_index == 1
+    deadline = time.monotonic() + 5
+    jaws = b.client.scene.get_handle_by_name("/bin/candidates/jaws")
+    while tuple(jaws.colors[0, 0]) != LABEL_COLORS[FEASIBLE] and time.monotonic() < deadline:
+        time.sleep(0.02)  # the other clients are recoloured in the background
+        jaws = b.client.scene.get_handle_by_name("/bin/candidates/jaws")
+    assert tuple(jaws.colors[0, 0]) == LABEL_COLORS[FEASIBLE]  # ben's view shows ana's labels
+    assert "this scene 12 / 12" in b.gui.summary.content
