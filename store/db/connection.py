@@ -44,7 +44,8 @@ def utc_now() -> str:
 
 def format_time(moment: datetime) -> str:
     """A timezone-aware datetime as UTC ISO-8601 with milliseconds and ``Z``."""
-    return moment.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.") + f"{moment.microsecond // 1000:03d}Z"
+    m = moment.astimezone(UTC)
+    return f"{m.year:04d}-{m.month:02d}-{m.day:02d}T{m.hour:02d}:{m.minute:02d}:{m.second:02d}.{m.microsecond // 1000:03d}Z"
 
 
 def parse_time(text: str) -> str:

@@ -188,6 +188,7 @@ def m001_initial(db: Database) -> None:
 _M002 = """
 -- A covering index: the current label per (candidate, operator) is found without table reads.
 CREATE INDEX label_events_current ON label_events (candidate_id, operator, created_at, undoes_event_id, label);
+DROP INDEX label_events_candidate_operator;  -- a prefix of the new one
 
 -- The latest effective event per (candidate, operator) by GROUP BY + max() over the covering
 -- index (SQLite takes the bare columns from the row holding the maximum), about twice as fast

@@ -115,6 +115,7 @@ class LabelStore:
         """Use :meth:`open`; this wraps an already configured connection."""
         self._conn = conn
         self.path = path
+        #: the sqlite-utils view of the connection, for ad-hoc reads; write through the methods.
         self.db = Database(conn)
         self._lock = threading.RLock()
         #: queue query -> (epoch marks, resume key) of its labelled prefix; see ``_prefix_queue``.
@@ -158,12 +159,12 @@ class LabelStore:
             raise StoreError(f"{self.path}: not a usable binpick database ({error})") from None
 
     def close(self) -> None:
-        """Close the connection (after ``PRAGMA optimize``); the store cannot be used afterwards."""
+        """Close the connection; the store cannot be used afterwards.
+
+        No ``ANALYZE`` / ``PRAGMA optimize`` is ever run: the queue's queries are written for
+        the plans SQLite picks without statistics, and a test pins those plans.
+        """
         with self._lock:
-            try:
-                self._conn.execute("PRAGMA optimize")
-            except sqlite3.Error:
-                pass
             self._conn.close()
 
     def __enter__(self) -> LabelStore:

@@ -131,3 +131,23 @@ def test_a_fully_labelled_queue_is_empty_until_something_is_undone(store, world)
     assert store.queue("ana") == []
     store.undo_last("ana", candidate_id=int(ids[7]))
     assert store.queue("ana") == [int(ids[7])]
+
+
+@pytest.mark.parametrize(
+    ("sql", "index"),
+    [
+        ("by_prediction:uncertain", "predictions_uncertainty (model_version=? AND (uncertainty,candidate_id)>(?,?))"),
+        ("by_prediction:score", "predictions_score (model_version=? AND (neg_score,candidate_id)>(?,?))"),
+        ("by_quality:", "candidates_quality (neg_quality>?)"),
+        ("by_quality:scene", "candidates_scene_quality (scene_id=? AND neg_quality>?)"),
+    ],
+)
+def test_queue_queries_walk_their_index_without_sorting(store, world, sql, index):
+    from store.db import queue_sql
+
+    name, arg = sql.split(":")
+    query = getattr(queue_sql, name)(arg or None)
+    params = {"operator": "ana", "limit": 5, "k1": 0.0, "k2": 0, "scene": "s", "model_version": "m1"}
+    plan = " | ".join(row[3] for row in store.db.execute("EXPLAIN QUERY PLAN " + query, params).fetchall())
+    assert index in plan and "TEMP B-TREE" not in plan
+    assert "COVERING INDEX label_events_current (candidate_id=? AND operator=?)" in plan
