@@ -102,7 +102,7 @@ class SceneCatalog:
         def work() -> None:
             try:
                 self.get(index)
-            except BinpickError:
+            except Exception:  # background work: a bad file is reported when the scene is opened
                 pass
 
         threading.Thread(target=work, name=f"prefetch-{index}", daemon=True).start()
