@@ -105,13 +105,14 @@ def _retry_busy(fn: Callable[[], T], path: Path | str) -> T:
     raise AssertionError("unreachable")
 
 
-def _begin_immediate(conn: sqlite3.Connection, path: Path | str, patience_s: float = WRITE_PATIENCE_S) -> None:
+def _begin_immediate(conn: sqlite3.Connection, path: Path | str) -> None:
     """``BEGIN IMMEDIATE``, polling for the write lock with short jittered sleeps.
 
     SQLite's own busy handler sleeps in steps of up to 100 ms, far longer than a label commit
     holds the lock, so under contention it wastes most of the time; polling every 0.2-5 ms
     keeps several writers' throughput close to one writer's.
     """
+    patience_s = WRITE_PATIENCE_S
     deadline = time.monotonic() + patience_s
     conn.execute("PRAGMA busy_timeout = 0")
     try:

@@ -538,6 +538,23 @@ class LabelStore:
             )
         )
 
+    def latest_events(self, scene_id: str, operator: str | None = None) -> dict[int, LabelEvent]:
+        """Candidate id -> its latest effective label event in ``scene_id`` (of any operator, or one).
+
+        For showing who labelled a candidate last, from which source, with which model shown.
+        """
+        columns = ", ".join(f"e.{c.strip()}" for c in _EVENT_COLUMNS.split(","))
+        rows = self._read(
+            f"SELECT {columns}, max(e.created_at || printf('%020d', e.id))"
+            " FROM candidates c CROSS JOIN label_events e ON e.candidate_id = c.id"
+            " WHERE c.scene_id = :scene AND +e.undoes_event_id IS NULL"
+            + (" AND e.operator = :operator" if operator is not None else "")
+            + " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id)"
+            " GROUP BY e.candidate_id",
+            {"scene": scene_id, "operator": operator},
+        )
+        return {r[1]: _event(r[:-1]) for r in rows}
+
     def operator_labels(self, candidate_id: int) -> dict[str, str]:
         """Operator -> current label of one candidate (empty when nobody has labelled it)."""
         return dict(

@@ -101,3 +101,49 @@ def test_a_store_is_safe_to_share_between_threads(db):
             event_ids = list(pool.map(label, range(200)))
         assert time.perf_counter() - start >= 0
         assert len(set(event_ids)) == 200 == store.stats()["label_events"]["total"]
+
+
+def _hold_write_lock(path: Path, seconds: float):
+    import sqlite3
+    import threading
+
+    locked = threading.Event()
+
+    def hold() -> None:
+        conn = sqlite3.connect(path, isolation_level=None)
+        conn.execute("BEGIN IMMEDIATE")
+        locked.set()
+        time.sleep(seconds)
+        conn.execute("COMMIT")
+        conn.close()
+
+    thread = threading.Thread(target=hold)
+    thread.start()
+    locked.wait()
+    return thread
+
+
+def test_a_writer_waits_for_a_long_transaction_instead_of_failing(db):
+    with LabelStore.open(db) as store:
+        candidate = store.db.execute("SELECT id FROM candidates LIMIT 1").fetchone()[0]
+        holder = _hold_write_lock(db, 0.5)
+        assert store.stats()["label_events"]["total"] == 0  # readers do not wait for the writer
+        start = time.perf_counter()
+        event = store.append_label(candidate, "feasible", "ana")
+        waited = time.perf_counter() - start
+        holder.join()
+        assert store.event(event.id) == event and waited > 0.2
+        assert store.current_labels(operator="ana") == {candidate: "feasible"}
+
+
+def test_a_lock_held_beyond_the_patience_is_one_clear_error(db, monkeypatch):
+    from store.db import StoreBusyError, connection
+
+    monkeypatch.setattr(connection, "WRITE_PATIENCE_S", 0.2)
+    with LabelStore.open(db) as store:
+        candidate = store.db.execute("SELECT id FROM candidates LIMIT 1").fetchone()[0]
+        holder = _hold_write_lock(db, 1.0)
+        with pytest.raises(StoreBusyError, match="write lock") as info:
+            store.append_label(candidate, "feasible", "ana")
+        holder.join()
+        assert "\n" not in str(info.value) and store.events() == []

@@ -153,3 +153,16 @@ def test_stats_count_events_by_source_and_operator(store, ids):
     }
     assert stats["labelled_candidates"] == 1
     assert stats["progress"] == {"target": 4, "labelled": 1, "fraction": 0.25}
+
+
+def test_latest_events_of_a_scene(store):
+    a, b = seeded(store, 2, 3)
+    store.append_label(a.ids[0], "feasible", "ana")
+    last = store.append_label(a.ids[0], "infeasible", "ben", model_version="m1")
+    undone = store.append_label(a.ids[1], "feasible", "ana")
+    store.undo_last("ana")
+    other = store.append_label(b.ids[0], "skip", "ana")
+    assert store.latest_events(a.scene_id) == {int(a.ids[0]): last}
+    assert store.latest_events(a.scene_id, operator="ana")[int(a.ids[0])].label == "feasible"
+    assert store.latest_events(b.scene_id) == {int(b.ids[0]): other}
+    assert undone.id not in {e.id for e in store.latest_events(a.scene_id).values()}
