@@ -1,11 +1,11 @@
 """Antipodal grasp candidates from depth edges (METHOD.md steps 1-4).
 
-1. **Edges.** Depth is filled for edge detection only: small holes (dropouts on a surface) from
-   the surface around them, large holes (stereo shadows, unlit background) with the local
-   background depth (the farthest measured within ``background_px``), so an object standing out
+1. **Edges.** Depth is filled for edge detection only: dropouts (holes that are small or whose
+   rim lies on one surface) from their rim, the other holes (stereo shadows, unlit background)
+   with the local background depth (the farthest measured within ``background_px``), so an object standing out
    of its surroundings has an edge where it meets a shadow. The filled depth is smoothed; its
    Sobel gradient (metres of depth per pixel) goes to ``cv2.Canny``'s 16-bit ``dx, dy``
-   overload with hysteresis thresholds in metres per pixel. With ``holes="ignore"`` the gradient
+   overload, its hysteresis thresholds given as depth steps between neighbouring pixels. With ``holes="ignore"`` the gradient
    is zeroed wherever its window touches a hole instead: only measured steps are edges.
 2. **Normals** at edge pixels: the image-plane depth gradient, normalised. Depth grows away from
    an object standing out of its surroundings, so the gradient is the *outward* normal.
@@ -55,15 +55,17 @@ class SamplerConfig:
     """
 
     edge_low_m: float = 0.002
-    """Canny low threshold: depth gradient in metres of depth per pixel."""
-    edge_high_m: float = 0.005
-    """Canny high threshold (a 5 mm step between neighbours is about 0.005)."""
+    """Canny low threshold: a depth step (m) between neighbouring pixels that continues an edge."""
+    edge_high_m: float = 0.004
+    """Canny high threshold: a depth step (m) between neighbouring pixels that starts an edge."""
     smooth_px: float = 1.0
     """Gaussian sigma (pixels) on the hole-filled depth before the gradient; 0 = none."""
     holes: Literal["far", "ignore"] = "far"
     """far: holes above small_hole_px are background (objects beside them have edges); ignore: only measured steps are edges."""
-    small_hole_px: int = 400
-    """Area (pixels) up to which a hole is a dropout on a surface, filled from around it (no edges)."""
+    small_hole_px: int = 100
+    """Area (pixels) up to which a hole is always a dropout on a surface, filled from its rim (no edges)."""
+    dropout_rim_m: float = 0.005
+    """A hole whose rim varies less than this in depth is a dropout on one surface, whatever its size."""
     background_px: int = 150
     """Window (pixels) of the local background: the farthest depth measured around a pixel."""
     min_height_m: float = 0.005
@@ -93,14 +95,14 @@ class SamplerConfig:
         def fail(name: str, what: str) -> None:
             raise ConfigError(f"sampler: {name} must be {what}, got {getattr(self, name)!r}")
 
-        for name in ("edge_low_m", "edge_high_m", "nms_radius_px", "nms_angle_rad"):
+        for name in ("edge_low_m", "edge_high_m", "nms_radius_px", "nms_angle_rad", "dropout_rim_m"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 fail(name, "a positive number")
         if self.edge_low_m > self.edge_high_m:
             fail("edge_low_m", f"at most edge_high_m ({self.edge_high_m})")
-        if self.edge_high_m / _GRADIENT_QUANTUM_M > 32000:
-            fail("edge_high_m", "below 0.32 m per pixel")
+        if self.edge_high_m > 0.1:
+            fail("edge_high_m", "at most 0.1 m")
         if not isinstance(self.smooth_px, int | float) or not 0 <= self.smooth_px <= 20:
             fail("smooth_px", "a number in [0, 20]")
         if (
@@ -283,30 +285,39 @@ def local_background(depth: np.ndarray, usable: np.ndarray, window_px: int) -> B
 
 
 def fill_holes(
-    depth: np.ndarray, usable: np.ndarray, small_hole_px: int, background: Background, window_px: int = 21
+    depth: np.ndarray, usable: np.ndarray, small_hole_px: int, dropout_rim_m: float, background: Background
 ) -> np.ndarray:
     """(H, W) float32 depth with its holes filled, for edge detection only.
 
-    Holes (connected regions without usable depth) of at most ``small_hole_px`` pixels are
-    dropouts on a surface: they take the nearest-to-camera depth measured within ``window_px``
-    around them, so a dropout inside a part never looks like a step down to the floor and makes
-    no edge (a small hole wider than the window is treated as a large one). Larger holes are
-    mostly stereo shadows and unlit background: they get the local ``background`` depth (the
-    farthest measured nearby; the farthest in the scene where nothing is near), so an object
-    standing out of its surroundings next to one has an edge there.
+    A hole (connected region without usable depth) is a *dropout* on a surface when its rim
+    (the usable pixels around it) varies by at most ``dropout_rim_m`` in depth, or when it has
+    at most ``small_hole_px`` pixels: it takes the nearest depth of its rim and makes no edge
+    (a textureless patch on a part or on the calibration plate). Any other hole is a stereo
+    shadow or unlit background: it gets the local ``background`` depth (the farthest measured
+    nearby; the farthest in the scene where nothing is near), so an object standing out of its
+    surroundings next to one has an edge there.
     """
     if not usable.any() or usable.all():
         return np.where(usable, depth, np.float32(0.0)).astype(np.float32)
     holes = (~usable).view(np.uint8)
-    _, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=8)
-    is_small = stats[:, cv2.CC_STAT_AREA] <= small_hole_px
-    is_small[0] = False  # label 0: the usable pixels
-    unknown = np.float32(1e6)
-    nearest = cv2.erode(np.where(usable, depth, unknown).astype(np.float32), np.ones((window_px, window_px), np.uint8))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=8)
+    # the rim of each hole: usable pixels next to it, with the hole's label (the larger of two)
+    neighbour = cv2.dilate(labels.astype(np.float32), np.ones((3, 3), np.uint8))
+    rim = usable & (neighbour > 0)
+    rim_label = neighbour[rim].astype(np.int64)
+    rim_depth = depth[rim]
+    rim_min = np.full(n, np.inf, np.float32)
+    rim_max = np.full(n, -np.inf, np.float32)
+    np.minimum.at(rim_min, rim_label, rim_depth)
+    np.maximum.at(rim_max, rim_label, rim_depth)
+    dropout = (stats[:, cv2.CC_STAT_AREA] <= small_hole_px) | (rim_max - rim_min <= dropout_rim_m)
+    dropout &= np.isfinite(rim_min)
+    dropout[0] = False  # label 0: the usable pixels
     far = background.full()
     far = np.where(far > 0, far, np.float32(background.coarse.max()))
-    small = is_small[labels] & (nearest < unknown)
-    return np.where(usable, depth, np.where(small, nearest, far)).astype(np.float32, copy=False)
+    per_label = np.where(dropout, rim_min, np.float32(0.0)).astype(np.float32)
+    fill = per_label[labels]
+    return np.where(usable, depth, np.where(fill > 0, fill, far)).astype(np.float32, copy=False)
 
 
 def usable_depth(scene: Scene, config: SamplerConfig) -> np.ndarray:
@@ -335,7 +346,7 @@ def detect_edges(
     if config.holes == "far":
         if background is None:
             background = local_background(scene.depth, usable, config.background_px)
-        filled = fill_holes(scene.depth, usable, config.small_hole_px, background)
+        filled = fill_holes(scene.depth, usable, config.small_hole_px, config.dropout_rim_m, background)
     else:
         fill_value = np.float32(scene.depth[usable].max() if usable.any() else 1.0)
         filled = np.where(usable, scene.depth, fill_value).astype(np.float32)
@@ -349,15 +360,24 @@ def detect_edges(
         gu *= measured
         gv *= measured
     du, dv = (_to_int16(g * np.float32(1 / _GRADIENT_QUANTUM_M)) for g in (gu, gv))
-    edges = cv2.Canny(
-        du, dv, config.edge_low_m / _GRADIENT_QUANTUM_M, config.edge_high_m / _GRADIENT_QUANTUM_M, L2gradient=True
-    ).astype(bool)
+    per_step = step_response(config.smooth_px) / _GRADIENT_QUANTUM_M  # Canny units per metre of step
+    edges = cv2.Canny(du, dv, config.edge_low_m * per_step, config.edge_high_m * per_step, L2gradient=True).astype(bool)
     edges[[0, -1], :] = False
     edges[:, [0, -1]] = False
     edges &= cv2.dilate(usable.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)  # none deep inside holes
     if roi_mask is not None:
         edges &= roi_mask
     return EdgeMap(edges=edges, grad_u=gu, grad_v=gv)
+
+
+def step_response(smooth_px: float) -> float:
+    """Peak gradient (per pixel) that a unit depth step between two pixels makes after the
+    smoothing and the Sobel filter of :func:`detect_edges`: thresholds are given as steps."""
+    step = np.zeros((9, 64), np.float32)
+    step[:, 32:] = 1.0
+    if smooth_px > 0:
+        step = cv2.GaussianBlur(step, (0, 0), smooth_px, borderType=cv2.BORDER_REPLICATE)
+    return float(cv2.Sobel(step, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8, borderType=cv2.BORDER_REPLICATE)[4].max())
 
 
 def _to_int16(a: np.ndarray) -> np.ndarray:
