@@ -662,13 +662,17 @@ class LabelStore:
         scene_id: str | None = None,
         model_version: str | None = None,
         seed: int | None = None,
+        overlap: bool = True,
     ) -> list[int]:
         """The next ``limit`` candidate ids for ``operator`` to label, best first.
 
         A candidate is in the queue while ``operator`` has no current label on it; a ``skip``
         counts as a label (the operator has seen it), so an undone skip returns to the queue.
-        Other operators' labels do not remove a candidate (several operators may label the same
-        grasps; :meth:`disagreements` compares them).
+        With ``overlap`` (the default) other operators' labels do not remove a candidate, so
+        several operators label the same grasps and :meth:`disagreements` compares them; with
+        ``overlap=False`` a candidate anyone has labelled is left out (each grasp is labelled
+        once, the fastest way to a target count). Two operators asking at the same moment may
+        get the same candidates; both labels are kept.
 
         order:
         - ``uncertain``: score of ``model_version`` (default: the latest with predictions) nearest
@@ -691,21 +695,27 @@ class LabelStore:
             if order in ("uncertain", "score"):
                 version = model_version or self.latest_model_version()
                 if version is None:
-                    return self._prefix_queue(queue_sql.by_quality(scene_id), operator, limit, scene_id, None)
+                    return self._prefix_queue(queue_sql.by_quality(scene_id, overlap), operator, limit, scene_id, None)
                 if scene_id is not None:
-                    sql = queue_sql.by_prediction_in_scene(order)
+                    sql = queue_sql.by_prediction_in_scene(order, overlap)
                     return self._ids(sql, operator, limit, scene_id, {"model_version": version})
-                return self._prefix_queue(queue_sql.by_prediction(order), operator, limit, None, version)
+                return self._prefix_queue(queue_sql.by_prediction(order, overlap), operator, limit, None, version)
             if order == "random":
                 start = int(np.random.default_rng(seed).integers(np.iinfo(np.int64).min, np.iinfo(np.int64).max))
-                ids = self._ids(queue_sql.from_id(scene_id, wrapped=False), operator, limit, scene_id, {"k2": start})
+                ids = self._ids(
+                    queue_sql.from_id(scene_id, wrapped=False, overlap=overlap),
+                    operator,
+                    limit,
+                    scene_id,
+                    {"k2": start},
+                )
                 if len(ids) < limit:
-                    sql = queue_sql.from_id(scene_id, wrapped=True)
+                    sql = queue_sql.from_id(scene_id, wrapped=True, overlap=overlap)
                     ids += self._ids(sql, operator, limit - len(ids), scene_id, {"k2": start})
                 return ids
             ids = []
             for sid in [scene_id] if scene_id else [s.scene_id for s in self.scenes()]:  # a loop over scenes
-                ids += self._prefix_queue(queue_sql.by_quality(sid), operator, limit - len(ids), sid, None)
+                ids += self._prefix_queue(queue_sql.by_quality(sid, overlap), operator, limit - len(ids), sid, None)
                 if len(ids) >= limit:
                     break
             return ids

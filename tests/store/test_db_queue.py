@@ -151,3 +151,14 @@ def test_queue_queries_walk_their_index_without_sorting(store, world, sql, index
     plan = " | ".join(row[3] for row in store.db.execute("EXPLAIN QUERY PLAN " + query, params).fetchall())
     assert index in plan and "TEMP B-TREE" not in plan
     assert "COVERING INDEX label_events_current (candidate_id=? AND operator=?)" in plan
+
+
+@pytest.mark.parametrize("order", ["uncertain", "score", "random", "scene"])
+def test_without_overlap_anyones_label_removes_a_candidate(store, world, order):
+    first = store.queue("ana", order, limit=4, seed=2, overlap=False)
+    store.append_label(first[0], "feasible", "ben")
+    store.append_label(first[1], "skip", "carl")
+    assert store.queue("ana", order, limit=2, seed=2, overlap=False) == first[2:4]
+    assert store.queue("ana", order, limit=4, seed=2) == first
+    store.undo_last("ben")
+    assert store.queue("ana", order, limit=2, seed=2, overlap=False) == [first[0], first[2]]
