@@ -57,11 +57,26 @@ def one_hot_maps(target_uv: torch.Tensor, size: int) -> torch.Tensor:
     return maps
 
 
-def heatmap_loss(logits: torch.Tensor, target_uv: torch.Tensor, config: FocalLossConfig) -> torch.Tensor:
+def heatmap_loss(
+    logits: torch.Tensor, target_uv: torch.Tensor, config: FocalLossConfig, sigma_px: float = 0.0
+) -> torch.Tensor:
     """Stage 2: (N, S, S) logits and (N, 2) positive pixels (col, row) -> scalar.
 
     The mean over all pixels of the focal loss against the one-positive-pixel maps, times
     ``config.scale`` (1000 in the paper: the unscaled mean is too small to train on).
+
+    sigma_px > 0: the negatives next to the positive are penalised less, by ``(1 - g)^4`` with
+    ``g`` a Gaussian of that sigma about the positive pixel (the penalty-reduced focal loss of
+    keypoint heatmaps, CenterNet). The target stays one positive pixel; a peak one pixel off is
+    no longer punished as hard as one across the crop, which trains much faster on few crops.
     """
-    targets = one_hot_maps(target_uv, logits.shape[-1])
-    return config.scale * focal_loss(logits, targets, config.alpha, config.gamma).mean()
+    size = logits.shape[-1]
+    targets = one_hot_maps(target_uv, size)
+    loss = focal_loss(logits, targets, config.alpha, config.gamma)
+    if sigma_px > 0:
+        axis = torch.arange(size, device=logits.device, dtype=torch.float32)
+        du = axis[None, None, :] - target_uv[:, 0, None, None].float()
+        dv = axis[None, :, None] - target_uv[:, 1, None, None].float()
+        g = torch.exp(-(du**2 + dv**2) / (2.0 * sigma_px**2))
+        loss = loss * torch.where(targets > 0, torch.ones_like(g), (1.0 - g) ** 4)
+    return config.scale * loss.mean()

@@ -10,12 +10,17 @@ Two named configurations per stage (:func:`named_config`):
 - ``paper``: the paper's recipe (SGD, lr 1e-3, no momentum, 30 / 40 epochs, batch 2 / 1,
   constant rate, no augmentation). On 2 CPU cores a step of batch 1-2 is dominated by per-call
   overhead, so it runs at a few dozen crops per second: kept as the reference, not for everyday use.
-- ``default``: AdamW (lr 2e-3, weight decay 1e-4), batch 64, cosine decay with a one-epoch
-  warm-up, flips that keep the grasp (the crop is symmetric under 180° rotation and under the
-  mirrors along and across the closing axis; the stage-2 target pixel is flipped with it),
-  and a time budget. Large batches use the CPU's vector units well (about 10x the crops per second
-  of batch 2) and Adam needs far fewer epochs than plain SGD at lr 1e-3, so it reaches a better
-  validation AP in minutes instead of hours.
+- ``default``: AdamW (lr 2e-3, weight decay 1e-4), cosine decay with a short warm-up, flips
+  that keep the grasp (the crop is symmetric under 180° rotation and under the mirrors along and
+  across the closing axis; the stage-2 target pixel is flipped with it), and a time budget.
+  Stage 1: batch 64, and each epoch sees every feasible crop with a fresh draw of 4 infeasible
+  ones per feasible (synthetic heaps give only 2-5 % feasible candidates), the prior shifted back
+  afterwards so probabilities refer to the real class balance. Stage 2: batch 16 (few feasible
+  crops: more steps), and the penalty-reduced focal loss (sigma 2 px) about the one positive
+  pixel. Why: large batches use the CPU's vector units far better than batch 1-2 (per-call
+  overhead dominates there), Adam needs far fewer epochs than plain SGD at 1e-3, negative
+  subsampling spends the few CPU minutes on informative crops, and the reduced penalty next to
+  the label lets the decoder learn from a few thousand crops instead of 30,000 over 40 epochs.
 
 Validation is split by scene (:func:`model.data.split_by_scene`). Each epoch writes a resumable
 state (``train-stage{N}.pt``, tensors only, read back with ``weights_only=True``); the weights of
@@ -57,6 +62,12 @@ class TrainConfig:
     schedule: "constant" or "cosine" (one warm-up epoch, then cosine decay to 5 % of lr).
     focal: the focal loss (alpha, gamma, scale).
     augment_flips: random 180° rotation and mirrors that keep the grasp.
+    negatives_per_positive: stage 1: each epoch uses every feasible crop and a fresh random draw
+        of at most this many infeasible crops per feasible one (None: all crops every epoch);
+        the quality head's last bias is then shifted by log(kept share of infeasible crops), so
+        probabilities refer to the full data's class balance again.
+    target_sigma_px: stage 2: the penalty-reduced focal loss about the one positive pixel
+        (:func:`model.loss.heatmap_loss`); 0 = the paper's plain focal loss.
     val_fraction: share of scenes held out; seed: weights, shuffling, augmentation, split.
     max_minutes: stop (resumably) after this much training time; None for no limit.
     threads: torch CPU threads; None: every core this process may use.
@@ -73,6 +84,8 @@ class TrainConfig:
     schedule: Literal["constant", "cosine"] = "cosine"
     focal: FocalLossConfig = field(default_factory=FocalLossConfig)
     augment_flips: bool = True
+    negatives_per_positive: float | None = None
+    target_sigma_px: float = 0.0
     val_fraction: float = 0.15
     seed: int = 0
     max_minutes: float | None = None
@@ -97,6 +110,12 @@ class TrainConfig:
             raise ConfigError(f"train config {self.name!r}: val_fraction must be in [0, 1), got {self.val_fraction!r}")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ConfigError(f"train config {self.name!r}: max_minutes must be > 0, got {self.max_minutes!r}")
+        if self.negatives_per_positive is not None and self.negatives_per_positive <= 0:
+            raise ConfigError(
+                f"train config {self.name!r}: negatives_per_positive must be > 0, got {self.negatives_per_positive!r}"
+            )
+        if self.target_sigma_px < 0:
+            raise ConfigError(f"train config {self.name!r}: target_sigma_px must be >= 0, got {self.target_sigma_px!r}")
         if self.threads is not None and self.threads < 1:
             raise ConfigError(f"train config {self.name!r}: threads must be >= 1, got {self.threads!r}")
 
@@ -130,10 +149,12 @@ def named_config(name: str, stage: int, **overrides: Any) -> TrainConfig:
             lr=2e-3,
             weight_decay=1e-4,
             epochs=20 if stage == 1 else 25,
-            batch_size=64,
+            batch_size=64 if stage == 1 else 16,
             schedule="cosine",
             focal=FocalLossConfig(0.75, 2.0, scale),
             augment_flips=True,
+            negatives_per_positive=4.0 if stage == 1 else None,
+            target_sigma_px=2.0 if stage == 2 else 0.0,
         )
     else:
         raise ConfigError(f"unknown training configuration {name!r}; choose 'paper' or 'default'")
@@ -225,14 +246,37 @@ def _make_optimizer(config: TrainConfig, params: list[torch.nn.Parameter]) -> to
     return torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
 
 
+def _epoch_order(config: TrainConfig, labels: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Indices of one epoch, shuffled; stage 1 with ``negatives_per_positive``: every positive and a draw of negatives."""
+    n = len(labels)
+    if config.stage != 1 or config.negatives_per_positive is None:
+        return torch.randperm(n, generator=generator)
+    pos = torch.nonzero(labels > 0.5).squeeze(1)
+    neg = torch.nonzero(labels <= 0.5).squeeze(1)
+    keep = min(len(neg), max(1, math.ceil(config.negatives_per_positive * max(len(pos), 1))))
+    chosen = torch.cat([pos, neg[torch.randperm(len(neg), generator=generator)[:keep]]])
+    return chosen[torch.randperm(len(chosen), generator=generator)]
+
+
+def negative_share(config: TrainConfig, labels: np.ndarray) -> float:
+    """The share of infeasible crops one epoch uses (1.0 without subsampling)."""
+    if config.stage != 1 or config.negatives_per_positive is None:
+        return 1.0
+    n_pos = int((labels > 0).sum())
+    n_neg = len(labels) - n_pos
+    if n_neg == 0:
+        return 1.0
+    return min(n_neg, max(1, math.ceil(config.negatives_per_positive * max(n_pos, 1)))) / n_neg
+
+
 def _batch_loss(
-    net: GraspNet, stage: int, crops: torch.Tensor, targets: torch.Tensor, focal: FocalLossConfig
+    net: GraspNet, stage: int, crops: torch.Tensor, targets: torch.Tensor, focal: FocalLossConfig, sigma_px: float = 0.0
 ) -> torch.Tensor:
     if stage == 1:
         return quality_loss(net.quality(crops), targets, focal)
     with torch.no_grad():
         features = net.extractor(crops)
-    return heatmap_loss(net.pose_decoder(features), targets, focal)
+    return heatmap_loss(net.pose_decoder(features), targets, focal, sigma_px)
 
 
 @torch.inference_mode()
@@ -342,7 +386,12 @@ def train_stage(
     if stage == 2:
         net.pose_decoder.init_prior(net.config.crop_size**2)
     optimizer = _make_optimizer(config, params)
-    steps_per_epoch = math.ceil(len(train_set) / config.batch_size)
+    share = negative_share(config, train_set.label) if stage == 1 and train_set.label is not None else 1.0
+    epoch_size = len(train_set)
+    if share < 1.0 and train_set.label is not None:
+        n_pos = int((train_set.label > 0).sum())
+        epoch_size = n_pos + round(share * (len(train_set) - n_pos))
+    steps_per_epoch = math.ceil(epoch_size / config.batch_size)
     start_epoch, history = 0, []
     best_score, best_state = -math.inf, None
     if resume and state_path is not None and state_path.exists():
@@ -371,7 +420,7 @@ def train_stage(
     epoch = start_epoch
     for epoch in range(start_epoch, config.epochs):
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
-        order = torch.randperm(len(train_set), generator=generator)
+        order = _epoch_order(config, labels, generator)
         _set_modes(net, stage)
         total, seen = 0.0, 0
         bar = tqdm(
@@ -392,7 +441,7 @@ def train_stage(
             factor = _lr_factor(config, epoch * steps_per_epoch + step, steps_per_epoch)
             for group in optimizer.param_groups:
                 group["lr"] = config.lr * factor
-            loss = _batch_loss(net, stage, crops.to(device), targets.to(device), config.focal)
+            loss = _batch_loss(net, stage, crops.to(device), targets.to(device), config.focal, config.target_sigma_px)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -422,7 +471,14 @@ def train_stage(
             break
     if best_state is not None and len(val_set):
         net.load_state_dict(best_state)
+    if share < 1.0:
+        with torch.no_grad():  # prior shift: the epochs saw only ``share`` of the infeasible crops
+            last = net.quality_head.mlp[-1]
+            assert isinstance(last, torch.nn.Linear) and last.bias is not None
+            last.bias += math.log(share)
     metrics = evaluate(net, val_set, stage, device, metres_per_px, length_m)
+    if share < 1.0:
+        metrics["prior_correction_logit"] = math.log(share)
     done = len(history)
     return StageResult(
         metrics=metrics,

@@ -70,3 +70,20 @@ def test_quality_loss_is_the_mean():
 def test_bad_config_names_the_field(kwargs, word):
     with pytest.raises(ConfigError, match=word):
         FocalLossConfig(**kwargs)
+
+
+def test_penalty_reduced_loss_forgives_near_misses_more_than_far_ones():
+    target = torch.tensor([[8, 8]])
+    near = torch.full((1, 16, 16), -8.0)
+    near[0, 8, 9] = 4.0  # one pixel off
+    far = torch.full((1, 16, 16), -8.0)
+    far[0, 1, 1] = 4.0
+    cfg = FocalLossConfig(scale=1000.0)
+    plain_near, plain_far = heatmap_loss(near, target, cfg), heatmap_loss(far, target, cfg)
+    torch.testing.assert_close(plain_near, plain_far, rtol=1e-4, atol=1e-6)  # plain focal: a miss is a miss
+    assert heatmap_loss(near, target, cfg, sigma_px=2.0) < heatmap_loss(far, target, cfg, sigma_px=2.0)
+    hit = torch.full((1, 16, 16), -8.0)
+    hit[0, 8, 8] = 4.0
+    torch.testing.assert_close(
+        heatmap_loss(hit, target, cfg, sigma_px=2.0) < heatmap_loss(near, target, cfg, sigma_px=2.0), torch.tensor(True)
+    )

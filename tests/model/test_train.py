@@ -157,3 +157,24 @@ def test_dataset_errors_name_the_file(tmp_path):
     np.savez(tmp_path / "stage2" / "shard-00000.npz", **bad)
     with pytest.raises(DatasetError, match=r"shard-00000.npz: target_uv outside"):
         load_stage(tmp_path, 2)
+
+
+def test_negative_subsampling_keeps_every_positive_and_draws_negatives():
+    from model.train import _epoch_order, negative_share
+
+    labels = torch.tensor([1.0] * 10 + [0.0] * 90)
+    cfg = named_config("default", 1, negatives_per_positive=2.0)
+    order = _epoch_order(cfg, labels, torch.Generator().manual_seed(0))
+    assert len(order) == 30 and len(set(order.tolist())) == 30
+    assert set(range(10)) <= set(order.tolist())
+    other = _epoch_order(cfg, labels, torch.Generator().manual_seed(1))
+    assert set(order.tolist()) != set(other.tolist()), "a fresh draw of negatives each epoch"
+    assert negative_share(cfg, labels.numpy()) == 20 / 90
+    assert negative_share(named_config("paper", 1), labels.numpy()) == 1.0
+
+
+def test_prior_correction_is_recorded():
+    data = synthetic_crops(n=96, size=16)
+    cfg = named_config("default", 1, epochs=1, batch_size=32, negatives_per_positive=0.5)
+    result = train_stage(build_net(NET, seed=0), data, cfg, progress=False)
+    assert result.metrics["prior_correction_logit"] < 0
