@@ -197,7 +197,8 @@ class ClientView:
         scenes = self.app.progress().scenes
         for step in range(1, n):
             i = (self.state.scene_index + step) % n
-            if scenes[i].candidates is None or scenes[i].labelled < scenes[i].candidates:
+            total = scenes[i].candidates
+            if total is None or scenes[i].labelled < total:
                 return i
         return None
 
