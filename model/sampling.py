@@ -17,8 +17,10 @@
    (metres); with ``u = (c2 - c1) / |c2 - c1|`` (image plane) both contacts must lie in the
    friction cone: ``angle(u, n2) <= atan(mu)`` and ``angle(-u, n1) <= atan(mu)``. The second
    test is what rejects the empty space between two adjacent objects, whose normals face each
-   other. The region of interest, if any, must contain both contacts; the grasp centre must
-   have valid depth and lie ``min_height_m`` above its local background (no grasps on the floor).
+   other. Each contact must stand ``min_height_m`` above the (filled) depth ``step_probe_px``
+   outside it, so a finger has room beside it (no grasps on the floor, on depth-quantisation
+   terraces or between two shadows). The region of interest, if any, must contain both
+   contacts; the grasp centre must have valid depth.
 4. **Suppression.** Near-duplicates (centres within ``nms_radius_px`` and angles within
    ``nms_angle_rad``) are suppressed in favour of the higher friction-cone margin, through a
    grid over centre and angle (no all-pairs matrix), then the best ``max_candidates`` are kept.
@@ -69,7 +71,9 @@ class SamplerConfig:
     background_px: int = 150
     """Window (pixels) of the local background: the farthest depth measured around a pixel."""
     min_height_m: float = 0.005
-    """A grasp centre must be at least this much nearer the camera than its local background."""
+    """Each contact must be at least this much nearer the camera than the depth just outside it."""
+    step_probe_px: int = 3
+    """How far (pixels) outside a contact, along its normal, that depth is read."""
     depth_min_m: float | None = None
     """Depth nearer than this is treated as a hole (stereo outliers); None = no limit."""
     depth_max_m: float | None = None
@@ -124,6 +128,7 @@ class SamplerConfig:
         for name, low in (
             ("small_hole_px", 0),
             ("background_px", 3),
+            ("step_probe_px", 1),
             ("max_seeds", 1),
             ("march_start_px", 1),
             ("max_march_px", 2),
@@ -221,11 +226,13 @@ class EdgeMap:
     edges: (H, W) bool Canny edges (inside the region of interest when one was given).
     grad_u, grad_v: (H, W) float32 depth gradient d/du, d/dv (metres per pixel) of the filled,
         smoothed depth; its direction at an edge is the outward normal.
+    filled: (H, W) float32 the hole-filled depth (metres) the edges were found on.
     """
 
     edges: np.ndarray
     grad_u: np.ndarray
     grad_v: np.ndarray
+    filled: np.ndarray
 
     def gradient_at(self, uv: np.ndarray) -> np.ndarray:
         """(K, 2) float32 gradient at integer pixels ``uv`` (K, 2)."""
@@ -350,6 +357,7 @@ def detect_edges(
     else:
         fill_value = np.float32(scene.depth[usable].max() if usable.any() else 1.0)
         filled = np.where(usable, scene.depth, fill_value).astype(np.float32)
+    unsmoothed = filled
     if config.smooth_px > 0:
         filled = cv2.GaussianBlur(filled, (0, 0), config.smooth_px)
     gu = cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3, scale=1 / 8)
@@ -367,7 +375,7 @@ def detect_edges(
     edges &= cv2.dilate(usable.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)  # none deep inside holes
     if roi_mask is not None:
         edges &= roi_mask
-    return EdgeMap(edges=edges, grad_u=gu, grad_v=gv)
+    return EdgeMap(edges=edges, grad_u=gu, grad_v=gv, filled=unsmoothed)
 
 
 def step_response(smooth_px: float) -> float:
@@ -491,11 +499,13 @@ def _near_side(
     return probe[rows, first], np.asarray(ok.any(axis=1))
 
 
-def _depth_at(depth: np.ndarray, usable: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """(K,) depth at rounded pixels ``uv`` (K, 2), +inf where it is not usable."""
+def _depth_at(depth: np.ndarray, usable: np.ndarray | None, uv: np.ndarray) -> np.ndarray:
+    """(K,) depth at rounded pixels ``uv`` (K, 2), clipped to the image; +inf where not usable."""
     h, w = depth.shape
     u = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
     v = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
+    if usable is None:
+        return depth[v, u]
     return np.where(usable[v, u], depth[v, u], np.inf)
 
 
@@ -527,6 +537,10 @@ def find_pairs(
     c1, ok1 = _near_side(scene.depth, usable, c1, n1, config.edge_low_m)
     c2, ok2 = _near_side(scene.depth, usable, c2, n2, config.edge_low_m)
     keep = ok1 & ok2
+    # each contact stands min_height_m above the (filled) depth just outside it: room for a finger
+    for c, n in ((c1, n1), (c2, n2)):  # the two contacts
+        z_out = _depth_at(edge_map.filled, None, c + config.step_probe_px * n)
+        keep &= z_out - scene.depth[c[:, 1], c[:, 0]] >= config.min_height_m
     if roi_mask is not None:
         keep &= roi_mask[c1[:, 1], c1[:, 0]] & roi_mask[c2[:, 1], c2[:, 0]]
     return Pairs(
@@ -640,7 +654,7 @@ def sample_candidates(
     angle = np.where(angle >= np.pi / 2, angle - np.pi, angle)  # rounding at exactly +pi/2
     center_m = contacts_m.mean(axis=1)
     center_uv = scene.camera.project(center_m)
-    good = center_m[:, 2] <= background.at(center_uv) - config.min_height_m
+    good = np.ones(len(uv), bool)
     if config.require_valid_center:
         cu = np.clip(np.rint(center_uv[:, 0]).astype(np.int64), 0, scene.width - 1)
         cv_ = np.clip(np.rint(center_uv[:, 1]).astype(np.int64), 0, scene.height - 1)
