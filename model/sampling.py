@@ -266,6 +266,11 @@ class Background:
         v = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, self.shape[0] - 1) // self.block
         return self.coarse[v, u]
 
+    def filled(self) -> Background:
+        """The same, with the farthest depth of the scene where no depth was near enough."""
+        coarse = np.where(self.coarse > 0, self.coarse, np.float32(self.coarse.max()))
+        return Background(coarse, self.block, self.shape)
+
     def full(self) -> np.ndarray:
         """(H, W) float32 at every pixel."""
         h, w = self.shape
@@ -320,8 +325,7 @@ def fill_holes(
     dropout = (stats[:, cv2.CC_STAT_AREA] <= small_hole_px) | (rim_max - rim_min <= dropout_rim_m)
     dropout &= np.isfinite(rim_min)
     dropout[0] = False  # label 0: the usable pixels
-    far = background.full()
-    far = np.where(far > 0, far, np.float32(background.coarse.max()))
+    far = background.filled().full()
     per_label = np.where(dropout, rim_min, np.float32(0.0)).astype(np.float32)
     fill = per_label[labels]
     return np.where(usable, depth, np.where(fill > 0, fill, far)).astype(np.float32, copy=False)
