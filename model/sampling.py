@@ -260,12 +260,6 @@ class Background:
     block: int
     shape: tuple[int, int]
 
-    def at(self, uv: np.ndarray) -> np.ndarray:
-        """(K,) background depth at pixels ``uv`` (K, 2)."""
-        u = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, self.shape[1] - 1) // self.block
-        v = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, self.shape[0] - 1) // self.block
-        return self.coarse[v, u]
-
     def filled(self) -> Background:
         """The same, with the farthest depth of the scene where no depth was near enough."""
         coarse = np.where(self.coarse > 0, self.coarse, np.float32(self.coarse.max()))
