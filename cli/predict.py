@@ -103,7 +103,9 @@ def depth_image(scene) -> np.ndarray:
     out = np.zeros((scene.height, scene.width, 3), np.uint8)
     out[...] = (60, 20, 20)
     if z.size:
-        lo, hi = np.percentile(z, [1, 99])
+        p1, q25, q75, p99 = np.percentile(z, [1, 25, 75, 99])
+        iqr = q75 - q25  # robust range: stereo outliers metres away would flatten the rest
+        lo, hi = max(p1, q25 - 3 * iqr), min(p99, q75 + 3 * iqr)
         grey = np.clip((hi - scene.depth) / max(hi - lo, 1e-6), 0, 1) * 200 + 40
         out[scene.valid] = grey[scene.valid, None].astype(np.uint8)
     return out
