@@ -259,3 +259,28 @@ def test_empty_and_flat_scenes_give_no_candidates():
     cam = camera()
     for depth in (np.zeros((cam.height, cam.width)), np.full((cam.height, cam.width), 0.5)):
         assert len(sample_candidates(scene_from_depth(depth, cam), GRIPPER, CONFIG)) == 0
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    u0=st.integers(60, 400),
+    v0=st.integers(40, 200),
+    width_m=st.floats(0.012, 0.05),
+    height_m=st.floats(0.01, 0.05),
+    plane_z=st.floats(0.45, 0.9),
+    gap_px=st.integers(3, 15),
+)
+def test_property_boxes_are_grasped_across_and_never_across_a_gap(u0, v0, width_m, height_m, plane_z, gap_px):
+    cam = camera()
+    z = plane_z - height_m
+    px = round(width_m * cam.fx / z)
+    v1 = v0 + 3 * px + 60  # long along v: only the width fits the gripper
+    boxes = [(u0, v0, u0 + px, v1, height_m), (u0 + px + gap_px, v0, u0 + 2 * px + gap_px, v1, height_m)]
+    scene = boxes_scene(boxes, plane_z=plane_z, cam=cam)
+    c = sample_candidates(scene, GRIPPER, CONFIG)
+    in_box = [(c.center_uv[:, 0] > b[0]) & (c.center_uv[:, 0] < b[2] - 1) for b in boxes]
+    assert np.all(in_box[0] | in_box[1])  # every centre on a box, none in the gap
+    straight = np.abs(c.angle_rad) < 0.01
+    assert np.allclose(c.width_m[straight], (px - 1) * z / cam.fx, atol=1e-4)
+    if gap_px >= 6:  # narrower gaps blur into one edge between the boxes: then neither may be found
+        assert straight.sum() >= 4 and in_box[0].any() and in_box[1].any()
