@@ -60,6 +60,8 @@ class ImportLabels:
     """The JSON Lines file; - for standard input / output."""
     db: Path
     """The database file."""
+    dry_run: bool = False
+    """Check every line and count what would be imported, but write nothing."""
 
 
 @dataclass
@@ -117,10 +119,11 @@ def run(args: object) -> int:
     if isinstance(args, ImportLabels):
         with LabelStore.open(args.db, create=False) as store:
             if str(args.file) == "-":
-                result = store.import_labels(sys.stdin, name="<stdin>")
+                result = store.import_labels(sys.stdin, name="<stdin>", dry_run=args.dry_run)
             else:
-                result = store.import_labels(args.file)
-        print(f"{result.source}: imported {result.imported} label events ({result.duplicates} already present)")
+                result = store.import_labels(args.file, dry_run=args.dry_run)
+        verb = "would import" if args.dry_run else "imported"
+        print(f"{result.source}: {verb} {result.imported} label events ({result.duplicates} already present)")
         return 0
     if isinstance(args, ExportLabels):
         with LabelStore.open(args.db, create=False) as store:

@@ -289,7 +289,12 @@ class LabelStore:
         if not np.isfinite(geometry).all():
             bad = int(np.flatnonzero(~np.isfinite(geometry).all(axis=1))[0])
             raise StoreError(f"candidates of {candidates.scene_id!r}: row {bad} has a non-finite value")
-        params = _dumps(candidates.sampler)
+        try:
+            params = _dumps(candidates.sampler)
+        except (TypeError, ValueError) as error:
+            raise StoreError(
+                f"candidates of {candidates.scene_id!r}: sampler parameters are not JSON ({error})"
+            ) from None
         params_hash = hashlib.sha256(params.encode()).hexdigest()
         ids = candidates.ids.astype(np.int64)
         scene_id = candidates.scene_id
@@ -853,13 +858,16 @@ class LabelStore:
 
     # ----------------------------------------------------------------------------- JSON Lines
 
-    def import_labels(self, source: Path | str | Iterable[str], *, name: str | None = None) -> ImportResult:
+    def import_labels(
+        self, source: Path | str | Iterable[str], *, name: str | None = None, dry_run: bool = False
+    ) -> ImportResult:
         """Append the label events of a JSON Lines file (or an iterable of lines), all or nothing.
 
         Fields per line: see :mod:`store.db.labels_io`. Every line is checked before anything is
         written; a bad line raises :class:`ImportFormatError` naming the file and line number, and
         nothing is written. Events identical to one already stored (same candidate, operator,
         time, label and source) are skipped, so importing a file twice adds nothing.
+        ``dry_run``: check everything and count, then roll back (nothing is written).
         """
         if isinstance(source, str | Path):
             path = Path(source)
@@ -874,9 +882,15 @@ class LabelStore:
 
         def insert(conn: sqlite3.Connection) -> ImportResult:
             imported, duplicates = labels_io.insert_rows(conn, rows, label)
-            return ImportResult(label, imported, duplicates)
+            result = ImportResult(label, imported, duplicates)
+            if dry_run:
+                raise _RolledBack(result)
+            return result
 
-        return self._write(insert)
+        try:
+            return self._write(insert)
+        except _RolledBack as rolled_back:
+            return rolled_back.result
 
     def export_labels(self, path: Path | str, operator: str | None = None, scene_id: str | None = None) -> ExportRecord:
         """Write every effective label event (not undone; no undo events) as JSON Lines, oldest first.
@@ -902,14 +916,23 @@ class LabelStore:
         Keys: ``scenes``, ``candidates``, ``label_events`` (``total``, ``undo``, ``by_source``,
         ``by_operator``), ``labelled_candidates`` (candidates with at least one current
         feasible/infeasible label), ``labels`` (overall label -> candidates), ``disagreements``,
+        ``agreement`` (``candidates`` with opinions of two or more operators, how many of them
+        ``agreeing``, ``fraction``), ``labelled_by_operator`` (current feasible/infeasible labels),
         ``progress`` (``target``, ``labelled``, ``fraction``), ``predictions`` (model version ->
         count), ``models``, ``picks`` (``total``, ``success``), ``exports``, ``schema_version``.
         """
         with self._lock:
             one = lambda sql: self._conn.execute(sql).fetchone()[0]  # noqa: E731
             by = lambda sql: dict(self._conn.execute(sql).fetchall())  # noqa: E731
-            overall = by("SELECT label, count(*) FROM candidate_labels GROUP BY label")
+            rows = self._conn.execute(
+                "SELECT label, n_feasible + n_infeasible >= 2, count(*) FROM candidate_labels GROUP BY 1, 2"
+            ).fetchall()
+            overall: dict[str, int] = {}
+            for lab, _, n in rows:
+                overall[lab] = overall.get(lab, 0) + n
             labelled = sum(n for lab, n in overall.items() if lab != "skip")
+            several = sum(n for _, multiple, n in rows if multiple)
+            agreeing = several - overall.get(DISPUTED, 0)
             result = {
                 "scenes": one("SELECT count(*) FROM scenes"),
                 "candidates": one("SELECT count(*) FROM candidates"),
@@ -924,6 +947,15 @@ class LabelStore:
                 "labelled_candidates": labelled,
                 "labels": {lab: overall.get(lab, 0) for lab in ("feasible", "infeasible", DISPUTED, "skip")},
                 "disagreements": overall.get(DISPUTED, 0),
+                "agreement": {
+                    "candidates": several,
+                    "agreeing": agreeing,
+                    "fraction": round(agreeing / several, 4) if several else None,
+                },
+                "labelled_by_operator": by(
+                    "SELECT operator, count(*) FROM operator_labels WHERE label != 'skip' GROUP BY operator"
+                    " ORDER BY operator"
+                ),
                 "progress": {
                     "target": int(target),
                     "labelled": labelled,
@@ -966,6 +998,14 @@ def _where(*terms: tuple[str, Any]) -> tuple[str, tuple[Any, ...]]:
     if not used:
         return "", ()
     return "WHERE " + " AND ".join(f"{column} = ?" for column, _ in used), tuple(v for _, v in used)
+
+
+class _RolledBack(Exception):
+    """Raised inside a write transaction to roll it back on purpose (a dry run)."""
+
+    def __init__(self, result: ImportResult) -> None:
+        super().__init__("dry run")
+        self.result = result
 
 
 def _bump_epoch(conn: sqlite3.Connection, name: str) -> None:

@@ -68,6 +68,10 @@ def test_export_then_import_into_another_database(db, ids, tmp_path, capsys):
     other = tmp_path / "other.db"
     with LabelStore.open(other) as store:
         seeded(store, 2, 4)
+    capsys.readouterr()
+    assert main(["db", "import-labels", str(out), "--db", str(other), "--dry-run"]) == 0
+    assert "would import 1 label events" in capsys.readouterr().out
+    assert stats(other, capsys)["label_events"]["total"] == 0
     assert main(["db", "import-labels", str(out), "--db", str(other)]) == 0
     assert "imported 1 label events" in capsys.readouterr().out
     with LabelStore.open(other) as store:

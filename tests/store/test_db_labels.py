@@ -99,7 +99,10 @@ def test_disagreement_between_operators_is_kept_and_listed(store, ids):
     assert store.current_labels() == {ids[0]: DISPUTED, ids[1]: "feasible", ids[2]: "feasible"}
     (d,) = store.disagreements()
     assert d.candidate_id == ids[0] and d.labels == {"ana": "feasible", "ben": "infeasible"}
-    assert store.stats()["disagreements"] == 1
+    stats = store.stats()
+    assert stats["disagreements"] == 1
+    assert stats["agreement"] == {"candidates": 2, "agreeing": 1, "fraction": 0.5}
+    assert stats["labelled_by_operator"] == {"ana": 3, "ben": 2}
 
 
 def test_undo_resolves_a_disagreement(store, ids):
