@@ -124,9 +124,9 @@ class LabelBook:
                     if cid in pos:
                         codes[pos[cid]] = LABEL_CODES.get(label, NONE)
                 state.by_operator[operator] = codes
-            labelled = state.ids[state.codes != NONE]
-            for cid in labelled.tolist():
-                self._set_latest(state, pos[cid], cid)
+            for cid, event in self.store.latest_events(scene_id).items():
+                if cid in pos:
+                    state.sources[pos[cid]], state.operators[pos[cid]] = event.source, event.operator
             self._states[scene_id] = state
             return state
 
