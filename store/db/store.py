@@ -8,6 +8,7 @@ Every write method returns only after its transaction has been committed durably
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import sqlite3
@@ -310,8 +311,7 @@ class LabelStore:
             conn.execute("INSERT OR IGNORE INTO sampler_params (sha256, params) VALUES (?, ?)", (params_hash, params))
             sampler_id = conn.execute("SELECT id FROM sampler_params WHERE sha256 = ?", (params_hash,)).fetchone()[0]
             before = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
-            rows = [(i, scene_id, sampler_id, *g) for i, g in zip(ids.tolist(), geometry.tolist(), strict=True)]
-            conn.executemany(sql, rows)
+            conn.executemany(sql, _rows(ids.tolist(), scene_id, sampler_id, *geometry.T.tolist()))
             after = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
             foreign = conn.execute(
                 "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?)) AND scene_id != ?",
@@ -427,10 +427,7 @@ class LabelStore:
             raise LabelError(f"labels: expected one of {', '.join(LABELS)}, got {labels[bad][0]!r}")
         operator = check_label_fields(LABELS[0], operator, source)
         created_at = utc_now()
-        rows = [
-            (i, lab, operator, created_at, source, model_version)
-            for i, lab in zip(ids.tolist(), labels.tolist(), strict=True)
-        ]
+        rows = list(_rows(ids.tolist(), labels.tolist(), operator, created_at, source, model_version))
 
         def insert(conn: sqlite3.Connection) -> int:
             known = conn.execute(
@@ -604,19 +601,16 @@ class LabelStore:
         if not (np.isfinite(scores) & (scores >= 0) & (scores <= 1)).all():
             raise ValueError("scores: expected finite values in [0, 1]")
         if approach is None:
-            vectors: list[list[float | None]] = [[None, None, None]] * len(ids)
+            xyz: list[Any] = [None, None, None]
         else:
             approach = np.asarray(approach, dtype=np.float64)
             if approach.shape != (len(ids), 3):
                 raise ValueError(f"approach: expected shape ({len(ids)}, 3), got {approach.shape}")
-            vectors = approach.tolist()
+            xyz = approach.T.tolist()
         if not model_version:
             raise ValueError("model_version: expected a non-empty name")
         created_at = utc_now()
-        rows = [
-            (i, model_version, s, *v, created_at)
-            for i, s, v in zip(ids.tolist(), scores.tolist(), vectors, strict=True)
-        ]
+        rows = list(_rows(ids.tolist(), model_version, scores.tolist(), *xyz, created_at))
 
         def upsert(conn: sqlite3.Connection) -> int:
             try:
@@ -1006,6 +1000,17 @@ class _RolledBack(Exception):
     def __init__(self, result: ImportResult) -> None:
         super().__init__("dry run")
         self.result = result
+
+
+def _rows(*columns: Any) -> Iterable[tuple]:
+    """Row tuples for ``executemany`` from columns: lists (one value per row) or scalars (repeated).
+
+    The rows are zipped in C; no Python loop runs per candidate.
+    """
+    lengths = {len(c) for c in columns if isinstance(c, list)}
+    assert len(lengths) == 1, f"expected list columns of one length, got lengths {lengths}"
+    # strict=False: the repeated scalars are endless; the list columns have one length (above)
+    return zip(*(c if isinstance(c, list) else itertools.repeat(c) for c in columns), strict=False)
 
 
 def _bump_epoch(conn: sqlite3.Connection, name: str) -> None:
