@@ -23,6 +23,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cli.synth", "Generate synthetic Ensenso-like bins with ground truth."),
     "dataset": ("cli.dataset", "Turn synthetic scenes into labelled crops for both training stages."),
     "db": ("cli.db", "Database: init | stats | relink | import-labels | export-labels."),
+    "retrain": ("cli.retrain", "Retrain stage 1 (extractor + quality head) from the database's labels."),
+    "report": ("cli.report", "Failure modes of a model on the labelled candidates."),
+    "export": ("cli.export", "Export labelled crops (npz) or feasible grasps (Cornell rectangles)."),
     "serve": ("cli.serve", "Run the labelling and inspection app in the browser."),
     "bench": ("cli.bench", "Run the benchmarks and print the machine they ran on."),
 }
