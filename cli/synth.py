@@ -54,6 +54,9 @@ class SynthArgs:
     """Inside width of the bin (default 0.30)."""
     base_rise_m: float | None = None
     """How far the bin floor rises from its centre to the walls (default 0.025; 0 = flat)."""
+    telecentric_pixel_m: float | None = None
+    """Also write a telecentric top view of each capture (<stem>_top.tif, Ensenso RenderPointMap style)
+    with this pixel size in metres (e.g. 0.0005)."""
     json: bool = False
     """Print a JSON summary instead of a line per part."""
     quiet: bool = False
@@ -73,6 +76,8 @@ def build_jobs(args: SynthArgs) -> list:
         raise ConfigError(f"--scenes must be at least 1, got {args.scenes}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+    if args.telecentric_pixel_m is not None and not args.telecentric_pixel_m > 0:
+        raise ConfigError(f"--telecentric-pixel-m must be positive, got {args.telecentric_pixel_m}")
     if args.start_index < 0:
         raise ConfigError(f"--start-index must be >= 0, got {args.start_index}")
     camera = get_camera(args.camera)
@@ -98,7 +103,9 @@ def build_jobs(args: SynthArgs) -> list:
         seed = part_seed(args.seed, name)
         for index in range(args.start_index, args.start_index + args.scenes):
             path = args.out / f"{name}-{index:05d}.tif"
-            jobs.append(SynthJob(spec, units, bin_config, heap, camera, view, seed, index, path))
+            jobs.append(
+                SynthJob(spec, units, bin_config, heap, camera, view, seed, index, path, args.telecentric_pixel_m)
+            )
     return jobs
 
 

@@ -127,16 +127,7 @@ def simulate_heap(part: Part, bin_config: BinConfig, config: HeapConfig, rng: np
             data.qpos[adr : adr + 7] = [x, y, z, *quats[i]]
             data.qvel[6 * i : 6 * i + 6] = 0.0
         mujoco.mj_step(model, data, nstep=steps_per_wave)
-    check_every = max(1, round(0.1 / config.timestep_s))
-    settle_steps = round(config.settle_time_s / config.timestep_s)
-    at_rest, done = False, 0
-    while done < settle_steps:
-        mujoco.mj_step(model, data, nstep=check_every)
-        done += check_every
-        v = data.qvel.reshape(count, 6)
-        if np.abs(v[:, :3]).max() < config.rest_speed_m_s and np.abs(v[:, 3:]).max() < config.rest_spin_rad_s:
-            at_rest = True
-            break
+    at_rest = _run_until_rest(model, data, count, config)
     poses = _poses(data, count)
     inside = _inside_bin(poses[:, :3, 3], bin_config)
     return Heap(T_world_object=poses[inside], dropped=count, sim_time_s=float(data.time), at_rest=at_rest)
@@ -168,3 +159,43 @@ def _inside_bin(positions: np.ndarray, bin_config: BinConfig) -> np.ndarray:
         & (z < bin_config.wall_height_m + 0.5)
         & np.isfinite(positions).all(axis=1)
     )
+
+
+def settle_from(part: Part, bin_config: BinConfig, T_world_object: np.ndarray, config: HeapConfig) -> Heap:
+    """Let parts at given poses (N, 4, 4) settle again (e.g. after one was picked out of the heap).
+
+    Starts at rest from the given poses and simulates until every part is at rest again or
+    ``config.settle_time_s`` has passed; parts that leave the bin are dropped from the result.
+    """
+    import mujoco
+
+    poses = np.asarray(T_world_object, dtype=np.float64).reshape(-1, 4, 4)
+    count = len(poses)
+    if count == 0:
+        return Heap(T_world_object=poses, dropped=0, sim_time_s=0.0, at_rest=True)
+    model = mujoco.MjModel.from_xml_string(heap_mjcf(part, bin_config, count, config))
+    data = mujoco.MjData(model)
+    quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat(scalar_first=True)
+    data.qpos[:] = np.concatenate([poses[:, :3, 3], quats], axis=1).reshape(-1)
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(model, data)
+    at_rest = _run_until_rest(model, data, count, config)
+    result = _poses(data, count)
+    inside = _inside_bin(result[:, :3, 3], bin_config)
+    return Heap(T_world_object=result[inside], dropped=count, sim_time_s=float(data.time), at_rest=at_rest)
+
+
+def _run_until_rest(model: Any, data: Any, count: int, config: HeapConfig) -> bool:
+    """Step until every part is slower than the rest thresholds (checked every 0.1 s) or the settle time is up."""
+    import mujoco
+
+    check_every = max(1, round(0.1 / config.timestep_s))
+    settle_steps = round(config.settle_time_s / config.timestep_s)
+    done = 0
+    while done < settle_steps:
+        mujoco.mj_step(model, data, nstep=check_every)
+        done += check_every
+        v = data.qvel.reshape(count, 6)
+        if np.abs(v[:, :3]).max() < config.rest_speed_m_s and np.abs(v[:, 3:]).max() < config.rest_spin_rad_s:
+            return True
+    return False

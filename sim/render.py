@@ -194,3 +194,48 @@ def _shade(gt: GroundTruthImage, rays: np.ndarray, config: StereoCameraConfig) -
     albedo = np.where(gt.instance >= 0, 0.85, 0.3)
     grey = 20 + 220 * albedo * lambert
     return np.where(hit, np.clip(grey, 0, 255), 0).astype(np.uint8)
+
+
+def telecentric_top_view(
+    points_camera: np.ndarray,
+    valid: np.ndarray,
+    T_world_camera: np.ndarray,
+    centre_xy: tuple[float, float],
+    size_m: tuple[float, float],
+    pixel_size_m: float,
+    height_m: float,
+) -> tuple[np.ndarray, np.ndarray, TelecentricCamera, np.ndarray]:
+    """An Ensenso-style ``RenderPointMap``: the measured point cloud seen straight from above.
+
+    points_camera: (H, W, 3) stereo points (camera frame), valid: (H, W). The view looks down the
+    world's -z from ``height_m`` over ``centre_xy`` and spans ``size_m`` (x, y) metres at
+    ``pixel_size_m``. Each pixel keeps its highest point (a z-buffer); one-pixel gaps between
+    points are closed from their neighbours, larger holes stay holes.
+    Returns (depth (h, w) float32 metres below the view plane, 0 where none; valid (h, w);
+    the telecentric camera; T_world_view (4, 4)).
+    """
+    w = int(np.ceil(size_m[0] / pixel_size_m))
+    h = int(np.ceil(size_m[1] / pixel_size_m))
+    camera = TelecentricCamera(w, h, pixel_size_m, (w - 1) / 2, (h - 1) / 2)
+    T_world_view = np.eye(4)
+    T_world_view[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_world_view[:3, 3] = (centre_xy[0], centre_xy[1], height_m)
+    T_view_camera = np.linalg.inv(T_world_view) @ T_world_camera
+    p = points_camera[valid].astype(np.float64) @ T_view_camera[:3, :3].T + T_view_camera[:3, 3]
+    uv = np.rint(camera.project(p)).astype(np.int64)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    flat = uv[inside, 1] * w + uv[inside, 0]
+    z = p[inside, 2]
+    depth = np.full(h * w, np.inf)
+    np.minimum.at(depth, flat, z)
+    depth = depth.reshape(h, w).astype(np.float32)
+    filled = cv2.erode(depth, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+    gaps = ~np.isfinite(depth)
+    neighbours = cv2.filter2D(
+        (~gaps).astype(np.float32), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT
+    )
+    close = gaps & (neighbours >= 5)  # surrounded by points on most sides: a sampling gap, not a hole
+    depth = np.where(close, filled, depth)
+    ok = np.isfinite(depth)
+    depth = np.round(np.where(ok, depth, 0.0) * 32000.0) / 32000.0  # 1/32 mm steps: compressible files
+    return depth.astype(np.float32), ok, camera, T_world_view

@@ -22,7 +22,7 @@ from sim.camera import StereoCameraConfig
 from sim.ground_truth import GroundTruth, gt_path_for, write_ground_truth
 from sim.heap import Heap, HeapConfig, simulate_heap
 from sim.parts import Part
-from sim.render import SceneGeometry, StereoImage, render_ground_truth, simulate_stereo
+from sim.render import SceneGeometry, StereoImage, render_ground_truth, simulate_stereo, telecentric_top_view
 from store.candidates import hash_str64
 from store.errors import ConfigError
 from store.scene import Scene, SceneSource, sha256_arrays
@@ -161,15 +161,45 @@ def capture(
     return SynthScene(scene, gt, stereo, heap, {"render_s": time.perf_counter() - t0})
 
 
-def write_synth_scene(path: Path, synth: SynthScene, compress: bool = True) -> dict[str, Any]:
-    """Write the scene as an Ensenso point-map TIFF (+ ``_calib.json``) with engineer A's writer,
-    and its ground truth beside it. Returns the written paths."""
-    from store.write import write_point_map_tiff
+def write_synth_scene(
+    path: Path, synth: SynthScene, compress: bool = True, telecentric_pixel_m: float | None = None
+) -> dict[str, Any]:
+    """Write the scene as an Ensenso point-map TIFF (+ ``_calib.json``, ``_left.png``) with engineer A's
+    writer, and its ground truth beside it. With ``telecentric_pixel_m`` also an Ensenso-style
+    telecentric top view of the same point cloud (``<stem>_top.tif`` + ``<stem>_top.json``).
+    Returns the written paths."""
+    from store.write import write_point_map_tiff, write_telecentric_tiff
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    written = write_point_map_tiff(path, synth.scene, compress=compress)
-    gt_path = write_ground_truth(gt_path_for(path), dataclasses.replace(synth.gt, scene_file=path.name))
+    written = [Path(p) for p in write_point_map_tiff(path, synth.scene, compress=compress)]
+    gt = dataclasses.replace(synth.gt, scene_file=path.name)
+    if telecentric_pixel_m is not None and gt.bin is not None:
+        top_path = path.with_name(f"{path.stem}_top.tif")
+        top = telecentric_scene(synth, telecentric_pixel_m, top_path)
+        written += [Path(p) for p in write_telecentric_tiff(top_path, top, compress=compress)]
+        gt = dataclasses.replace(
+            gt, extra={**gt.extra, "telecentric": {"scene": top_path.name, "camera": top.camera.to_dict(),
+                                                    "T_world_camera": top.T_world_camera.tolist()}}
+        )  # fmt: skip
+    gt_path = write_ground_truth(gt_path_for(path), gt)
     return {"scene": str(path), "ground_truth": str(gt_path), "files": [str(p) for p in written]}
+
+
+def telecentric_scene(synth: SynthScene, pixel_size_m: float, path: Path) -> Scene:
+    """The telecentric top view (Ensenso ``RenderPointMap``) of a synthetic capture's point cloud,
+    over the bin and 20 mm around it."""
+    b = synth.gt.bin
+    if b is None:
+        raise ConfigError("telecentric view: the scene has no bin to frame")
+    if not pixel_size_m > 0:
+        raise ConfigError(f"--telecentric-pixel-m must be positive, got {pixel_size_m!r}")
+    size = (b.inner_length_m + 2 * b.wall_thickness_m + 0.04, b.inner_width_m + 2 * b.wall_thickness_m + 0.04)
+    depth, valid, camera, T_world_view = telecentric_top_view(
+        synth.scene.point_map(), synth.scene.valid, synth.gt.T_world_camera, (0.0, 0.0), size, pixel_size_m,
+        b.wall_height_m + 0.3,
+    )  # fmt: skip
+    source = SceneSource(path, "synthetic", sha256_arrays(depth))
+    return Scene(depth=depth, valid=valid, camera=camera, source=source, T_world_camera=T_world_view)
 
 
 @dataclass(frozen=True)
@@ -185,6 +215,7 @@ class SynthJob:
     seed: int
     index: int
     path: Path
+    telecentric_pixel_m: float | None = None
 
 
 @functools.cache
@@ -207,7 +238,7 @@ def run_job(job: SynthJob) -> dict[str, Any]:
         part, job.bin_config, job.heap, job.camera, job.view, job.seed, job.index, scene_file=job.path.name
     )
     t1 = time.perf_counter()
-    write_synth_scene(job.path, synth)
+    write_synth_scene(job.path, synth, telecentric_pixel_m=job.telecentric_pixel_m)
     return {
         "path": str(job.path),
         "part": part.name,

@@ -46,3 +46,16 @@ def test_bad_configs_name_the_field():
         HeapConfig(count_min=30, count_max=20)
     with pytest.raises(ConfigError, match="base_rise_m"):
         BinConfig(0.4, 0.3, 0.1, 0.01, 0.02, base_rise_m=0.2)
+
+
+def test_after_a_pick_the_rest_settle_again_and_stay_in_the_bin():
+    from sim.heap import settle_from
+
+    part = make_bracket()
+    heap = simulate_heap(part, STANDARD_BIN, HEAP, np.random.default_rng(3))
+    top = int(np.argmax(heap.T_world_object[:, 2, 3]))
+    rest = np.delete(heap.T_world_object, top, axis=0)
+    again = settle_from(part, STANDARD_BIN, rest, HEAP)
+    assert again.at_rest and len(again.T_world_object) == len(rest)
+    moved = np.linalg.norm(again.T_world_object[:, :3, 3] - rest[:, :3, 3], axis=1)
+    assert np.median(moved) < 0.01, "parts that lay still stay (nearly) where they were"

@@ -102,3 +102,29 @@ def test_small_holes_appear_at_the_configured_rate():
     r_max = config.hole_radius_px[1]
     assert stats[1:, cv2.CC_STAT_AREA].max() <= 3 * np.pi * (r_max + 1) ** 2, "small, round-ish holes (a few may touch)"
     assert np.isnan(stereo.points[~stereo.valid]).all() and (stereo.depth[~stereo.valid] == 0).all()
+
+
+def test_the_telecentric_top_view_sees_a_floor_at_its_height():
+    from sim.render import telecentric_top_view
+    from store.camera import pixel_grid
+
+    camera = _scaled(N35, 2).left
+    points = camera.lift(pixel_grid(camera.width, camera.height), np.full((camera.height, camera.width), 0.7))
+    valid = np.ones(points.shape[:2], bool)
+    valid[250:260, 220:230] = False  # a 10 px hole under the view's centre stays a hole in the render
+    T_world_camera = np.eye(4)
+    T_world_camera[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_world_camera[:3, 3] = (0.0, 0.0, 0.7)  # 0.7 m above a floor at world z = 0
+    depth, ok, top, T_world_view = telecentric_top_view(
+        points, valid, T_world_camera, (0.0, 0.0), (0.2, 0.1), 0.001, 0.3
+    )
+    assert (top.width, top.height) == (200, 100) and top.pixel_size_m == 0.001
+    assert 0.97 < ok.mean() < 0.9999
+    assert 40 < (~ok[40:60, 90:110]).sum() < 140, "about 9 mm x 9 mm of missing floor"
+    np.testing.assert_allclose(depth[ok], 0.3, atol=1e-4)
+    world = (
+        top.lift(np.array([[0.0, 0.0], [199.0, 99.0]]), np.array([0.3, 0.3])) @ T_world_view[:3, :3].T
+        + T_world_view[:3, 3]
+    )
+    np.testing.assert_allclose(world[:, 2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.abs(world[:, :2]), [[0.0995, 0.0495]] * 2, atol=1e-9)
