@@ -10,8 +10,9 @@ from annotator.physics import pre_grasp_opening
 from model.gripper import Gripper
 from viewer.frames import wxyz_position
 
-FINGER_RGBA = (150, 170, 210, 140)
-PALM_RGBA = (110, 120, 150, 110)
+FINGER_RGB = (150, 170, 210)
+PALM_RGB = (110, 120, 150)
+OPACITY = 0.55
 PALM_DEPTH_M = 0.015
 
 
@@ -20,7 +21,6 @@ def finger_mesh(gripper: Gripper) -> trimesh.Trimesh:
     mesh = trimesh.creation.box(
         extents=(gripper.finger_thickness_m, gripper.finger_width_m, 2 * gripper.finger_depth_m)
     )
-    mesh.visual.face_colors = FINGER_RGBA
     return mesh
 
 
@@ -31,9 +31,7 @@ def palm_mesh(gripper: Gripper) -> trimesh.Trimesh:
     wrist_len = gripper.approach_length_m / 2
     wrist = trimesh.creation.cylinder(radius=gripper.finger_width_m, height=wrist_len, sections=24)
     wrist.apply_translation((0.0, 0.0, -gripper.finger_depth_m - PALM_DEPTH_M - wrist_len / 2))
-    mesh = trimesh.util.concatenate([palm, wrist])
-    mesh.visual.face_colors = PALM_RGBA
-    return mesh
+    return trimesh.util.concatenate([palm, wrist])
 
 
 def finger_offset(width_m: float, gripper: Gripper) -> float:
@@ -49,10 +47,16 @@ class GripperPreview:
         self.gripper = gripper
         self.root = root
         self.frame = self.api.add_frame(root, show_axes=False, visible=False)
-        self.left = self.api.add_mesh_trimesh(f"{root}/left", finger_mesh(gripper))
-        self.right = self.api.add_mesh_trimesh(f"{root}/right", finger_mesh(gripper))
-        self.palm = self.api.add_mesh_trimesh(f"{root}/palm", palm_mesh(gripper))
+        self.left = self._add(f"{root}/left", finger_mesh(gripper), FINGER_RGB)
+        self.right = self._add(f"{root}/right", finger_mesh(gripper), FINGER_RGB)
+        self.palm = self._add(f"{root}/palm", palm_mesh(gripper), PALM_RGB)
         self.T_camera_gripper: np.ndarray | None = None
+
+    def _add(self, name: str, mesh: trimesh.Trimesh, color: tuple[int, int, int]) -> viser.MeshHandle:
+        """A trimesh mesh, see-through so the grasp rectangle under it stays visible."""
+        return self.api.add_mesh_simple(
+            name, np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.uint32), color=color, opacity=OPACITY
+        )
 
     def show(self, T_camera_gripper: np.ndarray, width_m: float) -> None:
         """Place the gripper at ``T_camera_gripper`` (4, 4), jaws open for ``width_m``."""

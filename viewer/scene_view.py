@@ -39,11 +39,20 @@ def sample_cloud(scene: Scene, point_map: np.ndarray, color_by: str, max_points:
         img = scene.intensity.reshape(len(scene.valid.reshape(-1)), -1)[flat]
         colors = _stretch(np.repeat(img[:, :1], 3, axis=1) if img.shape[1] == 1 else img[:, :3])
     else:
-        z = points[:, 2]
-        lo, hi = np.percentile(z, [0.5, 99]) if len(z) else (0.0, 1.0)
-        colors = turbo((z - lo) / max(hi - lo, 1e-6))
+        colors = turbo(depth_ranks(points[:, 2]))
     stride = int(np.ceil(n / max(len(flat), 1)))
     return CloudSample(points.astype(np.float32), np.ascontiguousarray(colors, dtype=np.uint8), stride)
+
+
+def depth_ranks(z: np.ndarray, bins: int = 1024) -> np.ndarray:
+    """(N,) depths -> (N,) in [0, 1] by histogram equalisation (near = 0), so parts, bin and floor
+    each get a share of the colour map whatever their depth spread."""
+    if len(z) == 0:
+        return np.zeros(0)
+    lo, hi = np.percentile(z, [0.1, 99.9])
+    hist, edges = np.histogram(np.clip(z, lo, hi), bins=bins, range=(lo, max(hi, lo + 1e-6)))
+    cdf = np.cumsum(hist) / max(hist.sum(), 1)
+    return np.interp(z, edges[1:], cdf)
 
 
 def _stretch(colors: np.ndarray) -> np.ndarray:
