@@ -41,7 +41,7 @@ def test_real_ensenso_bin_with_candidates_and_predictions(tmp_path):
         assert 50_000 < len(cloud.points) <= 300_000
         assert len(g) >= 50 and view.state.shown == len(g)
         assert g.score_kind == "cnn"
-        ids, scores, _ = store.predictions(scorer.version, scene_id=g.scene_id)
+        ids, _scores, _ = store.predictions(scorer.version, scene_id=g.scene_id)
         assert len(ids) == len(g)
         assert view.state.selected is not None and view.gripper.frame.visible
         v = g.detail(view.state.selected, scorer).v[0]
