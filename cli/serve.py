@@ -110,7 +110,7 @@ def make_scorer(args: ServeArgs, gripper: Gripper) -> Scorer:
     from annotator.cnn_scorer import CnnScorer
     from model.inference import DEFAULT_MODEL
 
-    if args.model is None and not DEFAULT_MODEL.exists():
+    if args.model is None and not (DEFAULT_MODEL / "model.json").exists():
         print(f"binpick serve: no default model at {DEFAULT_MODEL}; showing the sampler's quality", file=sys.stderr)
         return SamplerQualityScorer(gripper)
     return CnnScorer.load(args.model, gripper)

@@ -87,7 +87,7 @@ def _scorer(gripper: Gripper) -> Scorer:
         from annotator.cnn_scorer import CnnScorer
         from model.inference import DEFAULT_MODEL
 
-        if DEFAULT_MODEL.exists():
+        if (DEFAULT_MODEL / "model.json").exists():
             return CnnScorer.load(None, gripper)
     except Exception:
         pass

@@ -24,7 +24,7 @@ from viewer.fake_browser import FakeBrowser
 def test_real_ensenso_bin_with_candidates_and_predictions(tmp_path):
     path = require_real(ENSENSO_ZIP)
     gripper = Gripper.load(DEFAULT_GRIPPER)
-    has_default = (DEFAULT_MODEL / "model.safetensors").exists()
+    has_default = (DEFAULT_MODEL / "model.json").exists()
     scorer = CnnScorer.load(None if has_default else tiny_checkpoint(tmp_path / "tiny"), gripper)
     store = LabelStore.open(tmp_path / "real.db")
     catalog = SceneCatalog(
