@@ -30,7 +30,7 @@ from typing import Any
 from store.candidates import hex_to_id, id_to_hex
 from store.db.connection import parse_time, utc_now
 from store.db.errors import ImportFormatError
-from store.db.records import LABELS, SOURCES
+from store.db.records import LABELS, SOURCES, operator_problem
 
 REQUIRED = ("candidate", "label", "operator")
 OPTIONAL = ("scene_id", "time", "source", "model_version", "note", "failure_cause")
@@ -65,8 +65,8 @@ def parse_record(record: Any, now: str) -> tuple:
     if label not in LABELS:
         raise ValueError(f"label must be one of {', '.join(LABELS)}, got {label!r}")
     operator = record["operator"]
-    if not isinstance(operator, str) or not operator.strip():
-        raise ValueError(f"operator must be a non-empty string, got {operator!r}")
+    if problem := operator_problem(operator):
+        raise ValueError(f"operator {problem}")
     source = record.get("source") or "import"
     if source not in SOURCES:
         raise ValueError(f"source must be one of {', '.join(SOURCES)}, got {source!r}")

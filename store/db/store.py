@@ -38,6 +38,7 @@ from store.db.records import (
     QueueOrder,
     RelinkResult,
     SceneRecord,
+    operator_problem,
 )
 from store.db.schema import check_not_newer, known_migrations, migrate
 from store.scene import Scene
@@ -99,8 +100,9 @@ def check_label_fields(label: str, operator: str, source: str) -> str:
         raise LabelError(f"label: expected one of {', '.join(LABELS)}, got {label!r}")
     if source not in SOURCES:
         raise LabelError(f"source: expected one of {', '.join(SOURCES)}, got {source!r}")
-    if not isinstance(operator, str) or not operator.strip():
-        raise LabelError(f"operator: expected a non-empty name, got {operator!r}")
+    problem = operator_problem(operator)
+    if problem:
+        raise LabelError(f"operator: {problem}")
     return operator.strip()
 
 

@@ -12,12 +12,15 @@ from hypothesis import strategies as st
 
 from store.candidates import id_to_hex
 from store.db import LABELS, SOURCES, LabelStore
+from store.db.records import operator_problem
 from tests.store.db_helpers import seeded
 
 N_CANDIDATES = 6
 text = st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)
 optional_text = st.none() | text
-operators = st.sampled_from(["ana", "ben"]) | st.text(min_size=1, max_size=8).filter(lambda s: s.strip() == s and s)
+operators = st.sampled_from(["ana", "ben"]) | st.text(min_size=1, max_size=8).filter(
+    lambda s: s.strip() == s and operator_problem(s) is None
+)
 
 label_action = st.tuples(
     st.just("label"),
