@@ -130,3 +130,26 @@ def test_unknown_subcommand_exits_2(db):
     with pytest.raises(SystemExit) as info:
         main(["db", "frobnicate", "--db", str(db)])
     assert info.value.code == 2
+
+
+def test_import_from_stdin(db, ids, monkeypatch, capsys):
+    import io
+
+    lines = json.dumps({"candidate": id_to_hex(ids[3]), "label": "skip", "operator": "ana"}) + "\n"
+    monkeypatch.setattr("sys.stdin", io.StringIO(lines))
+    capsys.readouterr()
+    assert main(["db", "import-labels", "-", "--db", str(db)]) == 0
+    assert "<stdin>: imported 1" in capsys.readouterr().out
+
+
+def test_a_newer_database_is_refused_by_every_command(db, capsys):
+    import sqlite3
+
+    conn = sqlite3.connect(db)
+    conn.execute("PRAGMA user_version = 99")
+    conn.close()
+    capsys.readouterr()
+    for command in (["init"], ["stats"]):
+        assert main(["db", *command, "--db", str(db)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "newer binpick" in err
