@@ -22,18 +22,18 @@ from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from annotator.poses import VIEW_AXIS
 from annotator.progress import Progress, progress_summary
-from annotator.queue import ANY, LABEL_FILTERS, ORDERS, CandidateFilter
+from annotator.queue import CandidateFilter
 from annotator.session import LabellingSession
 from store.errors import BinpickError
 from viewer.candidate_overlay import CandidateOverlay, legend_markdown
 from viewer.crop_view import render_crop
 from viewer.frames import display_pose, transform
 from viewer.gripper_preview import GripperPreview
+from viewer.panel import Panel
 from viewer.prediction_overlay import PredictionOverlay
 from viewer.scene_view import DEFAULT_MAX_POINTS, SceneView, scene_centre, scene_viewpoint
-from viewer.state import CLOUD_COLORS, COLOR_BY, GuiState
+from viewer.state import GuiState
 
-SOURCES = (ANY, "human", "robot", "import", "synthetic")
 #: how far (metres) from a click's ray a candidate's centre may lie to be picked
 CLICK_RADIUS_M = 0.02
 #: where a browser keeps its operator name between visits
@@ -137,7 +137,7 @@ class ClientView:
         self.gripper = GripperPreview(client, app.catalog.gripper)
         self.ready = False
         self._lock = threading.RLock()
-        self.gui = _Gui(self)
+        self.gui = Panel(self)
 
     @property
     def scene_id(self) -> str | None:
@@ -477,141 +477,3 @@ class ClientView:
     def notify(self, title: str, body: str, error: bool = False) -> None:
         self.state.status = f"{title}: {body}"
         self.client.add_notification(title, body, auto_close_seconds=6.0, color="red" if error else None)
-
-
-class _Gui:
-    """The controls of one client; each callback is one line calling a ClientView method."""
-
-    def __init__(self, view: ClientView) -> None:
-        self.view = view
-        gui, keys = view.client.gui, view.app.config.hotkeys
-        self.gui = gui
-        self._register_hotkeys(keys)
-        tabs = gui.add_tab_group()
-        with tabs.add_tab("Label"):
-            self.operator = gui.add_text("Operator", initial_value=view.state.operator)
-            self.operator.on_update(lambda e: view.set_operator(e.target.value))
-            self.progress = gui.add_progress_bar(0.0)
-            self.summary = gui.add_markdown("")
-            buttons = gui.add_button_group(
-                "Label", [f"{keys.feasible} feasible", f"{keys.infeasible} infeasible", f"{keys.skip} skip"]
-            )
-            buttons.on_click(lambda e: view.label(e.target.value.split()[1]))
-            nav = gui.add_button_group("Move", [f"{keys.previous} prev", f"{keys.next} next", f"{keys.undo} undo"])
-            nav.on_click(lambda e: self.navigate(e.target.value.split()[1]))
-            gui.add_button("Next scene with work").on_click(lambda _e: view.open_next_scene())
-            self.crop = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="CNN crop (dot: predicted approach)")
-            self.candidate = gui.add_markdown("")
-            self.hints = gui.add_markdown("")
-            with gui.add_folder("Last ten decisions"):
-                self.recent = [gui.add_button_group("-", ["F", "X", "S", "go"], visible=False) for _ in range(10)]
-                for row, handle in enumerate(self.recent):
-                    handle.on_click(lambda e, row=row: self.edit_recent(row, e.target.value))
-        with tabs.add_tab("Scenes"):
-            self.scene = gui.add_dropdown("Scene", self.scene_options(), initial_value=self.scene_options()[0])
-            self.scene.on_update(lambda e: self.choose_scene(e.target.value))
-            self.scene_table = gui.add_markdown("")
-            self.operators_table = gui.add_markdown("")
-        with tabs.add_tab("View"):
-            self.color_by = gui.add_dropdown("Colour grasps by", COLOR_BY, initial_value=view.state.color_by)
-            self.color_by.on_update(lambda e: view.set_color_by(e.target.value))
-            self.legend = gui.add_html("")
-            self.cloud_color = gui.add_dropdown("Colour cloud by", CLOUD_COLORS, initial_value=view.state.cloud_color)
-            self.cloud_color.on_update(lambda e: view.set_cloud_color(e.target.value))
-            self.full_resolution = gui.add_checkbox("Full resolution cloud", initial_value=False)
-            self.full_resolution.on_update(lambda e: view.set_full_resolution(e.target.value))
-            self.six_dof = gui.add_checkbox("6-DoF pose (off: 4-DoF)", initial_value=True)
-            self.six_dof.on_update(lambda e: view.set_six_dof(e.target.value))
-        with tabs.add_tab("Queue"):
-            self.order = gui.add_dropdown("Order", ORDERS, initial_value=view.state.order)
-            self.order.on_update(lambda e: view.set_order(e.target.value))
-            self.label_filter = gui.add_dropdown("Label", tuple(LABEL_FILTERS), initial_value=view.state.label_filter)
-            self.label_filter.on_update(lambda e: view.set_filter(label=e.target.value))
-            self.score_range = gui.add_multi_slider("Score", 0.0, 1.0, 0.01, (0.0, 1.0))
-            self.score_range.on_update(lambda e: view.set_filter(score_range=e.target.value))
-            self.source = gui.add_dropdown("Source", SOURCES, initial_value=ANY)
-            self.source.on_update(lambda e: view.set_filter(source=e.target.value))
-            self.operator_filter = gui.add_dropdown("Labelled by", (ANY,), initial_value=ANY)
-            self.operator_filter.on_update(lambda e: view.set_filter(operator=e.target.value))
-        view.client.scene.on_click()(lambda e: view.select_by_ray(np.array(e.ray_origin), np.array(e.ray_direction)))
-
-    def _register_hotkeys(self, keys: Hotkeys) -> None:
-        actions = {
-            "feasible": lambda: self.view.label("feasible"),
-            "infeasible": lambda: self.view.label("infeasible"),
-            "skip": lambda: self.view.label("skip"),
-            "undo": self.view.undo,
-            "next": self.view.next,
-            "previous": self.view.previous,
-        }
-        self.commands = {}
-        for action, key in keys.actions().items():
-            handle = self.gui.add_command(action.capitalize(), hotkey=key, description=f"hotkey {key}")  # type: ignore[arg-type]
-            handle.on_trigger(lambda _e, run=actions[action]: run())
-            self.commands[action] = handle
-
-    def navigate(self, what: str) -> None:
-        {"prev": self.view.previous, "next": self.view.next, "undo": self.view.undo}[what]()
-
-    def edit_recent(self, row: int, what: str) -> None:
-        if what == "go":
-            self.view.go_to_recent(row)
-        else:
-            self.view.relabel(row, {"F": "feasible", "X": "infeasible", "S": "skip"}[what])
-
-    def choose_scene(self, option: str) -> None:
-        index = self.scene_options().index(option) if option in self.scene_options() else None
-        if index is not None and index != self.view.state.scene_index:
-            self.view.open_scene(index)
-
-    def scene_options(self) -> list[str]:
-        return [f"{i + 1}. {name}" for i, name in enumerate(self.view.app.catalog.names())]
-
-    def sync_filters(self) -> None:
-        s = self.view.state
-        self.label_filter.value = s.label_filter
-        self.score_range.value = s.score_range
-        self.source.value = s.source_filter
-        self.operator_filter.value = s.operator_filter
-
-    def show_crop(self, image: np.ndarray) -> None:
-        self.crop.image = image
-
-    def update_panel(self) -> None:
-        """Progress, the selected candidate, its physics hints and the recent decisions."""
-        view, s = self.view, self.view.state
-        p = view.app.progress(view.session)
-        self.progress.value = min(100.0, 100.0 * p.total_labelled / max(p.target, 1))
-        self.summary.content = p.headline_markdown(view.session.operator, s.scene_index)
-        self.scene_table.content = p.scenes_markdown(s.scene_index)
-        self.operators_table.content = p.operators_markdown()
-        ops = (ANY, *view.app.book.operators())
-        if tuple(self.operator_filter.options) != ops:
-            self.operator_filter.options = ops
-        g, index = view.grasps, s.selected
-        if g is None or index is None:
-            self.candidate.content = "*no candidate selected*"
-            self.hints.content = ""
-        else:
-            c = g.candidates
-            code = int(view.session.labels.codes[index])
-            label = ("unlabelled", "feasible", "infeasible", "skip")[code]
-            who = view.session.labels.operators[index]
-            pos = f"{view.session.position + 1}/{len(view.session.queue)}"
-            kind = "CNN score" if g.score_kind == "cnn" else "sampler quality"
-            self.candidate.content = (
-                f"**candidate** `{int(c.ids[index]) & 0xFFFFFFFFFFFFFFFF:016x}` · queue {pos}  \n"
-                f"{kind} **{g.scores[index]:.2f}** · width {c.width_m[index] * 1000:.1f} mm · "
-                f"label **{label}**{f' ({who})' if who else ''}"
-            )
-            hints = g.hints(index, view.app.scorer, s.six_dof)
-            self.hints.content = "**physics** " + ("6-DoF" if s.six_dof else "4-DoF") + "  \n" + hints.as_markdown()
-        recent = list(view.session.recent)
-        for row, handle in enumerate(self.recent):
-            if row < len(recent):
-                d = recent[row]
-                flag = " ⚠" if d.flag else ""
-                handle.label = f"{d.label[:4]} {d.candidate_id & 0xFFFFFFFFFFFFFFFF:016x}"[:22] + flag
-                handle.visible = True
-            else:
-                handle.visible = False
