@@ -209,7 +209,7 @@ class LabelStore:
         Returns ``scene.scene_id``.
         """
         source = scene.source
-        path = Path(source.path)
+        path = Path(source.path).absolute()  # found again from any working directory
         size = path.stat().st_size if path.is_file() else None
         row = (
             scene.scene_id,
@@ -835,7 +835,8 @@ class LabelStore:
         """Record that ``count`` items of kind ``what`` were written to the file ``path`` (hashed now)."""
         from store.scene import sha256_file
 
-        digest = sha256_file(Path(path))
+        path = Path(path).absolute()
+        digest = sha256_file(path)
         created_at = utc_now()
 
         def insert(conn: sqlite3.Connection) -> int:
