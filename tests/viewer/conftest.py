@@ -10,10 +10,11 @@ import pytest
 import viser
 
 from annotator.catalog import SceneCatalog, SceneEntry
-from annotator.grasps import SamplerQualityScorer, Scorer
+from annotator.grasps import Sampler, SamplerQualityScorer, Scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from store.db import LabelStore
+from store.read import read_scene
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
 from viewer.app import AppConfig, BinpickApp, ClientView
 from viewer.fake_browser import FakeBrowser
@@ -38,13 +39,20 @@ class Served:
         return view
 
 
-def serve(tmp_path: Path, hotkeys: Hotkeys | None = None, scenes: int = 2, scorer: Scorer | None = None) -> Served:
+def serve(
+    tmp_path: Path,
+    hotkeys: Hotkeys | None = None,
+    scenes: int = 2,
+    scorer: Scorer | None = None,
+    sampler: Sampler = box_candidates,
+    extra_entries: tuple[SceneEntry, ...] = (),
+) -> Served:
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     db_path = tmp_path / "labels.db"
     store = LabelStore.open(db_path)
     book = LabelBook(store)
-    entries = [SceneEntry(f"box-{i}", scene=box_scene(i)) for i in range(scenes)]
-    catalog = SceneCatalog(entries, None, box_candidates, scorer or SamplerQualityScorer(GRIPPER), GRIPPER, book)
+    entries = [SceneEntry(f"box-{i}", scene=box_scene(i)) for i in range(scenes)] + list(extra_entries)
+    catalog = SceneCatalog(entries, read_scene, sampler, scorer or SamplerQualityScorer(GRIPPER), GRIPPER, book)
     app = BinpickApp(server, catalog, AppConfig(operator="ana", hotkeys=hotkeys or Hotkeys()))
     return Served(server, app, store, db_path)
 

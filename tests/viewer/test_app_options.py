@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from annotator.catalog import SceneEntry
 from annotator.cnn_scorer import CnnScorer
 from annotator.hotkeys import Hotkeys
+from store.candidates import Candidates
 from tests.annotator.synthetic import GRIPPER
 from tests.annotator.test_cnn_scorer import tiny_checkpoint
 from viewer.crop_view import DOT_RGB
@@ -36,3 +38,16 @@ def test_remapped_hotkeys_are_registered_per_client(make_served):
     assert view.gui.commands["infeasible"].hotkey == "K"
     assert view.gui.commands["next"].hotkey == "arrowright"
     assert view.gui.commands["skip"].hotkey == "S"
+
+
+def test_a_scene_without_candidates_and_a_broken_scene_keep_the_app_running(make_served, tmp_path):
+    broken = SceneEntry("broken", path=tmp_path / "missing.tiff")
+    served = make_served(sampler=lambda scene: Candidates.empty(scene.scene_id), extra_entries=(broken,))
+    catalog = served.app.catalog
+    view = served.connect()
+    assert view.state.selected is None and view.state.shown == 0
+    assert "no candidate selected" in view.gui.candidate.content
+    view.label("feasible")  # nothing selected: nothing written
+    assert served.store.events() == []
+    view.open_scene(len(catalog.entries) - 1)
+    assert view.state.status.startswith("Cannot open scene") and view.state.scene_index == 0
