@@ -100,7 +100,9 @@ class BinConfig:
             trimesh.creation.box(extents=2 * half, transform=trimesh.transformations.translation_matrix(centre))
             for half, centre in self.walls()
         ]
-        return trimesh.util.concatenate(pieces)
+        mesh = trimesh.util.concatenate(pieces)
+        assert isinstance(mesh, trimesh.Trimesh)
+        return mesh
 
 
 #: A plastic bin of the size the paper's heaps of 20-25 parts fill (inside 400 x 300 mm, 150 mm deep).

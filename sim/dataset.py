@@ -204,7 +204,7 @@ class ShardWriter:
         rest = {k: v[rows:] for k, v in merged.items()}
         path = self.folder / f"shard-{self.written:05d}.npz"
         tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, **head)
+        np.savez(tmp, **head)  # pyright: ignore[reportArgumentType]
         tmp.replace(path)
         self.written += 1
         self.rows -= rows

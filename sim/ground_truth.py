@@ -97,6 +97,7 @@ def write_ground_truth(path: Path, gt: GroundTruth) -> Path:
     mesh_file = f"{gt.part['name']}.gt.ply"
     mesh_path = path.with_name(mesh_file)
     blob = gt.mesh.export(file_type="ply", encoding="binary")
+    assert isinstance(blob, bytes)
     if not (mesh_path.exists() and mesh_path.read_bytes() == blob):
         tmp = mesh_path.with_name(mesh_path.name + ".tmp")
         tmp.write_bytes(blob)
@@ -123,6 +124,8 @@ def read_ground_truth(path: Path | str) -> GroundTruth:
     try:
         mesh_path = path.with_name(data["part"]["mesh"])
         mesh = trimesh.load(mesh_path, force="mesh", process=False)
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise SceneFormatError(f"{mesh_path}: not a triangle mesh")
         poses = np.array([i["T_camera_object"] for i in data["instances"]], dtype=np.float64).reshape(-1, 4, 4)
         known = {"format", "version", "scene", "part", "instances", "T_world_camera", "bin", "camera"}
         return GroundTruth(

@@ -33,7 +33,8 @@ def object_grasps(mesh: trimesh.Trimesh, gripper: Gripper, samples: int, seed: i
     """
     o3d = open3d()
     rng = np.random.default_rng(seed)
-    points, faces = trimesh.sample.sample_surface(mesh, samples, seed=seed)
+    sampled = trimesh.sample.sample_surface(mesh, samples, seed=seed)
+    points, faces = sampled[0], sampled[1]
     normals = mesh.face_normals[faces]
     # a direction into the part, inside the friction cone of the first contact
     half = 0.8 * gripper.friction_half_angle_rad

@@ -65,6 +65,15 @@ class Heap:
     at_rest: bool
 
 
+def _mujoco() -> Any:
+    """The ``mujoco`` module (an optional dependency: the ``sim`` extra)."""
+    try:
+        import mujoco
+    except ImportError:  # pragma: no cover - only without the extra
+        raise ConfigError("binpick synth needs MuJoCo: pip install 'binpick[sim]'") from None
+    return mujoco
+
+
 def _fmt(values: np.ndarray | tuple[float, ...]) -> str:
     return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
 
@@ -106,7 +115,7 @@ def heap_mjcf(part: Part, bin_config: BinConfig, count: int, config: HeapConfig)
 
 def simulate_heap(part: Part, bin_config: BinConfig, config: HeapConfig, rng: np.random.Generator) -> Heap:
     """Drop ``count`` copies of ``part`` (count drawn from the config's range) into the bin."""
-    import mujoco
+    mujoco = _mujoco()
 
     count = int(rng.integers(config.count_min, config.count_max + 1))
     model = mujoco.MjModel.from_xml_string(heap_mjcf(part, bin_config, count, config))
@@ -115,7 +124,7 @@ def simulate_heap(part: Part, bin_config: BinConfig, config: HeapConfig, rng: np
     radius = part.bounding_radius_m
     a = max(bin_config.inner_length_m / 2 - radius, 0.0)
     b = max(bin_config.inner_width_m / 2 - radius, 0.0)
-    quats = Rotation.random(count, random_state=rng).as_quat(scalar_first=True)
+    quats = Rotation.random(count, rng=rng).as_quat(scalar_first=True)
     steps_per_wave = max(1, round(config.wave_interval_s / config.timestep_s))
     for start in range(0, count, config.per_wave):  # one iteration per wave, a handful in all
         wave = range(start, min(start + config.per_wave, count))
@@ -167,7 +176,7 @@ def settle_from(part: Part, bin_config: BinConfig, T_world_object: np.ndarray, c
     Starts at rest from the given poses and simulates until every part is at rest again or
     ``config.settle_time_s`` has passed; parts that leave the bin are dropped from the result.
     """
-    import mujoco
+    mujoco = _mujoco()
 
     poses = np.asarray(T_world_object, dtype=np.float64).reshape(-1, 4, 4)
     count = len(poses)
@@ -187,7 +196,7 @@ def settle_from(part: Part, bin_config: BinConfig, T_world_object: np.ndarray, c
 
 def _run_until_rest(model: Any, data: Any, count: int, config: HeapConfig) -> bool:
     """Step until every part is slower than the rest thresholds (checked every 0.1 s) or the settle time is up."""
-    import mujoco
+    mujoco = _mujoco()
 
     check_every = max(1, round(0.1 / config.timestep_s))
     settle_steps = round(config.settle_time_s / config.timestep_s)

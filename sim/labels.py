@@ -159,7 +159,8 @@ def occluded_fractions(
 ) -> np.ndarray:
     """(N,) fraction of each instance's camera-facing surface hidden by other parts or the bin
     (or outside the image), from ``samples`` fixed surface points per instance."""
-    points, faces = gt.mesh.sample(samples, return_index=True, seed=0)
+    sampled = trimesh.sample.sample_surface(gt.mesh, samples, seed=0)
+    points, faces = sampled[0], sampled[1]
     normals = gt.mesh.face_normals[faces]
     R, t = gt.T_camera_object[:, :3, :3], gt.T_camera_object[:, :3, 3]
     X = np.einsum("nij,mj->nmi", R, points) + t[:, None]  # (N, M, 3)

@@ -258,11 +258,11 @@ def convex_pieces(mesh: trimesh.Trimesh, pieces: int, seed: int) -> tuple[Collis
     """Approximate convex decomposition: k-means clusters of surface samples, one hull per cluster."""
     from scipy.cluster.vq import kmeans2
 
-    points = np.asarray(mesh.sample(4000, seed=seed), dtype=np.float64)
+    points = np.asarray(trimesh.sample.sample_surface(mesh, 4000, seed=seed)[0], dtype=np.float64)
     k = max(1, min(pieces, len(points) // 20))
     if k == 1:
         return (CollisionShape("mesh", vertices=np.asarray(mesh.convex_hull.vertices)),)
-    _, label = kmeans2(points, k, seed=seed, minit="++")
+    _, label = kmeans2(points, k, rng=np.random.default_rng(seed), minit="++")
     shapes = []
     for cluster in range(k):  # a handful of clusters, not a loop over points
         members = points[label == cluster]

@@ -60,7 +60,7 @@ def camera_pose(camera: StereoCameraConfig, view: ViewConfig, rng: np.random.Gen
     tilt_vec = tilt * np.array([np.cos(axis_angle), np.sin(axis_angle), 0.0])
     R = Rotation.from_rotvec(tilt_vec).as_matrix() @ down
     u, v = stereo_centre_pixel(camera, view.distance_m)
-    p_camera = camera.left.lift(np.array([u, v]), view.distance_m)
+    p_camera = camera.left.lift(np.array([u, v]), np.asarray(view.distance_m))
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = -R @ p_camera  # the floor centre (world origin) sits at p_camera in the camera frame
