@@ -332,6 +332,19 @@ class ClientView:
             self.gui.order.value = order
             self.show_selection()
 
+    def set_skip_labelled_by(self, who: str) -> None:
+        """Whose labels the queue moves past: "anyone" (split the work) or "me" (agreement)."""
+        if who == self.state.skip_labelled_by:
+            return
+        with self._lock:
+            try:
+                self.session.set_skip_labelled_by(who)
+            except BinpickError as error:
+                self.notify("Queue", str(error), error=True)
+                return
+            self.state.skip_labelled_by = who
+            self.gui.skip_labelled_by.value = who
+
     def set_filter(
         self,
         label: str | None = None,

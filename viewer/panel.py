@@ -12,6 +12,7 @@ import numpy as np
 
 from annotator.hotkeys import Hotkeys
 from annotator.queue import ANY, LABEL_FILTERS, ORDERS
+from annotator.session import SKIP_LABELLED_BY
 from viewer.state import CLOUD_COLORS, COLOR_BY
 
 if TYPE_CHECKING:
@@ -66,6 +67,13 @@ class Panel:
         with tabs.add_tab("Queue"):
             self.order = gui.add_dropdown("Order", ORDERS, initial_value=view.state.order)
             self.order.on_update(lambda e: view.set_order(e.target.value))
+            self.skip_labelled_by = gui.add_dropdown(
+                "Move past labels of",
+                SKIP_LABELLED_BY,
+                initial_value=view.state.skip_labelled_by,
+                hint="anyone: operators split the work; me: every operator labels every grasp (agreement)",
+            )
+            self.skip_labelled_by.on_update(lambda e: view.set_skip_labelled_by(e.target.value))
             self.label_filter = gui.add_dropdown("Label", tuple(LABEL_FILTERS), initial_value=view.state.label_filter)
             self.label_filter.on_update(lambda e: view.set_filter(label=e.target.value))
             self.score_range = gui.add_multi_slider("Score", 0.0, 1.0, 0.01, (0.0, 1.0))

@@ -19,6 +19,7 @@ class GuiState:
     operator: str
     scene_index: int = 0
     order: str = "uncertain"
+    skip_labelled_by: str = "anyone"
     label_filter: str = "all"
     score_range: tuple[float, float] = (0.0, 1.0)
     source_filter: str = "any"

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from annotator.queue import FEASIBLE, NONE
+from annotator.queue import DISPUTED, FEASIBLE, NONE
 from viewer.candidate_overlay import LABEL_COLORS
 from viewer.frames import transform
 
@@ -190,3 +190,16 @@ def test_next_scene_with_work_and_other_clients_recoloured(served):
         jaws = b.client.scene.get_handle_by_name("/bin/candidates/jaws")
     assert tuple(jaws.colors[0, 0]) == LABEL_COLORS[FEASIBLE]  # ben's view shows ana's labels
     assert "this scene 12 / 12" in b.gui.summary.content
+
+
+def test_move_past_my_labels_only_gives_both_operators_the_same_grasp(served):
+    a, b = served.connect("ana"), served.connect("ben")
+    b.set_skip_labelled_by("me")
+    head = a.state.selected
+    a.label("feasible")
+    b.next()
+    b.previous()
+    assert b.state.selected == head  # still ben's to label
+    b.label("infeasible")
+    assert b.session.labels.codes[head] == DISPUTED
+    assert b.gui.skip_labelled_by.value == "me"
