@@ -152,7 +152,7 @@ class ClientView:
         """Take the operator name this browser used last time (kept in its localStorage)."""
         try:
             name = self.client.local_storage.get_item(OPERATOR_KEY, timeout=timeout_s)
-        except (TimeoutError, RuntimeError):
+        except Exception:  # no answer, a closed tab or a stopped server: keep the default name
             return
         if name:
             self.set_operator(name)
