@@ -98,8 +98,9 @@ class GraspLabels:
     instance: (N,) int16 the part both fingers touch (-1 none). touch_m: (N, 2, 3) the touch
     points (NaN where none). width_m: (N,) their distance. occluded_fraction: (N,) of that part.
     approach_v: (N, 3) the stage-2 approach vector (length L), NaN where there is none.
-    tilt_deg: (N,) angle between ``approach_v`` and "up". free_4dof: (N,) bool, the straight
-    approach along the camera's z axis is collision-free (and the grasp passes checks 1-3).
+    tilt_deg: (N,) angle between ``approach_v`` and "up". free_4dof: (N,) bool, the 4-DoF grasp
+    (straight down the camera's z axis, fingers closing perpendicular to it) would succeed:
+    :meth:`SceneLabeller.judge` with ``v = [0, 0, -L]``.
     """
 
     feasible: np.ndarray
@@ -219,13 +220,25 @@ class SceneLabeller:
 
     # --- checks 1-3 -------------------------------------------------------------------------------
 
-    def _touch(self, candidates: Candidates) -> dict[str, np.ndarray]:
-        """Checks 1-3 for every candidate: touch points, instance, width and the failing reason."""
+    def _touch(self, candidates: Candidates, approach: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Checks 1-3 for every candidate: touch points, instance, width and the failing reason.
+
+        approach: (N, 3) unit approach directions, or None for approaches perpendicular to the
+        candidate's stroke (the fingers then close along the stroke, pads ``closing_depth_m`` down
+        the view axis). With an approach, the fingers close perpendicular to it (the stroke with its
+        component along the approach removed), ``closing_depth_m`` along it: a straight-down
+        approach on a tilted part closes on a horizontal line, as a 4-DoF gripper does.
+        """
         g, c = self.gripper, self.config
         n = len(candidates)
         u = candidates.closing_m
         centre = candidates.center_m.astype(np.float64)
-        P = centre + c.closing_depth_m * np.array([0.0, 0.0, 1.0])
+        if approach is None:
+            P = centre + c.closing_depth_m * np.array([0.0, 0.0, 1.0])
+        else:
+            a = _unit(np.asarray(approach, dtype=np.float64).reshape(n, 3))
+            u = _unit(u - np.sum(u * a, axis=1, keepdims=True) * a)
+            P = centre + c.closing_depth_m * a
         r_open = np.minimum(candidates.width_m.astype(np.float64) / 2 + c.clearance_m, g.opening_max_m / 2)
         origins = np.concatenate([P - u * r_open[:, None], P + u * r_open[:, None]])
         dirs = np.concatenate([u, -u])
@@ -356,8 +369,6 @@ class SceneLabeller:
             v_hat, allowed = self.approach_directions(u)
             origin = touch["touch"][idx].mean(axis=1)
             opening = np.minimum(touch["width"][idx] + 2 * self.config.clearance_m, self.gripper.opening_max_m)
-            straight = np.broadcast_to(np.array([0.0, 0.0, 1.0]), (len(idx), 1, 3))
-            free_4dof[idx] = self.collision_free(origin, u, straight, opening, inst)[:, 0]
             best = self.most_upward_free(origin, u, v_hat, allowed, opening, inst)
             good = best >= 0
             has_free[idx] = good
@@ -366,6 +377,9 @@ class SceneLabeller:
             tilt[idx[good]] = np.rad2deg(np.arccos(np.clip(chosen[good] @ self.up, -1, 1)))
         reason = touch["reason"].copy()
         reason[ok & ~has_free] = REASONS.index("collision")
+        if n:
+            straight = np.broadcast_to(np.array([0.0, 0.0, -L]), (n, 3))
+            free_4dof = self.judge(candidates, straight)["success"]
         return GraspLabels(
             feasible=reason == 0,
             reason=reason,
@@ -375,7 +389,7 @@ class SceneLabeller:
             occluded_fraction=touch["occluded"],
             approach_v=approach_v,
             tilt_deg=tilt,
-            free_4dof=free_4dof & ok,
+            free_4dof=free_4dof,
         )
 
     def judge(self, candidates: Candidates, approach_v: np.ndarray) -> dict[str, np.ndarray]:
@@ -386,12 +400,13 @@ class SceneLabeller:
         in along ``-approach_v`` without collision; ``reason`` (N,) int8 (:data:`REASONS`);
         ``instance`` (N,) int16, the part that would be picked (-1 where none).
         """
-        touch = self._touch(candidates)
+        approach = -_unit(np.asarray(approach_v, dtype=np.float64).reshape(len(candidates), 3))
+        touch = self._touch(candidates, approach)
         ok = touch["reason"] == 0
         idx = np.flatnonzero(ok)
         free = np.zeros(len(candidates), bool)
         if len(idx):
-            a = -_unit(np.asarray(approach_v, dtype=np.float64)[idx])[:, None, :]
+            a = approach[idx][:, None, :]
             origin = touch["touch"][idx].mean(axis=1)
             opening = np.minimum(touch["width"][idx] + 2 * self.config.clearance_m, self.gripper.opening_max_m)
             free[idx] = self.collision_free(

@@ -134,3 +134,21 @@ def test_gripper_volume_fills_fingers_and_palm(gripper):
     # neighbouring lattice points are never farther apart than the spacing
     xs = np.unique(np.round(points[side == 0, 0], 9))
     assert np.diff(xs).max() <= spacing + 1e-9
+
+
+def test_a_tilted_wide_part_needs_the_tilted_approach(channel_part, gripper):
+    # a channel rolled 25 degrees about its length: its wall tops differ in height by about 21 mm,
+    # so fingers closing horizontally (4-DoF) miss the lower wall; closing along the tilt works
+    T = pose(0, 0, 0.1)
+    roll = np.deg2rad(25.0)
+    T[:3, :3] = [[1, 0, 0], [0, np.cos(roll), -np.sin(roll)], [0, np.sin(roll), np.cos(roll)]]
+    synth = _scene(channel_part, [T])
+    labeller = SceneLabeller(synth.gt, gripper, LabelConfig())
+    cand = _across_walls(synth)
+    labels = labeller.label(cand)
+    assert labels.feasible[0], REASONS[labels.reason[0]]
+    assert labels.tilt_deg[0] == pytest.approx(25.0, abs=6.0)
+    assert labeller.judge(cand, labels.approach_v)["success"][0]
+    four = labeller.judge(cand, np.array([[0.0, 0.0, -gripper.approach_length_m]]))
+    assert not four["success"][0] and not labels.free_4dof[0]
+    assert REASONS[four["reason"][0]] in ("no_touch", "not_one_part", "contact_off_part", "not_antipodal", "width")
