@@ -92,6 +92,8 @@ def build_jobs(args: SynthArgs) -> list:
     jobs = []
     for spec in args.part:  # a few parts
         is_mesh = spec not in PROCEDURAL
+        if is_mesh and Path(spec).suffix.lower() not in (".stl", ".obj", ".ply"):
+            raise ConfigError(f"--part: {spec!r} is neither a part ({', '.join(PROCEDURAL)}) nor a .stl/.obj/.ply mesh")
         if is_mesh and args.units is None:
             raise ConfigError(f"--part {spec}: a mesh file needs --units ({', '.join(MESH_UNITS)})")
         units = args.units or "m"
