@@ -160,7 +160,7 @@ class Panel:
             if row < len(recent):
                 d = recent[row]
                 flag = " ⚠" if d.flag else ""
-                handle.label = f"{d.label[:4]} {d.candidate_id & 0xFFFFFFFFFFFFFFFF:016x}"[:22] + flag
+                handle.label = f"{d.label} {d.candidate_id & 0xFFFFFFFFFFFFFFFF:016x}"[: len(d.label) + 9] + flag
                 handle.visible = True
             else:
                 handle.visible = False
