@@ -1,0 +1,100 @@
+"""``binpick export --db FILE --out DIR [--format npz|cornell] [--scene ID] [--model CKPT]``
+
+Exports the database's labelled grasps (:mod:`annotator.export`): ``npz`` writes crops at the
+model's fixed metric scale aligned to the jaw axis, with labels, candidate and scene ids, scene
+hashes, operators and times, in shards and a ``manifest.json`` with provenance and sha256 (the
+folder is a dataset ``binpick train --stage 1 --data DIR`` reads); ``cornell`` writes each scene's
+feasible (``cpos``) and infeasible (``cneg``) grasps as Cornell rectangles. Every export is
+recorded in the database's ``exports`` table.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import tyro
+
+from store.errors import ConfigError
+
+
+@dataclass
+class ExportArgs:
+    """Export labelled crops (npz) or feasible grasps (Cornell rectangles)."""
+
+    db: Path
+    """The label database."""
+    out: Path
+    """Folder to write (must not exist yet, or be empty)."""
+    format: Literal["npz", "cornell"] = "npz"
+    """npz: labelled crops + manifest; cornell: rectangle text files per scene + manifest."""
+    scene: str | None = None
+    """Only this scene (its id, as 'binpick db stats' and the app show it)."""
+    model: Path | None = None
+    """npz: checkpoint whose crop configuration to use (default: newest registered, else model/default/)."""
+    crop_size: int | None = None
+    """npz: crop side in pixels, instead of a model's (with --crop-extent-m)."""
+    crop_extent_m: float | None = None
+    """npz: metres the crop spans at the grasp centre, instead of a model's (with --crop-size)."""
+    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human",)
+    """Label sources that count."""
+    disagreements: Literal["exclude", "majority"] = "exclude"
+    """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""
+    shard_size: int = 10000
+    """npz: crops per shard file."""
+    compress: bool = False
+    """npz: compress the shards."""
+    no_negatives: bool = False
+    """cornell: write only the feasible grasps (cpos), no cneg files."""
+    json: bool = False
+    """Print one JSON object."""
+
+
+def run(args: ExportArgs) -> dict[str, Any]:
+    from annotator.export import export_cornell, export_crops
+    from annotator.retrain import LabelRule, latest_parent
+    from model.checkpoint import read_meta
+    from model.crops import CropConfig
+    from store.db import LabelStore
+
+    rule = LabelRule(sources=tuple(args.source), disagreements=args.disagreements)
+    with LabelStore.open(args.db, create=False) as store:
+        if args.format == "cornell":
+            return export_cornell(store, args.out, rule, args.scene, negatives=not args.no_negatives).to_dict()
+        if (args.crop_size is None) != (args.crop_extent_m is None):
+            raise ConfigError("--crop-size and --crop-extent-m go together")
+        model_info = gripper = None
+        if args.crop_size is not None and args.crop_extent_m is not None:
+            if args.model is not None:
+                raise ConfigError("give either --model or --crop-size/--crop-extent-m, not both")
+            crop = CropConfig(size_px=args.crop_size, extent=args.crop_extent_m, scale="metric")
+        else:
+            folder = args.model or latest_parent(store)
+            if folder is None:
+                raise ConfigError(
+                    "no model to take the crop configuration from: give --model CKPT or --crop-size N --crop-extent-m M"
+                )
+            from annotator.cnn_scorer import model_version
+
+            meta = read_meta(folder)
+            crop = CropConfig.from_dict(meta["crop"])
+            gripper = meta["gripper"]
+            model_info = {"path": str(Path(folder).resolve()), "version": model_version(Path(folder))}
+        return export_crops(
+            store, args.out, crop, rule, args.scene, gripper, model_info, args.shard_size, args.compress
+        ).to_dict()
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(ExportArgs, args=argv, prog="binpick export")
+    summary = run(args)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        files = ", ".join(f["path"] for f in summary["files"][:4]) + (" ..." if len(summary["files"]) > 4 else "")
+        print(
+            f"{summary['count']} labelled grasps -> {summary['out']} ({files}); manifest sha256 {summary['manifest_sha256']}"
+        )
+    return 0

@@ -1,0 +1,130 @@
+"""``binpick report --db FILE --model CKPT [--json] [--all] [--threshold P]``
+
+Failure modes of a model on the labelled candidates it did not train on (:mod:`annotator.failure_modes`):
+the confusion matrix, false positives and false negatives grouped by physics-tied causes (missing
+depth in the jaw region, near the bin / ROI border, touching neighbours, tilted surface, opening
+width near the gripper's limits) with counts, rates and candidate ids, and likely label errors
+(confident learning). ``--json`` prints the whole report as one object.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import tyro
+
+
+@dataclass
+class ReportArgs:
+    """Failure modes of a model on the labelled candidates."""
+
+    db: Path
+    """The label database."""
+    model: Path
+    """Checkpoint folder of the model to judge."""
+    json: bool = False
+    """Print the whole report as one JSON object."""
+    all: bool = False
+    """Judge every labelled candidate, also those of the model's training scenes."""
+    threshold: float = 0.5
+    """Score at and above which a grasp counts as predicted feasible."""
+    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human",)
+    """Label sources that count."""
+    disagreements: Literal["exclude", "majority"] = "exclude"
+    """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""
+    gripper: Path | None = None
+    """Gripper file for the geometric causes (default: the model's)."""
+    show: int = 5
+    """Text output: candidate ids listed per group."""
+    min_clearance_mm: float = 4.0
+    """Touching neighbours below this clearance around the open fingers."""
+    border_mm: float = 10.0
+    """Near the border within this distance of the ROI / image border."""
+    tilt_deg: float = 30.0
+    """Tilted above this angle between surface normal and viewing ray."""
+    missing_depth: float = 0.10
+    """Missing depth above this share of the jaw region."""
+    width_margin_mm: float = 4.0
+    """Width near the gripper's limits within this margin."""
+
+
+def run(args: ReportArgs) -> dict[str, Any]:
+    from annotator.failure_modes import CauseThresholds, failure_report
+    from annotator.retrain import LabelRule
+    from model.gripper import Gripper
+    from store.db import LabelStore
+
+    thresholds = CauseThresholds(
+        missing_depth_fraction=args.missing_depth,
+        border_distance_m=args.border_mm / 1000,
+        clearance_m=args.min_clearance_mm / 1000,
+        tilt_deg=args.tilt_deg,
+        width_margin_m=args.width_margin_mm / 1000,
+    )
+    gripper = Gripper.load(args.gripper) if args.gripper else None
+    with LabelStore.open(args.db, create=False) as store:
+        report = failure_report(
+            store,
+            args.model,
+            scope="all" if args.all else "held_out",
+            threshold=args.threshold,
+            rule=LabelRule(sources=tuple(args.source), disagreements=args.disagreements),
+            thresholds=thresholds,
+            gripper=gripper,
+        )
+        return report.to_dict()
+
+
+def _ids(ids: list[str], show: int) -> str:
+    if not ids:
+        return ""
+    more = f" (+{len(ids) - show})" if len(ids) > show else ""
+    return "  " + " ".join(ids[:show]) + more
+
+
+def _pct(value: float | None) -> str:
+    return "  n/a" if value is None else f"{100 * value:4.0f}%"
+
+
+def text(report: dict[str, Any], show: int = 5) -> str:
+    c, m, n = report["confusion"], report["metrics"], report["counts"]
+    fmt = lambda k: "n/a" if m.get(k) is None else f"{m[k]:.3f}"  # noqa: E731
+    lines = [
+        f"model {report['model']['version']} on {report['database']}",
+        f"scope: {report['scope']}: {n['candidates']} candidates ({n['feasible']} feasible) in {n['scenes']} scenes",
+        f"AP {fmt('average_precision')}  ROC-AUC {fmt('roc_auc')}  accuracy@{report['threshold']} "
+        f"{fmt('accuracy')}  ECE {fmt('expected_calibration_error')}",
+        "",
+        f"                 labelled feasible  labelled infeasible   (threshold {report['threshold']})",
+        f"  predicted yes  {c['true_positive']:>17}  {c['false_positive']:>19}",
+        f"  predicted no   {c['false_negative']:>17}  {c['true_negative']:>19}",
+        "",
+        "cause                 grasps  error rate (without)   FP  FN",
+    ]
+    for name, g in report["causes"].items():
+        lines.append(
+            f"  {name:<20} {g['candidates']:>6}  {_pct(g['error_rate'])} ({_pct(g['error_rate_without'])})"
+            f"   {g['false_positives']['count']:>3} {g['false_negatives']['count']:>3}   {g['description']}"
+        )
+        fp, fn = g["false_positives"]["ids"], g["false_negatives"]["ids"]
+        if fp:
+            lines.append("      FP" + _ids(fp, show))
+        if fn:
+            lines.append("      FN" + _ids(fn, show))
+    le = report["label_errors"]
+    lines += ["", f"likely label errors (confident learning): {le['count']}"]
+    for row in le["candidates"][:show]:
+        lines.append(f"  {row['id']}  labelled {row['label']:<10} score {row['score']:.3f}  by {row['operators']}")
+    if report["skipped_scenes"]:
+        lines.append(f"scenes not found on disk (skipped): {', '.join(report['skipped_scenes'])}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(ReportArgs, args=argv, prog="binpick report")
+    report = run(args)
+    print(json.dumps(report, indent=2) if args.json else text(report, args.show))
+    return 0

@@ -1,0 +1,145 @@
+"""``binpick retrain --db FILE [--parent CKPT | --scratch --gripper FILE] --out DIR [--epochs N] [--json]``
+
+Retrains the CNN's first stage (feature extractor + quality head) from the database's current
+labels (:mod:`annotator.retrain`): crops cut with the parent's crop configuration, train /
+validation split by scene, fine-tuned from ``--parent`` (default: the newest model registered in
+the database, else the committed default model) or from fresh weights (``--scratch``). Writes the
+checkpoint folder ``--out``, registers it in the database's ``models`` table with its parent and
+stores its scores of every candidate as predictions of the new version.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from store.errors import ConfigError
+
+
+@dataclass
+class RetrainArgs:
+    """Retrain stage 1 (extractor + quality head) from the database's labels."""
+
+    db: Path
+    """The label database."""
+    out: Path
+    """New checkpoint folder (must not exist yet, or be empty)."""
+    parent: Path | None = None
+    """Checkpoint to fine-tune (default: the newest registered model, else model/default/)."""
+    scratch: bool = False
+    """Train fresh weights instead of fine-tuning (needs --gripper)."""
+    gripper: Path | None = None
+    """--scratch: gripper file (TOML/JSON) the model is for."""
+    crop_size: int = 48
+    """--scratch: crop side, pixels (a multiple of 8)."""
+    crop_extent_m: float | None = None
+    """--scratch: metres the crop spans at the grasp centre (default 2 x the gripper's largest opening)."""
+    widths: tuple[int, int, int, int] | None = None
+    """--scratch: channels of the 4 extractor stages."""
+    epochs: int = 10
+    """Passes over the training split."""
+    batch_size: int = 64
+    """Crops per step."""
+    lr: float | None = None
+    """Learning rate (default 5e-4 fine-tuning, 2e-3 from scratch)."""
+    val_fraction: float = 0.2
+    """Share of scenes held out for validation (whole scenes)."""
+    seed: int = 0
+    """Seed of the split, shuffling, augmentation and fresh weights."""
+    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human",)
+    """Label sources that count."""
+    disagreements: Literal["exclude", "majority"] = "exclude"
+    """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""
+    max_minutes: float | None = None
+    """Stop training after this many minutes (the best epoch so far is kept)."""
+    threads: int | None = None
+    """Torch CPU threads (default: every core this process may use)."""
+    device: str | None = None
+    """Torch device (default: cuda when available, else cpu)."""
+    no_score: bool = False
+    """Do not store the new model's scores of every candidate."""
+    json: bool = False
+    """Print one JSON object."""
+    quiet: bool = False
+    """No per-epoch lines on stderr."""
+
+
+def run(args: RetrainArgs) -> dict:
+    from annotator.retrain import LabelRule, RetrainConfig, latest_parent, retrain, stderr_log
+    from model.crops import CropConfig
+    from model.gripper import Gripper
+    from store.db import LabelStore
+
+    if args.scratch and args.parent is not None:
+        raise ConfigError("--scratch and --parent exclude each other")
+    crop = gripper = None
+    if args.scratch:
+        if args.gripper is None:
+            raise ConfigError("--scratch needs --gripper FILE (the gripper the new model is for)")
+        gripper = Gripper.load(args.gripper)
+        extent = args.crop_extent_m or 2.0 * gripper.opening_max_m
+        crop = CropConfig(size_px=args.crop_size, extent=float(extent), scale="metric")
+    config = RetrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        val_fraction=args.val_fraction,
+        seed=args.seed,
+        max_minutes=args.max_minutes,
+        threads=args.threads,
+        device=args.device,
+        labels=LabelRule(sources=tuple(args.source), disagreements=args.disagreements),
+        scratch=args.scratch,
+        crop=crop,
+        gripper=gripper,
+        widths=args.widths,
+        score_all=not args.no_score,
+        progress=not args.quiet and not args.json,
+    )
+    log = None if args.quiet else stderr_log
+    with LabelStore.open(args.db, create=False) as store:
+        parent = args.parent
+        if parent is None and not args.scratch:
+            parent = latest_parent(store)
+            if parent is None:
+                raise ConfigError(
+                    f"{args.db}: no parent model (none registered, no model/default/); give --parent CKPT "
+                    "or --scratch --gripper FILE"
+                )
+            if log:
+                log(f"fine-tuning {parent}")
+        result = retrain(store, args.out, parent, config, log=log)
+    return result.to_dict()
+
+
+def _text(summary: dict) -> str:
+    m, labels, split = summary["metrics"], summary["labels"], summary["split"]
+
+    def num(key: str) -> str:
+        value = m.get(key)
+        return "n/a" if value is None else f"{value:.3f}"
+
+    lines = [
+        f"model {summary['version']} (parent {summary['parent_version'] or 'none'}) -> {summary['checkpoint']}",
+        f"labels: {labels['labelled']} ({labels['feasible']} feasible, {labels['infeasible']} infeasible) "
+        f"from {labels['scenes']} scenes; left out {labels['left_out']}",
+        f"split by scene: {split['train_scenes']} training, {split['validation_scenes']} validation scenes "
+        f"({split['validation']['crops']} held-out crops)",
+        f"held out: AP {num('average_precision')}  ROC-AUC {num('roc_auc')}  accuracy@0.5 {num('accuracy_at_0_5')}"
+        f"  ECE {num('expected_calibration_error')}",
+        f"predictions stored: {summary['predictions']}"
+        + (f" (scenes not found: {len(summary['skipped_scenes'])})" if summary["skipped_scenes"] else ""),
+        "seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in summary["seconds"].items()),
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(RetrainArgs, args=argv, prog="binpick retrain")
+    summary = run(args)
+    print(json.dumps(summary, indent=2) if args.json else _text(summary))
+    return 0
