@@ -25,6 +25,8 @@ Both stages carry ``source`` <U12 (N,): ``sampler`` or ``ground-truth``.
 from __future__ import annotations
 
 import json
+import shutil
+import tempfile
 import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -230,11 +232,29 @@ def iter_labelled(paths: list[Path], config: DatasetConfig, workers: int) -> Ite
 def build_dataset(
     paths: list[Path], out: Path, config: DatasetConfig, workers: int = 1, progress: bool = True
 ) -> dict[str, Any]:
-    """Write the dataset folder ``out`` from synthetic scene files; returns meta.json's content."""
+    """Write the dataset folder ``out`` from synthetic scene files; returns meta.json's content.
+
+    Nothing is left behind on an error: the folder appears only when complete.
+    """
+    if out.exists() and any(out.iterdir()):
+        raise BinpickError(f"--out: {out} exists and is not empty; choose a new folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # everything is written into a hidden sibling first and renamed into place when complete
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        meta = _build(paths, work, config, workers, progress)
+        if out.exists():
+            out.rmdir()
+        work.replace(out)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return meta
+
+
+def _build(paths: list[Path], out: Path, config: DatasetConfig, workers: int, progress: bool) -> dict[str, Any]:
     from tqdm import tqdm
 
-    if (out / "meta.json").exists() or (out / "stage1").exists():
-        raise BinpickError(f"--out: {out} already holds a dataset; choose a new folder")
     t0 = time.perf_counter()
     writers = {1: ShardWriter(out / "stage1"), 2: ShardWriter(out / "stage2")}
     scenes, parts = [], []

@@ -74,3 +74,23 @@ def test_synth_then_dataset_commands_make_crops_the_trainer_reads(tmp_path, caps
         assert set(shard["source"].tolist()) <= {"sampler", "ground-truth"}
         assert from_sampler.sum() <= stage1.label.sum(), "stage 2 holds only feasible sampler candidates"
         np.testing.assert_allclose(np.linalg.norm(shard["approach_v"], axis=1), 0.10, rtol=1e-5)
+
+
+def test_dataset_refuses_a_used_folder_and_leaves_nothing_on_a_bad_scene(tmp_path, gripper):
+    from model.crops import CropConfig
+    from model.sampling import SamplerConfig
+    from sim.dataset import DatasetConfig, build_dataset
+    from sim.labels import LabelConfig
+    from store.errors import BinpickError
+
+    config = DatasetConfig(CropConfig(size_px=32, extent=0.12), gripper, SamplerConfig(), LabelConfig())
+    used = tmp_path / "used"
+    used.mkdir()
+    (used / "meta.json").write_text("{}")
+    with pytest.raises(BinpickError, match="not empty"):
+        build_dataset([], used, config, progress=False)
+    broken = tmp_path / "broken.tif"
+    broken.write_bytes(b"not a tiff")
+    with pytest.raises(BinpickError, match=r"broken\.tif"):
+        build_dataset([broken], tmp_path / "new", config, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.tif", "used"]
