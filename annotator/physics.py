@@ -25,6 +25,8 @@ PRE_GRASP_MARGIN_M = 0.01
 COLLISION_POINTS = 3
 #: how far around the gripper clearance is looked for, metres
 CLEARANCE_SEARCH_M = 0.03
+#: how far past the grasp centre the fingertips must get to hold the part, metres
+MIN_FINGER_REACH_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,10 @@ class PhysicsHints:
     friction_angle_rad: (2,) angle between each contact's outward image-plane normal and the
         direction the finger pushes from, compared against ``friction_limit_rad`` = atan(mu).
     closing_points: cloud points between the jaws (the material that would be grasped).
-    finger_points: cloud points inside the two open fingers at the grasp pose.
+    finger_points: cloud points in the way of the two open fingers between the approach's start
+        of the fingers and ``MIN_FINGER_REACH_M`` past the grasp centre (the fingers cannot close).
+    finger_reach_m: how far past the grasp centre the fingertips get before touching anything
+        (at most ``finger_depth_m``; negative: they stop short of the contacts).
     approach_points: cloud points in the fingers' swept volume along the last
         ``approach_length_m`` of the approach (excluding the part between the jaws).
     clearance_m: smallest distance from that swept volume to a cloud point around it
@@ -49,6 +54,7 @@ class PhysicsHints:
     friction_limit_rad: float
     closing_points: int
     finger_points: int
+    finger_reach_m: float
     approach_points: int
     clearance_m: float
 
@@ -74,7 +80,7 @@ class PhysicsHints:
         if self.closing_points == 0:
             out.append("nothing between the jaws")
         if self.finger_points >= COLLISION_POINTS:
-            out.append(f"a finger collides ({self.finger_points} points)")
+            out.append(f"a finger collides ({self.finger_points} points, reach {self.finger_reach_m * 1000:.0f} mm)")
         if self.approach_points >= COLLISION_POINTS:
             out.append(f"approach path blocked ({self.approach_points} points)")
         return out
@@ -95,7 +101,8 @@ class PhysicsHints:
             f"{ok if self.in_friction_cone else bad} friction {a1:.0f}° / {a2:.0f}° "
             f"(cone {math.degrees(self.friction_limit_rad):.0f}°)",
             f"{ok if self.closing_points else bad} {self.closing_points} points between the jaws",
-            f"{ok if self.finger_points < COLLISION_POINTS else bad} {self.finger_points} points in the fingers",
+            f"{ok if self.finger_points < COLLISION_POINTS else bad} fingers reach {self.finger_reach_m * 1000:.0f} mm "
+            f"past the contacts ({self.finger_points} points in the way)",
             f"{ok if self.approach_points < COLLISION_POINTS else bad} {self.approach_points} points on the approach,"
             f" clearance {self.clearance_m * 1000:.1f} mm",
         ]
@@ -177,8 +184,11 @@ def physics_hints(
     swept = (z >= -depth - gripper.approach_length_m) & (z < -depth)
     in_finger_x = (x >= inner) & (x <= outer)
     closing = in_jaw_y & at_grasp & (x < width_m / 2)
-    finger = in_jaw_y & at_grasp & in_finger_x
-    approach = in_jaw_y & swept & in_finger_x
+    footprint = in_jaw_y & in_finger_x
+    finger = footprint & (z >= -depth) & (z <= MIN_FINGER_REACH_M)
+    ahead = z[footprint & (z >= -depth) & (z <= depth)]
+    reach = float(min(ahead.min(), depth)) if ahead.size else depth
+    approach = footprint & swept
     # distance from the swept finger boxes (grasp pose and approach path together) to each point
     dx = np.maximum(np.maximum(inner - x, x - outer), 0.0)
     dy = np.maximum(y - half_w, 0.0)
@@ -195,6 +205,7 @@ def physics_hints(
         friction_limit_rad=gripper.friction_half_angle_rad,
         closing_points=int(closing.sum()),
         finger_points=int(finger.sum()),
+        finger_reach_m=reach,
         approach_points=int(approach.sum()),
         clearance_m=clearance,
     )

@@ -52,3 +52,20 @@ def test_four_dof_pose_approaches_along_the_view_axis_with_x_along_closing():
     assert np.allclose(T[:, :3, 2], (0, 0, 1))
     assert np.allclose(np.abs(T[:, 0, 0]), 1.0, atol=1e-6)  # the box grasps close along x
     assert np.allclose(np.einsum("nij,nik->njk", T[:, :3, :3], T[:, :3, :3]), np.eye(3), atol=1e-9)
+
+
+def test_fingers_that_can_reach_past_the_contacts_do_not_collide_but_a_wall_beside_them_does():
+    g = grasps()
+    h = g.hints(5, SamplerQualityScorer(GRIPPER), six_dof=False)
+    assert h.finger_reach_m >= GRIPPER.finger_depth_m - 1e-9  # 50 mm of free space down to the floor
+    scene = g.scene
+    raised = scene.depth.copy()
+    cols = np.flatnonzero(raised[scene.height // 2] < 0.78)
+    raised[:, cols.max() + 2 : cols.max() + 40] = 0.752  # a ledge 2 mm below the box top beside it
+    from store.scene import Scene
+
+    ledge = Scene(depth=raised, valid=scene.valid, camera=scene.camera, source=scene.source)
+    g2 = build_scene_grasps(ledge, g.candidates, SamplerQualityScorer(GRIPPER), GRIPPER)
+    h2 = g2.hints(5, SamplerQualityScorer(GRIPPER), six_dof=False)
+    assert h2.finger_points >= COLLISION_POINTS and h2.finger_reach_m < 0.005
+    assert "finger collides" in (h2.contradiction("feasible") or "")
