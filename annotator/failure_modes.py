@@ -171,11 +171,15 @@ def grasp_causes(
     uv, px_per_m = _offsets_uv(scene, candidates, along, across)
     missing = 1.0 - _lookup(scene.valid, uv, False).mean(axis=1)
 
-    # footprint of the open fingers and a clearance band around them
+    # footprint of the open fingers and a clearance band around them, sampled more densely
+    # near the fingers (quadratic spacing: about 1 mm steps at 3-4 mm from a finger)
     band = CLEARANCE_SEARCH_M
-    side = _grid(inner, outer + band, 12)  # (N, 12) distance from the centre along the closing axis
-    along = np.concatenate([side, -side], axis=1)[:, :, None].repeat(9, axis=2).reshape(n, -1)
-    across = _grid(-(half_jaw + band), half_jaw + band, 9)[:, None, :].repeat(24, axis=1).reshape(n, -1)
+    t2 = np.linspace(0.0, 1.0, 21)[1:] ** 2
+    side = np.concatenate([_grid(inner, outer, 4), outer[:, None] + band * t2[None, :]], axis=1)
+    jaw = np.concatenate([_grid(-half_jaw, half_jaw, 5), half_jaw[:, None] + band * t2[None, ::2]], axis=1)
+    jaw = np.concatenate([jaw, -jaw[:, 5:]], axis=1)
+    along = np.concatenate([side, -side], axis=1)[:, :, None].repeat(jaw.shape[1], axis=2).reshape(n, -1)
+    across = jaw[:, None, :].repeat(2 * side.shape[1], axis=1).reshape(n, -1)
     uv, _ = _offsets_uv(scene, candidates, along, across)
     distance_to_finger = np.hypot(
         np.maximum(np.maximum(inner[:, None] - np.abs(along), np.abs(along) - outer[:, None]), 0.0),
