@@ -310,13 +310,13 @@ class ClientView:
     # view options -------------------------------------------------------------------------------
 
     def set_operator(self, name: str) -> None:
-        if name == self.session.operator:
+        """Label as ``name`` from now on (the text field; an empty field keeps the last name)."""
+        if name.strip() in ("", self.session.operator):
             return
         try:
             self.session.set_operator(name)
         except BinpickError as error:
-            self.notify("Operator name", str(error), error=True)
-            self.gui.operator.value = self.session.operator
+            self.notify("Operator name", f"{error}; still labelling as {self.session.operator!r}", error=True)
             return
         self.state.operator = self.session.operator
         self.gui.operator.value = self.session.operator
