@@ -203,3 +203,13 @@ def test_move_past_my_labels_only_gives_both_operators_the_same_grasp(served):
     b.label("infeasible")
     assert b.session.labels.codes[head] == DISPUTED
     assert b.gui.skip_labelled_by.value == "me"
+
+
+def test_operator_names_per_client(served):
+    view = served.connect("ana")
+    view.set_operator("")
+    view.set_operator("bad;name")
+    assert view.state.operator == "ana" and view.state.status.startswith("Operator name")
+    view.set_operator("carla")
+    view.label("skip")
+    assert served.store.events()[0].operator == "carla"
