@@ -451,9 +451,6 @@ def retrain(
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
 
-    labels = training_labels(store, config.labels)
-    _check_labels(labels, store.path)
-
     parent_meta: dict[str, Any] = {"metrics": {}, "training": {}, "data": {}, "stages": []}
     parent_version: str | None = None
     if config.scratch:
@@ -479,8 +476,11 @@ def retrain(
             "data": loaded.data,
             "stages": loaded.stages,
         }
-        parent_version = ensure_registered(store, parent)
 
+    labels = training_labels(store, config.labels)
+    _check_labels(labels, store.path)
+    if parent is not None and not config.scratch:
+        parent_version = ensure_registered(store, Path(parent))
     cut = labelled_crops(store, labels, crop, say)
     seconds["crops"] = time.perf_counter() - t0
     data = CropSet(
