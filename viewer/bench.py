@@ -15,7 +15,9 @@ as point-map TIFFs. Scores: the default model when there is one, else the sample
 
 from __future__ import annotations
 
+import contextlib
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -95,6 +97,12 @@ def _scorer(gripper: Gripper) -> Scorer:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """``{"app": {...}}`` (module docstring); viser's own banner goes to stderr, not into the JSON."""
+    with contextlib.redirect_stdout(sys.stderr):
+        return {"app": _run(quick)}
+
+
+def _run(quick: bool) -> dict[str, Any]:
     from cli.serve import make_sampler
     from store.db import LabelStore
 
@@ -146,7 +154,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             browser.close()
             server.stop()
             store.close()
-    return {"app": app_result}
+    return app_result
 
 
 def _wait_loaded(catalog: SceneCatalog, index: int, timeout_s: float = 60.0) -> None:
