@@ -54,6 +54,12 @@ def snap_to_file_grid(values_m: np.ndarray, unit_m: float = 0.001) -> np.ndarray
     return common.to_metres(common.from_metres(np.asarray(values_m, dtype=np.float32), unit_m), unit_m)
 
 
+def _umask() -> int:
+    current = os.umask(0)
+    os.umask(current)
+    return current
+
+
 @contextlib.contextmanager
 def _atomic(paths: list[Path]) -> Iterator[list[Path]]:
     """Yield temporary paths beside ``paths``; rename them all into place on success."""
@@ -65,7 +71,9 @@ def _atomic(paths: list[Path]) -> Iterator[list[Path]]:
             os.close(fd)
             temps.append(Path(name))
         yield temps
+        mode = 0o666 & ~_umask()
         for temp, path in zip(temps, paths, strict=True):
+            os.chmod(temp, mode)  # mkstemp makes 0600 files; written scenes get the usual mode
             os.replace(temp, path)
     finally:
         for temp in temps:

@@ -147,3 +147,17 @@ def test_point_map_tiff_sidecar_is_an_ensenso_camera_node_with_column_major_k(tm
     K = np.array(node["Calibration"]["Stereo"]["Left"]["Camera"]).T
     np.testing.assert_array_equal(K, scene.camera.K)
     assert node["Sensor"]["Size"] == [scene.width, scene.height]
+
+
+def test_written_files_get_the_usual_permissions_not_mkstemps_0600(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        paths = write_point_map_tiff(tmp_path / "scene.tiff", _one_scene())
+    finally:
+        os.umask(old)
+    assert paths
+    for path in paths:
+        assert stat.S_IMODE(path.stat().st_mode) == 0o644, path
