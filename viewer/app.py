@@ -217,12 +217,11 @@ class ClientView:
         with self._lock:
             if self.grasps is None or self.session.selected is None:
                 return
-            labelled = self.session.selected
             decision = self.session.label(label)
             self.state.operator = self.session.operator
             if decision.flag:
                 self.notify("Label contradicts physics", decision.flag, error=True)
-            self.recolor([labelled])
+            self.redraw_candidates()  # cheap: one message of line segments
             self.show_selection()
             if self.session.finished:
                 self.notify("Scene done", "every candidate in this queue is labelled: press 'Next scene'")
@@ -419,10 +418,6 @@ class ClientView:
         self.candidates.draw(shown, colors)
         self.state.shown = len(shown)
         self.gui.legend.content = legend_markdown(self.state.color_by, labels.counts())
-
-    def recolor(self, indices: list[int]) -> None:
-        """After a label: redraw (cheap: one message of line segments)."""
-        self.redraw_candidates()
 
     def refresh_labels(self) -> None:
         """Labels changed elsewhere: recolour, and update the panel (called from other clients)."""
