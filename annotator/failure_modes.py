@@ -24,8 +24,10 @@ approach taken as straight down the view axis, as the 4-DoF grasp does):
   region of interest (the bin's inside, when the candidates were sampled with one) or of the
   image.
 - ``touching_neighbours``: clearance around the open fingers: the smallest distance in the image
-  plane from a finger's footprint to a surface that stands above the finger tips (nearer the
-  camera than the grasp centre's depth + ``finger_depth_m``); 0 when something is inside a finger.
+  plane from a finger's footprint to a surface the fingers must pass to reach the contacts:
+  nearer the camera than the grasp centre's depth + ``insertion_m`` (how far the finger pads
+  must reach past the contacts, default 5 mm; at most ``finger_depth_m``); 0 when such a
+  surface is inside a finger's footprint.
 - ``tilted_surface``: angle between the surface normal at the grasp centre (from the point map)
   and the viewing ray.
 - ``width_near_limit``: the contact width lies within a margin of the gripper's smallest or
@@ -68,13 +70,17 @@ class ReportError(BinpickError):
 
 @dataclass(frozen=True)
 class CauseThresholds:
-    """When a grasp counts as having each cause (metres, degrees, fractions)."""
+    """When a grasp counts as having each cause (metres, degrees, fractions).
+
+    insertion_m: how far past the contacts the finger pads must reach (for the clearance).
+    """
 
     missing_depth_fraction: float = 0.10
     border_distance_m: float = 0.010
     clearance_m: float = 0.004
     tilt_deg: float = 30.0
     width_margin_m: float = 0.004
+    insertion_m: float = 0.005
 
     def __post_init__(self) -> None:
         for key, value in asdict(self).items():
@@ -187,7 +193,7 @@ def grasp_causes(
     )
     depth = _lookup(scene.depth, uv, np.float32(np.inf))
     valid = _lookup(scene.valid, uv, False)
-    tip_depth = candidates.center_m[:, 2].astype(np.float64) + gripper.finger_depth_m
+    tip_depth = candidates.center_m[:, 2].astype(np.float64) + min(t.insertion_m, gripper.finger_depth_m)
     obstacle = valid & (depth < tip_depth[:, None])
     clearance = np.where(obstacle, distance_to_finger, band).min(axis=1)
 

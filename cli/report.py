@@ -49,6 +49,8 @@ class ReportArgs:
     """Missing depth above this share of the jaw region."""
     width_margin_mm: float = 4.0
     """Width near the gripper's limits within this margin."""
+    insertion_mm: float = 5.0
+    """How far past the contacts the finger pads must reach (surfaces above that level obstruct)."""
 
 
 def run(args: ReportArgs) -> dict[str, Any]:
@@ -63,6 +65,7 @@ def run(args: ReportArgs) -> dict[str, Any]:
         clearance_m=args.min_clearance_mm / 1000,
         tilt_deg=args.tilt_deg,
         width_margin_m=args.width_margin_mm / 1000,
+        insertion_m=args.insertion_mm / 1000,
     )
     gripper = Gripper.load(args.gripper) if args.gripper else None
     with LabelStore.open(args.db, create=False) as store:

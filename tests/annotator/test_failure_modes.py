@@ -56,6 +56,13 @@ def test_a_neighbour_a_little_beyond_the_finger_gives_its_distance():
     assert 0.0008 < values["clearance_m"][0] < 0.003 and flags["touching_neighbours"][0]
 
 
+def test_a_lower_neighbour_the_fingers_need_not_pass_is_no_obstacle():
+    # a 20 mm box top lies 20 mm below the contacts: deeper than the 5 mm the pads must reach
+    scene = boxes_scene([(300, 200, 340, 280, 0.04), (352, 200, 380, 280, 0.02)])
+    values, flags = grasp_causes(scene, grasps(scene, [(319.5, 240)], [0.037]), GRIPPER)
+    assert values["clearance_m"][0] > 0.004 and not flags["touching_neighbours"][0]
+
+
 def test_holes_in_the_jaw_region_count_as_missing_depth():
     scene = boxes_scene([(300, 200, 340, 280, 0.04)], holes=[(280, 225, 360, 255)])
     values, flags = grasp_causes(scene, grasps(scene, [(319.5, 240)], [0.037]), GRIPPER)
