@@ -371,6 +371,23 @@ class FailureReport:
             "candidates": [dict(zip(rows, values, strict=True)) for values in zip(*rows.values(), strict=True)],
         }
 
+    def per_scene(self) -> dict[str, Any]:
+        """Scene id -> candidates, false positives, false negatives, error rate (worst scenes first)."""
+        names, index = np.unique(self.labels.scene_id, return_inverse=True)
+        count = np.bincount(index, minlength=len(names))
+        fp = np.bincount(index, weights=self.false_positive, minlength=len(names)).astype(int)
+        fn = np.bincount(index, weights=self.false_negative, minlength=len(names)).astype(int)
+        order = np.argsort(-(fp + fn) / np.maximum(count, 1), kind="stable")
+        return {
+            str(names[k]): {
+                "candidates": int(count[k]),
+                "false_positives": int(fp[k]),
+                "false_negatives": int(fn[k]),
+                "error_rate": _ratio(int(fp[k] + fn[k]), int(count[k])),
+            }
+            for k in order.tolist()  # a loop over scenes
+        }
+
     def to_dict(self) -> dict[str, Any]:
         y = self.labels.label
         metrics: dict[str, Any] = quality_metrics(self.score, y) if len(y) else {}
@@ -396,6 +413,7 @@ class FailureReport:
                     "false_negatives": self._ids(self.false_negative),
                 },
                 "causes": self.causes(),
+                "per_scene": self.per_scene(),
                 "label_errors": self.label_errors(),
                 "skipped_scenes": self.skipped_scenes,
             }

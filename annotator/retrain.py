@@ -418,6 +418,7 @@ class RetrainResult:
                 "split": self.split,
                 "metrics": self.metrics,
                 "epochs": len(self.history),
+                "history": self.history,
                 "predictions": self.predictions,
                 "skipped_scenes": self.skipped_scenes,
                 "seconds": {k: round(v, 3) for k, v in self.seconds.items()},

@@ -134,6 +134,9 @@ def test_the_report_judges_the_held_out_scenes_only(report_db):
     c = out["confusion"]
     assert sum(c.values()) == out["counts"]["candidates"] == result.split["validation"]["crops"]
     assert "held out" in out["scope"]
+    per_scene = out["per_scene"]
+    assert sum(v["candidates"] for v in per_scene.values()) == out["counts"]["candidates"]
+    assert sum(v["false_positives"] for v in per_scene.values()) == c["false_positive"]
     everything = failure_report(db.store, result.checkpoint, scope="all").to_dict()
     assert everything["counts"]["candidates"] == 12 * len(db.candidates)
 
