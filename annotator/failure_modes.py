@@ -36,6 +36,7 @@ approach taken as straight down the view axis, as the 4-DoF grasp does):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -441,11 +442,20 @@ def failure_report(
     thresholds: CauseThresholds | None = None,
     gripper: Gripper | None = None,
     skip_missing: bool = True,
+    folds: int = 0,
+    fold_epochs: int = 3,
+    threads: int | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> FailureReport:
     """Score the labelled candidates in scope with the model at ``model_dir`` and group its errors.
 
     gripper: for the geometric causes (default: the gripper stored with the model). Scenes whose
     files are missing are skipped and listed (``skip_missing``), or raise.
+    folds: with k >= 2, cross-validation by scene instead: every labelled candidate is scored by
+    a fine-tune of the model (``fold_epochs`` epochs) on the other k - 1 folds of scenes
+    (:func:`annotator.retrain.out_of_fold_scores`), so the confusion matrix, the causes and the
+    likely label errors cover all labels with out-of-sample scores (Cleanlab's setting). k
+    fine-tunes cost k retrains.
     """
     from annotator.cnn_scorer import model_version
     from model.checkpoint import read_meta
@@ -453,6 +463,8 @@ def failure_report(
 
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold must lie in (0, 1), got {threshold}")
+    if folds < 0 or folds == 1:
+        raise ConfigError(f"folds must be 0 (no cross-validation) or >= 2, got {folds}")
     model_dir = Path(model_dir)
     model = load_model(model_dir)
     meta = read_meta(model_dir)
@@ -461,7 +473,9 @@ def failure_report(
         raise ReportError(f"{model_dir}: the checkpoint names no complete gripper; give one (--gripper FILE)")
     labels = training_labels(store, rule or LabelRule())
     held = held_out_scenes(meta)
-    if scope == "held_out" and held is not None:
+    if folds:
+        scope_text = f"all labelled candidates, out-of-fold scores of {folds} fine-tunes (folds by scene)"
+    elif scope == "held_out" and held is not None:
         labels = labels.subset(np.isin(labels.scene_id, held))
         scope_text = f"held out: the {len(held)} validation scene(s) of the model's retrain"
     elif scope == "held_out":
@@ -472,13 +486,17 @@ def failure_report(
         raise ReportError(f"{store.path}: no labelled candidates in scope ({scope_text})")
 
     scores: list[np.ndarray] = []
+    images: list[np.ndarray] = []
     parts: list[TrainingLabels] = []
     values: dict[str, list[np.ndarray]] = {}
     flags: dict[str, list[np.ndarray]] = {}
     skipped: list[str] = []
     for item in labelled_scenes(store, labels, skipped if skip_missing else None):  # a loop over scenes
         crops = extract_crops(item.scene, item.candidates, model.crop)
-        scores.append(model.score_crops(crops.images))
+        if folds:
+            images.append(crops.images.astype(np.float16))
+        else:
+            scores.append(model.score_crops(crops.images))
         v, f = grasp_causes(item.scene, item.candidates, gripper, thresholds)
         for k, a in v.items():
             values.setdefault(k, []).append(a)
@@ -488,15 +506,35 @@ def failure_report(
     if not parts:
         raise ReportError(f"{store.path}: every scene in scope is missing on disk ({len(skipped)} scene(s))")
     evaluated = _concat_labels(parts, labels)
+    values_all = {k: np.concatenate(a) for k, a in values.items()}
+    flags_all = {k: np.concatenate(a) for k, a in flags.items()}
+    if folds:
+        from annotator.retrain import out_of_fold_scores
+
+        score = out_of_fold_scores(
+            model_dir, np.concatenate(images), evaluated.label, evaluated.scene_id, folds, fold_epochs,
+            threads=threads, log=log,
+        )  # fmt: skip
+        scored = np.isfinite(score)
+        if not scored.any():
+            raise ReportError(f"{store.path}: no fold had labels of both classes to train on")
+        if not scored.all():
+            scope_text += f"; {int((~scored).sum())} candidates of one-class folds left out"
+        evaluated = evaluated.subset(scored)
+        values_all = {k: a[scored] for k, a in values_all.items()}
+        flags_all = {k: a[scored] for k, a in flags_all.items()}
+        score = score[scored]
+    else:
+        score = np.concatenate(scores).astype(np.float64)
     return FailureReport(
         model={"path": str(model_dir), "version": model_version(model_dir)},
         database=str(store.path),
         scope=scope_text,
         threshold=float(threshold),
         labels=evaluated,
-        score=np.concatenate(scores).astype(np.float64),
-        values={k: np.concatenate(a) for k, a in values.items()},
-        flags={k: np.concatenate(a) for k, a in flags.items()},
+        score=score,
+        values=values_all,
+        flags=flags_all,
         thresholds=thresholds or CauseThresholds(),
         skipped_scenes=skipped,
     )

@@ -1,10 +1,12 @@
-"""``binpick report --db FILE --model CKPT [--json] [--all] [--threshold P]``
+"""``binpick report --db FILE --model CKPT [--json] [--all | --folds K] [--threshold P]``
 
 Failure modes of a model on the labelled candidates it did not train on (:mod:`annotator.failure_modes`):
 the confusion matrix, false positives and false negatives grouped by physics-tied causes (missing
 depth in the jaw region, near the bin / ROI border, touching neighbours, tilted surface, opening
 width near the gripper's limits) with counts, rates and candidate ids, and likely label errors
-(confident learning). ``--json`` prints the whole report as one object.
+(confident learning). ``--folds K`` judges every label by cross-validation over scenes instead (K
+fine-tunes of the model, each scoring the scenes it did not see). ``--json`` prints the whole
+report as one object.
 """
 
 from __future__ import annotations
@@ -37,6 +39,12 @@ class ReportArgs:
     """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""
     gripper: Path | None = None
     """Gripper file for the geometric causes (default: the model's)."""
+    folds: int = 0
+    """Cross-validate by scene instead: K fine-tunes of the model score every label out of fold (K >= 2)."""
+    fold_epochs: int = 3
+    """--folds: epochs of each fine-tune."""
+    threads: int | None = None
+    """--folds: torch CPU threads."""
     show: int = 5
     """Text output: candidate ids listed per group."""
     min_clearance_mm: float = 4.0
@@ -55,7 +63,7 @@ class ReportArgs:
 
 def run(args: ReportArgs) -> dict[str, Any]:
     from annotator.failure_modes import CauseThresholds, failure_report
-    from annotator.retrain import LabelRule
+    from annotator.retrain import LabelRule, stderr_log
     from model.gripper import Gripper
     from store.db import LabelStore
 
@@ -77,6 +85,10 @@ def run(args: ReportArgs) -> dict[str, Any]:
             rule=LabelRule(sources=tuple(args.source), disagreements=args.disagreements),
             thresholds=thresholds,
             gripper=gripper,
+            folds=args.folds,
+            fold_epochs=args.fold_epochs,
+            threads=args.threads,
+            log=None if args.json else stderr_log,
         )
         return report.to_dict()
 

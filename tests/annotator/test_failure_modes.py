@@ -178,6 +178,17 @@ def test_a_label_contradicting_the_models_most_confident_score_is_a_likely_label
     assert errors["count"] == len(errors["candidates"])
 
 
+def test_cross_validation_scores_every_label_out_of_fold(report_db):
+    db, result = report_db
+    report = failure_report(db.store, result.checkpoint, folds=2, fold_epochs=1, threads=1)
+    out = report.to_dict()
+    assert out["counts"]["candidates"] == 12 * len(db.candidates)
+    assert "out-of-fold" in out["scope"]
+    assert np.all((report.score >= 0) & (report.score <= 1))
+    plain = failure_report(db.store, result.checkpoint, scope="all")
+    assert not np.allclose(np.sort(report.score), np.sort(plain.score))  # other models scored them
+
+
 def test_no_labelled_candidates_in_scope_is_one_clear_error(tmp_path):
     db = labelled_db(tmp_path / "db", scenes=2, label=False)
     with pytest.raises(ReportError, match="no labelled candidates in scope"):

@@ -10,7 +10,16 @@ import pytest
 from safetensors.torch import load_file
 
 from annotator.cnn_scorer import model_version
-from annotator.retrain import LabelRule, RetrainConfig, RetrainError, retrain, training_labels
+from annotator.retrain import (
+    LabelRule,
+    RetrainConfig,
+    RetrainError,
+    labelled_crops,
+    out_of_fold_scores,
+    retrain,
+    scene_folds,
+    training_labels,
+)
 from model.checkpoint import read_meta
 from model.crops import CropConfig
 from store.errors import ConfigError, SceneFormatError
@@ -180,3 +189,43 @@ def test_a_missing_scene_file_names_the_file_and_the_relink_command(tmp_path):
         retrain(db.store, tmp_path / "m", tiny_checkpoint(tmp_path / "p"), FAST)
     assert not (tmp_path / "m").exists()
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+# --- cross-validation by scene ------------------------------------------------------------------
+
+
+def test_scene_folds_keep_scenes_whole_and_balanced():
+    scenes = np.repeat([f"s{k}" for k in range(7)], [3, 1, 4, 1, 5, 9, 2])
+    fold = scene_folds(scenes, 3)
+    assert set(fold.tolist()) == {0, 1, 2}
+    for s in np.unique(scenes):
+        assert len(set(fold[scenes == s].tolist())) == 1
+    per_fold = [len(set(scenes[fold == f].tolist())) for f in range(3)]
+    assert sorted(per_fold) == [2, 2, 3]
+    assert scene_folds(scenes, 10).max() == 6  # at most one fold per scene
+    with pytest.raises(RetrainError, match="at least 2 labelled scenes"):
+        scene_folds(np.array(["a", "a"]), 2)
+
+
+def test_out_of_fold_scores_come_from_fine_tunes_that_never_saw_the_scene(tmp_path, monkeypatch):
+    import model.train
+
+    db = labelled_db(tmp_path / "db", scenes=4)
+    labels = training_labels(db.store)
+    cut = labelled_crops(db.store, labels, TINY_CROP)
+    seen: list[set[str]] = []
+    real = model.train.train_stage
+
+    def recording(net, data, config, **kwargs):
+        seen.append(set(data.scene.tolist()))
+        assert config.val_fraction == 0.0  # every crop of the other folds trains
+        return real(net, data, config, **kwargs)
+
+    monkeypatch.setattr(model.train, "train_stage", recording)
+    parent = tiny_checkpoint(tmp_path / "p")
+    scores = out_of_fold_scores(parent, cut.crops, labels.label, labels.scene_id, folds=2, epochs=1, threads=1)
+    assert np.all(np.isfinite(scores)) and np.all((scores >= 0) & (scores <= 1))
+    fold = scene_folds(labels.scene_id, 2)
+    for f, trained_on in enumerate(seen):
+        assert trained_on.isdisjoint(labels.scene_id[fold == f].tolist())
+    assert len(seen) == 2

@@ -74,6 +74,9 @@ def test_report_json_has_confusion_causes_and_label_errors(trained, retrained, c
     capsys.readouterr()
     assert cli.report.main(["--db", str(db), "--model", retrained["checkpoint"], "--all"]) == 0
     assert "likely label errors" in capsys.readouterr().out
+    folds = ["--folds", "2", "--fold-epochs", "1", "--threads", "1"]
+    cv = run_json(cli.report, ["--db", str(db), "--model", retrained["checkpoint"], *folds], capsys)
+    assert cv["counts"]["candidates"] == 48 and "out-of-fold" in cv["scope"]
 
 
 def test_export_npz_and_cornell(trained, retrained, capsys):
@@ -98,6 +101,7 @@ def test_export_npz_and_cornell(trained, retrained, capsys):
         (["retrain", "--db", "{empty}", "--scratch", "--out", "{tmp}/m"], "--scratch needs --gripper"),
         (["retrain", "--db", "{empty}", "--parent", "{tmp}", "--out", "{tmp}/m"], "not a checkpoint"),
         (["report", "--db", "{empty}", "--model", "{parent}"], "no labelled candidates in scope"),
+        (["report", "--db", "{empty}", "--model", "{parent}", "--folds", "1"], "folds must be 0"),
         (["export", "--db", "{empty}", "--out", "{tmp}/x", "--crop-size", "16"], "go together"),
         (["export", "--db", "{empty}", "--out", "{tmp}/x", "--format", "cornell"], "no labelled candidates in DB"),
     ],
