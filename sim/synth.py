@@ -1,8 +1,8 @@
 """One synthetic scene end to end: heap, camera pose, ground-truth render, stereo artefacts, files.
 
-Seeds: scene ``index`` of a run with base ``seed`` draws everything from
-``numpy.random.SeedSequence([seed, index])``, so a scene does not depend on how many workers made
-the run or in which order.
+Seeds: scene ``index`` of part ``P`` in a run with base seed ``S`` draws everything (heap, camera
+tilt, noise, holes) from ``numpy.random.SeedSequence([part_seed(S, P), index])``, so a scene does not
+depend on how many workers made the run, in which order, or which other parts were in it.
 """
 
 from __future__ import annotations
