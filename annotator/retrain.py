@@ -13,7 +13,9 @@ What a retrain does (:func:`retrain`)::
 The label rule (:class:`LabelRule`), documented because training depends on it:
 
 - Only the *current* label of each operator counts (undone events and superseded labels do not),
-  and only events of the chosen sources (default: ``human``).
+  and only events of the chosen sources (default: ``human`` and ``import``, i.e. people's
+  judgements given in the app or imported from files; robot pick outcomes and synthetic ground
+  truth only when asked for).
 - ``skip`` is no opinion: a candidate only skipped is not used.
 - A candidate whose operators disagree (one says feasible, another infeasible) is left out by
   default (``disagreements="exclude"``): a disputed grasp is not evidence either way, and the
@@ -64,12 +66,13 @@ class RetrainError(BinpickError):
 class LabelRule:
     """Which label events count and how disagreements between operators are resolved.
 
-    sources: label event sources that count (``human``, ``robot``, ``import``, ``synthetic``).
+    sources: label event sources that count (``human``, ``robot``, ``import``, ``synthetic``);
+        default: people's labels, given in the app (``human``) or imported (``import``).
     disagreements: ``"exclude"`` leaves out candidates with both feasible and infeasible current
         labels; ``"majority"`` keeps the label given by more operators (ties are left out).
     """
 
-    sources: tuple[str, ...] = ("human",)
+    sources: tuple[str, ...] = ("human", "import")
     disagreements: Disagreements = "exclude"
 
     def __post_init__(self) -> None:

@@ -38,7 +38,7 @@ class ExportArgs:
     """npz: crop side in pixels, instead of a model's (with --crop-extent-m)."""
     crop_extent_m: float | None = None
     """npz: metres the crop spans at the grasp centre, instead of a model's (with --crop-size)."""
-    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human",)
+    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human", "import")
     """Label sources that count."""
     disagreements: Literal["exclude", "majority"] = "exclude"
     """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""

@@ -33,7 +33,7 @@ class ReportArgs:
     """Judge every labelled candidate, also those of the model's training scenes."""
     threshold: float = 0.5
     """Score at and above which a grasp counts as predicted feasible."""
-    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human",)
+    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human", "import")
     """Label sources that count."""
     disagreements: Literal["exclude", "majority"] = "exclude"
     """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""

@@ -50,7 +50,7 @@ class RetrainArgs:
     """Share of scenes held out for validation (whole scenes)."""
     seed: int = 0
     """Seed of the split, shuffling, augmentation and fresh weights."""
-    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human",)
+    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human", "import")
     """Label sources that count."""
     disagreements: Literal["exclude", "majority"] = "exclude"
     """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""

@@ -78,7 +78,7 @@ def test_the_manifest_holds_provenance_and_hashes_and_is_in_the_exports_table(db
     result = export_crops(db.store, tmp_path / "ex", TINY_CROP, model={"path": "m", "version": "m-1"})
     manifest = json.loads((tmp_path / "ex" / "manifest.json").read_text())
     assert manifest["format"] == "binpick-labelled-crops" and manifest["model"]["version"] == "m-1"
-    assert manifest["label_rule"] == {"sources": ["human"], "disagreements": "exclude"}
+    assert manifest["label_rule"] == {"sources": ["human", "import"], "disagreements": "exclude"}
     assert manifest["counts"]["labelled"] == 36 and len(manifest["scenes"]) == 3
     for f in manifest["files"]:
         assert sha256(tmp_path / "ex" / f["path"]) == f["sha256"]
@@ -130,7 +130,7 @@ def test_nothing_labelled_is_one_clear_error_and_writes_nothing(tmp_path):
     with pytest.raises(ExportError, match="no labelled candidates in DB"):
         export_crops(empty.store, tmp_path / "ex", TINY_CROP)
     with pytest.raises(ExportError, match="no labelled candidates in DB"):
-        export_cornell(empty.store, tmp_path / "ex", LabelRule(sources=("human", "import")))
+        export_cornell(empty.store, tmp_path / "ex", LabelRule(sources=("robot",)))
     assert not (tmp_path / "ex").exists() and empty.store.exports() == []
 
 

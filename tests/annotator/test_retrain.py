@@ -53,6 +53,8 @@ def test_training_labels_take_each_candidates_current_label(tmp_path):
     s.append_label(ids[3], "feasible", "ana")
     s.undo_last("ana", candidate_id=int(ids[3]))  # undone: back to infeasible
     s.append_labels(ids[4:5], ["feasible"], "sim", source="synthetic")  # not a human label
+    line = json.dumps({"candidate": f"{int(ids[5]) & (2**64 - 1):016x}", "label": "infeasible", "operator": "old"})
+    s.import_labels([line])  # source "import": people's labels from another tool count
     labels = training_labels(s)
     got = dict(zip(labels.ids.tolist(), labels.label.tolist(), strict=True))
     assert got[int(ids[0])] == 0
@@ -60,7 +62,8 @@ def test_training_labels_take_each_candidates_current_label(tmp_path):
     assert got[int(ids[3])] == 0
     assert got[int(ids[4])] == 0  # ana's infeasible; the synthetic feasible does not count
     assert labels.left_out == {"disputed": 1, "tied": 0, "skip_only": 1}
-    assert set(labels.operators.tolist()) == {"ana"}
+    assert set(labels.operators.tolist()) == {"ana", "ana,old"}
+    assert labels.sources[labels.ids == ids[5]][0] in ("human,import", "import,human")
     synthetic = training_labels(s, LabelRule(sources=("synthetic",)))
     assert synthetic.ids.tolist() == [int(ids[4])] and synthetic.label.tolist() == [1]
 
@@ -106,7 +109,7 @@ def test_the_split_is_by_scene_and_recorded_in_the_checkpoint(retrained):
     assert train and val and not train & val
     assert train | val == {c.scene_id for c in db.candidates}  # the unlabelled scene is in neither
     assert result.split["validation"]["crops"] == 12 * len(val)
-    assert info["label_rule"] == {"sources": ["human"], "disagreements": "exclude"}
+    assert info["label_rule"] == {"sources": ["human", "import"], "disagreements": "exclude"}
 
 
 def test_fine_tuning_starts_from_the_parent_and_changes_the_quality_head(retrained):
