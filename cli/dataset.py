@@ -50,6 +50,8 @@ class DatasetArgs:
     """Put those extra candidates into stage 1 as well (by default stage 1 holds the sampler's only)."""
     workers: int = 1
     """Worker processes."""
+    previews: int = 0
+    """Draw the labels of the first N scenes into OUT/previews/<scene>.png (to check them by eye)."""
     limit: int | None = None
     """Use only the first N scenes."""
     json: bool = False
@@ -81,7 +83,7 @@ def main(argv: list[str]) -> int:
     paths = find_synthetic_scenes(args.scenes)
     if args.limit is not None:
         paths = paths[: args.limit]
-    meta = build_dataset(paths, args.out, config, workers=args.workers, progress=not args.quiet)
+    meta = build_dataset(paths, args.out, config, workers=args.workers, progress=not args.quiet, previews=args.previews)
     counts = meta["counts"]
     if args.json:
         print(json.dumps({"out": str(args.out), **counts}))

@@ -17,6 +17,9 @@ The dataset folder (read by :mod:`model.data`)::
                            of the approach label, scene, part; also approach_v float32 (N, 3)
                            (camera frame, metres), tilt_deg float32 (N,), candidate_id int64 (N,)
 
+With ``--previews N``, ``previews/<scene>.png`` shows the first N scenes' candidates coloured by
+label (:mod:`sim.preview`).
+
 Stage 2 holds the feasible candidates whose approach dot falls inside the crop: the sampler's, and
 those from grasps sampled on the part's mesh (:mod:`sim.gt_grasps`; ``source`` says which).
 Both stages carry ``source`` <U12 (N,): ``sampler`` or ``ground-truth``.
@@ -133,8 +136,9 @@ def _concat(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict[str, np.
     return {k: np.concatenate([a[k], b[k]]) for k in a}
 
 
-def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
-    """Crops and labels of one synthetic scene: arrays for stage 1 and stage 2, and statistics."""
+def label_scene(path: Path, config: DatasetConfig, preview: bool = False) -> dict[str, Any]:
+    """Crops and labels of one synthetic scene: arrays for stage 1 and stage 2, and statistics
+    (and with ``preview`` a PNG of the sampler's candidates coloured by label, :mod:`sim.preview`)."""
     from sim.gt_grasps import scene_candidates
 
     t0 = time.perf_counter()
@@ -170,7 +174,14 @@ def label_scene(path: Path, config: DatasetConfig) -> dict[str, Any]:
         "reasons": labels.reason_counts(),
         "seconds": {"sample": t1 - t0, "label": t2 - t1, "crop": t3 - t2},
     }
-    return {"stage1": stage1, "stage2": stage2, "stats": stats}
+    result: dict[str, Any] = {"stage1": stage1, "stage2": stage2, "stats": stats}
+    if preview:
+        import cv2
+
+        from sim.preview import label_preview
+
+        result["preview_png"] = cv2.imencode(".png", label_preview(scene, candidates, labels))[1].tobytes()
+    return result
 
 
 class ShardWriter:
@@ -213,24 +224,28 @@ class ShardWriter:
         self.pending = [rest] if self.rows else []
 
 
-def _label_scene_job(job: tuple[Path, DatasetConfig]) -> dict[str, Any]:
+def _label_scene_job(job: tuple[Path, DatasetConfig, bool]) -> dict[str, Any]:
     return label_scene(*job)
 
 
-def iter_labelled(paths: list[Path], config: DatasetConfig, workers: int) -> Iterator[dict[str, Any]]:
-    """Labelled scenes in input order, made by ``workers`` processes (1: in this process)."""
+def iter_labelled(
+    paths: list[Path], config: DatasetConfig, workers: int, previews: int = 0
+) -> Iterator[dict[str, Any]]:
+    """Labelled scenes in input order, made by ``workers`` processes (1: in this process); the
+    first ``previews`` scenes come with a label preview."""
+    jobs = [(p, config, k < previews) for k, p in enumerate(paths)]
     if workers <= 1:
-        for path in paths:  # one scene at a time
-            yield label_scene(path, config)
+        for job in jobs:  # one scene at a time
+            yield _label_scene_job(job)
         return
     import multiprocessing
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        yield from pool.map(_label_scene_job, [(p, config) for p in paths])
+        yield from pool.map(_label_scene_job, jobs)
 
 
 def build_dataset(
-    paths: list[Path], out: Path, config: DatasetConfig, workers: int = 1, progress: bool = True
+    paths: list[Path], out: Path, config: DatasetConfig, workers: int = 1, progress: bool = True, previews: int = 0
 ) -> dict[str, Any]:
     """Write the dataset folder ``out`` from synthetic scene files; returns meta.json's content.
 
@@ -242,7 +257,7 @@ def build_dataset(
     # everything is written into a hidden sibling first and renamed into place when complete
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
     try:
-        meta = _build(paths, work, config, workers, progress)
+        meta = _build(paths, work, config, workers, progress, previews)
         if out.exists():
             out.rmdir()
         work.replace(out)
@@ -252,14 +267,19 @@ def build_dataset(
     return meta
 
 
-def _build(paths: list[Path], out: Path, config: DatasetConfig, workers: int, progress: bool) -> dict[str, Any]:
+def _build(
+    paths: list[Path], out: Path, config: DatasetConfig, workers: int, progress: bool, previews: int
+) -> dict[str, Any]:
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     writers = {1: ShardWriter(out / "stage1"), 2: ShardWriter(out / "stage2")}
     scenes, parts = [], []
     bar = tqdm(total=len(paths), desc="dataset", unit="scene", disable=not progress)
-    for result in iter_labelled(paths, config, workers):
+    for result in iter_labelled(paths, config, workers, previews):
+        if "preview_png" in result:
+            (out / "previews").mkdir(exist_ok=True)
+            (out / "previews" / f"{Path(result['stats']['path']).stem}.png").write_bytes(result["preview_png"])
         writers[1].add(result["stage1"])
         writers[2].add(result["stage2"])
         scenes.append(result["stats"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -61,9 +62,11 @@ def test_synth_then_dataset_commands_make_crops_the_trainer_reads(tmp_path, caps
         "channel-00000.gt.json", "channel-00000.tif", "channel-00000_calib.json", "channel-00000_left.png",
         "channel.gt.ply",
     ]  # fmt: skip
-    assert dataset.main(["--scenes", str(scenes), "--out", str(data), "--quiet", "--json"]) == 0
+    assert dataset.main(["--scenes", str(scenes), "--out", str(data), "--quiet", "--json", "--previews", "1"]) == 0
     counts = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     meta = read_meta(data)
+    preview = cv2.imread(str(data / "previews" / "channel-00000.png"))
+    assert preview.shape == (1024, 1280, 3) and (preview[..., 1] > preview[..., 2] + 100).any(), "green = feasible"
     assert meta.parts == ["channel"] and meta.crop["size_px"] == 64
     stage1, stage2 = load_stage(data, 1), load_stage(data, 2)
     assert len(stage1) == counts["stage1"] > 0 and set(np.unique(stage1.label)) <= {0, 1}

@@ -1,0 +1,58 @@
+"""A picture of a scene's ground-truth labels, to check them by eye (``binpick dataset --previews N``).
+
+The grey image with every candidate drawn as its contact line: green feasible (with the stage-2
+approach dot in blue and a line from the grasp centre to it), and infeasible ones coloured by the
+first check they fail (legend in the top-left corner).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from model.approach import project_approach
+from sim.labels import REASONS, GraspLabels
+from store.candidates import Candidates
+from store.scene import Scene
+
+#: BGR colour per reason (index into :data:`sim.labels.REASONS`)
+COLOURS = (
+    (60, 220, 60),  # feasible
+    (200, 0, 200),  # no_touch
+    (0, 200, 255),  # not_one_part
+    (255, 255, 0),  # contact_off_part
+    (0, 0, 255),  # not_antipodal
+    (160, 160, 255),  # width
+    (255, 140, 0),  # occluded
+    (0, 120, 255),  # collision
+)
+
+
+def label_preview(scene: Scene, candidates: Candidates, labels: GraspLabels) -> np.ndarray:
+    """(H, W, 3) uint8 BGR image of the candidates coloured by their labels."""
+    if scene.intensity is not None:
+        grey = scene.intensity if scene.intensity.ndim == 2 else cv2.cvtColor(scene.intensity, cv2.COLOR_RGB2GRAY)
+    else:
+        z = np.where(scene.valid, scene.depth, np.nan)
+        lo, hi = np.nanpercentile(z, [1, 99]) if scene.valid.any() else (0.0, 1.0)
+        grey = np.nan_to_num(255 * (hi - z) / max(hi - lo, 1e-9), nan=0.0).clip(0, 255).astype(np.uint8)
+    image = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    order = np.argsort(labels.feasible, kind="stable")  # feasible ones drawn last, on top
+    ends = np.rint(candidates.contacts_uv[order]).astype(np.int32)
+    for (p, q), reason in zip(ends, labels.reason[order], strict=True):  # one line per candidate to draw
+        cv2.line(image, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), COLOURS[int(reason)], 1, cv2.LINE_AA)
+    with_v = np.flatnonzero(labels.feasible & np.all(np.isfinite(labels.approach_v), axis=1))
+    if len(with_v):
+        tips = project_approach(labels.approach_v[with_v], candidates.center_m[with_v].astype(np.float64), scene.camera)
+        centres = candidates.center_uv[with_v]
+        for c, t in zip(np.rint(centres).astype(np.int32), np.rint(tips).astype(np.int32), strict=True):
+            cv2.line(image, (int(c[0]), int(c[1])), (int(t[0]), int(t[1])), (255, 80, 0), 1, cv2.LINE_AA)
+            cv2.circle(image, (int(t[0]), int(t[1])), 3, (255, 80, 0), -1, cv2.LINE_AA)
+    counts = labels.reason_counts()
+    for row, name in enumerate(REASONS):
+        y = 22 + 20 * row
+        cv2.rectangle(image, (8, y - 12), (22, y + 2), COLOURS[row], -1)
+        cv2.putText(
+            image, f"{name} {counts[name]}", (28, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA
+        )
+    return image
