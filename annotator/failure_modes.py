@@ -426,10 +426,14 @@ def _ratio(a: int, b: int) -> float | None:
 
 
 def held_out_scenes(meta: dict[str, Any]) -> list[str] | None:
-    """The validation scenes a ``binpick retrain`` recorded in a checkpoint's JSON, or None."""
+    """The validation scenes a ``binpick retrain`` recorded in a checkpoint's JSON, or None.
+
+    Scenes the model or a retrained ancestor trained on are left out.
+    """
     retrain = meta.get("training", {}).get("retrain")
     if isinstance(retrain, dict) and isinstance(retrain.get("validation_scenes"), list):
-        return [str(s) for s in retrain["validation_scenes"]]
+        seen = set(retrain.get("trained_on_scenes", []))
+        return [str(s) for s in retrain["validation_scenes"] if s not in seen]
     return None
 
 
@@ -483,7 +487,10 @@ def failure_report(
     else:
         scope_text = "all labelled candidates (training scenes included: errors are understated there)"
     if len(labels) == 0:
-        raise ReportError(f"{store.path}: no labelled candidates in scope ({scope_text})")
+        raise ReportError(
+            f"{store.path}: no labelled candidates in scope ({scope_text}); judge all labels with --all "
+            "or by cross-validation with --folds K"
+        )
 
     scores: list[np.ndarray] = []
     images: list[np.ndarray] = []

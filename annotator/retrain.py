@@ -26,6 +26,11 @@ The pose decoder (stage 2) is carried over unchanged from the parent: it was tra
 parent's features, so after a retrain it is only approximately right until stage 2 is run again
 (``binpick train --stage 2 --init OUT``); the checkpoint's JSON says so.
 
+The split is stable: a scene's side depends only on its id, the seed and the validation share
+(:func:`model.data.split_by_scene`), so a chain of retrains with the same ``--seed`` and
+``--val-fraction`` keeps its validation scenes unseen; the checkpoint records every scene the
+model or a retrained ancestor trained on, and the failure report never counts those as held out.
+
 Scenes are read again from the paths the database records (``store.read.read_scene``) and
 checked against their content hash; a moved file is found with ``binpick db relink``.
 """
@@ -521,6 +526,10 @@ def retrain(
 
     val_scenes = sorted(set(labels.scene_id[val_idx].tolist()))
     train_scenes = sorted(set(labels.scene_id[train_idx].tolist()))
+    # scenes this model or any retrained ancestor learned from: never held out for it
+    parent_retrain = parent_meta["training"].get("retrain") or {}
+    trained_on = sorted(set(parent_retrain.get("trained_on_scenes", [])) | set(train_scenes))
+    seen_by_ancestors = sorted(set(val_scenes) & set(trained_on))
     retrain_info = {
         "database": str(Path(store.path).resolve()) if str(store.path) != ":memory:" else ":memory:",
         "parent": None if parent is None or config.scratch else str(Path(parent).resolve()),
@@ -529,6 +538,8 @@ def retrain(
         "labels": labels.counts(),
         "train_scenes": train_scenes,
         "validation_scenes": val_scenes,
+        "trained_on_scenes": trained_on,
+        "validation_scenes_seen_by_ancestors": seen_by_ancestors,
         "config": config.to_dict(),
         "recipe": recipe.to_dict(),
         "epochs_done": result.epochs_done,
@@ -578,6 +589,11 @@ def retrain(
         predictions, skipped = score_database(store, out, version, say)
     seconds["score"] = time.perf_counter() - t2
     seconds["total"] = time.perf_counter() - t0
+    if seen_by_ancestors:
+        say(
+            f"{len(seen_by_ancestors)} validation scene(s) were training scenes of an ancestor model; "
+            "its held-out metrics flatter it there (keep --seed and --val-fraction across retrains)"
+        )
     return RetrainResult(
         version=version,
         parent_version=parent_version,

@@ -10,6 +10,7 @@ import pytest
 from safetensors.torch import load_file
 
 from annotator.cnn_scorer import model_version
+from annotator.failure_modes import held_out_scenes
 from annotator.retrain import (
     LabelRule,
     RetrainConfig,
@@ -232,3 +233,29 @@ def test_out_of_fold_scores_come_from_fine_tunes_that_never_saw_the_scene(tmp_pa
     for f, trained_on in enumerate(seen):
         assert trained_on.isdisjoint(labels.scene_id[fold == f].tolist())
     assert len(seen) == 2
+
+
+def test_a_chain_of_retrains_keeps_its_validation_scenes_unseen(tmp_path):
+    db = labelled_db(tmp_path / "db", scenes=5)
+    first = retrain(db.store, tmp_path / "m1", tiny_checkpoint(tmp_path / "p"), FAST)
+    second = retrain(db.store, tmp_path / "m2", first.checkpoint, FAST)
+    info1 = read_meta(first.checkpoint)["training"]["retrain"]
+    info2 = read_meta(second.checkpoint)["training"]["retrain"]
+    assert info2["validation_scenes"] == info1["validation_scenes"]
+    assert info2["validation_scenes_seen_by_ancestors"] == []
+    assert set(info1["train_scenes"]) <= set(info2["trained_on_scenes"])
+    assert db.store.model(second.version).parent_version == first.version
+
+
+def test_scenes_an_ancestor_trained_on_are_never_held_out(tmp_path):
+    db = labelled_db(tmp_path / "db", scenes=5)
+    first = retrain(db.store, tmp_path / "m1", tiny_checkpoint(tmp_path / "p"), FAST)
+    other_seed = RetrainConfig(epochs=1, batch_size=16, threads=1, seed=7, score_all=False)
+    second = retrain(db.store, tmp_path / "m2", first.checkpoint, other_seed)
+    meta = read_meta(second.checkpoint)
+    info = meta["training"]["retrain"]
+    held = held_out_scenes(meta)
+    assert held is not None
+    assert set(held) == set(info["validation_scenes"]) - set(info["trained_on_scenes"])
+    assert info["validation_scenes_seen_by_ancestors"]  # seed 7 holds out a scene seed 0 trained on
+    assert set(info["validation_scenes_seen_by_ancestors"]) == set(info["validation_scenes"]) - set(held)
