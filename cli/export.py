@@ -31,7 +31,7 @@ class ExportArgs:
     format: Literal["npz", "cornell"] = "npz"
     """npz: labelled crops + manifest; cornell: rectangle text files per scene + manifest."""
     scene: str | None = None
-    """Only this scene (its id, as 'binpick db stats' and the app show it)."""
+    """Only this scene: its id (or a unique start of it), or the path of its file."""
     model: Path | None = None
     """npz: checkpoint whose crop configuration to use (default: newest registered, else model/default/)."""
     crop_size: int | None = None
@@ -61,8 +61,9 @@ def run(args: ExportArgs) -> dict[str, Any]:
 
     rule = LabelRule(sources=tuple(args.source), disagreements=args.disagreements)
     with LabelStore.open(args.db, create=False) as store:
+        scene = None if args.scene is None else resolve_scene(store, args.scene)
         if args.format == "cornell":
-            return export_cornell(store, args.out, rule, args.scene, negatives=not args.no_negatives).to_dict()
+            return export_cornell(store, args.out, rule, scene, negatives=not args.no_negatives).to_dict()
         if (args.crop_size is None) != (args.crop_extent_m is None):
             raise ConfigError("--crop-size and --crop-extent-m go together")
         model_info = gripper = None
@@ -83,8 +84,29 @@ def run(args: ExportArgs) -> dict[str, Any]:
             gripper = meta["gripper"]
             model_info = {"path": str(Path(folder).resolve()), "version": model_version(Path(folder))}
         return export_crops(
-            store, args.out, crop, rule, args.scene, gripper, model_info, args.shard_size, args.compress
+            store, args.out, crop, rule, scene, gripper, model_info, args.shard_size, args.compress
         ).to_dict()
+
+
+def resolve_scene(store: Any, text: str) -> str:
+    """The scene id ``text`` names: an id, a unique start of one, or the path of a scene file."""
+    from store.db import NotFoundError
+
+    records = store.scenes()
+    if any(r.scene_id == text for r in records):
+        return text
+    by_prefix = [r.scene_id for r in records if r.scene_id.startswith(text)]
+    if len(by_prefix) == 1:
+        return by_prefix[0]
+    path = Path(text).resolve()
+    by_path = [r.scene_id for r in records if Path(r.path).resolve() == path]
+    if len(by_path) == 1:
+        return by_path[0]
+    if len(by_prefix) + len(by_path) > 1:
+        raise NotFoundError(
+            f"--scene {text!r} names {len(by_prefix) + len(by_path)} scenes of {store.path}; give more of the id"
+        )
+    raise NotFoundError(f"--scene {text!r}: no such scene id or scene file in {store.path}")
 
 
 def main(argv: list[str]) -> int:

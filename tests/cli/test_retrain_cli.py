@@ -89,6 +89,13 @@ def test_export_npz_and_cornell(trained, retrained, capsys):
     assert manifest["model"]["version"] == retrained["version"]
     cornell = run_json(cli.export, ["--db", str(db), "--out", str(folder / "c"), "--format", "cornell"], capsys)
     assert cornell["count"] == 48
+    one = ["--db", str(db), "--format", "cornell", "--scene"]
+    by_path = run_json(cli.export, [*one, str(folder / "db" / "box-1.png"), "--out", str(folder / "c1")], capsys)
+    with LabelStore.open(db, create=False) as store:
+        box1 = next(r.scene_id for r in store.scenes() if r.path.name == "box-1.png")
+    by_prefix = run_json(cli.export, [*one, box1[:6], "--out", str(folder / "c2")], capsys)
+    assert by_path["count"] == by_prefix["count"] == 12
+    assert json.loads((folder / "c2" / "manifest.json").read_text())["scene_filter"] == box1
     with LabelStore.open(db, create=False) as store:
         assert {e.what for e in store.exports()} >= {"binpick-labelled-crops", "binpick-cornell-rectangles"}
 
@@ -104,6 +111,7 @@ def test_export_npz_and_cornell(trained, retrained, capsys):
         (["report", "--db", "{empty}", "--model", "{parent}", "--folds", "1"], "folds must be 0"),
         (["export", "--db", "{empty}", "--out", "{tmp}/x", "--crop-size", "16"], "go together"),
         (["export", "--db", "{empty}", "--out", "{tmp}/x", "--format", "cornell"], "no labelled candidates in DB"),
+        (["export", "--db", "{empty}", "--out", "{tmp}/x", "--scene", "nope"], "no such scene id or scene file"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, trained, capsys, argv, message):
