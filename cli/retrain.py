@@ -46,6 +46,9 @@ class RetrainArgs:
     """Crops per step."""
     lr: float | None = None
     """Learning rate (default 5e-4 fine-tuning, 2e-3 from scratch)."""
+    negatives_per_positive: float | None = None
+    """Each epoch: every feasible crop and a fresh draw of at most this many infeasible ones per
+    feasible (probabilities corrected back to the full class balance); default: all crops."""
     val_fraction: float = 0.2
     """Share of scenes held out for validation (whole scenes)."""
     seed: int = 0
@@ -87,6 +90,7 @@ def run(args: RetrainArgs) -> dict:
         epochs=args.epochs,
         batch_size=args.batch_size,
         lr=args.lr,
+        negatives_per_positive=args.negatives_per_positive,
         val_fraction=args.val_fraction,
         seed=args.seed,
         max_minutes=args.max_minutes,
@@ -126,7 +130,8 @@ def _text(summary: dict) -> str:
     lines = [
         f"model {summary['version']} (parent {summary['parent_version'] or 'none'}) -> {summary['checkpoint']}",
         f"labels: {labels['labelled']} ({labels['feasible']} feasible, {labels['infeasible']} infeasible) "
-        f"from {labels['scenes']} scenes; left out {labels['left_out']}",
+        f"from {labels['scenes']} scenes; left out: "
+        + ", ".join(f"{n} {k.replace('_', ' ')}" for k, n in labels["left_out"].items()),
         f"split by scene: {split['train_scenes']} training, {split['validation_scenes']} validation scenes "
         f"({split['validation']['crops']} held-out crops)",
         f"held out: AP {num('average_precision')}  ROC-AUC {num('roc_auc')}  accuracy@0.5 {num('accuracy_at_0_5')}"
