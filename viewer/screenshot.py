@@ -24,7 +24,10 @@ def take(out: Path, serve_args: list[str], settle_ms: int = 4000) -> float:
             page.wait_for_timeout(settle_ms)
             close = page.locator("button.mantine-Notification-closeButton")
             for i in range(close.count()):
-                close.nth(i).click(timeout=2000)
+                try:  # the software-WebGL notice; it may be sliding in or out
+                    close.nth(i).click(timeout=3000, force=True)
+                except Exception:
+                    pass
             page.wait_for_timeout(800)
             out.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(out))
