@@ -24,6 +24,7 @@ SECTIONS: dict[str, str] = {
     "sample": "model.bench_geometry",
     "cnn": "model.bench_cnn",
     "sim": "sim.bench",
+    "retrain": "annotator.bench_retrain",
     "app": "viewer.bench",
 }
 
@@ -35,7 +36,7 @@ class BenchArgs:
     json: bool = False
     """Print one JSON object instead of a table."""
     only: list[str] = field(default_factory=list)
-    """Run only these sections (of: load, store, sample, cnn, sim, app)."""
+    """Run only these sections (of: load, store, sample, cnn, sim, retrain, app)."""
     quick: bool = False
     """Fewer repetitions (for smoke tests; the numbers are noisier)."""
 
