@@ -14,6 +14,7 @@ matching tries, cheapest first:
 from __future__ import annotations
 
 import zipfile
+import zlib
 from pathlib import Path
 
 from store.db.records import RelinkResult, SceneRecord
@@ -25,6 +26,7 @@ ENSENSO_FORMAT = "ensenso-filecamera"
 
 def find_moved(missing: list[SceneRecord], directory: Path) -> list[RelinkResult]:
     """New locations under ``directory`` of the ``missing`` scenes (at most one each)."""
+    directory = directory.resolve()  # recorded paths are absolute, whatever the working folder
     found: dict[str, RelinkResult] = {}
 
     def take(scene_id: str, path: Path) -> None:
@@ -84,7 +86,7 @@ def ensenso_scene_ids(path: Path) -> list[str]:
             with zipfile.ZipFile(path) as archive:
                 captures = captures_in(i.filename for i in archive.infolist() if not i.is_dir())
                 blobs = [[archive.read(n) for n in (c.left, c.right, c.calib)] for c in captures]
-    except (OSError, zipfile.BadZipFile, EOFError, ValueError, NotImplementedError):
+    except (OSError, zipfile.BadZipFile, zlib.error, EOFError, ValueError, NotImplementedError):
         return []
     multi = len(captures) > 1
     ids = []

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import re
 import zipfile
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -134,7 +135,7 @@ class _Members:
             raise SceneFormatError(f"{self.path}: member {name} claims {self.sizes[name]:,} bytes, too large")
         try:
             return self.archive.read(name)
-        except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError) as error:
+        except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError) as error:
             raise SceneFormatError(f"{self.path}: member {name} is truncated or corrupt ({error})") from None
 
 

@@ -103,6 +103,21 @@ def test_relink_finds_a_moved_file_by_content_hash(tmp_path):
         assert store.relink(tmp_path / "archive") == []
 
 
+def test_relink_of_a_relative_folder_records_an_absolute_path(tmp_path, monkeypatch):
+    original = tmp_path / "bin1.zip"
+    original.write_bytes(b"ensenso capture bytes" * 50)
+    with LabelStore.open(tmp_path / "a.db") as store:
+        scene_id = store.add_scene(make_scene(0, path=original))
+        (tmp_path / "moved").mkdir()
+        shutil.move(original, tmp_path / "moved" / "bin1.zip")
+        monkeypatch.chdir(tmp_path)
+        (result,) = store.relink("moved")
+        assert result.new_path == tmp_path / "moved" / "bin1.zip"
+        monkeypatch.chdir("/")
+        assert store.scene(scene_id).path == tmp_path / "moved" / "bin1.zip"
+        assert store.missing_scenes() == []
+
+
 def test_relink_of_a_missing_folder_is_an_error(tmp_path):
     with LabelStore.open(tmp_path / "a.db") as store, pytest.raises(NotFoundError):
         store.relink(tmp_path / "nowhere")

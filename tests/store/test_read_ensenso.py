@@ -165,6 +165,21 @@ def test_corrupt_member_is_reported(members, tmp_path):
         read_scene(path)
 
 
+def test_corrupt_deflated_member_is_reported_not_a_zlib_traceback(members, tmp_path):
+    path = tmp_path / "deflated.zip"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo(f"{BASE}_left.png")
+    raw = bytearray(path.read_bytes())
+    start = info.header_offset + 30 + len(info.filename) + 100  # inside the deflate stream
+    raw[start : start + info.compress_size // 2 : 97] = bytes(len(raw[start : start + info.compress_size // 2 : 97]))
+    path.write_bytes(bytes(raw))
+    with pytest.raises(SceneFormatError, match=rf"deflated\.zip: member {BASE}_left\.png is truncated or corrupt"):
+        read_scene(path)
+
+
 def test_archive_without_a_capture_is_reported(tmp_path):
     path = write_zip(tmp_path / "other.zip", {"readme.txt": b"hello"})
     with pytest.raises(SceneFormatError, match="no Ensenso capture"):
