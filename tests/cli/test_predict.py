@@ -38,6 +38,7 @@ def _check_grasps(result: dict, k: int) -> None:
         assert len(g["candidate"]) == 16
 
 
+@pytest.mark.slow
 @pytest.mark.real_data
 def test_predict_on_the_real_ensenso_capture(capsys, tmp_path):
     path = require_real(ENSENSO_ZIP)
@@ -50,6 +51,7 @@ def test_predict_on_the_real_ensenso_capture(capsys, tmp_path):
     assert red.sum() > 20, "approach dots are drawn"
 
 
+@pytest.mark.slow
 def test_predict_on_every_sample_scene(capsys):
     scenes = find_scenes(SAMPLE_SCENES)
     assert len(scenes) >= 4, "sample_scenes/ holds one scene per part"
@@ -57,6 +59,7 @@ def test_predict_on_every_sample_scene(capsys):
         _check_grasps(_predict(capsys, str(path), "--top", "3"), 3)
 
 
+@pytest.mark.slow
 def test_text_output_lists_k_grasps(capsys):
     path = find_scenes(SAMPLE_SCENES)[0]
     assert binpick(["predict", str(path), "--top", "2"]) == 0
