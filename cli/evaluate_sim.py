@@ -37,6 +37,8 @@ class EvaluateSimArgs:
     """Base seed of the held-out heaps (datasets are made with other seeds)."""
     workers: int = 1
     """Worker processes."""
+    rows: Path | None = None
+    """Also append every attempt to this JSON-lines file as it finishes (usable if interrupted)."""
     quiet: bool = False
     """No progress bar."""
 
@@ -56,7 +58,7 @@ def main(argv: list[str]) -> int:
     config = EvaluateConfig(
         parts=tuple(args.parts), heaps=args.heaps, attempts=args.attempts, seed=args.seed, workers=args.workers
     )
-    result = evaluate(config, gripper, args.model, progress=not args.quiet)
+    result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows)
     if args.json:
         print(json.dumps(result))
         return 0

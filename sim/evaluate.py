@@ -23,6 +23,7 @@ successes over attempts. :func:`evaluate` returns ``{"per_part": {NAME: {"six_do
 
 from __future__ import annotations
 
+import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -196,30 +197,50 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool]) -> dict[str, An
 
 
 def evaluate(
-    config: EvaluateConfig, gripper: Gripper, model_path: Path | str | None = None, progress: bool = True
+    config: EvaluateConfig,
+    gripper: Gripper,
+    model_path: Path | str | None = None,
+    progress: bool = True,
+    rows_path: Path | None = None,
 ) -> dict[str, Any]:
-    """Run the experiment; returns ``{"per_part": ..., "config": ..., "model": ..., "seconds": ...}``."""
+    """Run the experiment; returns ``{"per_part": ..., "config": ..., "model": ..., "seconds": ...}``.
+
+    Heaps run interleaved over the parts (heap 0 of every part, then heap 1, ...); with
+    ``rows_path`` every attempt is appended there as one JSON line as soon as its heap is done,
+    so an interrupted run still leaves balanced, usable results (:func:`summarise_rows_file`).
+    """
     from tqdm import tqdm
 
     from sim.parts import get_part
 
     wide = {name: get_part(name).wide for name in config.parts}
-    jobs = [(name, i, h) for i, name in enumerate(config.parts) for h in range(config.heaps)]
+    jobs = [(name, i, h) for h in range(config.heaps) for i, name in enumerate(config.parts)]
     path = None if model_path is None else str(model_path)
     started = time.perf_counter()
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc="evaluate-sim heaps", disable=not progress)
-    if config.workers == 1:
-        for name, i, h in jobs:
-            rows += evaluate_heap(name, i, h, config, path, gripper)
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=config.workers) as pool:
-            futures = [pool.submit(evaluate_heap, name, i, h, config, path, gripper) for name, i, h in jobs]
-            for future in futures:
-                rows += future.result()
-                bar.update(1)
-    bar.close()
+    out = rows_path.open("a") if rows_path is not None else None
+
+    def keep(new_rows: list[dict[str, Any]]) -> None:
+        rows.extend(new_rows)
+        if out is not None:
+            out.write("".join(json.dumps({**r, "wide": wide[r["part"]]}) + "\n" for r in new_rows))
+            out.flush()
+        bar.update(1)
+
+    try:
+        if config.workers == 1:
+            for name, i, h in jobs:
+                keep(evaluate_heap(name, i, h, config, path, gripper))
+        else:
+            with ProcessPoolExecutor(max_workers=config.workers) as pool:
+                futures = [pool.submit(evaluate_heap, name, i, h, config, path, gripper) for name, i, h in jobs]
+                for future in futures:
+                    keep(future.result())
+    finally:
+        bar.close()
+        if out is not None:
+            out.close()
     return {
         "per_part": summarise(rows, wide),
         "config": config.to_dict(),
@@ -227,3 +248,10 @@ def evaluate(
         "gripper": gripper.name,
         "seconds": round(time.perf_counter() - started, 1),
     }
+
+
+def summarise_rows_file(path: Path | str) -> dict[str, Any]:
+    """``{"per_part": ...}`` from a rows file written by :func:`evaluate` (complete or not)."""
+    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+    wide = {r["part"]: bool(r.get("wide", False)) for r in rows}
+    return {"per_part": summarise(rows, wide), "rows": len(rows), "from": str(path)}
