@@ -70,6 +70,15 @@ def main(argv: list[str]) -> int:
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+    for flag, value in (("--gt-candidates", args.gt_candidates), ("--previews", args.previews)):
+        if value < 0:
+            raise ConfigError(f"{flag} must be >= 0, got {value}")
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError(f"--limit must be at least 1, got {args.limit}")
+    if args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out: {args.out} exists and is not a folder")
+    if any(p.exists() and not p.is_dir() for p in args.out.parents):
+        raise ConfigError(f"--out: a parent of {args.out} is not a folder")
     gripper = Gripper.load(args.gripper)
     extent = args.crop_extent_m if args.crop_extent_m is not None else 2.0 * gripper.opening_max_m
     config = DatasetConfig(
@@ -83,7 +92,12 @@ def main(argv: list[str]) -> int:
     paths = find_synthetic_scenes(args.scenes)
     if args.limit is not None:
         paths = paths[: args.limit]
-    meta = build_dataset(paths, args.out, config, workers=args.workers, progress=not args.quiet, previews=args.previews)
+    try:
+        meta = build_dataset(
+            paths, args.out, config, workers=args.workers, progress=not args.quiet, previews=args.previews
+        )
+    except OSError as error:
+        raise ConfigError(f"--out: cannot write {args.out} ({error.strerror or error})") from None
     counts = meta["counts"]
     if args.json:
         print(json.dumps({"out": str(args.out), **counts}))

@@ -25,9 +25,10 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import IO, Annotated, Any
 
 import cv2
 import numpy as np
@@ -183,31 +184,45 @@ def render_preview(
     return image
 
 
-def write_png(path: Path, image: np.ndarray) -> None:
-    """Write ``image`` to ``path`` atomically (a temporary file renamed into place)."""
+def _write_atomic(flag: str, path: Path, write: Callable[[IO[bytes]], object]) -> None:
+    """Write ``path`` through ``write`` into a temporary file renamed into place; one-line
+    :class:`ConfigError` naming ``flag`` and the path on any file-system error, nothing left behind."""
     folder = path.resolve().parent
     if not folder.is_dir():
-        raise ConfigError(f"--preview: folder {folder} does not exist")
+        raise ConfigError(f"{flag}: folder {folder} does not exist")
+    if path.is_dir():
+        raise ConfigError(f"{flag}: {path} is a folder; give a file name")
+    tmp: str | None = None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=path.suffix + ".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # the mode of an ordinary new file, not mkstemp's 0600
+        os.replace(tmp, path)
+        tmp = None
+    except OSError as error:
+        raise ConfigError(f"{flag}: cannot write {path} ({error.strerror or error})") from None
+    finally:
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """Write ``image`` to ``path`` as PNG, atomically (a temporary file renamed into place)."""
     ok, data = cv2.imencode(".png", image)
     if not ok:
         raise ConfigError(f"--preview: cannot encode {path}")
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".png.tmp")
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data.tobytes())
-    os.replace(tmp, path)
+    _write_atomic("--preview", path, lambda fh: fh.write(data.tobytes()))
 
 
 def save_npz(path: Path, candidates: Candidates) -> None:
-    folder = path.resolve().parent
-    if not folder.is_dir():
-        raise ConfigError(f"--save: folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".npz.tmp")
-    with os.fdopen(fd, "wb") as fh:
-        arrays: dict[str, Any] = dict(candidates.arrays())
-        arrays["scene_id"] = np.array(candidates.scene_id)
-        arrays["sampler_json"] = np.array(json.dumps(candidates.sampler))
-        np.savez(fh, **arrays)
-    os.replace(tmp, path)
+    """Write the candidates' arrays, ``scene_id`` and the sampler as JSON to ``path`` (npz), atomically."""
+    arrays: dict[str, Any] = dict(candidates.arrays())
+    arrays["scene_id"] = np.array(candidates.scene_id)
+    arrays["sampler_json"] = np.array(json.dumps(candidates.sampler))
+    _write_atomic("--save", path, lambda fh: np.savez(fh, **arrays))
 
 
 def main(argv: list[str]) -> int:

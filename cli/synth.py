@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,6 +81,10 @@ def build_jobs(args: SynthArgs) -> list:
         raise ConfigError(f"--telecentric-pixel-m must be positive, got {args.telecentric_pixel_m}")
     if args.start_index < 0:
         raise ConfigError(f"--start-index must be >= 0, got {args.start_index}")
+    if args.seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    if args.units is not None and args.units not in MESH_UNITS:
+        raise ConfigError(f"--units: expected one of {', '.join(MESH_UNITS)}, got {args.units!r}")
     camera = get_camera(args.camera)
     overrides = {
         "inner_length_m": args.bin_length_m,
@@ -111,13 +116,28 @@ def build_jobs(args: SynthArgs) -> list:
     return jobs
 
 
+def prepare_out(out: Path) -> None:
+    """Create ``out`` (and its parents) or raise a one-line :class:`ConfigError` saying why not."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out: {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"--out: cannot create {out} ({error.strerror or error})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out: {out} is not writable")
+
+
 def main(argv: list[str]) -> int:
     args = tyro.cli(SynthArgs, args=argv, prog="binpick synth")
     from sim.synth import run_jobs
 
     jobs = build_jobs(args)
-    args.out.mkdir(parents=True, exist_ok=True)
-    results = run_jobs(jobs, args.workers, progress=not args.quiet)
+    prepare_out(args.out)
+    try:
+        results = run_jobs(jobs, args.workers, progress=not args.quiet)
+    except OSError as error:
+        raise ConfigError(f"--out: cannot write into {args.out} ({error.strerror or error})") from None
     if args.json:
         print(json.dumps({"out": str(args.out), "scenes": results}))
     else:

@@ -70,7 +70,10 @@ class Gripper:
         if missing:
             raise ConfigError(f"{origin}: missing gripper field(s) {', '.join(missing)}")
         values: dict[str, Any] = {k: (str(v) if k == "name" else _number(origin, k, v)) for k, v in data.items()}
-        return cls(**values)
+        try:
+            return cls(**values)
+        except ConfigError as error:
+            raise ConfigError(f"{origin}: {error}") from None
 
     @classmethod
     def load(cls, path: Path | str) -> Gripper:

@@ -156,20 +156,20 @@ def read_cornell(path: Path | str) -> np.ndarray:
     """
     path = Path(path)
     try:
-        lines = [line for line in path.read_text().splitlines() if line.strip()]
+        numbered = [(k + 1, line) for k, line in enumerate(path.read_text().splitlines()) if line.strip()]
     except (OSError, UnicodeDecodeError) as error:
         raise SceneFormatError(f"{path}: cannot read rectangle file ({error})") from None
-    if len(lines) % 4:
-        raise SceneFormatError(f"{path}: {len(lines)} vertex lines, expected a multiple of 4")
-    values = np.empty((len(lines), 2))
-    for k, line in enumerate(lines):  # lines of a text file, not pixels
+    if len(numbered) % 4:
+        raise SceneFormatError(f"{path}: {len(numbered)} vertex lines, expected a multiple of 4")
+    values = np.empty((len(numbered), 2))
+    for k, (number, line) in enumerate(numbered):  # lines of a text file, not pixels
         parts = line.split()
         try:
             if len(parts) != 2:
                 raise ValueError
             values[k] = [float(parts[0]), float(parts[1])]
         except ValueError:
-            raise SceneFormatError(f"{path}:{k + 1}: expected 'x y', got {line.strip()!r}") from None
+            raise SceneFormatError(f"{path}:{number}: expected 'x y', got {line.strip()!r}") from None
     rects = values.reshape(-1, 4, 2)
     return rects[np.isfinite(rects).all(axis=(1, 2))]
 
