@@ -43,8 +43,9 @@ class PhysicsHints:
         (at most ``finger_depth_m``; negative: they stop short of the contacts).
     approach_points: cloud points in the fingers' swept volume along the last
         ``approach_length_m`` of the approach (excluding the part between the jaws).
-    clearance_m: smallest distance from that swept volume to a cloud point around it
-        (0 when something is inside; ``CLEARANCE_SEARCH_M`` when nothing is near).
+    clearance_m: smallest distance from the fingers' swept volume (from the start of the approach
+        down to ``MIN_FINGER_REACH_M`` past the grasp centre) to a cloud point other than the part
+        between the jaws (0 when something is inside; ``CLEARANCE_SEARCH_M`` when nothing is near).
     """
 
     width_m: float
@@ -192,7 +193,7 @@ def physics_hints(
     # distance from the swept finger boxes (grasp pose and approach path together) to each point
     dx = np.maximum(np.maximum(inner - x, x - outer), 0.0)
     dy = np.maximum(y - half_w, 0.0)
-    dz = np.maximum(np.maximum(-depth - gripper.approach_length_m - z, z - depth), 0.0)
+    dz = np.maximum(np.maximum(-depth - gripper.approach_length_m - z, z - MIN_FINGER_REACH_M), 0.0)
     dist = np.sqrt(dx * dx + dy * dy + dz * dz)
     between = (x < inner) & in_jaw_y & at_grasp  # the part being grasped is not an obstacle
     obstacle = dist[~between]

@@ -145,7 +145,7 @@ def main(argv: list[str]) -> int:
     config = AppConfig(
         operator=operator, hotkeys=hotkeys, target=args.target, order=args.order, max_points=args.max_points
     )
-    BinpickApp(server, catalog, config)
+    app = BinpickApp(server, catalog, config)
     port = server.get_port()
     model = scorer.version or "none (sampler quality)"
     print(
@@ -161,6 +161,7 @@ def main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        app.close()
         server.stop()
         store.close()
     return 0

@@ -72,6 +72,10 @@ class BinpickApp:
         server.on_client_connect(self.connect)
         server.on_client_disconnect(lambda client: self.disconnect(client.client_id))
 
+    def close(self) -> None:
+        """Finish the background recolouring (call before stopping the server)."""
+        self._refresh_pool.shutdown(wait=True)
+
     def set_initial_camera(self, grasps: SceneGrasps) -> None:
         """Set viser's initial camera (sent to tabs before anything else) from a scene's viewpoint."""
         T = display_pose(grasps.scene.T_world_camera)

@@ -69,3 +69,4 @@ def test_fingers_that_can_reach_past_the_contacts_do_not_collide_but_a_wall_besi
     h2 = g2.hints(5, SamplerQualityScorer(GRIPPER), six_dof=False)
     assert h2.finger_points >= COLLISION_POINTS and h2.finger_reach_m < 0.005
     assert "finger collides" in (h2.contradiction("feasible") or "")
+    assert h2.clearance_m == 0.0

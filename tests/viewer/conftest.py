@@ -61,6 +61,7 @@ def serve(
 def served(tmp_path: Path) -> Iterator[Served]:
     s = serve(tmp_path)
     yield s
+    s.app.close()
     for b in s.browsers:
         b.close()
     s.server.stop()
@@ -80,6 +81,7 @@ def make_served(tmp_path: Path) -> Iterator:
 
     yield make
     for s in started:
+        s.app.close()
         for b in s.browsers:
             b.close()
         s.server.stop()
