@@ -54,7 +54,15 @@ def unorganized(
     if not np.isfinite(points).all(axis=1).any():
         raise SceneFormatError(f"{path}: cloud has no finite point")
     if isinstance(camera, TelecentricCamera) and options.fit_view:
-        camera = projection.fit_telecentric_view(points, camera.pixel_size_m)
+        try:
+            camera = projection.fit_telecentric_view(points, camera.pixel_size_m)
+        except ValueError as error:
+            raise SceneFormatError(f"{path}: {error}") from None
+    if camera.width * camera.height > common.MAX_PIXELS:
+        raise SceneFormatError(
+            f"{path}: a {camera.width}x{camera.height} image to project into is more than the "
+            f"{common.MAX_PIXELS:,} pixels binpick allocates"
+        )
     depth, image = projection.project_to_depth(points, camera, colours)
     if not (depth > 0).any():
         raise SceneFormatError(f"{path}: no point of the cloud lands in the {camera.width}x{camera.height} image")

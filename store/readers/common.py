@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import hashlib
+import struct
+import zlib
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -48,10 +50,11 @@ def to_metres(values: np.ndarray, unit_m: float) -> np.ndarray:
     division (fast); otherwise float64 arithmetic rounded once to float32.
     """
     divisor = 1.0 / unit_m
-    if divisor == round(divisor) and divisor <= 2**24:
-        out = np.asarray(values, dtype=np.float32) / np.float32(round(divisor))
-        return out.astype(np.float32, copy=False)
-    return (np.asarray(values, dtype=np.float64) * unit_m).astype(np.float32)
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf in a file stay NaN / inf, silently
+        if divisor == round(divisor) and divisor <= 2**24:
+            out = np.asarray(values, dtype=np.float32) / np.float32(round(divisor))
+            return out.astype(np.float32, copy=False)
+        return (np.asarray(values, dtype=np.float64) * unit_m).astype(np.float32)
 
 
 def from_metres(values_m: np.ndarray, unit_m: float) -> np.ndarray:
@@ -136,6 +139,36 @@ def fit_pinhole(points_m: np.ndarray, path: Path) -> tuple[float, float, float, 
     return float(fx), float(fy), float(cx), float(cy), rms
 
 
+def check_png_chunks(raw: bytes, where: str) -> None:
+    """Refuse a truncated or corrupt PNG before decoding it (libpng would print to stderr).
+
+    Walks the chunks (a few dozen, not pixels), checking each fits the file and its CRC, up to IEND.
+    """
+    view = memoryview(raw)
+    offset = 8  # the signature
+    while True:
+        if offset + 12 > len(raw):
+            raise SceneFormatError(f"{where}: PNG is truncated ({len(raw):,} bytes, no IEND chunk)")
+        length, kind = struct.unpack(">I4s", view[offset : offset + 8])
+        end = offset + 12 + length
+        name = kind.decode("latin-1")
+        if end > len(raw):
+            raise SceneFormatError(f"{where}: PNG is truncated (chunk {name!r} cut short at {len(raw):,} bytes)")
+        (crc,) = struct.unpack(">I", view[end - 4 : end])
+        if zlib.crc32(view[offset + 4 : end - 4]) != crc:
+            raise SceneFormatError(f"{where}: PNG is corrupt (CRC mismatch in chunk {name!r} at byte {offset:,})")
+        if kind == b"IEND":
+            return
+        offset = end
+
+
+def count_text_lines(body: bytes) -> int:
+    """Lines of ``body`` holding anything but whitespace (vectorised: no Python loop over lines)."""
+    data = np.frombuffer(body, dtype=np.uint8)
+    line = np.cumsum(data == 10, dtype=np.int32)[~np.isin(data, (9, 10, 11, 12, 13, 32))]
+    return int(line.size and 1 + np.count_nonzero(np.diff(line)))
+
+
 def first_existing(paths: Iterable[Path]) -> Path | None:
     return next((p for p in paths if p.is_file()), None)
 
@@ -146,6 +179,9 @@ def registered_image(path: Path, shape: tuple[int, ...]) -> tuple[np.ndarray | N
     if found is None:
         return None, None
     raw = read_bytes(found)
+    if raw[:8] != b"\x89PNG\r\n\x1a\n":
+        raise SceneFormatError(f"{found}: not a PNG file (beside {path.name})")
+    check_png_chunks(raw, str(found))
     image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None or image.dtype != np.uint8 or image.shape[:2] != tuple(shape):
         raise SceneFormatError(f"{found}: expected an 8-bit image of {shape[1]}x{shape[0]} beside {path.name}")

@@ -241,6 +241,7 @@ def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np
         raise SceneFormatError(f"{path}: {name} is not a PNG file")
     if (header[0], header[1]) != size:
         raise SceneFormatError(f"{path}: {name} is {header[0]}x{header[1]}, the camera JSON says {size[0]}x{size[1]}")
+    common.check_png_chunks(raw, f"{path}: {name}")
     decoded = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
     if decoded is None:
         raise SceneFormatError(f"{path}: {name} is not a readable PNG")

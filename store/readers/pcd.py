@@ -97,7 +97,7 @@ def _check_body(raw: bytes, header: PcdHeader, path: Path) -> None:
             )
         return
     else:
-        holds = sum(1 for line in raw[header.data_offset :].splitlines() if line.strip())
+        holds = common.count_text_lines(raw[header.data_offset :])
     if holds < header.points:
         raise SceneFormatError(f"{path}: header promises {header.points:,} points, the file holds {holds:,}")
 
@@ -107,7 +107,8 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
     header = parse_header(raw, path)
     o3d = open3d()
     try:
-        pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
+            pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
     except RuntimeError as error:
         raise SceneFormatError(f"{path}: open3d cannot read it ({error})") from None
     if "positions" not in pc.point or len(pc.point.positions) != header.points:

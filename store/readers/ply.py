@@ -9,6 +9,7 @@ sidecar ``<stem>.json`` (what :func:`store.write.write_ply` writes).
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -92,7 +93,7 @@ def parse_header(raw: bytes, path: Path) -> PlyHeader:
 def _check_body(raw: bytes, header: PlyHeader, path: Path) -> None:
     body = len(raw) - header.data_offset
     if header.format == "ascii":
-        holds = sum(1 for line in raw[header.data_offset :].splitlines() if line.strip())
+        holds = common.count_text_lines(raw[header.data_offset :])
     elif header.vertex_bytes and header.vertex_first:
         holds = body // header.vertex_bytes
     else:
@@ -104,9 +105,49 @@ def _check_body(raw: bytes, header: PlyHeader, path: Path) -> None:
 def read(path: Path, options: ReadOptions) -> list[Scene]:
     raw = common.read_bytes(path)
     header = parse_header(raw, path)
+    if header.format == "ascii" and header.vertex_first and header.vertex_bytes is not None:
+        positions, colours = _ascii_vertices(raw, header, path)
+    else:
+        positions, colours = _open3d_vertices(path, header)
+    unit = options.depth_scale_m or header.unit_m or cloud.unit_from_magnitude(positions)
+    points = positions.astype(np.float32) if unit == 1.0 else common.to_metres(positions, unit)
+    side = sidecar.find(path)
+    source = SceneSource(path, FORMAT, common.sha256_bytes(raw, *([side.raw] if side else [])))
+    return [cloud.unorganized(points, colours, path, options, source, side)]
+
+
+def _ascii_vertices(raw: bytes, header: PlyHeader, path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """x y z (and red green blue) of an ASCII vertex element that comes first, parsed by numpy.
+
+    open3d's ASCII reader reports a malformed number on stderr and carries on with zeros; this
+    refuses the file instead.
+    """
+    try:
+        table = np.loadtxt(
+            io.BytesIO(raw[header.data_offset :]), dtype=np.float64, max_rows=header.vertices, ndmin=2, comments=None
+        )
+    except ValueError as error:
+        raise SceneFormatError(f"{path}: PLY vertex data is malformed ({error})") from None
+    if table.shape != (header.vertices, len(header.properties)) and header.vertices > 0:
+        raise SceneFormatError(
+            f"{path}: PLY vertex data has {table.shape[0]:,} rows of {table.shape[1]} values, the header "
+            f"promises {header.vertices:,} of {len(header.properties)}"
+        )
+    column = {name: i for i, name in enumerate(header.properties)}
+    positions = table[:, [column["x"], column["y"], column["z"]]] if header.vertices else np.zeros((0, 3))
+    colours = None
+    if {"red", "green", "blue"} <= set(column) and header.vertices:
+        rgb = table[:, [column["red"], column["green"], column["blue"]]]
+        colours = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+    return positions, colours
+
+
+def _open3d_vertices(path: Path, header: PlyHeader) -> tuple[np.ndarray, np.ndarray | None]:
+    """x y z (and colours) decoded by open3d's tensor reader (binary PLY, or ASCII with lists)."""
     o3d = open3d()
     try:
-        pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
+            pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
     except RuntimeError as error:
         raise SceneFormatError(f"{path}: open3d cannot read it ({error})") from None
     if "positions" not in pc.point or len(pc.point.positions) != header.vertices:
@@ -118,8 +159,4 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
     if "colors" in pc.point:
         c = pc.point.colors.numpy()
         colours = (np.clip(c, 0, 1) * 255).round().astype(np.uint8) if c.dtype.kind == "f" else c.astype(np.uint8)
-    unit = options.depth_scale_m or header.unit_m or cloud.unit_from_magnitude(positions)
-    points = positions.astype(np.float32) if unit == 1.0 else common.to_metres(positions, unit)
-    side = sidecar.find(path)
-    source = SceneSource(path, FORMAT, common.sha256_bytes(raw, *([side.raw] if side else [])))
-    return [cloud.unorganized(points, colours, path, options, source, side)]
+    return positions, colours

@@ -55,6 +55,7 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
             f"{_COLOUR_TYPES.get(colour, f'colour type {colour}')}"
         )
     common.check_pixels(path, width * height)
+    common.check_png_chunks(raw, str(path))
     counts = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
     if counts is None or counts.shape != (height, width) or counts.dtype != np.uint16:
         raise SceneFormatError(f"{path}: PNG is truncated or corrupt")

@@ -5,13 +5,24 @@ from __future__ import annotations
 import numpy as np
 
 from store.camera import Camera, TelecentricCamera
+from store.readers.common import MAX_PIXELS
 
 
 def fit_telecentric_view(points: np.ndarray, pixel_size_m: float, margin_px: int = 1) -> TelecentricCamera:
-    """A telecentric camera whose image just covers the x/y extent of ``points`` (N, 3), metres."""
-    finite = points[np.isfinite(points).all(axis=1)]
+    """A telecentric camera whose image just covers the x/y extent of ``points`` (N, 3), metres.
+
+    Raises ``ValueError`` when that image would exceed :data:`MAX_PIXELS` (a stray far-off point).
+    """
+    finite = points[np.isfinite(points).all(axis=1)].astype(np.float64)
     lo, hi = finite[:, :2].min(axis=0), finite[:, :2].max(axis=0)
-    size = np.floor((hi - lo) / pixel_size_m).astype(np.int64) + 1 + 2 * margin_px
+    with np.errstate(over="ignore", invalid="ignore"):
+        extent = np.floor((hi - lo) / pixel_size_m) + 1 + 2 * margin_px
+    if not (np.isfinite(extent).all() and float(np.prod(extent)) <= MAX_PIXELS):
+        raise ValueError(
+            f"the cloud spans {hi[0] - lo[0]:.4g} x {hi[1] - lo[1]:.4g} m: at {pixel_size_m:g} m per pixel that is more "
+            f"than the {MAX_PIXELS:,} pixels binpick allocates (give --width --height, or a larger --pixel-size-m)"
+        )
+    size = extent.astype(np.int64)
     cx, cy = margin_px - lo / pixel_size_m
     return TelecentricCamera(int(size[0]), int(size[1]), pixel_size_m, float(cx), float(cy))
 
@@ -29,9 +40,10 @@ def project_to_depth(
     points = np.asarray(points)
     keep = np.isfinite(points).all(axis=1) & (points[:, 2] > 0)  # depth 0 means "missing" in a Scene
     idx = np.flatnonzero(keep)
-    uv = np.rint(camera.project(points[idx].astype(np.float64))).astype(np.int64)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
-    idx, uv = idx[inside], uv[inside]
+    with np.errstate(over="ignore", invalid="ignore"):  # far-off points project to huge or inf pixels
+        uv_f = np.rint(camera.project(points[idx].astype(np.float64)))
+    inside = (uv_f[:, 0] >= 0) & (uv_f[:, 0] < camera.width) & (uv_f[:, 1] >= 0) & (uv_f[:, 1] < camera.height)
+    idx, uv = idx[inside], uv_f[inside].astype(np.int64)
     pixel = uv[:, 1] * camera.width + uv[:, 0]
     z = points[idx, 2].astype(np.float32)
     order = np.lexsort((z, pixel))  # by pixel, nearest first

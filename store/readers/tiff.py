@@ -18,6 +18,9 @@ brought back to the camera frame, and ``T_world_camera`` becomes the link. A ``<
 from __future__ import annotations
 
 import io
+import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -99,13 +102,29 @@ def _render_scene(view: telecentric.TopView, source, intensity: np.ndarray | Non
     return common.scene_from_depth(view.depth, view.camera, src, view.T_world_camera, intensity, path)
 
 
+@contextmanager
+def _tifffile_silenced() -> Iterator[None]:
+    """Drop tifffile's log records meanwhile: a broken file is reported once, as a SceneFormatError."""
+    log = logging.getLogger("tifffile")
+
+    def drop(record: logging.LogRecord) -> bool:
+        return False
+
+    log.addFilter(drop)
+    try:
+        yield
+    finally:
+        log.removeFilter(drop)
+
+
 def _decode(path: Path, raw: bytes) -> np.ndarray:
     """The first image of a TIFF as (H, W) or (H, W, 3) float, checked before allocating."""
     try:
-        with tifffile.TiffFile(io.BytesIO(raw), name=path.name) as tif:
+        with _tifffile_silenced(), tifffile.TiffFile(io.BytesIO(raw), name=path.name) as tif:
             page = tif.pages[0]
             shape, dtype = tuple(page.shape), np.dtype(page.dtype)
-            common.check_pixels(path, int(np.prod(shape[:2])) if shape else 0)
+            channels = min(shape) if len(shape) == 3 else 1  # (H, W, C) or planar (C, H, W)
+            common.check_pixels(path, int(np.prod(shape)) // max(channels, 1) if shape else 0)
             array = page.asarray()  # type: ignore[union-attr]
     except SceneFormatError:
         raise

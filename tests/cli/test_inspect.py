@@ -123,6 +123,65 @@ def _bad_all_nan(tmp: Path) -> Path:
     return tmp / "nan.tiff"
 
 
+def _bad_empty_file(tmp: Path) -> Path:
+    (tmp / "empty.pcd").write_bytes(b"")
+    return tmp / "empty.pcd"
+
+
+def _bad_empty_folder(tmp: Path) -> Path:
+    (tmp / "nothing" / "inside").mkdir(parents=True)
+    (tmp / "nothing" / "notes.txt").write_text("no scenes here")
+    return tmp / "nothing"
+
+
+def _bad_zip_without_capture(tmp: Path) -> Path:
+    with zipfile.ZipFile(tmp / "other.enscam", "w") as archive:
+        archive.writestr("readme.txt", "hello")
+    return tmp / "other.enscam"
+
+
+def _bad_tiff_shape(tmp: Path) -> Path:
+    tifffile.imwrite(tmp / "two.tiff", np.ones((4, 5, 2), dtype=np.float32), planarconfig="contig")
+    return tmp / "two.tiff"
+
+
+def _depth_png(tmp: Path) -> tuple[Path, bytes]:
+    from store.write import write_depth_png
+
+    write_depth_png(tmp / "d.png", fixed_scene(h=30, w=40), 0.001)
+    (tmp / "d.json").unlink()  # the camera comes from the flags; nothing but the PNG itself
+    return tmp / "d.png", (tmp / "d.png").read_bytes()
+
+
+def _bad_png_crc(tmp: Path) -> Path:
+    path, raw = _depth_png(tmp)
+    at = raw.index(b"IDAT") + 20
+    path.write_bytes(raw[:at] + bytes([raw[at] ^ 0x55]) + raw[at + 1 :])
+    return path
+
+
+def _bad_png_cut(tmp: Path) -> Path:
+    path, raw = _depth_png(tmp)
+    path.write_bytes(raw[: raw.index(b"IDAT") + 30])
+    return path
+
+
+def _bad_ascii_ply(tmp: Path) -> Path:
+    header = (
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    (tmp / "bad.ply").write_text(header + "0 0 0.5\n0 0x 0.5\n0 0 0.5\n")
+    return tmp / "bad.ply"
+
+
+def _bad_tiff_ifd(tmp: Path) -> Path:
+    write_point_map_tiff(tmp / "ifd.tiff", fixed_scene())
+    raw = bytearray((tmp / "ifd.tiff").read_bytes())
+    raw[4:8] = (len(raw) + 1000).to_bytes(4, "little")  # first IFD beyond the end: tifffile logs a warning
+    (tmp / "ifd.tiff").write_bytes(bytes(raw))
+    return tmp / "ifd.tiff"
+
+
 BAD = {
     "missing file": (_bad_missing, "no such file"),
     "unknown extension": (_bad_extension, "unknown scene extension"),
@@ -140,16 +199,25 @@ BAD = {
     ),
     "pcd claiming a billion points": (lambda t: _pcd(t / "huge.pcd", 10**9, 10), "header claims 1,000,000,000 points"),
     "ply claiming a billion points": (lambda t: _ply(t / "huge.ply", 10**9, 10), "header claims 1,000,000,000 points"),
+    "empty file": (_bad_empty_file, "PCD header has no DATA line"),
+    "folder without scenes": (_bad_empty_folder, "folder holds no scene files"),
+    "archive without a capture": (_bad_zip_without_capture, "no Ensenso capture inside"),
+    "tiff of two channels": (_bad_tiff_shape, "expected 1 channel (depth) or 3 channels (XYZ)"),
+    "png with a corrupt chunk": (_bad_png_crc, "PNG is corrupt (CRC mismatch in chunk 'IDAT'"),
+    "truncated png": (_bad_png_cut, "PNG is truncated"),
+    "tiff whose first page is past the end": (_bad_tiff_ifd, "not a readable TIFF"),
+    "ascii ply with a malformed number": (_bad_ascii_ply, "PLY vertex data is malformed"),
 }
 
 
 @pytest.mark.real_data
 @pytest.mark.parametrize("case", list(BAD))
-def test_bad_input_gives_one_line_naming_the_file_exit_2_and_writes_nothing(capsys, tmp_path, case):
+def test_bad_input_gives_one_line_naming_the_file_exit_2_and_writes_nothing(capfd, tmp_path, case):
     make, message = BAD[case]
     bad = make(tmp_path)
     before = sorted(tmp_path.rglob("*"))
-    code, out, err = run(capsys, str(bad), "--json", "--preview", str(tmp_path / "preview.png"), *CORNELL_FLAGS)
+    # capfd: also what native libraries (libpng, open3d, tifffile's logger) would print on stderr
+    code, out, err = run(capfd, str(bad), "--json", "--preview", str(tmp_path / "preview.png"), *CORNELL_FLAGS)
     assert code == 2 and out == []
     assert len(err) == 1, err
     assert str(bad) in err[0] and message in err[0] and "Traceback" not in err[0]
@@ -188,3 +256,28 @@ def test_help_mentions_the_preview_index_suffix(capsys):
 def test_no_path_is_a_one_line_error(capsys):
     code, out, err = run(capsys)
     assert code == 2 and out == [] and len(err) == 1 and "at least one PATH" in err[0]
+
+
+def test_a_stray_far_off_point_in_a_telecentric_view_is_one_line_not_a_huge_image(capfd, tmp_path):
+    points = np.array([[0, 0, 0.5], [1e30, 1e30, 0.5], [0.01, 0.01, 0.5]], dtype="<f4")
+    header = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA binary\n"
+    )
+    (tmp_path / "far.pcd").write_bytes(header.encode() + points.tobytes())
+    code, out, err = run(capfd, str(tmp_path / "far.pcd"), "--pixel-size-m", "0.001")
+    assert code == 2 and out == [] and len(err) == 1
+    assert "far.pcd: the cloud spans 1e+30 x 1e+30 m" in err[0] and "pixels binpick allocates" in err[0]
+
+
+def test_points_projecting_to_huge_pixels_are_dropped_silently(capfd, tmp_path):
+    points = np.array([[0, 0, 0.5], [1e3, 1e3, 1e-30], [0.01, 0.01, 0.5]], dtype="<f4")
+    header = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA binary\n"
+    )
+    (tmp_path / "near.pcd").write_bytes(header.encode() + points.tobytes())
+    code, out, err = run(
+        capfd, str(tmp_path / "near.pcd"), "--json", "--fx", "500", "--fy", "500", "--cx", "10", "--cy", "10"
+    )
+    assert code == 0 and err == []
+    r = json.loads(out[0])
+    assert (r["width"], r["height"], r["z_max_m"]) == (21, 21, 0.5) and r["valid_fraction"] == round(2 / 441, 6)

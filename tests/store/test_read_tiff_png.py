@@ -209,3 +209,25 @@ def test_png_header_claiming_a_huge_image_is_refused_before_decoding(tmp_path):
     (tmp_path / "huge.png").write_bytes(b"\x89PNG\r\n\x1a\n" + chunk)
     with pytest.raises(SceneFormatError, match="10,000,000,000 pixels"):
         read_scene(tmp_path / "huge.png", ReadOptions(camera=CORNELL_CAMERA, depth_scale_m=0.001))
+
+
+def test_tiff_header_claiming_a_huge_image_is_refused_before_decoding(tmp_path):
+    import tracemalloc
+
+    tifffile.imwrite(tmp_path / "huge.tiff", np.zeros((2, 2), dtype=np.float32))
+    raw = bytearray((tmp_path / "huge.tiff").read_bytes())
+    with tifffile.TiffFile(tmp_path / "huge.tiff") as tif:
+        tags = tif.pages[0].tags  # type: ignore[union-attr]
+        for code in (256, 257):  # ImageWidth, ImageLength
+            tag = tags[code]
+            raw[tag.valueoffset : tag.valueoffset + tag.count * (2 if tag.dtype == 3 else 4)] = (60000).to_bytes(
+                2 if tag.dtype == 3 else 4, "little"
+            )
+    (tmp_path / "huge.tiff").write_bytes(bytes(raw))
+    tracemalloc.start()
+    try:
+        with pytest.raises(SceneFormatError, match=r"huge\.tiff: header claims 3,600,000,000 pixels"):
+            read_scene(tmp_path / "huge.tiff", ReadOptions(camera=CORNELL_CAMERA))
+        assert tracemalloc.get_traced_memory()[1] < 50 * 2**20
+    finally:
+        tracemalloc.stop()
