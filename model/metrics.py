@@ -119,7 +119,9 @@ def approach_metrics(
 
     Pixel error: Euclidean distance of the peak from the label. Angle error: between the lifted
     approach vectors of peak and label (:func:`crop_plane_approach`), when the crop's metric scale
-    and the approach length are known.
+    and the approach length are known. ``centre_baseline_*``: the same errors of the trivial
+    prediction "the dot at the crop centre" (approach straight back along the viewing ray), the
+    number a trained decoder has to beat.
     """
     peaks = heatmap_peaks(heatmaps)
     err_px = np.linalg.norm(peaks - np.asarray(target_uv), axis=1)
@@ -128,15 +130,18 @@ def approach_metrics(
         "peak_error_px_median": float(np.median(err_px)) if len(err_px) else float("nan"),
         "count": len(err_px),
     }
+    s = heatmaps.shape[-1]
+    centre = np.full_like(peaks, s // 2)  # the trivial prediction: straight back along the view ray
+    if len(err_px):
+        out["centre_baseline_peak_error_px_mean"] = float(np.linalg.norm(centre - np.asarray(target_uv), axis=1).mean())
     if metres_per_px and length_m and len(err_px):
-        s = heatmaps.shape[-1]
-        angle = angle_between_deg(
-            crop_plane_approach(peaks, s, metres_per_px, length_m),
-            crop_plane_approach(target_uv, s, metres_per_px, length_m),
-        )
+        truth = crop_plane_approach(target_uv, s, metres_per_px, length_m)
+        angle = angle_between_deg(crop_plane_approach(peaks, s, metres_per_px, length_m), truth)
         out["angle_error_deg_mean"] = float(angle.mean())
         out["angle_error_deg_median"] = float(np.median(angle))
         out["angle_error_deg_p90"] = float(np.percentile(angle, 90))
+        baseline = angle_between_deg(crop_plane_approach(centre, s, metres_per_px, length_m), truth)
+        out["centre_baseline_angle_error_deg_mean"] = float(baseline.mean())
     return out
 
 

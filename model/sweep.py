@@ -30,8 +30,9 @@ CONFIGS: list[tuple[int, tuple[int, int, int, int]]] = [
     (48, (4, 8, 16, 32)),
     (48, (8, 16, 32, 64)),
     (48, (16, 32, 64, 128)),
-    (64, (8, 16, 32, 64)),
 ]
+#: timed only: crops larger than the dataset's would be up-sampled, with no more detail to learn from
+SPEED_ONLY: list[tuple[int, tuple[int, int, int, int]]] = [(64, (8, 16, 32, 64)), (64, (16, 32, 64, 128))]
 
 
 def scoring_speed(net, crop_size: int, repeats: int = 5) -> float:
@@ -58,11 +59,13 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=4)
     parser.add_argument("--max-minutes", type=float, default=None)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--only", type=int, nargs="*", default=None, help="indices into CONFIGS to train")
     args = parser.parse_args()
     set_threads(None)
     base = load_stage(args.data, 1)
     rows = []
-    for size, widths in CONFIGS:
+    chosen = [CONFIGS[i] for i in args.only] if args.only is not None else CONFIGS
+    for size, widths in chosen:
         data = resize_crops(base, size)
         config = NetConfig(crop_size=size, widths=widths)
         net = build_net(config, seed=0)
@@ -84,6 +87,24 @@ def main() -> None:
         }
         rows.append(row)
         print(json.dumps(row), flush=True)
+    for size, widths in SPEED_ONLY:
+        config = NetConfig(crop_size=size, widths=widths)
+        net = build_net(config, seed=0).eval()
+        rows.append(
+            {
+                "crop_size": size,
+                "widths": list(widths),
+                "mflop_per_crop": round(count_flops(config) / 1e6, 1),
+                "params_k": round(sum(p.numel() for p in net.parameters()) / 1e3, 1),
+                "score_crops_per_s": round(scoring_speed(net, size), 1),
+                "train_s": None,
+                "epochs": 0,
+                "val_ap": None,
+                "val_roc_auc": None,
+                "val_accuracy": None,
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
     header = "| crop | widths | MFLOP/crop | params (k) | score crops/s | train s | epochs | val AP | val ROC-AUC |"
     print(header)
     print("|" + "---|" * 9)
