@@ -109,6 +109,6 @@ def _is_scene_file(path: Path) -> bool:
         try:
             with zipfile.ZipFile(path) as archive:
                 return bool(ensenso.captures_in(archive.namelist()))
-        except (zipfile.BadZipFile, OSError):
+        except (zipfile.BadZipFile, OSError, EOFError, ValueError):
             return True  # reported as corrupt when read, not silently skipped
     return True

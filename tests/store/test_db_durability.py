@@ -96,10 +96,8 @@ def test_a_store_is_safe_to_share_between_threads(db):
         def label(k: int) -> int:
             return store.append_label(ids[k % len(ids)], "feasible", f"t{k % 4}").id
 
-        start = time.perf_counter()
         with ThreadPoolExecutor(8) as pool:
             event_ids = list(pool.map(label, range(200)))
-        assert time.perf_counter() - start >= 0
         assert len(set(event_ids)) == 200 == store.stats()["label_events"]["total"]
 
 

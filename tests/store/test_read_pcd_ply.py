@@ -131,6 +131,27 @@ def test_ply_in_millimetres_is_read_in_metres(tmp_path):
     assert m.valid.sum() == 19 and not m.valid[0, 3]
 
 
+def test_ascii_ply_with_colours_and_faces_reads_the_vertices_as_the_binary_one(tmp_path):
+    pts = grid_points()[np.r_[0:3, 4:20]]
+    rgb = np.arange(len(pts) * 3).reshape(-1, 3) % 256
+    header = [
+        "ply", "format ascii 1.0", "comment units metres", f"element vertex {len(pts)}",
+        "property float x", "property float y", "property float z",
+        "property uchar red", "property uchar green", "property uchar blue",
+        "element face 1", "property list uchar int vertex_indices", "end_header",
+    ]  # fmt: skip
+    rows = [
+        " ".join([*(repr(float(v)) for v in p), *(str(int(c)) for c in col)]) for p, col in zip(pts, rgb, strict=True)
+    ]
+    (tmp_path / "a.ply").write_text("\n".join(header + rows + ["3 0 1 2", ""]))
+    (tmp_path / "m.ply").write_bytes(ply_bytes(pts, unit="metres"))
+    camera = PinholeCamera(5, 4, 100.0, 100.0, 2.0, 1.5)
+    a, m = (read_scene(tmp_path / name, ReadOptions(camera=camera)) for name in ("a.ply", "m.ply"))
+    np.testing.assert_array_equal(a.depth, m.depth)
+    np.testing.assert_array_equal(a.valid, m.valid)
+    assert a.intensity is not None and a.intensity[a.valid].tolist() == rgb.tolist()
+
+
 @pytest.mark.parametrize("ascii", [True, False])
 def test_ply_header_promising_more_points_than_the_file_holds(tmp_path, ascii):
     path = tmp_path / "short.ply"
