@@ -20,6 +20,7 @@ from pathlib import Path
 import tyro
 
 from store.db import LabelStore
+from store.errors import ConfigError
 
 
 @dataclass
@@ -104,6 +105,8 @@ def run(args: object) -> int:
             print(f"{args.db}: schema version {store.schema_version} (of {store.latest_schema_version()})")
         return 0
     if isinstance(args, Stats):
+        if args.target <= 0:
+            raise ConfigError(f"--target: must be a positive number of labelled candidates, got {args.target}")
         with LabelStore.open(args.db, create=False) as store:
             stats = store.stats(target=args.target)
         print(json.dumps(stats) if args.json else "\n".join(_table(stats)))
@@ -119,7 +122,9 @@ def run(args: object) -> int:
     if isinstance(args, ImportLabels):
         with LabelStore.open(args.db, create=False) as store:
             if str(args.file) == "-":
-                result = store.import_labels(sys.stdin, name="<stdin>", dry_run=args.dry_run)
+                result = store.import_labels(
+                    getattr(sys.stdin, "buffer", sys.stdin), name="<stdin>", dry_run=args.dry_run
+                )
             else:
                 result = store.import_labels(args.file, dry_run=args.dry_run)
         verb = "would import" if args.dry_run else "imported"

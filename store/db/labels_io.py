@@ -29,7 +29,7 @@ from typing import Any
 
 from store.candidates import hex_to_id, id_to_hex
 from store.db.connection import parse_time, utc_now
-from store.db.errors import ImportFormatError
+from store.db.errors import ImportFormatError, StoreError
 from store.db.records import LABELS, SOURCES, operator_problem
 
 REQUIRED = ("candidate", "label", "operator")
@@ -93,11 +93,19 @@ def parse_record(record: Any, now: str) -> tuple:
     )
 
 
-def parse_lines(lines: Iterable[str], name: str) -> list[Row]:
-    """Parse and check every line; the first bad one raises :class:`ImportFormatError` naming ``name:line``."""
+def parse_lines(lines: Iterable[str] | Iterable[bytes], name: str) -> list[Row]:
+    """Parse and check every line; the first bad one raises :class:`ImportFormatError` naming ``name:line``.
+
+    Lines may be ``bytes`` (a file opened in binary): each is decoded as UTF-8 (a BOM on the first is allowed).
+    """
     now = utc_now()
     rows: list[Row] = []
     for number, line in enumerate(lines, start=1):
+        if isinstance(line, bytes):
+            try:
+                line = line.decode("utf-8-sig" if number == 1 else "utf-8")
+            except UnicodeDecodeError as error:
+                raise ImportFormatError(f"{name}:{number}: not UTF-8 text (byte {error.start + 1})") from None
         if not line.strip():
             continue
         try:
@@ -179,10 +187,12 @@ def export_records(
 
 def write_file(conn: sqlite3.Connection, path: Path, operator: str | None, scene_id: str | None) -> int:
     """Write the export to ``path`` atomically (temporary file, fsync, rename); returns the line count."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir():
+        raise StoreError(f"{path}: is a folder; give the label file to write")
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     count = 0
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "w", encoding="utf-8") as fh:
             for record in export_records(conn, operator, scene_id):
                 fh.write(json.dumps(record, ensure_ascii=False) + "\n")
@@ -190,6 +200,8 @@ def write_file(conn: sqlite3.Connection, path: Path, operator: str | None, scene
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as error:
+        raise StoreError(f"{path}: cannot write the label file ({error.strerror or error})") from None
     finally:
         if tmp.exists():
             tmp.unlink()

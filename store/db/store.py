@@ -856,7 +856,7 @@ class LabelStore:
     # ----------------------------------------------------------------------------- JSON Lines
 
     def import_labels(
-        self, source: Path | str | Iterable[str], *, name: str | None = None, dry_run: bool = False
+        self, source: Path | str | Iterable[str] | Iterable[bytes], *, name: str | None = None, dry_run: bool = False
     ) -> ImportResult:
         """Append the label events of a JSON Lines file (or an iterable of lines), all or nothing.
 
@@ -870,8 +870,11 @@ class LabelStore:
             path = Path(source)
             if not path.is_file():
                 raise NotFoundError(f"{path}: no such label file")
-            with open(path, encoding="utf-8") as fh:
-                rows = labels_io.parse_lines(fh, name or str(path))
+            try:
+                with open(path, "rb") as fh:
+                    rows = labels_io.parse_lines(fh, name or str(path))
+            except OSError as error:
+                raise StoreError(f"{path}: cannot read the label file ({error.strerror or error})") from None
             label = name or str(path)
         else:
             label = name or "<input>"

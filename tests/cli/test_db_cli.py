@@ -136,7 +136,7 @@ def test_import_from_stdin(db, ids, monkeypatch, capsys):
     import io
 
     lines = json.dumps({"candidate": id_to_hex(ids[3]), "label": "skip", "operator": "ana"}) + "\n"
-    monkeypatch.setattr("sys.stdin", io.StringIO(lines))
+    monkeypatch.setattr("sys.stdin", io.TextIOWrapper(io.BytesIO(lines.encode())))
     capsys.readouterr()
     assert main(["db", "import-labels", "-", "--db", str(db)]) == 0
     assert "<stdin>: imported 1" in capsys.readouterr().out
@@ -153,3 +153,36 @@ def test_a_newer_database_is_refused_by_every_command(db, capsys):
         assert main(["db", *command, "--db", str(db)]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "newer binpick" in err
+
+
+def test_export_to_a_folder_or_an_unwritable_place_is_one_line(db, ids, tmp_path, capsys):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "file").write_text("x")
+    for target, problem in ((tmp_path / "out", "is a folder"), (tmp_path / "file" / "x.jsonl", "cannot write")):
+        capsys.readouterr()
+        assert main(["db", "export-labels", str(target), "--db", str(db)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(target) in err and problem in err
+    assert not [p for p in tmp_path.rglob("*") if ".tmp" in p.name or p.suffix == ".jsonl"]
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_import_of_a_file_that_is_not_utf8_names_the_line(db, ids, tmp_path, capsys):
+    good = json.dumps({"candidate": id_to_hex(ids[0]), "label": "feasible", "operator": "ana"})
+    path = tmp_path / "latin1.jsonl"
+    path.write_bytes(
+        b"\xef\xbb\xbf" + good.encode() + b"\n" + good.replace("ana", "Jos\u00e9").encode("latin-1") + b"\n"
+    )
+    capsys.readouterr()
+    assert main(["db", "import-labels", str(path), "--db", str(db)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path}:2: not UTF-8 text" in err
+    assert stats(db, capsys)["label_events"]["total"] == 0
+
+
+@pytest.mark.parametrize("target", ["0", "-5"])
+def test_stats_target_must_be_positive(db, capsys, target):
+    capsys.readouterr()
+    assert main(["db", "stats", "--db", str(db), "--target", target]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--target" in err
