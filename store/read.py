@@ -80,14 +80,27 @@ def find_scenes(directory: Path | str) -> list[Path]:
     directory = Path(directory)
     if not directory.is_dir():
         raise SceneFormatError(f"{directory}: not a folder")
+    return _find_scenes(directory, set())
+
+
+def _find_scenes(directory: Path, seen: set[Path]) -> list[Path]:
+    """:func:`find_scenes` below ``directory``; ``seen`` holds the real folders searched (symlink loops)."""
+    real = directory.resolve()
+    if real in seen:
+        return []
+    seen.add(real)
     if ensenso.is_file_camera_folder(directory):
         return [directory]
     found: list[Path] = []
-    for entry in sorted(directory.iterdir()):
+    try:
+        entries = sorted(directory.iterdir())
+    except OSError as error:
+        raise SceneFormatError(f"{directory}: cannot list the folder ({error.strerror or error})") from None
+    for entry in entries:
         if entry.name.startswith("."):
             continue
         if entry.is_dir():
-            found += find_scenes(entry)
+            found += _find_scenes(entry, seen)
         elif _is_scene_file(entry):
             found.append(entry)
     return found

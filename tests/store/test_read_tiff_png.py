@@ -231,3 +231,11 @@ def test_tiff_header_claiming_a_huge_image_is_refused_before_decoding(tmp_path):
         assert tracemalloc.get_traced_memory()[1] < 50 * 2**20
     finally:
         tracemalloc.stop()
+
+
+def test_find_scenes_follows_a_symlink_loop_only_once(tmp_path):
+    write_point_map_tiff(tmp_path / "scenes" / "a.tiff", fixed_scene())
+    (tmp_path / "scenes" / "sub").mkdir()
+    (tmp_path / "scenes" / "sub" / "up").symlink_to("..")
+    (tmp_path / "scenes" / "again").symlink_to(tmp_path / "scenes" / "sub")
+    assert find_scenes(tmp_path / "scenes") == [tmp_path / "scenes" / "a.tiff"]
