@@ -37,17 +37,19 @@ def label_preview(scene: Scene, candidates: Candidates, labels: GraspLabels) -> 
         lo, hi = np.nanpercentile(z, [1, 99]) if scene.valid.any() else (0.0, 1.0)
         grey = np.nan_to_num(255 * (hi - z) / max(hi - lo, 1e-9), nan=0.0).clip(0, 255).astype(np.uint8)
     image = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    order = np.argsort(labels.feasible, kind="stable")  # feasible ones drawn last, on top
-    ends = np.rint(candidates.contacts_uv[order]).astype(np.int32)
-    for (p, q), reason in zip(ends, labels.reason[order], strict=True):  # one line per candidate to draw
-        cv2.line(image, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), COLOURS[int(reason)], 1, cv2.LINE_AA)
+    ends = np.rint(candidates.contacts_uv).astype(np.int32)  # (N, 2, 2)
+    for code in (*range(1, len(REASONS)), 0):  # one polylines call per reason, feasible last (on top)
+        lines = ends[labels.reason == code]
+        if len(lines):
+            cv2.polylines(image, list(lines), False, COLOURS[code], 1, cv2.LINE_AA)
     with_v = np.flatnonzero(labels.feasible & np.all(np.isfinite(labels.approach_v), axis=1))
     if len(with_v):
         tips = project_approach(labels.approach_v[with_v], candidates.center_m[with_v].astype(np.float64), scene.camera)
-        centres = candidates.center_uv[with_v]
-        for c, t in zip(np.rint(centres).astype(np.int32), np.rint(tips).astype(np.int32), strict=True):
-            cv2.line(image, (int(c[0]), int(c[1])), (int(t[0]), int(t[1])), (255, 80, 0), 1, cv2.LINE_AA)
-            cv2.circle(image, (int(t[0]), int(t[1])), 3, (255, 80, 0), -1, cv2.LINE_AA)
+        tips_px = np.rint(tips).astype(np.int32)
+        to_tip = np.stack([np.rint(candidates.center_uv[with_v]).astype(np.int32), tips_px], axis=1)
+        cv2.polylines(image, list(to_tip), False, (255, 80, 0), 1, cv2.LINE_AA)
+        # a filled dot of radius 3 at every tip: a thick zero-length line each, in one call
+        cv2.polylines(image, list(np.stack([tips_px, tips_px], axis=1)), False, (255, 80, 0), 6, cv2.LINE_AA)
     counts = labels.reason_counts()
     for row, name in enumerate(REASONS):
         y = 22 + 20 * row
