@@ -40,6 +40,8 @@ from store.scene import Scene, SceneSource
 FORMAT = "ensenso-filecamera"
 #: largest archive member binpick inflates (a raw 1280x1024 PNG is about 0.6 MB)
 MAX_MEMBER_BYTES = 256 * 1024 * 1024
+#: the most memory stereo matching may take for its cost volume (the real N35 capture needs 0.16 GiB)
+MAX_COST_VOLUME_BYTES = 2 * 2**30
 _CALIB = re.compile(r"^(?P<base>.+)_calib\.json$")
 
 
@@ -181,22 +183,38 @@ def parse_calibration(node: dict[str, Any], where: str) -> StereoCalibration:
     scaling = ensenso_json.number(node, f"{dm}/Scaling", where) if ensenso_json.has(node, f"{dm}/Scaling") else 1.0
     if not 0.1 <= scaling <= 1.0:
         raise SceneFormatError(f"{where}: {dm}/Scaling must be in [0.1, 1], got {scaling}")
+    width, height = int(size_value[0]), int(size_value[1])
     min_d = ensenso_json.number(node, f"{dm}/StereoMatching/MinimumDisparity", where)
     num_d = ensenso_json.number(node, f"{dm}/StereoMatching/NumberOfDisparities", where)
-    if num_d <= 0:
-        raise SceneFormatError(f"{where}: {dm}/StereoMatching/NumberOfDisparities must be positive, got {num_d}")
+    if not 0 < num_d <= width:
+        raise SceneFormatError(
+            f"{where}: {dm}/StereoMatching/NumberOfDisparities must be in 1..{width} (the image width), got {num_d:g}"
+        )
+    if not abs(min_d) < width:
+        raise SceneFormatError(
+            f"{where}: {dm}/StereoMatching/MinimumDisparity must be within +-{width} (the image width), got {min_d:g}"
+        )
+    cost_volume = round(width * scaling) * round(height * scaling) * num_d * scaling * 2  # SGBM's int16 costs
+    if cost_volume > MAX_COST_VOLUME_BYTES:
+        raise SceneFormatError(
+            f"{where}: stereo matching {width}x{height} at Scaling {scaling:g} over {num_d:g} disparities needs "
+            f"{cost_volume / 2**30:.1f} GiB, more than binpick allows ({MAX_COST_VOLUME_BYTES / 2**30:.0f} GiB)"
+        )
     pp = f"{dm}/PostProcessing"
 
-    def optional(key: str, default: float) -> float:
-        return ensenso_json.number(node, key, where) if ensenso_json.has(node, key) else default
+    def optional(key: str, default: float, limit: float = 1e6) -> float:
+        value = ensenso_json.number(node, key, where) if ensenso_json.has(node, key) else default
+        if not 0 <= value <= limit:
+            raise SceneFormatError(f"{where}: {key} must be in 0..{limit:g}, got {value:g}")
+        return value
 
     return StereoCalibration(
-        size=(int(size_value[0]), int(size_value[1])),
+        size=(width, height),
         K=K, D=D, R=R, P=P, Q=Q,  # type: ignore[arg-type]
         scaling=scaling,
         min_disparity=int(np.floor(min_d * scaling)),
         num_disparities=max(16, int(np.ceil(num_d * scaling / 16.0)) * 16),
-        uniqueness_ratio=int(optional(f"{pp}/UniquenessRatio", 10)),
+        uniqueness_ratio=int(optional(f"{pp}/UniquenessRatio", 10, 100)),
         speckle_window=int(optional(f"{pp}/SpeckleRemoval/RegionSize", 150)),
         speckle_range=int(optional(f"{pp}/SpeckleRemoval/ComponentThreshold", 2)),
         median_radius=int(optional(f"{pp}/MedianFilterRadius", 0)),

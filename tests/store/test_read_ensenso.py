@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import zipfile
 from pathlib import Path
@@ -144,6 +145,34 @@ def test_calibration_with_a_key_missing_names_the_key(members, tmp_path, key):
     del parent[last]
     files = dict(members) | {f"{BASE}_calib.json": json.dumps(node).encode()}
     with pytest.raises(SceneFormatError, match=f"missing the key {key}"):
+        read_scene(write_zip(tmp_path / "bad.zip", files))
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("Parameters/DisparityMap/StereoMatching/NumberOfDisparities", 1e12, "must be in 1..1280"),
+        ("Parameters/DisparityMap/StereoMatching/MinimumDisparity", -1e12, "must be within +-1280"),
+        ("Parameters/DisparityMap/PostProcessing/UniquenessRatio", 1e12, "must be in 0..100"),
+        ("Parameters/DisparityMap/PostProcessing/SpeckleRemoval/RegionSize", -5, "must be in 0..1e+06"),
+        ("Parameters/DisparityMap/Scaling", 1.0, "needs 2.5 GiB"),
+    ],
+)
+def test_calibration_values_that_would_overflow_or_exhaust_the_matcher_are_refused(
+    members, tmp_path, key, value, message
+):
+    node = json.loads(members[f"{BASE}_calib.json"])
+    parent = node
+    *path, last = key.split("/")
+    for part in path:
+        parent = parent[part]
+    parent[last] = value
+    if key.endswith("Scaling"):  # full resolution over 1,024 disparities: 1280 x 1024 x 1024 int16 costs
+        node["Parameters"]["DisparityMap"]["StereoMatching"]["NumberOfDisparities"] = 1024
+    files = dict(members) | {f"{BASE}_calib.json": json.dumps(node).encode()}
+    with pytest.raises(
+        SceneFormatError, match=re.escape(f"{key} " if not key.endswith("Scaling") else "") + ".*" + re.escape(message)
+    ):
         read_scene(write_zip(tmp_path / "bad.zip", files))
 
 
