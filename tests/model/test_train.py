@@ -47,25 +47,25 @@ def test_named_configs():
     assert (paper1.optimizer, paper1.lr, paper1.epochs, paper1.batch_size) == ("sgd", 1e-3, 30, 2)
     assert (paper2.epochs, paper2.batch_size, paper2.focal.scale) == (40, 1, 1000.0)
     assert paper1.focal.alpha == 0.75 and paper1.focal.gamma == 2.0
-    assert named_config("default", 1, epochs=3).epochs == 3
+    assert named_config("default", 1, threads=1, epochs=3).epochs == 3
     with pytest.raises(ConfigError, match="unknown training configuration 'fast'"):
         named_config("fast", 1)
     with pytest.raises(ConfigError, match="batch_size"):
-        named_config("default", 1, batch_size=0)
+        named_config("default", 1, threads=1, batch_size=0)
 
 
 @pytest.mark.slow
 def test_both_stages_learn_the_toy_task(tmp_path):
     data = synthetic_crops(n=192, size=16)
     net = build_net(NET, seed=0)
-    r1 = train_stage(net, data, named_config("default", 1, epochs=3, batch_size=32), progress=False)
+    r1 = train_stage(net, data, named_config("default", 1, threads=1, epochs=3, batch_size=32), progress=False)
     assert r1.metrics["roc_auc"] > 0.95
     assert r1.split["by"] == "scene" and r1.split["validation"]["crops"] > 0
     extractor_before = {k: v.clone() for k, v in net.extractor.state_dict().items()}
     r2 = train_stage(
         net,
         data,
-        named_config("default", 2, epochs=5, batch_size=16, lr=3e-3),
+        named_config("default", 2, threads=1, epochs=5, batch_size=16, lr=3e-3),
         progress=False,
         metres_per_px=0.005,
         length_m=0.1,
@@ -78,7 +78,7 @@ def test_both_stages_learn_the_toy_task(tmp_path):
 
 def test_resume_continues_from_the_saved_epoch(tmp_path):
     data = synthetic_crops(n=96, size=16)
-    cfg = named_config("default", 1, epochs=2, batch_size=32)
+    cfg = named_config("default", 1, threads=1, epochs=2, batch_size=32)
     full = build_net(NET, seed=0)
     train_stage(full, data, cfg, state_path=tmp_path / "full.pt", progress=False)
 
@@ -100,7 +100,7 @@ def test_time_budget_stops_and_says_so():
     result = train_stage(
         build_net(NET, seed=0),
         synthetic_crops(n=64, size=16),
-        named_config("default", 1, epochs=3, batch_size=16, max_minutes=1e-9),
+        named_config("default", 1, threads=1, epochs=3, batch_size=16, max_minutes=1e-9),
         progress=False,
     )
     assert not result.finished and result.epochs_done == 1
@@ -112,7 +112,7 @@ def test_resume_refuses_another_stage(tmp_path):
     train_stage(
         build_net(NET, seed=0),
         data,
-        named_config("default", 1, epochs=1, batch_size=32),
+        named_config("default", 1, threads=1, epochs=1, batch_size=32),
         state_path=state,
         progress=False,
     )
@@ -120,7 +120,7 @@ def test_resume_refuses_another_stage(tmp_path):
         train_stage(
             build_net(NET, seed=0),
             data,
-            named_config("default", 2, epochs=1),
+            named_config("default", 2, threads=1, epochs=1),
             state_path=state,
             resume=True,
             progress=False,
@@ -132,7 +132,7 @@ def test_crop_size_mismatch_is_refused():
         train_stage(
             build_net(NetConfig(crop_size=24), seed=0),
             synthetic_crops(n=8, size=16),
-            named_config("default", 1),
+            named_config("default", 1, threads=1),
             progress=False,
         )
 
@@ -163,7 +163,7 @@ def test_negative_subsampling_keeps_every_positive_and_draws_negatives():
     from model.train import _epoch_order, negative_share
 
     labels = torch.tensor([1.0] * 10 + [0.0] * 90)
-    cfg = named_config("default", 1, negatives_per_positive=2.0)
+    cfg = named_config("default", 1, threads=1, negatives_per_positive=2.0)
     order = _epoch_order(cfg, labels, torch.Generator().manual_seed(0))
     assert len(order) == 30 and len(set(order.tolist())) == 30
     assert set(range(10)) <= set(order.tolist())
@@ -175,6 +175,6 @@ def test_negative_subsampling_keeps_every_positive_and_draws_negatives():
 
 def test_prior_correction_is_recorded():
     data = synthetic_crops(n=96, size=16)
-    cfg = named_config("default", 1, epochs=1, batch_size=32, negatives_per_positive=0.5)
+    cfg = named_config("default", 1, threads=1, epochs=1, batch_size=32, negatives_per_positive=0.5)
     result = train_stage(build_net(NET, seed=0), data, cfg, progress=False)
     assert result.metrics["prior_correction_logit"] < 0
