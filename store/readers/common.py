@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import re
 import struct
 import zlib
 from collections.abc import Iterable
@@ -167,6 +168,16 @@ def count_text_lines(body: bytes) -> int:
     data = np.frombuffer(body, dtype=np.uint8)
     line = np.cumsum(data == 10, dtype=np.int32)[~np.isin(data, (9, 10, 11, 12, 13, 32))]
     return int(line.size and 1 + np.count_nonzero(np.diff(line)))
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_OPEN3D_PREFIX = re.compile(r"^\[Open3D \w+\]\s*(\(.*?\)\s*)?\S+:\d+:\s*")
+
+
+def open3d_message(error: Exception) -> str:
+    """open3d's error text on one line: colour codes, the C++ signature and source location dropped."""
+    text = " ".join(_ANSI.sub("", str(error)).split())
+    return _OPEN3D_PREFIX.sub("", text) or type(error).__name__
 
 
 def first_existing(paths: Iterable[Path]) -> Path | None:

@@ -184,6 +184,7 @@ def parse_calibration(node: dict[str, Any], where: str) -> StereoCalibration:
     if not 0.1 <= scaling <= 1.0:
         raise SceneFormatError(f"{where}: {dm}/Scaling must be in [0.1, 1], got {scaling}")
     width, height = int(size_value[0]), int(size_value[1])
+    common.check_pixels(Path(str(where)), width * height)
     min_d = ensenso_json.number(node, f"{dm}/StereoMatching/MinimumDisparity", where)
     num_d = ensenso_json.number(node, f"{dm}/StereoMatching/NumberOfDisparities", where)
     if not 0 < num_d <= width:

@@ -9,6 +9,7 @@ and NaN holes; an unorganized one is projected through the camera the user gives
 
 from __future__ import annotations
 
+import io
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,6 +101,21 @@ def _check_body(raw: bytes, header: PcdHeader, path: Path) -> None:
         holds = common.count_text_lines(raw[header.data_offset :])
     if holds < header.points:
         raise SceneFormatError(f"{path}: header promises {header.points:,} points, the file holds {holds:,}")
+    if header.data == "ascii":
+        _check_ascii_numbers(raw, header, path)
+
+
+def _check_ascii_numbers(raw: bytes, header: PcdHeader, path: Path) -> None:
+    """Every ASCII point line holds ``sum(COUNT)`` numbers (open3d would read a malformed one as 0, silently)."""
+    columns = sum(header.counts)
+    try:
+        table = np.loadtxt(
+            io.BytesIO(raw[header.data_offset :]), dtype=np.float64, max_rows=header.points, ndmin=2, comments=None
+        )
+    except ValueError as error:
+        raise SceneFormatError(f"{path}: PCD point data is malformed ({str(error).split(';')[0]})") from None
+    if header.points and table.shape[1] != columns:
+        raise SceneFormatError(f"{path}: PCD point lines hold {table.shape[1]} values, the header promises {columns}")
 
 
 def read(path: Path, options: ReadOptions) -> list[Scene]:
@@ -110,7 +126,7 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
             pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
     except RuntimeError as error:
-        raise SceneFormatError(f"{path}: open3d cannot read it ({error})") from None
+        raise SceneFormatError(f"{path}: open3d cannot read it ({common.open3d_message(error)})") from None
     if "positions" not in pc.point or len(pc.point.positions) != header.points:
         raise SceneFormatError(f"{path}: open3d decoded a different number of points than POINTS {header.points:,}")
     points = pc.point.positions.numpy().astype(np.float32, copy=False)

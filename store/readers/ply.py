@@ -127,7 +127,7 @@ def _ascii_vertices(raw: bytes, header: PlyHeader, path: Path) -> tuple[np.ndarr
             io.BytesIO(raw[header.data_offset :]), dtype=np.float64, max_rows=header.vertices, ndmin=2, comments=None
         )
     except ValueError as error:
-        raise SceneFormatError(f"{path}: PLY vertex data is malformed ({error})") from None
+        raise SceneFormatError(f"{path}: PLY vertex data is malformed ({str(error).split(';')[0]})") from None
     if table.shape != (header.vertices, len(header.properties)) and header.vertices > 0:
         raise SceneFormatError(
             f"{path}: PLY vertex data has {table.shape[0]:,} rows of {table.shape[1]} values, the header "
@@ -149,7 +149,7 @@ def _open3d_vertices(path: Path, header: PlyHeader) -> tuple[np.ndarray, np.ndar
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
             pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
     except RuntimeError as error:
-        raise SceneFormatError(f"{path}: open3d cannot read it ({error})") from None
+        raise SceneFormatError(f"{path}: open3d cannot read it ({common.open3d_message(error)})") from None
     if "positions" not in pc.point or len(pc.point.positions) != header.vertices:
         raise SceneFormatError(
             f"{path}: open3d decoded a different number of points than the header's {header.vertices:,}"

@@ -182,6 +182,20 @@ def _bad_tiff_ifd(tmp: Path) -> Path:
     return tmp / "ifd.tiff"
 
 
+def _bad_ascii_pcd(tmp: Path) -> Path:
+    header = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA ascii\n"
+    (tmp / "bad.pcd").write_text(header + "0 0 0.5\n0 0 abc\n0 0 0.5\n")
+    return tmp / "bad.pcd"
+
+
+def _bad_pcd_field_size(tmp: Path) -> Path:
+    header = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 3 3 3\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 4\nHEIGHT 1\nPOINTS 4\nDATA binary\n"
+    )
+    (tmp / "size3.pcd").write_bytes(header.encode() + bytes(36))
+    return tmp / "size3.pcd"
+
+
 BAD = {
     "missing file": (_bad_missing, "no such file"),
     "unknown extension": (_bad_extension, "unknown scene extension"),
@@ -206,6 +220,14 @@ BAD = {
     "png with a corrupt chunk": (_bad_png_crc, "PNG is corrupt (CRC mismatch in chunk 'IDAT'"),
     "truncated png": (_bad_png_cut, "PNG is truncated"),
     "tiff whose first page is past the end": (_bad_tiff_ifd, "not a readable TIFF"),
+    "ascii pcd with a malformed number": (
+        _bad_ascii_pcd,
+        "PCD point data is malformed (could not convert string 'abc'",
+    ),
+    "pcd with a field size open3d refuses": (
+        _bad_pcd_field_size,
+        "open3d cannot read it (Unsupported size 3 for data type F.)",
+    ),
     "ascii ply with a malformed number": (_bad_ascii_ply, "PLY vertex data is malformed"),
 }
 

@@ -176,6 +176,15 @@ def test_calibration_values_that_would_overflow_or_exhaust_the_matcher_are_refus
         read_scene(write_zip(tmp_path / "bad.zip", files))
 
 
+def test_a_sensor_size_of_billions_of_pixels_is_refused_before_allocating(members, tmp_path):
+    node = json.loads(members[f"{BASE}_calib.json"])
+    node["Sensor"]["Size"] = [60000, 60000]
+    node["Parameters"]["DisparityMap"]["StereoMatching"]["NumberOfDisparities"] = 16
+    files = dict(members) | {f"{BASE}_calib.json": json.dumps(node).encode()}
+    with pytest.raises(SceneFormatError, match="header claims 3,600,000,000 pixels"):
+        read_scene(write_zip(tmp_path / "huge.zip", files))
+
+
 def test_truncated_archive_is_reported(tmp_path):
     data = require_real(ENSENSO_ZIP).read_bytes()
     path = tmp_path / "cut.zip"
