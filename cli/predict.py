@@ -12,7 +12,9 @@ the K grasps as 6-DoF poses. ``--json`` prints one object::
 ``--preview`` draws the depth image with the K grasp rectangles (the best in green, the others in
 yellow, numbered by rank; the jaws drawn thick) and each approach dot in red with a line from the
 rectangle's centre, like the paper's Fig. 10. The gripper is ``--gripper FILE`` or else the one
-stored with the model.
+stored with the model. ``--roi-polygon`` / ``--roi-box-min --roi-box-max`` (as ``binpick sample``)
+keep contacts inside a region; a synthetic scene with a ground-truth sidecar is sampled inside
+its bin by default, as the training data was.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
+from cli.sample import RoiArgs
 from cli.scene_args import SceneArgs
 from store.errors import ConfigError
 
@@ -51,7 +54,11 @@ class PredictArgs:
     """Cap on sampled candidates (the sampler's default otherwise)."""
     device: str | None = None
     """Torch device (default: cuda when available, else cpu)."""
+    bin_from_ground_truth: bool = True
+    """Synthetic scenes with a ground-truth sidecar (<stem>.gt.json) and no --roi flag: sample inside its bin's rim
+    (as the training data was sampled); --no-bin-from-ground-truth samples the whole image."""
     scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
+    roi: Annotated[RoiArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=RoiArgs)
 
 
 def predict(args: PredictArgs) -> dict[str, Any]:
@@ -78,7 +85,12 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     sampler = SamplerConfig()
     if args.max_candidates is not None:
         sampler = replace(sampler, max_candidates=args.max_candidates)
-    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top)
+    roi = args.roi.region()
+    roi_source = "flags" if roi is not None else None
+    if roi is None and args.bin_from_ground_truth:
+        roi = _bin_roi_from_ground_truth(args.path)
+        roi_source = "ground-truth bin" if roi is not None else None
+    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi)
     grasps = ranked.to_json()
     for row, approach in zip(grasps, ranked.approach.approach, strict=True):
         row["tilt_deg"] = round(float(np.degrees(np.arccos(np.clip(approach[2], -1.0, 1.0)))), 2)
@@ -88,6 +100,7 @@ def predict(args: PredictArgs) -> dict[str, Any]:
         "model": str(model.checkpoint.path),
         "gripper": gripper.name,
         "candidates": len(ranked.candidates),
+        "roi": roi_source,
         "seconds": {"read": round(read_s, 4), **{k: round(v, 4) for k, v in ranked.seconds.items()}},
         "grasps": grasps,
     }
@@ -95,6 +108,19 @@ def predict(args: PredictArgs) -> dict[str, Any]:
         write_preview(args.preview, scene, ranked)
         result["preview"] = str(args.preview)
     return result
+
+
+def _bin_roi_from_ground_truth(path: Path):
+    """The bin rim of a synthetic scene's sidecar as a region of interest, or None (no sidecar, no sim extra)."""
+    try:
+        from sim.dataset import bin_roi
+        from sim.ground_truth import gt_path_for, read_ground_truth
+    except ImportError:
+        return None
+    sidecar = gt_path_for(path)
+    if not sidecar.exists():
+        return None
+    return bin_roi(read_ground_truth(sidecar))
 
 
 def depth_image(scene) -> np.ndarray:
