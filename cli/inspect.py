@@ -101,11 +101,19 @@ def _write_png_atomic(path: Path, image: np.ndarray) -> None:
     ok, encoded = cv2.imencode(".png", image)
     if not ok:
         raise ConfigError(f"{path}: could not encode the preview")
-    fd, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as error:
+        raise ConfigError(f"--preview: cannot write in {path.parent} ({error.strerror or error})") from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(encoded.tobytes())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temp, 0o666 & ~umask)  # mkstemp's 0600 is not what a user expects of an image
         os.replace(temp, path)
+    except OSError as error:
+        raise ConfigError(f"--preview: cannot write {path} ({error.strerror or error})") from None
     finally:
         Path(temp).unlink(missing_ok=True)
 

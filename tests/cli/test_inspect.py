@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 from pathlib import Path
 
@@ -58,6 +59,9 @@ def test_inspect_folder_reports_every_scene_and_numbers_previews(capsys, tmp_pat
     assert code == 0 and err == [] and len(out) == 2
     assert "pointmap-tiff 8x6" in out[0] and "pinhole fx=500.00" in out[0]
     assert sorted(p.name for p in tmp_path.glob("out*.png")) == ["out-0.png", "out-1.png"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "out-0.png").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_inspect_telecentric_text_line(capsys, tmp_path):
@@ -303,3 +307,13 @@ def test_points_projecting_to_huge_pixels_are_dropped_silently(capfd, tmp_path):
     assert code == 0 and err == []
     r = json.loads(out[0])
     assert (r["width"], r["height"], r["z_max_m"]) == (21, 21, 0.5) and r["valid_fraction"] == round(2 / 441, 6)
+
+
+def test_an_unwritable_preview_place_is_one_line(capfd, tmp_path):
+    write_point_map_tiff(tmp_path / "good.tiff", fixed_scene())
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "p.png").mkdir()  # a folder where the preview should go
+    for preview in ("/proc/p.png", str(tmp_path / "taken" / "p.png")):
+        code, _, err = run(capfd, str(tmp_path / "good.tiff"), "--preview", preview)
+        assert code == 2 and len(err) == 1 and "--preview: cannot write" in err[0], err
+    assert list((tmp_path / "taken" / "p.png").iterdir()) == []
