@@ -475,7 +475,7 @@ def train_stage(
         with torch.no_grad():  # prior shift: the epochs saw only ``share`` of the infeasible crops
             last = net.quality_head.mlp[-1]
             assert isinstance(last, torch.nn.Linear) and last.bias is not None
-            last.bias += math.log(share)
+            last.bias.add_(math.log(share))
     metrics = evaluate(net, val_set, stage, device, metres_per_px, length_m)
     if share < 1.0:
         metrics["prior_correction_logit"] = math.log(share)
