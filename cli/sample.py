@@ -7,7 +7,8 @@ flags of :mod:`cli.scene_args` apply) and prints how many were found and how lon
   overrides ``--opening-max-m 0.05``, ``--mu 0.4``, ...
 - Sampler flags (:class:`model.sampling.SamplerConfig`): ``--edge-low-m``, ``--edge-high-m``,
   ``--holes far|ignore``, ``--depth-max-m``, ``--max-candidates``, ``--seed``, ...
-- Region of interest (contacts only inside): ``--roi-polygon U V U V U V ...`` (pixels) and/or
+- Region of interest (contacts only inside): ``--roi-polygon "U,V U,V U,V ..."`` (pixels; several
+  quoted polygons are their union) and/or
   ``--roi-box-min X Y Z --roi-box-max X Y Z`` (camera frame, metres).
 - ``--json``: one object ``{"path", "capture", "scene_id", "candidates", "seconds", "timings_ms",
   "on_valid_depth", "gripper", "sampler", "roi", "best"}``; ``best`` lists the first 10
@@ -211,6 +212,8 @@ def _write_atomic(flag: str, path: Path, write: Callable[[IO[bytes]], object]) -
 
 def write_png(path: Path, image: np.ndarray) -> None:
     """Write ``image`` to ``path`` as PNG, atomically (a temporary file renamed into place)."""
+    if path.suffix.lower() != ".png" and not path.is_dir():  # a folder gets its own message below
+        raise ConfigError(f"--preview: {path} must end in .png (the preview is a PNG image)")
     ok, data = cv2.imencode(".png", image)
     if not ok:
         raise ConfigError(f"--preview: cannot encode {path}")

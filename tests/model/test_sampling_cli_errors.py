@@ -42,6 +42,12 @@ def test_an_output_path_that_is_a_folder_is_one_line_and_leaves_nothing(scene_fi
     assert set(os.listdir(tmp_path)) == before and not os.listdir(folder)
 
 
+def test_a_preview_that_is_not_a_png_is_refused(scene_file, tmp_path, capsys):
+    assert binpick(["sample", str(scene_file), "--preview", str(tmp_path / "p.jpg")]) == 2
+    assert ".png" in _one_line_error(capsys)
+    assert not (tmp_path / "p.jpg").exists()
+
+
 def test_written_preview_has_an_ordinary_file_mode(scene_file, tmp_path, capsys):
     out = tmp_path / "p.png"
     assert binpick(["sample", str(scene_file), "--preview", str(out)]) == 0
