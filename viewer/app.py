@@ -38,8 +38,10 @@ from viewer.state import GuiState
 CLICK_RADIUS_M = 0.02
 #: where a browser keeps its operator name between visits
 OPERATOR_KEY = "binpick.operator"
+#: for this long after connecting, the view is turned to the selection again if the browser moved it
+CAMERA_SETTLE_S = 3.0
 #: the view is pulled in to at most this distance from the selected candidate, metres
-VIEW_DISTANCE_M = 0.45
+VIEW_DISTANCE_M = 0.30
 
 
 @dataclass(frozen=True)
@@ -142,6 +144,8 @@ class ClientView:
         self.ready = False
         self._lock = threading.RLock()
         self.gui = Panel(self)
+        self._settle_until = 0.0
+        client.camera.on_update(lambda _camera: self.on_camera_update())
 
     @property
     def scene_id(self) -> str | None:
@@ -149,6 +153,7 @@ class ClientView:
 
     def start(self) -> None:
         self.open_scene(self.state.scene_index)
+        self._settle_until = time.monotonic() + CAMERA_SETTLE_S
         self.ready = True
         threading.Thread(target=self.restore_operator, name="operator-name", daemon=True).start()
 
@@ -485,6 +490,15 @@ class ClientView:
         if dist > VIEW_DISTANCE_M:
             cam.position = point_world + offset * (VIEW_DISTANCE_M / dist)
         cam.look_at = point_world
+
+    def on_camera_update(self) -> None:
+        """Just after connecting, the browser may still apply viser's initial camera after ours
+        (two message streams): turn the view to the selection again until it sticks."""
+        target = self.state.camera_look_at
+        if target is None or time.monotonic() > self._settle_until:
+            return
+        if np.linalg.norm(np.asarray(self.client.camera.look_at) - target) > 1e-3:
+            self.turn_view_to(np.asarray(target))
 
     def notify(self, title: str, body: str, error: bool = False) -> None:
         self.state.status = f"{title}: {body}"
