@@ -254,6 +254,8 @@ class ClientView:
             recent = list(self.session.recent)
             if not 0 <= row < len(recent):
                 return
+            if recent[row].scene_id != self.scene_id:
+                self.go_to_recent(row)  # a decision from an earlier scene: open it first
             try:
                 self.session.relabel(recent[row].event_id, label)
             except BinpickError as error:
@@ -270,13 +272,10 @@ class ClientView:
             return
         d = recent[row]
         if d.scene_id != self.scene_id:
-            names = [
-                self.app.catalog.get(i).scene_id if self.app.catalog.is_loaded(i) else None
-                for i in range(len(self.app.catalog))
-            ]
-            if d.scene_id not in names:
+            index = next((i for i, sid in self.app.catalog.scene_ids.items() if sid == d.scene_id), None)
+            if index is None:
                 return
-            self.open_scene(names.index(d.scene_id))
+            self.open_scene(index)
         self.select(d.index)
 
     def next(self) -> None:

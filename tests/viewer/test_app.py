@@ -213,3 +213,17 @@ def test_operator_names_per_client(served):
     view.set_operator("carla")
     view.label("skip")
     assert served.store.events()[0].operator == "carla"
+
+
+def test_a_decision_in_an_earlier_scene_can_be_revisited_and_changed(served):
+    view = served.connect()
+    first = view.state.selected
+    cid = int(view.grasps.candidates.ids[first])
+    view.label("feasible")
+    view.open_scene(1)
+    view.relabel(0, "infeasible")
+    assert view.state.scene_index == 0 and view.state.selected == first
+    assert served.store.current_labels()[cid] == "infeasible"
+    view.open_scene(1)
+    view.go_to_recent(0)
+    assert view.state.scene_index == 0 and view.state.selected == first
