@@ -120,7 +120,7 @@ class LabelStore:
         self.path = path
         #: the sqlite-utils view of the connection, for ad-hoc reads; write through the methods.
         self.db = Database(conn)
-        self._lock = threading.RLock()
+        self._lock = _Guard(path)
         #: queue query -> (epoch marks, resume key) of its labelled prefix; see ``_prefix_queue``.
         self._queue_starts: dict[tuple, tuple[tuple, tuple[float, int]]] = {}
 
@@ -998,6 +998,25 @@ def _where(*terms: tuple[str, Any]) -> tuple[str, tuple[Any, ...]]:
     if not used:
         return "", ()
     return "WHERE " + " AND ".join(f"{column} = ?" for column, _ in used), tuple(v for _, v in used)
+
+
+class _Guard:
+    """The store's re-entrant lock; a SQLite failure inside it (a corrupt page, an I/O error) leaves as
+    one :class:`StoreError` naming the file instead of a bare ``sqlite3.DatabaseError``."""
+
+    def __init__(self, path: Path | str) -> None:
+        self._lock = threading.RLock()
+        self._path = path
+
+    def __enter__(self) -> None:
+        self._lock.acquire()
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, _tb: object) -> None:
+        self._lock.release()
+        if isinstance(error, sqlite3.DatabaseError) and not isinstance(error, sqlite3.IntegrityError):
+            raise StoreError(
+                f"{self._path}: database error ({error}); check it with PRAGMA integrity_check or restore a backup"
+            ) from None
 
 
 class _RolledBack(Exception):

@@ -119,3 +119,18 @@ def test_an_older_database_is_upgraded_in_place_keeping_its_labels(tmp_path):
         (c,) = seeded(store, 1, 3)
         store.append_label(c.ids[0], "infeasible", "ana")
         assert store.current_labels() == {int(c.ids[0]): "infeasible"}
+
+
+def test_a_corrupt_page_found_after_opening_is_one_store_error(tmp_path):
+    from tests.store.db_helpers import seeded
+
+    path = tmp_path / "a.db"
+    with LabelStore.open(path) as store:
+        seeded(store, 3, 200)
+    raw = bytearray(path.read_bytes())
+    for offset in range(len(raw) * 6 // 10, len(raw), 7):  # the last pages: data, not the schema
+        raw[offset] ^= 0xFF
+    path.write_bytes(bytes(raw))
+    with LabelStore.open(path) as store, pytest.raises(StoreError, match="database error") as info:
+        store.stats()
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
