@@ -23,6 +23,7 @@ Embed it in a command's tyro dataclass without a prefix, so the flags read as ab
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from store.camera import Camera, PinholeCamera, TelecentricCamera
@@ -68,6 +69,10 @@ class SceneArgs:
         return ReadOptions(camera, self.depth_scale_m, self.apply_link, capture, fit_view)
 
     def _camera(self) -> tuple[Camera | None, bool]:
+        for name in (*_PINHOLE_FLAGS, "pixel_size_m", "depth_scale_m"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise ConfigError(f"--{name.replace('_', '-')}: must be a finite number, got {value}")
         given = [name for name in _PINHOLE_FLAGS if getattr(self, name) is not None]
         for name in ("width", "height"):
             value = getattr(self, name)

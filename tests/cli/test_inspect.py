@@ -265,6 +265,8 @@ def test_one_bad_file_among_good_ones_still_writes_no_preview(capsys, tmp_path):
         (["--pixel-size-m", "0.001", "--fx", "5"], "cannot be combined"),
         (["--width", "10", "--height", "10"], "need a camera"),
         (["--depth-scale-m", "-1"], "--depth-scale-m"),
+        (["--fx", "500", "--fy", "500", "--cx", "inf", "--cy", "10"], "--cx: must be a finite number"),
+        (["--pixel-size-m", "nan"], "--pixel-size-m: must be a finite number"),
     ],
 )
 def test_bad_flag_combinations_are_one_line(capsys, tmp_path, flags, message):
