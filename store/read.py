@@ -47,7 +47,7 @@ def read_scenes(path: Path | str, options: ReadOptions | None = None) -> list[Sc
         if not ensenso.is_file_camera_folder(path):
             raise SceneFormatError(
                 f"{path}: folder is not an Ensenso file camera (no <base>_left.png, _right.png and "
-                "_calib.json); use find_scenes to search it"
+                "_calib.json); pass the scene files inside it, or a command that searches folders (binpick inspect DIR)"
             )
         return ensenso.read(path, options)
     if not path.exists():
