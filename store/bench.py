@@ -24,8 +24,11 @@ from store.readers import ensenso
 from store.scene import Scene, SceneSource
 from store.write import write_point_map_tiff
 
-ENSENSO_ZIP = (
-    Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "ensenso_n35_bins" / "13126031178767_150457.zip"
+_CAPTURE = Path("shared") / "data" / "real" / "ensenso_n35_bins" / "13126031178767_150457.zip"
+#: the shared capture beside the checkout (an editable install), else beside the working folder
+ENSENSO_ZIP = next(
+    (p for p in (Path(__file__).resolve().parents[2] / _CAPTURE, Path.cwd().resolve().parent / _CAPTURE) if p.exists()),
+    Path(__file__).resolve().parents[2] / _CAPTURE,
 )
 
 
