@@ -51,7 +51,7 @@ class CnnScorer:
     def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
         index = np.arange(len(candidates))
         approach = approach_for(self.model, scene, candidates, index, self.gripper)
-        crops = extract_crops(scene, candidates, self.model.crop)  # pyright: ignore[reportArgumentType]
+        crops = extract_crops(scene, candidates, self.model.crop)
         return GraspDetails(
             v=np.asarray(approach.vector_m, dtype=np.float64),
             crops=crops.images[:, 0],

@@ -69,7 +69,7 @@ class SamplerQualityScorer:
         return np.clip(candidates.quality.astype(np.float32), 0.0, 1.0)
 
     def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
-        crops = extract_crops(scene, candidates, self.crop)  # pyright: ignore[reportArgumentType]
+        crops = extract_crops(scene, candidates, self.crop)
         return GraspDetails(
             v=np.full((len(candidates), 3), np.nan), crops=crops.images[:, 0], image_to_crop=crops.image_to_crop
         )
