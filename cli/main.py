@@ -9,6 +9,7 @@ stderr and exit status 2.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from store.errors import BinpickError
@@ -56,6 +57,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. `binpick db stats --json | head`: the reader left, nothing to say
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

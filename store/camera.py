@@ -180,6 +180,7 @@ def camera_from_dict(data: dict[str, Any]) -> Camera:
     values["width"], values["height"] = int(data["width"]), int(data["height"])
     return cls(**values)
 
+
 def pixel_grid(width: int, height: int) -> np.ndarray:
     """(H, W, 2) float64 pixel coordinates (u, v) of every pixel centre."""
     v, u = np.mgrid[0:height, 0:width].astype(np.float64)

@@ -53,7 +53,9 @@ def id_to_hex(ids: np.ndarray | int) -> list[str] | str:
     """Candidate id(s) as 16-digit hex strings (for JSON and UI, where 64-bit ints lose precision)."""
     if isinstance(ids, int | np.integer):
         return f"{int(ids) & 0xFFFFFFFFFFFFFFFF:016x}"
-    return [f"{int(i) & 0xFFFFFFFFFFFFFFFF:016x}" for i in np.asarray(ids)]
+    big_endian = np.ascontiguousarray(np.asarray(ids, dtype=np.int64).reshape(-1), dtype=">i8")
+    digits = big_endian.tobytes().hex().encode("ascii")
+    return np.frombuffer(digits, dtype="S16").astype("U16").tolist()
 
 
 def hex_to_id(text: str) -> int:
