@@ -16,7 +16,9 @@ times each:
 3. remove the part that grasp targets (picked, or cleared by hand after a failure, so the same
    grasp is not tried forever), re-capture the heap without it, and attempt again.
 
-An attempt where the sampler finds no candidate counts as a failure of both. Rates are
+An attempt where the sampler finds no candidate counts as a failure of both. A third,
+diagnostic arm ``six_dof_view_axis`` judges the same predicted dot lifted relative to the camera
+axis instead of the viewing ray (:func:`view_axis_lift`). Rates are
 successes over attempts. :func:`evaluate` returns ``{"per_part": {NAME: {"six_dof", "four_dof",
 "attempts", "wide", ...}}, ...}``.
 """
@@ -134,6 +136,9 @@ def evaluate_heap(
         v4 = four_dof_approach(1, gripper.approach_length_m)
         six = labeller.judge(best, v6)
         four = labeller.judge(best, v4)
+        view = labeller.judge(
+            best, view_axis_lift(ranked.approach.dot_uv, best, synth.scene.camera, gripper.approach_length_m)
+        )
         from sim.labels import REASONS
 
         tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
@@ -144,6 +149,7 @@ def evaluate_heap(
                 "tilt_deg": tilt,
                 "six_dof": bool(six["success"][0]),
                 "four_dof": bool(four["success"][0]),
+                "six_dof_view_axis": bool(view["success"][0]),
                 "reason_six": REASONS[int(six["reason"][0])],
                 "reason_four": REASONS[int(four["reason"][0])],
             }
@@ -156,6 +162,27 @@ def evaluate_heap(
             break  # the grasp was on the bin: nothing to remove, the next attempt would repeat it
         T_world_object = np.delete(T_world_object, target, axis=0)
     return rows
+
+
+def view_axis_lift(dot_uv: np.ndarray, grasps: Any, camera: Any, length_m: float) -> np.ndarray:
+    """A diagnostic lift of predicted dots (not METHOD.md's): the dot's offset from the grasp centre,
+    taken at the centre's depth, is the tilt away from the camera's z axis (not from the viewing
+    ray): v = d - sqrt(L² - |d|²) z, then made perpendicular to the stroke. A dot at the crop
+    centre then means "straight down the camera axis" wherever the grasp is in the image.
+
+    dot_uv: (K, 2) image pixels; grasps: the K candidates  ->  (K, 3) approach vectors v.
+    """
+    from model.approach import remove_stroke_component
+
+    P = grasps.center_m.astype(np.float64)
+    Q = camera.lift(np.asarray(dot_uv, dtype=np.float64), P[:, 2])
+    d = Q - P
+    d[:, 2] = 0.0
+    planar = np.minimum(np.linalg.norm(d, axis=1), 0.99 * length_m)
+    d *= (planar / np.maximum(np.linalg.norm(d, axis=1), 1e-12))[:, None]
+    v = d.copy()
+    v[:, 2] = -np.sqrt(length_m**2 - planar**2)
+    return remove_stroke_component(v, grasps.closing_m, P, length_m)
 
 
 _MODELS: dict[str | None, Any] = {}
@@ -175,6 +202,7 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool]) -> dict[str, An
         n = len(mine)
         six = sum(r["six_dof"] for r in mine)
         four = sum(r["four_dof"] for r in mine)
+        view = sum(r.get("six_dof_view_axis", False) for r in mine)
         reasons_six: dict[str, int] = {}
         reasons_four: dict[str, int] = {}
         for r in mine:
@@ -184,6 +212,7 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool]) -> dict[str, An
         per_part[name] = {
             "six_dof": round(six / n, 4) if n else None,
             "four_dof": round(four / n, 4) if n else None,
+            "six_dof_view_axis": round(view / n, 4) if n else None,
             "attempts": n,
             "heaps": len({r["heap"] for r in mine}),
             "wide": bool(wide.get(name, False)),

@@ -65,3 +65,25 @@ def test_one_heap_of_one_part_gives_the_promised_json(capsys):
     assert set(row) >= {"six_dof", "four_dof", "attempts", "wide"}
     assert row["wide"] is True and 1 <= row["attempts"] <= 2
     assert 0.0 <= row["six_dof"] <= 1.0 and 0.0 <= row["four_dof"] <= 1.0
+
+
+def test_view_axis_lift_of_a_centre_dot_is_straight_down_the_camera_axis():
+    import numpy as np
+
+    from sim.evaluate import view_axis_lift
+    from store.candidates import Candidates
+    from tests.model.synthetic import camera
+
+    cam = camera()
+    P = np.array([[0.1, -0.05, 0.6]])
+    contacts = P[:, None, :] + np.array([[[-0.01, 0.0, 0.0], [0.01, 0.0, 0.0]]])
+    uv = cam.project(P)
+    grasp = Candidates(
+        ids=np.zeros(1, np.int64), contacts_uv=cam.project(contacts.reshape(-1, 3)).reshape(1, 2, 2).astype(np.float32),
+        contacts_m=contacts.astype(np.float32), center_uv=uv.astype(np.float32), center_m=P.astype(np.float32),
+        angle_rad=np.zeros(1, np.float32), width_m=np.full(1, 0.02, np.float32), width_px=np.ones(1, np.float32),
+        finger_px=np.ones(1, np.float32), quality=np.ones(1, np.float32), scene_id="s",
+    )  # fmt: skip
+    np.testing.assert_allclose(view_axis_lift(uv, grasp, cam, 0.1), [[0.0, 0.0, -0.1]], atol=1e-6)
+    off = view_axis_lift(uv + np.array([[0.0, 40.0]]), grasp, cam, 0.1)  # dot 40 px down the image: tilt towards +y
+    assert off[0, 1] > 0 and abs(np.linalg.norm(off) - 0.1) < 1e-9 and abs(off[0, 0]) < 1e-9
