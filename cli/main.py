@@ -12,6 +12,10 @@ import importlib
 import os
 import sys
 
+# Before torch is first imported: busy-waiting OpenMP threads make convolutions 2-4x slower on a
+# shared machine with few cores.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from store.errors import BinpickError
 
 #: subcommand -> (module, one-line help). Nested groups (``db init``) dispatch inside their module.

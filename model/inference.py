@@ -76,6 +76,7 @@ class GraspModel:
             if self.device.type == "cpu":
                 fused = fused.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
             self._scorer = fused
+            return fused
         return self._scorer
 
     def _batches(self, images: np.ndarray):
