@@ -25,11 +25,14 @@ from store.scene import Scene, SceneSource
 from store.write import write_point_map_tiff
 
 _CAPTURE = Path("shared") / "data" / "real" / "ensenso_n35_bins" / "13126031178767_150457.zip"
-#: the shared capture beside the checkout (an editable install), else beside the working folder
-ENSENSO_ZIP = next(
-    (p for p in (Path(__file__).resolve().parents[2] / _CAPTURE, Path.cwd().resolve().parent / _CAPTURE) if p.exists()),
-    Path(__file__).resolve().parents[2] / _CAPTURE,
-)
+
+
+def find_real_ensenso_zip() -> Path:
+    """The shared Ensenso N35 capture: beside the checkout (an editable install), else beside the
+    working folder; the checkout's path when neither exists (callers test ``.exists()``)."""
+    beside_checkout = Path(__file__).resolve().parents[2] / _CAPTURE
+    beside_cwd = Path.cwd().resolve().parent / _CAPTURE
+    return next((p for p in (beside_checkout, beside_cwd) if p.exists()), beside_checkout)
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -50,16 +53,17 @@ def _plane_scene() -> Scene:
 def run(quick: bool) -> dict[str, Any]:
     repeats = 3 if quick else 10
     results: dict[str, Any] = {}
-    if ENSENSO_ZIP.exists():
+    capture = find_real_ensenso_zip()
+    if capture.exists():
         ensenso._MAPS.clear()
         start = time.perf_counter()
-        scene = read_scene(ENSENSO_ZIP)
+        scene = read_scene(capture)
         results["load_ensenso_cold_ms"] = round(1000 * (time.perf_counter() - start), 1)
-        results["load_ensenso_ms"] = _median_ms(lambda: read_scene(ENSENSO_ZIP), repeats)
+        results["load_ensenso_ms"] = _median_ms(lambda: read_scene(capture), repeats)
     else:
         scene = _plane_scene()
         results["load_ensenso_ms"] = None
-        results["load_ensenso_note"] = f"shared capture not found: {ENSENSO_ZIP}"
+        results["load_ensenso_note"] = f"shared capture not found: {capture}"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "pointmap.tiff"
         write_point_map_tiff(path, scene)
