@@ -84,11 +84,7 @@ def run_benchmarks(sections: list[str], quick: bool) -> dict[str, Any]:
         raise ConfigError(f"--only: unknown section(s) {', '.join(unknown)}; choose from {', '.join(SECTIONS)}")
     results: dict[str, Any] = {"machine": machine_info()}
     for name in sections or list(SECTIONS):
-        try:
-            module = importlib.import_module(SECTIONS[name])
-        except ModuleNotFoundError as error:
-            results.setdefault("missing", []).append(f"{name}: {error}")
-            continue
+        module = importlib.import_module(SECTIONS[name])
         print(f"bench: running {name} ...", file=sys.stderr, flush=True)
         results.update(module.run(quick=quick))
     return results

@@ -62,14 +62,6 @@ class PinholeCamera:
         """(3, 3) float64 intrinsic matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    @classmethod
-    def from_K(cls, K: np.ndarray, width: int, height: int) -> PinholeCamera:
-        """Build from a (3, 3) intrinsic matrix (row-major, OpenCV layout)."""
-        K = np.asarray(K, dtype=np.float64)
-        if K.shape != (3, 3):
-            raise ValueError(f"K: expected shape (3, 3), got {K.shape}")
-        return cls(int(width), int(height), float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
-
     def project(self, points: np.ndarray) -> np.ndarray:
         """Project camera-frame points.
 

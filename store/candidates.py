@@ -7,7 +7,7 @@ it. Frames and units: see :mod:`store.camera` (camera frame, metres, pixels ``(u
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -165,9 +165,5 @@ class Candidates:
         """Candidates of one scene from several batches (all ``scene_id`` equal)."""
         if not parts:
             raise ValueError("concatenate: need at least one Candidates")
-        arrays = {
-            f.name: np.concatenate([getattr(p, f.name) for p in parts])
-            for f in fields(cls)
-            if f.name in cls.ARRAY_FIELDS
-        }
+        arrays = {name: np.concatenate([getattr(p, name) for p in parts]) for name in cls.ARRAY_FIELDS}
         return cls(**arrays, scene_id=parts[0].scene_id, sampler=dict(parts[0].sampler))

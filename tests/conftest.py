@@ -24,11 +24,6 @@ def require_real(path: Path) -> Path:
     return path
 
 
-@pytest.fixture
-def real_ensenso_zip() -> Path:
-    return require_real(ENSENSO_ZIP)
-
-
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield
