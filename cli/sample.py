@@ -37,7 +37,15 @@ import tyro
 
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
-from model.sampling import EdgeMap, RegionOfInterest, SamplerConfig, detect_edges, sample_candidates, usable_depth
+from model.sampling import (
+    EdgeMap,
+    RegionOfInterest,
+    SamplerConfig,
+    detect_edges,
+    nearest_pixel,
+    sample_candidates,
+    usable_depth,
+)
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
 from store.read import read_scene
@@ -122,9 +130,7 @@ class SampleArgs:
 
 def on_valid_depth(scene: Scene, uv: np.ndarray) -> np.ndarray:
     """(...) bool: whether the pixels ``uv`` (..., 2), rounded, have valid depth."""
-    u = np.clip(np.rint(uv[..., 0]).astype(np.int64), 0, scene.width - 1)
-    v = np.clip(np.rint(uv[..., 1]).astype(np.int64), 0, scene.height - 1)
-    return scene.valid[v, u]
+    return scene.valid[nearest_pixel(uv, scene.valid.shape)]
 
 
 def summary(scene: Scene, candidates: Candidates, seconds: float, timings: dict[str, float]) -> dict[str, Any]:

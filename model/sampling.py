@@ -497,11 +497,17 @@ def _near_side(
     return probe[rows, first], np.asarray(ok.any(axis=1))
 
 
+def nearest_pixel(uv: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(v, u) int64 row and column indices of the pixels nearest ``uv`` (..., 2), clipped to an
+    image of ``shape`` (H, W, ...): ``image[nearest_pixel(uv, image.shape)]`` reads them."""
+    u = np.clip(np.rint(uv[..., 0]).astype(np.int64), 0, shape[1] - 1)
+    v = np.clip(np.rint(uv[..., 1]).astype(np.int64), 0, shape[0] - 1)
+    return v, u
+
+
 def _depth_at(depth: np.ndarray, usable: np.ndarray | None, uv: np.ndarray) -> np.ndarray:
     """(K,) depth at rounded pixels ``uv`` (K, 2), clipped to the image; +inf where not usable."""
-    h, w = depth.shape
-    u = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
-    v = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
+    v, u = nearest_pixel(uv, depth.shape)
     if usable is None:
         return depth[v, u]
     return np.where(usable[v, u], depth[v, u], np.inf)
@@ -654,9 +660,7 @@ def sample_candidates(
     center_uv = scene.camera.project(center_m)
     good = np.ones(len(uv), bool)
     if config.require_valid_center:
-        cu = np.clip(np.rint(center_uv[:, 0]).astype(np.int64), 0, scene.width - 1)
-        cv_ = np.clip(np.rint(center_uv[:, 1]).astype(np.int64), 0, scene.height - 1)
-        good &= usable[cv_, cu]
+        good &= usable[nearest_pixel(center_uv, usable.shape)]
     uv, contacts_m, width_m, cone = uv[good], contacts_m[good], width_m[good], cone[good]
     angle, center_m, center_uv = angle[good], center_m[good], center_uv[good]
     quality = 1.0 - cone.max(axis=1) / half_angle
