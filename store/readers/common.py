@@ -14,6 +14,7 @@ import numpy as np
 
 from store.camera import Camera, pixel_grid
 from store.errors import SceneFormatError
+from store.open3d_import import open3d
 from store.scene import Scene, SceneSource
 
 #: the most pixels (or points) a reader allocates for one scene: 64 Mpx, far above any real sensor.
@@ -174,10 +175,25 @@ _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _OPEN3D_PREFIX = re.compile(r"^\[Open3D \w+\]\s*(\(.*?\)\s*)?\S+:\d+:\s*")
 
 
-def open3d_message(error: Exception) -> str:
+def _open3d_message(error: Exception) -> str:
     """open3d's error text on one line: colour codes, the C++ signature and source location dropped."""
     text = " ".join(_ANSI.sub("", str(error)).split())
     return _OPEN3D_PREFIX.sub("", text) or type(error).__name__
+
+
+def read_open3d_points(path: Path, points: int, promised: str):
+    """The point attributes (``positions``, maybe ``colors``) of a PCD/PLY file decoded by open3d's
+    tensor reader, NaN/inf rows kept; raises unless it decoded ``points`` positions (``promised``
+    names that count in the error, e.g. ``"POINTS 1,000"``)."""
+    o3d = open3d()
+    try:
+        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
+            pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
+    except RuntimeError as error:
+        raise SceneFormatError(f"{path}: open3d cannot read it ({_open3d_message(error)})") from None
+    if "positions" not in pc.point or len(pc.point.positions) != points:
+        raise SceneFormatError(f"{path}: open3d decoded a different number of points than {promised}")
+    return pc.point
 
 
 def first_existing(paths: Iterable[Path]) -> Path | None:

@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from store.errors import SceneFormatError
-from store.open3d_import import open3d
 from store.readers import cloud, common, sidecar
 from store.readers.options import ReadOptions
 from store.scene import Scene, SceneSource
@@ -121,16 +120,9 @@ def _check_ascii_numbers(raw: bytes, header: PcdHeader, path: Path) -> None:
 def read(path: Path, options: ReadOptions) -> list[Scene]:
     raw = common.read_bytes(path)
     header = parse_header(raw, path)
-    o3d = open3d()
-    try:
-        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
-            pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
-    except RuntimeError as error:
-        raise SceneFormatError(f"{path}: open3d cannot read it ({common.open3d_message(error)})") from None
-    if "positions" not in pc.point or len(pc.point.positions) != header.points:
-        raise SceneFormatError(f"{path}: open3d decoded a different number of points than POINTS {header.points:,}")
-    points = pc.point.positions.numpy().astype(np.float32, copy=False)
-    colours = pc.point.colors.numpy().astype(np.uint8) if "colors" in pc.point else None
+    decoded = common.read_open3d_points(path, header.points, f"POINTS {header.points:,}")
+    points = decoded.positions.numpy().astype(np.float32, copy=False)
+    colours = decoded.colors.numpy().astype(np.uint8) if "colors" in decoded else None
     unit = options.depth_scale_m or 1.0
     if unit != 1.0:
         points = common.to_metres(points, unit)

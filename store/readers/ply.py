@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from store.errors import SceneFormatError
-from store.open3d_import import open3d
 from store.readers import cloud, common, sidecar
 from store.readers.options import ReadOptions
 from store.scene import Scene, SceneSource
@@ -144,19 +143,10 @@ def _ascii_vertices(raw: bytes, header: PlyHeader, path: Path) -> tuple[np.ndarr
 
 def _open3d_vertices(path: Path, header: PlyHeader) -> tuple[np.ndarray, np.ndarray | None]:
     """x y z (and colours) decoded by open3d's tensor reader (binary PLY, or ASCII with lists)."""
-    o3d = open3d()
-    try:
-        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
-            pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
-    except RuntimeError as error:
-        raise SceneFormatError(f"{path}: open3d cannot read it ({common.open3d_message(error)})") from None
-    if "positions" not in pc.point or len(pc.point.positions) != header.vertices:
-        raise SceneFormatError(
-            f"{path}: open3d decoded a different number of points than the header's {header.vertices:,}"
-        )
-    positions = pc.point.positions.numpy()
+    decoded = common.read_open3d_points(path, header.vertices, f"the header's {header.vertices:,}")
+    positions = decoded.positions.numpy()
     colours = None
-    if "colors" in pc.point:
-        c = pc.point.colors.numpy()
+    if "colors" in decoded:
+        c = decoded.colors.numpy()
         colours = (np.clip(c, 0, 1) * 255).round().astype(np.uint8) if c.dtype.kind == "f" else c.astype(np.uint8)
     return positions, colours
