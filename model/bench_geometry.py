@@ -27,6 +27,7 @@ from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
 from model.sampling import SamplerConfig, sample_candidates
 from store.camera import PinholeCamera
+from store.candidates import Candidates
 from store.scene import Scene, SceneSource, sha256_arrays
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -71,7 +72,8 @@ def _median_ms(fn: Callable[[], Any], repeats: int) -> float:
     return round(1000 * statistics.median(times), 1)
 
 
-def _sampling(scene: Scene, gripper: Gripper, config: SamplerConfig, repeats: int) -> dict[str, Any]:
+def _sampling(scene: Scene, gripper: Gripper, config: SamplerConfig, repeats: int) -> tuple[dict[str, Any], Candidates]:
+    """Median stage and total times of ``repeats`` samplings after a warm-up, and the candidates."""
     stages: list[dict[str, float]] = []
     wall, cpu = [], []
     candidates = sample_candidates(scene, gripper, config)
@@ -85,17 +87,7 @@ def _sampling(scene: Scene, gripper: Gripper, config: SamplerConfig, repeats: in
     out = {k: round(statistics.median(s[k] for s in stages), 1) for k in stages[0]}
     out["sample_ms"] = round(1000 * statistics.median(wall), 1)
     out["sample_cpu_ms"] = round(1000 * statistics.median(cpu), 1)
-    out["candidates"] = len(candidates)
-    return out
-
-
-def _crop_size() -> int:
-    try:
-        from model.net import NetConfig
-
-        return int(NetConfig().crop_size)
-    except (ImportError, AttributeError, TypeError):
-        return 64
+    return out, candidates
 
 
 def run(quick: bool) -> dict[str, Any]:
@@ -103,19 +95,20 @@ def run(quick: bool) -> dict[str, Any]:
     gripper = Gripper.load(GRIPPER_FILE)
     config = SamplerConfig(max_candidates=2000)
     scene = bench_scene()
-    sampled = _sampling(scene, gripper, config, repeats)
+    sampled, candidates = _sampling(scene, gripper, config, repeats)
     results: dict[str, Any] = {
         "sample_load_avg_1min": round(os.getloadavg()[0], 2),
         "sample_scene": "synthetic bin 1280x1024, 40 parts, fx 1474 px, floor 0.65 m",
         "sample_valid_fraction": round(scene.valid_fraction, 3),
-        "sample_candidates": sampled.pop("candidates"),
+        "sample_candidates": len(candidates),
         **sampled,
     }
-    candidates = sample_candidates(scene, gripper, config)
     rng = np.random.default_rng(1)
     pick = rng.choice(len(candidates), 1000, replace=len(candidates) < 1000)
     grasps = candidates.subset(np.sort(pick))
-    size = _crop_size()
+    from model.net import NetConfig  # torch, only once the sampling timings are taken
+
+    size = NetConfig().crop_size
     crop = CropConfig.for_gripper(gripper.opening_max_m, size_px=size)
     results["crops_size_px"] = size
     for method in ("warp_affine", "remap", "grid_sample"):
@@ -127,7 +120,7 @@ def run(quick: bool) -> dict[str, Any]:
         from store.read import read_scene
 
         real = read_scene(ENSENSO_ZIP)
-        real_sampled = _sampling(real, gripper, config, max(3, repeats // 3))
+        real_sampled, real_candidates = _sampling(real, gripper, config, max(3, repeats // 3))
         results["sample_real_ms"] = real_sampled["sample_ms"]
-        results["sample_real_candidates"] = real_sampled["candidates"]
+        results["sample_real_candidates"] = len(real_candidates)
     return results
