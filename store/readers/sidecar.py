@@ -140,16 +140,21 @@ def _size(data: dict[str, Any], where: Path) -> tuple[int | None, int | None]:
     return None, None
 
 
+def _finite_matrix(value: Any, n: int, where: Path, key: str, alternative: str = "") -> np.ndarray:
+    """``value`` as a finite (n, n) float64 matrix; ``alternative`` extends the shape in the error."""
+    try:
+        matrix = np.asarray(value, dtype=np.float64).reshape(n, n)
+    except (TypeError, ValueError):
+        raise SceneFormatError(f"{where}: {key} must be a {n}x{n} matrix{alternative}") from None
+    if not np.isfinite(matrix).all():
+        raise SceneFormatError(f"{where}: {key} has non-finite entries")
+    return matrix
+
+
 def _K(value: Any, where: Path, key: str) -> np.ndarray:
     if isinstance(value, dict) and "data" in value:
         value = value["data"]
-    try:
-        K = np.asarray(value, dtype=np.float64).reshape(3, 3)
-    except (TypeError, ValueError):
-        raise SceneFormatError(f"{where}: {key} must be a 3x3 matrix (or 9 numbers)") from None
-    if not np.isfinite(K).all():
-        raise SceneFormatError(f"{where}: {key} has non-finite entries")
-    return K
+    return _finite_matrix(value, 3, where, key, " (or 9 numbers)")
 
 
 def _intrinsics(data: dict[str, Any], where: Path) -> Intrinsics | None:
@@ -203,10 +208,4 @@ def _pose(data: dict[str, Any], where: Path) -> np.ndarray | None:
         value = data["binpick"].get("T_world_camera")
     if value is None:
         return None
-    try:
-        T = np.asarray(value, dtype=np.float64).reshape(4, 4)
-    except (TypeError, ValueError):
-        raise SceneFormatError(f"{where}: T_world_camera must be a 4x4 matrix") from None
-    if not np.isfinite(T).all():
-        raise SceneFormatError(f"{where}: T_world_camera has non-finite entries")
-    return T
+    return _finite_matrix(value, 4, where, "T_world_camera")
