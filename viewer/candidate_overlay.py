@@ -16,6 +16,8 @@ LABEL_COLORS: dict[int, tuple[int, int, int]] = {
     SKIP: (250, 180, 30),
     DISPUTED: (150, 80, 230),
 }
+#: LABEL_COLORS as a lookup table indexed by label code
+LABEL_COLOR_TABLE = np.array([LABEL_COLORS[k] for k in sorted(LABEL_COLORS)], np.uint8)
 LABEL_NAMES = {NONE: "unlabelled", FEASIBLE: "feasible", INFEASIBLE: "infeasible", SKIP: "skip", DISPUTED: "disputed"}
 HIGHLIGHT = (255, 0, 255)
 
@@ -52,31 +54,43 @@ class CandidateOverlay:
         self.shown = np.zeros(0, np.int64)
         self._jaw_segments = np.zeros((0, 2, 2, 3))
         self._side_segments = np.zeros((0, 2, 2, 3))
+        #: the indices whose geometry the jaws and sides nodes carry (None: not drawn yet)
+        self._drawn: np.ndarray | None = None
 
     def set_candidates(self, candidates: Candidates, jaw_m: float) -> None:
         """Precompute the rectangles of a scene's candidates (drawn by :meth:`draw`)."""
         self._jaw_segments, self._side_segments = rectangle_segments(candidates, jaw_m)
         self._thickness = max(jaw_m / 10, 5e-4)
+        self._drawn = None  # the next draw sends the new scene's geometry
 
     def colors(self, codes: np.ndarray, scores: np.ndarray, color_by: str) -> np.ndarray:
         """(N, 3) uint8 colour per candidate: by current label code or by score."""
         if color_by == "score":
             return score_colors(scores)
-        table = np.array([LABEL_COLORS[k] for k in sorted(LABEL_COLORS)], np.uint8)
-        return table[np.clip(codes, 0, len(table) - 1)]
+        return LABEL_COLOR_TABLE[np.clip(codes, 0, len(LABEL_COLOR_TABLE) - 1)]
 
     def draw(self, shown: np.ndarray, colors: np.ndarray) -> None:
-        """Draw the candidates ``shown`` (K,) int64 indices with ``colors`` (N, 3) uint8."""
-        self.shown = np.asarray(shown, dtype=np.int64)
-        k = len(self.shown)
+        """Draw the candidates ``shown`` (K,) int64 indices with ``colors`` (N, 3) uint8.
+
+        When the same candidates are drawn already (a label changed, the filters did not), only
+        their colours are sent (nothing at all when those did not change either).
+        """
+        self.shown = shown = np.asarray(shown, dtype=np.int64)
+        k = len(shown)
         if k == 0:
             self.clear_rectangles()
             return
-        col = colors[self.shown].astype(np.uint8)
-        jaws = self._jaw_segments[self.shown].reshape(-1, 2, 3)
+        col = colors[shown].astype(np.uint8)
         jaw_colors = np.broadcast_to(col[:, None, None, :], (k, 2, 2, 3)).reshape(-1, 2, 3)
-        sides = self._side_segments[self.shown].reshape(-1, 2, 3)
         side_colors = (jaw_colors.astype(np.float32) * 0.6).astype(np.uint8)
+        same = self._drawn is not None and np.array_equal(shown, self._drawn)
+        if same and self.jaws is not None and self.sides is not None:
+            self.jaws.colors = jaw_colors
+            self.sides.colors = side_colors
+            return
+        self._drawn = shown
+        jaws = self._jaw_segments[shown].reshape(-1, 2, 3)
+        sides = self._side_segments[shown].reshape(-1, 2, 3)
         self.jaws = self.api.add_line_segments(f"{self.root}/jaws", jaws, jaw_colors, thickness=self._thickness * 1.5)
         self.sides = self.api.add_line_segments(
             f"{self.root}/sides", sides, side_colors, thickness=self._thickness * 0.6
@@ -87,6 +101,7 @@ class CandidateOverlay:
             if handle is not None:
                 handle.remove()
         self.jaws = self.sides = None
+        self._drawn = None
 
     def select(self, index: int | None) -> None:
         """Highlight candidate ``index`` (None: no highlight)."""
