@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -387,32 +388,24 @@ class ClientView:
             self.show_selection()
 
     def set_color_by(self, color_by: str) -> None:
-        if color_by == self.state.color_by:
-            return
-        self.state.color_by = color_by
-        self.gui.color_by.value = color_by
-        self.redraw_candidates()
+        self._set_view_option("color_by", color_by, self.redraw_candidates)
 
     def set_cloud_color(self, cloud_color: str) -> None:
-        if cloud_color == self.state.cloud_color:
-            return
-        self.state.cloud_color = cloud_color
-        self.gui.cloud_color.value = cloud_color
-        self.draw_cloud()
+        self._set_view_option("cloud_color", cloud_color, self.draw_cloud)
 
     def set_full_resolution(self, full: bool) -> None:
-        if full == self.state.full_resolution:
-            return
-        self.state.full_resolution = full
-        self.gui.full_resolution.value = full
-        self.draw_cloud()
+        self._set_view_option("full_resolution", full, self.draw_cloud)
 
     def set_six_dof(self, six_dof: bool) -> None:
-        if six_dof == self.state.six_dof:
+        self._set_view_option("six_dof", six_dof, self.show_selection)
+
+    def _set_view_option(self, name: str, value: str | bool, redraw: Callable[[], None]) -> None:
+        """Set ``GuiState.<name>`` and its panel control of the same name; redraw what it changes."""
+        if value == getattr(self.state, name):
             return
-        self.state.six_dof = six_dof
-        self.gui.six_dof.value = six_dof
-        self.show_selection()
+        setattr(self.state, name, value)
+        getattr(self.gui, name).value = value
+        redraw()
 
     # drawing ------------------------------------------------------------------------------------
 
