@@ -83,10 +83,13 @@ def serve_subprocess(args: list[str], timeout_s: float = 180.0) -> Iterator[Serv
 
 
 def canvas_variance(png: bytes, panel_px: int = 420) -> float:
-    """Pixel variance of a screenshot's 3D canvas (the left part, right of it is viser's panel)."""
+    """Pixel variance of the middle of a screenshot's 3D canvas (its left part, right of it is
+    viser's panel): the centre half each way, where the view looks at the scene, so viser's
+    notifications and axes gizmo in the corners do not count (a blank view scores 0)."""
     img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
-    canvas = img[:, : max(img.shape[1] - panel_px, 1)].astype(np.float64)
-    return float(canvas.var())
+    canvas = img[:, : max(img.shape[1] - panel_px, 1)]
+    h, w = canvas.shape
+    return float(canvas[h // 4 : max(3 * h // 4, 1), w // 4 : max(3 * w // 4, 1)].astype(np.float64).var())
 
 
 @dataclass
