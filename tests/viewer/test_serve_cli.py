@@ -6,7 +6,6 @@ import pytest
 
 from cli.main import main as binpick
 from cli.serve import SAMPLE_SCENES, exposure_warning, scene_entries
-from store.errors import ConfigError
 from store.write import write_point_map_tiff
 from tests.annotator.synthetic import box_scene
 
@@ -22,12 +21,8 @@ def test_scene_list_from_files_and_folders(tmp_path):
 
 
 def test_no_arguments_means_the_sample_scenes():
-    try:
-        entries = scene_entries([])
-    except ConfigError as error:  # before sample_scenes/ holds scenes
-        assert str(SAMPLE_SCENES) in str(error)
-    else:
-        assert entries and all(SAMPLE_SCENES in e.path.parents for e in entries if e.path)
+    entries = scene_entries([])
+    assert entries and all(e.path is not None and SAMPLE_SCENES in e.path.parents for e in entries)
 
 
 def test_missing_scene_is_one_clear_error(tmp_path, capsys):
