@@ -4,14 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from store.db import DISPUTED, LabelError, LabelStore, NotFoundError
+from store.db import DISPUTED, LabelError, NotFoundError
 from tests.store.db_helpers import seeded
-
-
-@pytest.fixture
-def store():
-    with LabelStore.open(":memory:") as s:
-        yield s
 
 
 @pytest.fixture

@@ -5,14 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from store.db import LabelStore, ModelRecord, NotFoundError, StoreError
+from store.db import ModelRecord, NotFoundError, StoreError
 from tests.store.db_helpers import seeded
-
-
-@pytest.fixture
-def store():
-    with LabelStore.open(":memory:") as s:
-        yield s
 
 
 @pytest.fixture

@@ -11,12 +11,6 @@ from store.db import LabelStore, NotFoundError, StoreError
 from tests.store.db_helpers import make_candidates, make_scene
 
 
-@pytest.fixture
-def store():
-    with LabelStore.open(":memory:") as s:
-        yield s
-
-
 def test_scene_record_round_trip(store):
     scene = make_scene(3)
     assert store.add_scene(scene) == scene.scene_id
