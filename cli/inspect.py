@@ -13,9 +13,7 @@ file, exit status 2, and no preview written.
 from __future__ import annotations
 
 import json
-import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -29,6 +27,7 @@ from store.errors import BinpickError, ConfigError, SceneFormatError
 from store.read import ReadOptions, find_scenes, read_scenes
 from store.readers.ensenso import is_file_camera_folder
 from store.scene import Scene
+from store.write import atomic_paths
 
 
 @dataclass
@@ -102,20 +101,10 @@ def _write_png_atomic(path: Path, image: np.ndarray) -> None:
     if not ok:
         raise ConfigError(f"{path}: could not encode the preview")
     try:
-        fd, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as error:
-        raise ConfigError(f"--preview: cannot write in {path.parent} ({error.strerror or error})") from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(encoded.tobytes())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temp, 0o666 & ~umask)  # mkstemp's 0600 is not what a user expects of an image
-        os.replace(temp, path)
+        with atomic_paths([path]) as (temp,):
+            temp.write_bytes(encoded.tobytes())
     except OSError as error:
         raise ConfigError(f"--preview: cannot write {path} ({error.strerror or error})") from None
-    finally:
-        Path(temp).unlink(missing_ok=True)
 
 
 def _expand(path: Path) -> list[Path]:

@@ -61,8 +61,9 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def _atomic(paths: list[Path]) -> Iterator[list[Path]]:
-    """Yield temporary paths beside ``paths``; rename them all into place on success."""
+def atomic_paths(paths: list[Path]) -> Iterator[list[Path]]:
+    """Yield temporary paths beside ``paths`` (folders made as needed); on success rename them all
+    into place with an ordinary new file's mode; on any error remove them, leaving nothing behind."""
     temps: list[Path] = []
     try:
         for path in paths:
@@ -81,7 +82,7 @@ def _atomic(paths: list[Path]) -> Iterator[list[Path]]:
 
 
 def _write_all(files: dict[Path, Callable[[Path], None]]) -> None:
-    with _atomic(list(files)) as temps:
+    with atomic_paths(list(files)) as temps:
         for temp, write in zip(temps, files.values(), strict=True):
             write(temp)
 
