@@ -38,9 +38,8 @@ def box_scene(seed: int = 0, width: int = W, height: int = H) -> Scene:
     """A box on a floor; ``seed`` shifts the box so different seeds give different scenes."""
     camera = PinholeCamera(width, height, fx=width * 1.2, fy=width * 1.2, cx=width / 2, cy=height / 2)
     shift = 0.004 * seed
-    uv = pixel_grid(width, height)
-    x = (uv[..., 0] - camera.cx) / camera.fx * BOX_TOP_M
-    y = (uv[..., 1] - camera.cy) / camera.fy * BOX_TOP_M
+    on_top = camera.lift(pixel_grid(width, height), np.asarray(BOX_TOP_M))  # every pixel at the box's top
+    x, y = on_top[..., 0], on_top[..., 1]
     on_box = (np.abs(x - shift) <= BOX_HALF_M[0]) & (np.abs(y) <= BOX_HALF_M[1])
     depth = np.where(on_box, BOX_TOP_M, FLOOR_M).astype(np.float32)
     valid = np.ones_like(on_box)
@@ -96,4 +95,4 @@ def _box_centre_x(scene: Scene) -> float:
     assert isinstance(cam, PinholeCamera)
     cols = np.flatnonzero((scene.depth < (BOX_TOP_M + FLOOR_M) / 2).any(axis=0) & scene.valid.all(axis=0))
     u = (cols.min() + cols.max()) / 2
-    return float((u - cam.cx) / cam.fx * BOX_TOP_M)
+    return float(cam.lift(np.array([u, cam.cy]), np.asarray(BOX_TOP_M))[0])
