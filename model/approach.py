@@ -31,7 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from store.camera import Camera, PinholeCamera, TelecentricCamera
+from model.crops import apply_affines
+from store.camera import Camera, TelecentricCamera
 
 
 def _rows(name: str, array: np.ndarray, size: int) -> np.ndarray:
@@ -139,8 +140,6 @@ def approach_dot_in_crop(v: np.ndarray, center_m: np.ndarray, camera: Camera, im
 
     image_to_crop: (N, 2, 3), e.g. ``Crops.image_to_crop``.
     """
-    from model.crops import apply_affines
-
     return apply_affines(image_to_crop, project_approach(v, center_m, camera))
 
 
@@ -153,8 +152,6 @@ def approach_from_crop_dot(
     length_m: float,
 ) -> np.ndarray:
     """Approach vectors (N, 3) from dots in crop pixels (N, 2), e.g. :func:`heatmap_peaks` output."""
-    from model.crops import apply_affines
-
     return lift_dot(apply_affines(crop_to_image, dot_crop), center_m, closing, camera, length_m)
 
 
@@ -200,14 +197,6 @@ def four_dof_poses(center_m: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
     psi = np.asarray(angle_rad, dtype=np.float64).reshape(-1)
     closing = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
     return gripper_poses(P, closing, four_dof_approach(len(P), 1.0))
-
-
-def default_view_axis_approach(camera: Camera, center_m: np.ndarray, length_m: float) -> np.ndarray:
-    """v along the viewing ray back to the camera (pinhole) or along -z (telecentric): (N, 3)."""
-    P = _rows("center_m", center_m, 3)
-    if isinstance(camera, PinholeCamera):
-        return -_unit(P) * _check_length(length_m)
-    return four_dof_approach(len(P), length_m)
 
 
 # --- Euler angles (boundary format) --------------------------------------------------------------
