@@ -57,10 +57,6 @@ class LabelEvent:
     failure_cause: str | None = None
     undoes_event_id: int | None = None
 
-    @property
-    def is_undo(self) -> bool:
-        return self.undoes_event_id is not None
-
 
 @dataclass(frozen=True)
 class SceneRecord:
