@@ -50,8 +50,8 @@ def synthetic_bin(seed: int) -> Scene:
         z = rng.uniform(0.80, 0.86)
         cx, cy = rng.uniform(-0.12, 0.12), rng.uniform(-0.09, 0.09)
         hx, hy, a = rng.uniform(0.012, 0.025), rng.uniform(0.012, 0.03), rng.uniform(0, np.pi)
-        x = (uv[..., 0] - cam.cx) / cam.fx * z - cx
-        y = (uv[..., 1] - cam.cy) / cam.fy * z - cy
+        at_z = cam.lift(uv, np.asarray(z))  # every pixel on the box's top plane
+        x, y = at_z[..., 0] - cx, at_z[..., 1] - cy
         xr, yr = np.cos(a) * x + np.sin(a) * y, -np.sin(a) * x + np.cos(a) * y
         inside = (np.abs(xr) <= hx) & (np.abs(yr) <= hy) & (depth > z)
         depth[inside] = z
