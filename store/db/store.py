@@ -194,6 +194,13 @@ class LabelStore:
         with self._lock:
             return self._conn.execute(sql, params).fetchall()
 
+    def _read_one(self, sql: str, params: Sequence[Any], what: str) -> tuple:
+        """The first row of ``sql``; :class:`NotFoundError` "``what`` is not in PATH" when there is none."""
+        rows = self._read(sql, params)
+        if not rows:
+            raise NotFoundError(f"{what} is not in {self.path}")
+        return rows[0]
+
     def _write(self, fn: Callable[[sqlite3.Connection], T]) -> T:
         with self._lock:
             try:
@@ -237,10 +244,8 @@ class LabelStore:
 
     def scene(self, scene_id: str) -> SceneRecord:
         """The scene ``scene_id``; raises :class:`NotFoundError`."""
-        rows = self._read(f"SELECT {_SCENE_COLUMNS} FROM scenes WHERE scene_id = ?", (scene_id,))
-        if not rows:
-            raise NotFoundError(f"scene {scene_id!r} is not in {self.path}")
-        return _scene_record(rows[0])
+        sql = f"SELECT {_SCENE_COLUMNS} FROM scenes WHERE scene_id = ?"
+        return _scene_record(self._read_one(sql, (scene_id,), f"scene {scene_id!r}"))
 
     def scenes(self) -> list[SceneRecord]:
         """All scenes, in the order they were added."""
@@ -365,10 +370,8 @@ class LabelStore:
 
     def candidate_scene(self, candidate_id: int) -> str:
         """The scene id of candidate ``candidate_id``; raises :class:`NotFoundError`."""
-        rows = self._read("SELECT scene_id FROM candidates WHERE id = ?", (int(candidate_id),))
-        if not rows:
-            raise NotFoundError(f"candidate {_hex(candidate_id)} is not in {self.path}")
-        return str(rows[0][0])
+        sql = "SELECT scene_id FROM candidates WHERE id = ?"
+        return str(self._read_one(sql, (int(candidate_id),), f"candidate {_hex(candidate_id)}")[0])
 
     # ----------------------------------------------------------------------------- labels
 
@@ -484,10 +487,8 @@ class LabelStore:
 
     def event(self, event_id: int) -> LabelEvent:
         """The label event ``event_id``; raises :class:`NotFoundError`."""
-        rows = self._read(f"SELECT {_EVENT_COLUMNS} FROM label_events WHERE id = ?", (int(event_id),))
-        if not rows:
-            raise NotFoundError(f"label event {event_id} is not in {self.path}")
-        return _event(rows[0])
+        sql = f"SELECT {_EVENT_COLUMNS} FROM label_events WHERE id = ?"
+        return _event(self._read_one(sql, (int(event_id),), f"label event {event_id}"))
 
     def events(self, candidate_id: int | None = None, operator: str | None = None) -> list[LabelEvent]:
         """The full history (undo events included), oldest first, optionally for one candidate/operator."""
@@ -782,10 +783,8 @@ class LabelStore:
 
     def model(self, version: str) -> ModelRecord:
         """The model ``version``; raises :class:`NotFoundError`."""
-        rows = self._read(f"SELECT {_MODEL_COLUMNS} FROM models WHERE version = ?", (version,))
-        if not rows:
-            raise NotFoundError(f"model {version!r} is not in {self.path}")
-        return _model_record(rows[0])
+        sql = f"SELECT {_MODEL_COLUMNS} FROM models WHERE version = ?"
+        return _model_record(self._read_one(sql, (version,), f"model {version!r}"))
 
     def models(self) -> list[ModelRecord]:
         """All models, oldest first."""
