@@ -32,7 +32,7 @@ import torch
 
 from model.approach import approach_from_crop_dot, gripper_poses, heatmap_peaks
 from model.checkpoint import Checkpoint, load_checkpoint
-from model.crops import CropConfig, Crops, extract_crops
+from model.crops import CropConfig, Crops, apply_affines, extract_crops
 from model.gripper import Gripper
 from model.net import GraspNet, fuse_for_inference
 from store.candidates import Candidates, id_to_hex
@@ -121,17 +121,21 @@ def load_model(
     """
     folder = Path(path) if path is not None else DEFAULT_MODEL
     checkpoint = load_checkpoint(folder)
-    crop = CropConfig.from_dict(checkpoint.crop)
-    if crop.size_px != checkpoint.net_config.crop_size:
-        raise ConfigError(
-            f"{folder}: crop.size_px {crop.size_px} differs from the network's crop_size {checkpoint.net_config.crop_size}"
-        )
-    if 2 not in checkpoint.stages:
-        # a stage-1-only model ranks but its approach map is untrained; allowed, and said so in the JSON
-        pass
+    crop = checkpoint_crop(checkpoint)
     dev = pick_device(device)
     checkpoint.net.to(dev)
     return GraspModel(checkpoint=checkpoint, crop=crop, device=dev, batch_size=batch_size)
+
+
+def checkpoint_crop(checkpoint: Checkpoint) -> CropConfig:
+    """The checkpoint's crop configuration; :class:`ConfigError` when its size does not fit the network."""
+    crop = CropConfig.from_dict(checkpoint.crop)
+    if crop.size_px != checkpoint.net_config.crop_size:
+        raise ConfigError(
+            f"{checkpoint.path}: crop.size_px {crop.size_px} differs from the network's crop_size "
+            f"{checkpoint.net_config.crop_size}"
+        )
+    return crop
 
 
 def score_candidates(model: GraspModel, scene: Scene, candidates: Candidates) -> tuple[np.ndarray, Crops]:
@@ -186,8 +190,6 @@ def approach_for(
     center = chosen.center_m.astype(np.float64)
     closing = chosen.closing_m
     v = approach_from_crop_dot(dot_crop, c2i, center, closing, scene.camera, gripper.approach_length_m)
-    from model.crops import apply_affines
-
     dot_uv = apply_affines(c2i, dot_crop) if len(index) else np.zeros((0, 2))
     T = gripper_poses(center, closing, v)
     return Approach(
