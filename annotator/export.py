@@ -46,7 +46,14 @@ from typing import Any
 
 import numpy as np
 
-from annotator.retrain import LabelRule, TrainingLabels, json_safe, labelled_scenes, training_labels
+from annotator.retrain import (
+    LabelRule,
+    TrainingLabels,
+    json_safe,
+    labelled_scenes,
+    scene_labelled_candidates,
+    training_labels,
+)
 from model.crops import CropConfig, extract_crops
 from model.rectangles import rectangles_from_candidates, rectangles_to_cornell, write_cornell
 from store.candidates import id_to_hex
@@ -206,10 +213,8 @@ def export_cornell(
         files: list[dict[str, Any]] = []
         scenes: list[dict[str, Any]] = []
         for sid in labels.scenes():  # a loop over scenes
-            rows = np.flatnonzero(labels.scene_id == sid)
             record = store.scene(sid)
-            candidates = store.candidates_for_scene(sid)
-            chosen = candidates.subset(np.searchsorted(candidates.ids, labels.ids[rows]))
+            rows, chosen = scene_labelled_candidates(store, labels, sid)
             vertices = rectangles_to_cornell(rectangles_from_candidates(chosen))
             feasible = labels.label[rows] == 1
             name = _safe_name(f"{record.path.stem}-{sid}")

@@ -37,6 +37,7 @@ checked against their content hash; a moved file is found with ``binpick db reli
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import shutil
@@ -253,7 +254,6 @@ def labelled_scenes(
     scene's id is appended to it and the scene is passed over.
     """
     for scene_id in labels.scenes():
-        rows = np.flatnonzero(labels.scene_id == scene_id)
         record = store.scene(scene_id)
         try:
             scene = read_db_scene(record, store.path)
@@ -262,9 +262,17 @@ def labelled_scenes(
                 raise
             skipped.append(scene_id)
             continue
-        candidates = store.candidates_for_scene(scene_id)  # ordered by id
-        position = np.searchsorted(candidates.ids, labels.ids[rows])
-        yield LabelledScene(record, scene, candidates.subset(position), labels.subset(rows))
+        rows, candidates = scene_labelled_candidates(store, labels, scene_id)
+        yield LabelledScene(record, scene, candidates, labels.subset(rows))
+
+
+def scene_labelled_candidates(
+    store: LabelStore, labels: TrainingLabels, scene_id: str
+) -> tuple[np.ndarray, Candidates]:
+    """The rows of ``labels`` in scene ``scene_id`` and their candidates from the database, in that order."""
+    rows = np.flatnonzero(labels.scene_id == scene_id)
+    candidates = store.candidates_for_scene(scene_id)  # ordered by id
+    return rows, candidates.subset(np.searchsorted(candidates.ids, labels.ids[rows]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -290,14 +298,12 @@ def labelled_crops(
     affines: list[np.ndarray] = []
     candidates: list[Candidates] = []
     records: list[SceneRecord] = []
-    parts: list[TrainingLabels] = []
     for item in labelled_scenes(store, labels):
         cut: Crops = extract_crops(item.scene, item.candidates, crop)
         crops.append(cut.images.astype(np.float16))
         affines.append(cut.crop_to_image)
         candidates.append(item.candidates)
         records.append(item.record)
-        parts.append(item.labels)
         if log:
             log(f"{item.record.path.name}: {len(item.candidates)} labelled crops")
     s = crop.size_px
@@ -449,7 +455,8 @@ def retrain(
     :class:`ConfigError` when the parent's crop configuration differs from ``config.crop``.
     """
     from model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-    from model.data import CropSet
+    from model.data import CropSet, split_by_scene
+    from model.inference import checkpoint_crop
     from model.net import NetConfig, build_net
     from model.train import named_config, pick_device, train_stage
 
@@ -472,12 +479,7 @@ def retrain(
             raise ConfigError("retrain: give a parent checkpoint to fine-tune, or train from scratch")
         parent = Path(parent)
         loaded = load_checkpoint(parent, expect_crop=config.crop)  # ConfigError names every differing field
-        crop = CropConfig.from_dict(loaded.crop)
-        if crop.size_px != loaded.net_config.crop_size:
-            raise ConfigError(
-                f"{parent}: crop.size_px {crop.size_px} differs from the network's crop_size "
-                f"{loaded.net_config.crop_size}"
-            )
+        crop = checkpoint_crop(loaded)
         gripper, net = loaded.gripper, loaded.net
         parent_meta = {
             "metrics": loaded.metrics,
@@ -510,8 +512,6 @@ def retrain(
         threads=config.threads,
     )
     recipe = replace(recipe, name="retrain", negatives_per_positive=config.negatives_per_positive)
-    from model.data import split_by_scene
-
     train_idx, val_idx = split_by_scene(labels.scene_id, recipe.val_fraction, recipe.seed)
     if len(train_idx) == 0 or len(np.unique(labels.label[train_idx])) < 2:
         raise RetrainError(
@@ -761,6 +761,7 @@ def out_of_fold_scores(
     from model.train import named_config, pick_device, predict_batched, train_stage
 
     fold = scene_folds(scene_id, folds, seed)
+    parent_net = load_checkpoint(parent).net  # read once; each fold fine-tunes a copy
     k = int(fold.max()) + 1
     dev = pick_device(device)
     recipe = named_config("default", 1, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, threads=threads)
@@ -770,7 +771,7 @@ def out_of_fold_scores(
         held, train = fold == f, fold != f
         if len(np.unique(labels[train])) < 2:
             continue
-        net = load_checkpoint(parent).net
+        net = copy.deepcopy(parent_net)
         data = CropSet(
             crops=crops[train],
             scene=scene_id[train],
