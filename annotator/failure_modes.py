@@ -462,7 +462,6 @@ def failure_report(
     fine-tunes cost k retrains.
     """
     from annotator.cnn_scorer import model_version
-    from model.checkpoint import read_meta
     from model.inference import load_model
 
     if not 0.0 < threshold < 1.0:
@@ -471,12 +470,11 @@ def failure_report(
         raise ConfigError(f"folds must be 0 (no cross-validation) or >= 2, got {folds}")
     model_dir = Path(model_dir)
     model = load_model(model_dir)
-    meta = read_meta(model_dir)
     gripper = gripper or model.gripper
     if gripper is None:
         raise ReportError(f"{model_dir}: the checkpoint names no complete gripper; give one (--gripper FILE)")
     labels = training_labels(store, rule or LabelRule())
-    held = held_out_scenes(meta)
+    held = held_out_scenes(model.checkpoint.meta())
     if folds:
         scope_text = f"all labelled candidates, out-of-fold scores of {folds} fine-tunes (folds by scene)"
     elif scope == "held_out" and held is not None:
