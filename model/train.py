@@ -253,20 +253,25 @@ def _epoch_order(config: TrainConfig, labels: torch.Tensor, generator: torch.Gen
         return torch.randperm(n, generator=generator)
     pos = torch.nonzero(labels > 0.5).squeeze(1)
     neg = torch.nonzero(labels <= 0.5).squeeze(1)
-    keep = min(len(neg), max(1, math.ceil(config.negatives_per_positive * max(len(pos), 1))))
+    keep = _negatives_kept(config, len(pos), len(neg))
     chosen = torch.cat([pos, neg[torch.randperm(len(neg), generator=generator)[:keep]]])
     return chosen[torch.randperm(len(chosen), generator=generator)]
 
 
+def _negatives_kept(config: TrainConfig, n_pos: int, n_neg: int) -> int:
+    """How many of ``n_neg`` infeasible crops one epoch draws (all of them without subsampling)."""
+    if config.stage != 1 or config.negatives_per_positive is None:
+        return n_neg
+    return min(n_neg, max(1, math.ceil(config.negatives_per_positive * max(n_pos, 1))))
+
+
 def negative_share(config: TrainConfig, labels: np.ndarray) -> float:
     """The share of infeasible crops one epoch uses (1.0 without subsampling)."""
-    if config.stage != 1 or config.negatives_per_positive is None:
-        return 1.0
     n_pos = int((labels > 0).sum())
     n_neg = len(labels) - n_pos
     if n_neg == 0:
         return 1.0
-    return min(n_neg, max(1, math.ceil(config.negatives_per_positive * max(n_pos, 1)))) / n_neg
+    return _negatives_kept(config, n_pos, n_neg) / n_neg
 
 
 def _batch_loss(
