@@ -89,7 +89,7 @@ def evaluate_heap(
     from sim.camera import ENSENSO_N35_150457
     from sim.dataset import bin_roi
     from sim.heap import HeapConfig
-    from sim.labels import LabelConfig, SceneLabeller
+    from sim.labels import REASONS, LabelConfig, SceneLabeller
     from sim.parts import get_part
     from sim.synth import ViewConfig, capture, make_scene, scene_rng
 
@@ -139,8 +139,6 @@ def evaluate_heap(
         view = labeller.judge(
             best, view_axis_lift(ranked.approach.dot_uv, best, synth.scene.camera, gripper.approach_length_m)
         )
-        from sim.labels import REASONS
-
         tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
         rows.append(
             {
