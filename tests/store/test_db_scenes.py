@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from store.db import LabelStore, NotFoundError, StoreError
+from store.db.relink import ensenso_scene_ids
+from store.read import read_scene
+from tests.conftest import ENSENSO_ZIP, require_real
 from tests.store.db_helpers import make_candidates, make_scene
 
 
@@ -153,17 +157,11 @@ def test_relink_finds_an_ensenso_file_camera_by_its_members(tmp_path):
 
 @pytest.mark.real_data
 def test_relink_hashes_a_real_ensenso_capture_as_its_reader_does(tmp_path):
-    from store.db.relink import ensenso_scene_ids
-    from store.read import read_scene
-    from tests.conftest import ENSENSO_ZIP, require_real
-
     real = read_scene(require_real(ENSENSO_ZIP))
     assert ensenso_scene_ids(ENSENSO_ZIP) == [real.scene_id]
     copy = tmp_path / "a.zip"
     shutil.copy(ENSENSO_ZIP, copy)
     with LabelStore.open(tmp_path / "a.db") as store:
-        from dataclasses import replace
-
         store.add_scene(replace(real, source=replace(real.source, path=copy)))
         (tmp_path / "later").mkdir()
         copy.rename(tmp_path / "later" / "b.zip")
