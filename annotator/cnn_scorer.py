@@ -49,9 +49,8 @@ class CnnScorer:
         return np.asarray(scores, dtype=np.float32)
 
     def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
-        index = np.arange(len(candidates))
-        approach = approach_for(self.model, scene, candidates, index, self.gripper)
-        crops = extract_crops(scene, candidates, self.model.crop)
+        crops = extract_crops(scene, candidates, self.model.crop)  # cut once: shown, and fed to the decoder
+        approach = approach_for(self.model, scene, candidates, np.arange(len(candidates)), self.gripper, crops=crops)
         return GraspDetails(
             v=np.asarray(approach.vector_m, dtype=np.float64),
             crops=crops.images[:, 0],
