@@ -32,7 +32,6 @@ import shutil
 import tempfile
 import time
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +44,7 @@ from model.gripper import Gripper
 from model.sampling import RegionOfInterest, SamplerConfig, sample_candidates
 from sim.ground_truth import GT_SUFFIX, GroundTruth, read_ground_truth
 from sim.labels import LabelConfig, SceneLabeller
+from sim.workers import map_in_processes
 from store.candidates import hash_str64
 from store.errors import BinpickError
 from store.read import read_scene
@@ -234,14 +234,7 @@ def iter_labelled(
     """Labelled scenes in input order, made by ``workers`` processes (1: in this process); the
     first ``previews`` scenes come with a label preview."""
     jobs = [(p, config, k < previews) for k, p in enumerate(paths)]
-    if workers <= 1:
-        for job in jobs:  # one scene at a time
-            yield _label_scene_job(job)
-        return
-    import multiprocessing
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        yield from pool.map(_label_scene_job, jobs)
+    return map_in_processes(_label_scene_job, jobs, workers)
 
 
 def build_dataset(

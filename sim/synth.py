@@ -23,6 +23,7 @@ from sim.ground_truth import GroundTruth, gt_path_for, write_ground_truth
 from sim.heap import Heap, HeapConfig, simulate_heap
 from sim.parts import Part
 from sim.render import SceneGeometry, StereoImage, render_ground_truth, simulate_stereo, telecentric_top_view
+from sim.workers import map_in_processes
 from store.candidates import hash_str64
 from store.errors import ConfigError
 from store.scene import Scene, SceneSource, sha256_arrays
@@ -257,17 +258,8 @@ def run_jobs(jobs: list[SynthJob], workers: int, progress: bool = True) -> list[
 
     bar = tqdm(total=len(jobs), desc="synth", unit="scene", disable=not progress)
     results: list[dict[str, Any]] = []
-    if workers <= 1:
-        for job in jobs:  # one scene at a time
-            results.append(run_job(job))
-            bar.update(1)
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            for result in pool.map(run_job, jobs):
-                results.append(result)
-                bar.update(1)
+    for result in map_in_processes(run_job, jobs, workers):
+        results.append(result)
+        bar.update(1)
     bar.close()
     return results
