@@ -19,6 +19,9 @@ from pathlib import Path
 
 from store.db.records import RelinkResult, SceneRecord
 from store.errors import BinpickError
+from store.read import find_scenes, read_scenes
+from store.readers.common import sha256_bytes
+from store.readers.ensenso import captures_in
 from store.scene import sha256_file
 
 ENSENSO_FORMAT = "ensenso-filecamera"
@@ -43,10 +46,6 @@ def find_moved(missing: list[SceneRecord], directory: Path) -> list[RelinkResult
             if (scene_id := by_hash.get(sha256_file(path))) is not None:
                 take(scene_id, path)
     if len(found) == len(missing):
-        return list(found.values())
-    try:
-        from store.read import find_scenes, read_scenes
-    except ImportError:
         return list(found.values())
     remaining = [s for s in missing if s.scene_id not in found]
     want_ensenso = any(s.format == ENSENSO_FORMAT for s in remaining)
@@ -74,9 +73,6 @@ def ensenso_scene_ids(path: Path) -> list[str]:
     Hashes left image, right image and camera JSON as ``store.readers.ensenso`` does (checked
     against the reader by a test on a real capture); [] for anything unreadable.
     """
-    from store.readers.common import sha256_bytes
-    from store.readers.ensenso import captures_in
-
     try:
         if path.is_dir():
             names = [p.name for p in path.iterdir() if p.is_file()]

@@ -262,7 +262,7 @@ class LabelStore:
 
         Only scenes whose recorded path is missing are looked for. A file is hashed only when its
         size (if recorded) or else its suffix matches a missing scene. Multi-capture archives and
-        folders are matched through ``store.read.find_scenes`` when that reader is available.
+        folders are matched through ``store.read.find_scenes``.
         Returns the scenes relinked; the rest of :meth:`missing_scenes` are still missing.
         """
         from store.db.relink import find_moved
