@@ -74,7 +74,7 @@ def test_missing_scene_is_one_line_and_exit_2(capsys, tmp_path):
 
 
 def test_bad_top_and_bad_model_are_refused(capsys, tmp_path):
-    path = str(require_real(ENSENSO_ZIP))
+    path = str(find_scenes(SAMPLE_SCENES)[0])  # any readable scene: the flags are refused before any work
     assert binpick(["predict", path, "--top", "0"]) == 2
     assert "--top" in capsys.readouterr().err
     assert binpick(["predict", path, "--model", str(tmp_path)]) == 2
