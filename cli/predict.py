@@ -72,10 +72,10 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     if args.top < 1:
         raise ConfigError(f"--top must be at least 1, got {args.top}")
     options = args.scene.read_options()
+    model = load_model(args.model, device=args.device)  # a bad --model fails before the scene is read
     t0 = time.perf_counter()
     scene = read_scene(args.path, options)
     read_s = time.perf_counter() - t0
-    model = load_model(args.model, device=args.device)
     if args.gripper is not None:
         gripper = Gripper.load(args.gripper)
     else:
