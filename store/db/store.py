@@ -94,6 +94,19 @@ def _event(row: Sequence[Any]) -> LabelEvent:
     return LabelEvent(*row)
 
 
+def _latest_in_scene(columns: str, operator: str | None, group_by: str) -> str:
+    """SQL selecting ``columns`` (then the ordering key) of the latest effective label event per
+    ``group_by`` among the candidates of ``:scene`` (only ``:operator``'s when ``operator`` is given)."""
+    return (
+        f"SELECT {columns}, max(e.created_at || printf('%020d', e.id))"
+        " FROM candidates c CROSS JOIN label_events e ON e.candidate_id = c.id"
+        " WHERE c.scene_id = :scene AND +e.undoes_event_id IS NULL"
+        + (" AND e.operator = :operator" if operator is not None else "")
+        + " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id)"
+        f" GROUP BY {group_by}"
+    )
+
+
 def check_label_fields(label: str, operator: str, source: str) -> str:
     """Validate a label event's label, operator and source; returns the stripped operator."""
     if label not in LABELS:
@@ -523,14 +536,7 @@ class LabelStore:
                 self._read("SELECT candidate_id, label FROM operator_labels WHERE operator = :operator", params)
             )
         # one scene: the same definitions as the views, over that scene's events only (fast)
-        per_operator = (
-            "SELECT e.candidate_id, e.operator, e.label, max(e.created_at || printf('%020d', e.id))"
-            " FROM candidates c CROSS JOIN label_events e ON e.candidate_id = c.id"
-            " WHERE c.scene_id = :scene AND +e.undoes_event_id IS NULL"
-            + (" AND e.operator = :operator" if operator is not None else "")
-            + " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id)"
-            " GROUP BY e.candidate_id, e.operator"
-        )
+        per_operator = _latest_in_scene("e.candidate_id, e.operator, e.label", operator, "e.candidate_id, e.operator")
         if operator is not None:
             return {r[0]: r[2] for r in self._read(per_operator, params)}
         return dict(
@@ -550,13 +556,7 @@ class LabelStore:
         """
         columns = ", ".join(f"e.{c.strip()}" for c in _EVENT_COLUMNS.split(","))
         rows = self._read(
-            f"SELECT {columns}, max(e.created_at || printf('%020d', e.id))"
-            " FROM candidates c CROSS JOIN label_events e ON e.candidate_id = c.id"
-            " WHERE c.scene_id = :scene AND +e.undoes_event_id IS NULL"
-            + (" AND e.operator = :operator" if operator is not None else "")
-            + " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id)"
-            " GROUP BY e.candidate_id",
-            {"scene": scene_id, "operator": operator},
+            _latest_in_scene(columns, operator, "e.candidate_id"), {"scene": scene_id, "operator": operator}
         )
         return {r[1]: _event(r[:-1]) for r in rows}
 
