@@ -185,11 +185,7 @@ def export_crops(
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-    record = store.record_export(FORMAT_CROPS, out / "manifest.json", len(labels))
-    return ExportResult(
-        out, out / "manifest.json", len(labels), files, record.id, record.sha256, time.perf_counter() - started,
-        labels.counts(),
-    )  # fmt: skip
+    return _recorded(store, FORMAT_CROPS, out, len(labels), files, started, labels)
 
 
 def export_cornell(
@@ -247,11 +243,7 @@ def export_cornell(
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     count = int(labels.label.sum()) + (int((labels.label == 0).sum()) if negatives else 0)
-    record = store.record_export(FORMAT_CORNELL, out / "manifest.json", count)
-    return ExportResult(
-        out, out / "manifest.json", count, files, record.id, record.sha256, time.perf_counter() - started,
-        labels.counts(),
-    )  # fmt: skip
+    return _recorded(store, FORMAT_CORNELL, out, count, files, started, labels)
 
 
 # --- helpers ------------------------------------------------------------------------------------
@@ -304,6 +296,23 @@ class _ShardWriter:
         if self.rows or not self.files:
             self._flush(self.rows)
         return self.files
+
+
+def _recorded(
+    store: LabelStore,
+    kind: str,
+    out: Path,
+    count: int,
+    files: list[dict[str, Any]],
+    started: float,
+    labels: TrainingLabels,
+) -> ExportResult:
+    """Record the published export ``out`` in the database and describe it."""
+    record = store.record_export(kind, out / "manifest.json", count)
+    return ExportResult(
+        out, out / "manifest.json", count, files, record.id, record.sha256, time.perf_counter() - started,
+        labels.counts(),
+    )  # fmt: skip
 
 
 def _labels(store: LabelStore, rule: LabelRule | None, scene_id: str | None) -> TrainingLabels:
