@@ -616,6 +616,17 @@ def suppress_duplicates(
     return np.sort(best[keep])
 
 
+def canonical_closing(contacts_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The canonical contact order of pairs (M, 2, 2): the closing direction c1 -> c2 points into
+    [-pi/2, pi/2). Returns ((M,) bool: swap the two contacts, (M,) the angle after the swap)."""
+    d = contacts_uv[:, 1] - contacts_uv[:, 0]
+    angle = np.arctan2(d[:, 1], d[:, 0])
+    swap = (angle >= np.pi / 2) | (angle < -np.pi / 2)
+    d = np.where(swap[:, None], -d, d)  # exactly the difference of the swapped pair
+    angle = np.arctan2(d[:, 1], d[:, 0])
+    return swap, np.where(angle >= np.pi / 2, angle - np.pi, angle)  # rounding at exactly +pi/2
+
+
 # --- all together --------------------------------------------------------------------------------
 
 
@@ -646,16 +657,10 @@ def sample_candidates(
     half_angle = gripper.friction_half_angle_rad
     ok = (width_m >= gripper.opening_min_m) & (width_m <= gripper.opening_max_m) & np.all(cone <= half_angle, axis=1)
     uv, contacts_m, width_m, cone = uv[ok], contacts_m[ok], width_m[ok], cone[ok]
-    # canonical order: the closing direction c1 -> c2 points into [-pi/2, pi/2)
-    d = uv[:, 1] - uv[:, 0]
-    angle = np.arctan2(d[:, 1], d[:, 0])
-    swap = (angle >= np.pi / 2) | (angle < -np.pi / 2)
+    swap, angle = canonical_closing(uv)
     uv[swap] = uv[swap][:, ::-1]
     contacts_m[swap] = contacts_m[swap][:, ::-1]
     cone[swap] = cone[swap][:, ::-1]
-    d = uv[:, 1] - uv[:, 0]
-    angle = np.arctan2(d[:, 1], d[:, 0])
-    angle = np.where(angle >= np.pi / 2, angle - np.pi, angle)  # rounding at exactly +pi/2
     center_m = contacts_m.mean(axis=1)
     center_uv = scene.camera.project(center_m)
     good = np.ones(len(uv), bool)

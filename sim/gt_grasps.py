@@ -112,7 +112,7 @@ def scene_candidates(
     """
     contacts, normals = _cached_object_grasps(gt.mesh, gripper, samples, 0)
     if not len(contacts) or not gt.count:
-        return candidates_from_contacts(np.zeros((0, 2, 3)), scene.camera, scene.scene_id, gripper.finger_width_m)  # type: ignore[arg-type]
+        return candidates_from_contacts(np.zeros((0, 2, 3)), scene.camera, scene.scene_id, gripper.finger_width_m)
     R, t = gt.T_camera_object[:, :3, :3], gt.T_camera_object[:, :3, 3]
     c = np.einsum("nij,gkj->ngki", R, contacts) + t[:, None, None]  # (N, G, 2, 3)
     n = np.einsum("nij,gkj->ngki", R, normals)
@@ -133,4 +133,4 @@ def scene_candidates(
     if len(idx) > count:
         idx = np.sort(rng.choice(idx, count, replace=False))
     measured = scene.camera.lift(uv[idx], scene.depth[row[idx], col[idx]].astype(np.float64))
-    return candidates_from_contacts(measured, scene.camera, scene.scene_id, gripper.finger_width_m)  # type: ignore[arg-type]
+    return candidates_from_contacts(measured, scene.camera, scene.scene_id, gripper.finger_width_m)

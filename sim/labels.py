@@ -40,10 +40,11 @@ import numpy as np
 import trimesh
 
 from model.gripper import Gripper
+from model.sampling import canonical_closing
 from sim.ground_truth import GroundTruth
 from sim.occupancy import FREE, HeapGrid, ObjectGrid
 from sim.render import GroundTruthImage, SceneGeometry, render_ground_truth
-from store.camera import PinholeCamera
+from store.camera import Camera
 from store.candidates import Candidates, candidate_ids
 from store.errors import ConfigError
 
@@ -418,18 +419,16 @@ class SceneLabeller:
 
 
 def candidates_from_contacts(
-    contacts_m: np.ndarray, camera: PinholeCamera, scene_id: str, finger_width_m: float
+    contacts_m: np.ndarray, camera: Camera, scene_id: str, finger_width_m: float
 ) -> Candidates:
     """Candidates from 3D contact pairs (N, 2, 3) in the camera frame (for ground-truth grasps and
-    tests); the closing direction is contact 1 -> contact 2, angles wrapped as the sampler's."""
+    tests); the closing direction is contact 1 -> contact 2, ordered and angled as the sampler's
+    (:func:`model.sampling.canonical_closing`)."""
     c = np.asarray(contacts_m, dtype=np.float64).reshape(-1, 2, 3)
     uv = camera.project(c)
-    d = uv[:, 1] - uv[:, 0]
-    swap = np.abs(np.arctan2(d[:, 1], d[:, 0])) > np.pi / 2
+    swap, angle = canonical_closing(uv)
     c[swap], uv[swap] = c[swap][:, ::-1], uv[swap][:, ::-1]
     d = uv[:, 1] - uv[:, 0]
-    angle = np.arctan2(d[:, 1], d[:, 0])
-    angle = np.where(angle >= np.pi / 2, angle - np.pi, angle)
     centre = c.mean(axis=1)
     f32 = np.float32
     return Candidates(
