@@ -14,6 +14,12 @@ from store.readers.tiff import FIT_TOLERANCE_PX
 from store.scene import Scene, SceneSource
 
 
+def source_and_sidecar(path: Path, fmt: str, raw: bytes) -> tuple[SceneSource, sidecar.Sidecar | None]:
+    """The SceneSource of a cloud file of bytes ``raw`` (hashed with its sidecar, if any) and that sidecar."""
+    side = sidecar.find(path)
+    return SceneSource(path, fmt, common.sha256_bytes(raw, *([side.raw] if side else []))), side
+
+
 def organized(
     points: np.ndarray, colours: np.ndarray | None, path: Path, options: ReadOptions, source: SceneSource,
     side: sidecar.Sidecar | None,

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from store.errors import SceneFormatError
-from store.readers import cloud, common, sidecar
+from store.readers import cloud, common
 from store.readers.options import ReadOptions
-from store.scene import Scene, SceneSource
+from store.scene import Scene
 
 FORMAT = "pcd"
 _MAX_HEADER = 64 * 1024
@@ -126,8 +126,7 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
     unit = options.depth_scale_m or 1.0
     if unit != 1.0:
         points = common.to_metres(points, unit)
-    side = sidecar.find(path)
-    source = SceneSource(path, FORMAT, common.sha256_bytes(raw, *([side.raw] if side else [])))
+    source, side = cloud.source_and_sidecar(path, FORMAT, raw)
     if header.organized:
         grid = points.reshape(header.height, header.width, 3)
         image = colours.reshape(header.height, header.width, 3) if colours is not None else None

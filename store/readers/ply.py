@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from store.errors import SceneFormatError
-from store.readers import cloud, common, sidecar
+from store.readers import cloud, common
 from store.readers.options import ReadOptions
-from store.scene import Scene, SceneSource
+from store.scene import Scene
 
 FORMAT = "ply"
 _MAX_HEADER = 64 * 1024
@@ -110,8 +110,7 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
         positions, colours = _open3d_vertices(path, header)
     unit = options.depth_scale_m or header.unit_m or cloud.unit_from_magnitude(positions)
     points = positions.astype(np.float32) if unit == 1.0 else common.to_metres(positions, unit)
-    side = sidecar.find(path)
-    source = SceneSource(path, FORMAT, common.sha256_bytes(raw, *([side.raw] if side else [])))
+    source, side = cloud.source_and_sidecar(path, FORMAT, raw)
     return [cloud.unorganized(points, colours, path, options, source, side)]
 
 
