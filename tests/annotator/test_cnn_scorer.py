@@ -6,17 +6,8 @@ import numpy as np
 
 from annotator.cnn_scorer import CnnScorer
 from annotator.grasps import build_scene_grasps
-from model.checkpoint import Checkpoint, save_checkpoint
-from model.crops import CropConfig
-from model.net import NetConfig, build_net
+from tests.annotator.labelled_db import tiny_checkpoint
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
-
-
-def tiny_checkpoint(folder):
-    net = build_net(NetConfig(crop_size=16, widths=(2, 2, 4, 4), dense=(8, 8)), seed=0)
-    crop = CropConfig.for_gripper(GRIPPER.opening_max_m, size_px=16)
-    save_checkpoint(Checkpoint(net=net, crop=crop.to_dict(), gripper=GRIPPER.to_dict(), stages=[1, 2]), folder)
-    return folder
 
 
 def test_scores_approach_and_crops_from_a_checkpoint(tmp_path):

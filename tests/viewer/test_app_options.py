@@ -8,8 +8,8 @@ from annotator.catalog import SceneEntry
 from annotator.cnn_scorer import CnnScorer
 from annotator.hotkeys import Hotkeys
 from store.candidates import Candidates
+from tests.annotator.labelled_db import tiny_checkpoint
 from tests.annotator.synthetic import GRIPPER
-from tests.annotator.test_cnn_scorer import tiny_checkpoint
 from viewer.crop_view import DOT_RGB
 
 

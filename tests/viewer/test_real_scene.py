@@ -14,7 +14,7 @@ from model.gripper import Gripper
 from model.inference import DEFAULT_MODEL
 from store.db import LabelStore
 from store.read import read_scene
-from tests.annotator.test_cnn_scorer import tiny_checkpoint
+from tests.annotator.labelled_db import tiny_checkpoint
 from tests.conftest import ENSENSO_ZIP, require_real
 from viewer.app import AppConfig, BinpickApp
 from viewer.fake_browser import FakeBrowser
@@ -36,11 +36,13 @@ def test_real_ensenso_bin_with_candidates_and_predictions(tmp_path):
     try:
         view = app.wait_for_clients(1, timeout_s=60)[0]
         g = view.grasps
+        assert g is not None
         assert (g.scene.width, g.scene.height) == (1280, 1024)
         cloud = view.client.scene.get_handle_by_name("/bin/cloud")
         assert 50_000 < len(cloud.points) <= 300_000
         assert len(g) >= 50 and view.state.shown == len(g)
         assert g.score_kind == "cnn"
+        assert scorer.version is not None
         ids, _scores, _ = store.predictions(scorer.version, scene_id=g.scene_id)
         assert len(ids) == len(g)
         assert view.state.selected is not None and view.gripper.frame.visible
