@@ -37,7 +37,8 @@ from model.net import NetConfig, build_net, count_flops
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int) -> float:
+    """Median seconds of ``repeats`` calls of ``fn`` after one warm-up call."""
     fn()  # warm-up
     times = []
     for _ in range(repeats):
@@ -51,7 +52,7 @@ def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
     """Measured float32 GFLOP/s of an (n x n) @ (n x n) torch matmul on the CPU."""
     a = torch.randn(n, n)
     b = torch.randn(n, n)
-    seconds = _median_time(lambda: a @ b, repeats)
+    seconds = median_time(lambda: a @ b, repeats)
     return 2.0 * n**3 / seconds / 1e9
 
 
@@ -89,7 +90,7 @@ def _pipeline_ms(model, repeats: int) -> tuple[float | None, str]:
         return predict_scene(scene, model, gripper, top_k=10, candidates=candidates)
 
     n = len(full().candidates)
-    seconds = _median_time(full, repeats)
+    seconds = median_time(full, repeats)
     return seconds * 1000.0, f"{scenes[0].name}, {n} candidates"
 
 
@@ -113,7 +114,7 @@ def _train_crops_per_s(config: NetConfig, steps: int) -> float:
         loss.backward()
         opt.step()
 
-    seconds = _median_time(step, steps)
+    seconds = median_time(step, steps)
     return 64.0 / seconds
 
 
@@ -126,8 +127,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     config = model.net.config
     s = config.crop_size
     crops = np.random.default_rng(0).uniform(-1, 1, size=(256 if quick else 1024, 1, s, s)).astype(np.float32)
-    score_s = _median_time(lambda: model.score_crops(crops), repeats)
-    heat_s = _median_time(lambda: model.heatmaps(crops[:256]), max(2, repeats // 2))
+    score_s = median_time(lambda: model.score_crops(crops), repeats)
+    heat_s = median_time(lambda: model.heatmaps(crops[:256]), max(2, repeats // 2))
     score_rate = len(crops) / score_s
     gflops = matmul_gflops(repeats=3 if quick else 7)
     flops = count_flops(config, "quality")

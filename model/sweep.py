@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 
+from model.bench_cnn import median_time
 from model.checkpoint import Checkpoint
 from model.crops import CropConfig
 from model.data import load_stage, resize_crops
@@ -44,13 +44,18 @@ def scoring_speed(net, crop_size: int, repeats: int = 5) -> float:
         checkpoint=Checkpoint(net=net, crop=crop.to_dict(), gripper={}), crop=crop, device=torch.device("cpu")
     )
     crops = np.random.default_rng(0).uniform(-1, 1, (512, 1, crop_size, crop_size)).astype(np.float32)
-    model.score_crops(crops)
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        model.score_crops(crops)
-        times.append(time.perf_counter() - t)
-    return 512 / float(np.median(times))
+    return 512 / median_time(lambda: model.score_crops(crops), repeats)
+
+
+def _speed_row(config: NetConfig, net) -> dict:
+    """The columns every configuration has: its size, FLOPs, parameters and scoring speed."""
+    return {
+        "crop_size": config.crop_size,
+        "widths": list(config.widths),
+        "mflop_per_crop": round(count_flops(config) / 1e6, 1),
+        "params_k": round(sum(p.numel() for p in net.parameters()) / 1e3, 1),
+        "score_crops_per_s": round(scoring_speed(net, config.crop_size), 1),
+    }
 
 
 def main() -> None:
@@ -74,11 +79,7 @@ def main() -> None:
         )
         net.eval()
         row = {
-            "crop_size": size,
-            "widths": list(widths),
-            "mflop_per_crop": round(count_flops(config) / 1e6, 1),
-            "params_k": round(sum(p.numel() for p in net.parameters()) / 1e3, 1),
-            "score_crops_per_s": round(scoring_speed(net, size), 1),
+            **_speed_row(config, net),
             "train_s": round(result.seconds, 1),
             "epochs": result.epochs_done,
             "val_ap": round(result.metrics["average_precision"], 4),
@@ -92,11 +93,7 @@ def main() -> None:
         net = build_net(config, seed=0).eval()
         rows.append(
             {
-                "crop_size": size,
-                "widths": list(widths),
-                "mflop_per_crop": round(count_flops(config) / 1e6, 1),
-                "params_k": round(sum(p.numel() for p in net.parameters()) / 1e3, 1),
-                "score_crops_per_s": round(scoring_speed(net, size), 1),
+                **_speed_row(config, net),
                 "train_s": None,
                 "epochs": 0,
                 "val_ap": None,
