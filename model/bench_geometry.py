@@ -26,13 +26,13 @@ import numpy as np
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
 from model.sampling import SamplerConfig, sample_candidates
+from store.bench import find_real_ensenso_zip
 from store.camera import PinholeCamera
 from store.candidates import Candidates
 from store.scene import Scene, SceneSource, sha256_arrays
 
 ROOT = Path(__file__).resolve().parent.parent
 GRIPPER_FILE = ROOT / "sample_scenes" / "gripper.toml"
-ENSENSO_ZIP = ROOT.parent / "shared" / "data" / "real" / "ensenso_n35_bins" / "13126031178767_150457.zip"
 
 
 def bench_scene(seed: int = 0, parts: int = 40) -> Scene:
@@ -116,10 +116,11 @@ def run(quick: bool) -> dict[str, Any]:
             lambda m=method: extract_crops(scene, grasps, crop, method=m), repeats
         )
     results["crops_1000_ms"] = results["crops_1000_warp_affine_ms"]
-    if ENSENSO_ZIP.exists():
+    real_zip = find_real_ensenso_zip()
+    if real_zip.exists():
         from store.read import read_scene
 
-        real = read_scene(ENSENSO_ZIP)
+        real = read_scene(real_zip)
         real_sampled, real_candidates = _sampling(real, gripper, config, max(3, repeats // 3))
         results["sample_real_ms"] = real_sampled["sample_ms"]
         results["sample_real_candidates"] = len(real_candidates)
