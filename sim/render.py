@@ -102,8 +102,7 @@ def render_ground_truth(geometry: SceneGeometry, camera: PinholeCamera | Telecen
         t, inst, normal = geometry.cast(origins, directions)
         depth = t - 10.0
     hit = np.isfinite(depth)
-    normal = np.where(hit[..., None], normal, 0.0).astype(np.float32)
-    # face normals towards the camera: meshes are outward-oriented, but be safe on open user meshes
+    normal = np.where(hit[..., None], normal, 0.0).astype(np.float32)  # as cast: users take |cos|
     return GroundTruthImage(depth.astype(np.float32), inst.astype(np.int16), normal)
 
 
