@@ -68,7 +68,7 @@ def _is_busy(error: sqlite3.OperationalError) -> bool:
 SYNCHRONOUS = ("FULL", "NORMAL")
 
 
-def connect(path: Path | str, busy_timeout_s: float = BUSY_TIMEOUT_S, synchronous: str = "FULL") -> sqlite3.Connection:
+def connect(path: Path | str, synchronous: str = "FULL") -> sqlite3.Connection:
     """A connection to ``path`` (``":memory:"`` for a private in-memory database), configured as above.
 
     synchronous: ``"FULL"`` (the default: a returned commit survives a power cut) or ``"NORMAL"``
@@ -78,8 +78,8 @@ def connect(path: Path | str, busy_timeout_s: float = BUSY_TIMEOUT_S, synchronou
     if synchronous not in SYNCHRONOUS:
         raise StoreError(f"synchronous: expected FULL or NORMAL, got {synchronous!r}")
     try:
-        conn = sqlite3.connect(str(path), timeout=busy_timeout_s, isolation_level=None, check_same_thread=False)
-        conn.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
+        conn = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False)
+        conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
         if str(path) != ":memory:":
             mode = _retry_busy(lambda: conn.execute("PRAGMA journal_mode = WAL").fetchone()[0], path)
             if str(mode).lower() != "wal":
@@ -112,8 +112,7 @@ def _begin_immediate(conn: sqlite3.Connection, path: Path | str) -> None:
     holds the lock, so under contention it wastes most of the time; polling every 0.2-5 ms
     keeps several writers' throughput close to one writer's.
     """
-    patience_s = WRITE_PATIENCE_S
-    deadline = time.monotonic() + patience_s
+    deadline = time.monotonic() + WRITE_PATIENCE_S
     conn.execute("PRAGMA busy_timeout = 0")
     try:
         pause = 0.0002
@@ -126,7 +125,7 @@ def _begin_immediate(conn: sqlite3.Connection, path: Path | str) -> None:
                     raise
                 if time.monotonic() > deadline:
                     raise StoreBusyError(
-                        f"{path}: another process held the write lock for over {patience_s:.0f} s"
+                        f"{path}: another process held the write lock for over {WRITE_PATIENCE_S:.0f} s"
                     ) from None
                 time.sleep(random.uniform(pause, 2 * pause))
                 pause = min(pause * 1.5, 0.005)
