@@ -35,6 +35,7 @@ from model.checkpoint import Checkpoint, load_checkpoint
 from model.crops import CropConfig, Crops, apply_affines, extract_crops
 from model.gripper import Gripper
 from model.net import GraspNet, fuse_for_inference
+from model.train import pick_device
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
 from store.scene import Scene
@@ -102,13 +103,6 @@ class GraspModel:
         out = [torch.sigmoid(self.scorer.heatmap(b)).float().cpu().numpy() for b in self._batches(images)]
         s = self.crop.size_px
         return np.concatenate(out) if out else np.zeros((0, s, s), np.float32)
-
-
-def pick_device(device: str | torch.device | None = None) -> torch.device:
-    """``device`` when given, else CUDA when available, else the CPU."""
-    if device is not None:
-        return torch.device(device)
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
 def load_model(

@@ -172,7 +172,7 @@ def set_threads(threads: int | None) -> int:
     return torch.get_num_threads()
 
 
-def pick_device(device: str | None = None) -> torch.device:
+def pick_device(device: str | torch.device | None = None) -> torch.device:
     """``device`` if given, else CUDA when available, else the CPU."""
     if device:
         return torch.device(device)
