@@ -20,7 +20,7 @@ from typing import Any, TypeVar
 import numpy as np
 from sqlite_utils import Database
 
-from store.candidates import Candidates
+from store.candidates import Candidates, id_to_hex
 from store.db import labels_io, queue_sql
 from store.db.connection import connect, utc_now, write
 from store.db.errors import LabelError, NotFoundError, StoreError
@@ -41,7 +41,7 @@ from store.db.records import (
     operator_problem,
 )
 from store.db.schema import check_not_newer, known_migrations, migrate
-from store.scene import Scene
+from store.scene import Scene, sha256_file
 
 T = TypeVar("T")
 
@@ -213,6 +213,11 @@ class LabelStore:
         if not rows:
             raise NotFoundError(f"{what} is not in {self.path}")
         return rows[0]
+
+    def _require_candidate(self, conn: sqlite3.Connection, candidate_id: int) -> None:
+        """:class:`NotFoundError` unless candidate ``candidate_id`` is stored (inside a write)."""
+        if conn.execute("SELECT 1 FROM candidates WHERE id = ?", (candidate_id,)).fetchone() is None:
+            raise NotFoundError(f"candidate {_hex(candidate_id)} is not in {self.path}")
 
     def _write(self, fn: Callable[[sqlite3.Connection], T]) -> T:
         with self._lock:
@@ -411,8 +416,7 @@ class LabelStore:
         values = (candidate_id, label, operator, created_at, source, model_version, note, failure_cause)
 
         def insert(conn: sqlite3.Connection) -> int:
-            if conn.execute("SELECT 1 FROM candidates WHERE id = ?", (candidate_id,)).fetchone() is None:
-                raise NotFoundError(f"candidate {_hex(candidate_id)} is not in {self.path}")
+            self._require_candidate(conn, candidate_id)
             cursor = conn.execute(
                 "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
                 " failure_cause) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -809,8 +813,7 @@ class LabelStore:
         values = (int(candidate_id), model_version, bool(success), failure_cause, created_at, notes)
 
         def insert(conn: sqlite3.Connection) -> int:
-            if conn.execute("SELECT 1 FROM candidates WHERE id = ?", (int(candidate_id),)).fetchone() is None:
-                raise NotFoundError(f"candidate {_hex(candidate_id)} is not in {self.path}")
+            self._require_candidate(conn, int(candidate_id))
             cursor = conn.execute(
                 "INSERT INTO picks (candidate_id, model_version, success, failure_cause, created_at, notes)"
                 " VALUES (?, ?, ?, ?, ?, ?)",
@@ -832,8 +835,6 @@ class LabelStore:
 
     def record_export(self, what: str, path: Path | str, count: int) -> ExportRecord:
         """Record that ``count`` items of kind ``what`` were written to the file ``path`` (hashed now)."""
-        from store.scene import sha256_file
-
         path = Path(path).absolute()
         digest = sha256_file(path)
         created_at = utc_now()
@@ -987,8 +988,6 @@ def _model_record(row: Sequence[Any]) -> ModelRecord:
 
 
 def _hex(candidate_id: int) -> str:
-    from store.candidates import id_to_hex
-
     return str(id_to_hex(int(candidate_id)))
 
 
