@@ -41,10 +41,8 @@ from model.sampling import (
     EdgeMap,
     RegionOfInterest,
     SamplerConfig,
-    detect_edges,
     nearest_pixel,
-    sample_candidates,
-    usable_depth,
+    sample_with_edges,
 )
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
@@ -242,10 +240,9 @@ def main(argv: list[str]) -> int:
     scene = read_scene(args.path, args.scene.read_options())
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    candidates = sample_candidates(scene, gripper, args.sampler, roi, timings=timings)
+    candidates, edges = sample_with_edges(scene, gripper, args.sampler, roi, timings=timings)
     seconds = time.perf_counter() - start
     if args.preview is not None:
-        edges = detect_edges(scene, args.sampler, roi.mask(scene) if roi else None, usable_depth(scene, args.sampler))
         write_png(args.preview, render_preview(scene, candidates, edges, roi))
     if args.save is not None:
         save_npz(args.save, candidates)

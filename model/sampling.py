@@ -642,6 +642,17 @@ def sample_candidates(
     ``timings``, when given, receives the milliseconds of each stage: ``edges_normals_ms``,
     ``pairing_ms`` (marching, width and friction tests) and ``suppression_ms``.
     """
+    return sample_with_edges(scene, gripper, config, roi, timings)[0]
+
+
+def sample_with_edges(
+    scene: Scene,
+    gripper: Gripper,
+    config: SamplerConfig,
+    roi: RegionOfInterest | None = None,
+    timings: dict[str, float] | None = None,
+) -> tuple[Candidates, EdgeMap]:
+    """:func:`sample_candidates` and the :class:`EdgeMap` the candidates were found on."""
     t0 = time.perf_counter()
     roi_mask = roi.mask(scene) if roi is not None else None
     usable = usable_depth(scene, config)
@@ -687,7 +698,7 @@ def sample_candidates(
         "config": config.to_dict(),
         "roi": roi.to_dict() if roi is not None else None,
     }
-    return Candidates(
+    candidates = Candidates(
         ids=candidate_ids(scene.scene_id, uv),
         contacts_uv=uv.astype(np.float32),
         contacts_m=contacts_m.astype(np.float32),
@@ -701,3 +712,4 @@ def sample_candidates(
         scene_id=scene.scene_id,
         sampler=sampler,
     )
+    return candidates, edge_map
