@@ -13,6 +13,7 @@ import numpy as np
 from annotator.hotkeys import Hotkeys
 from annotator.queue import ANY, LABEL_FILTERS, ORDERS
 from annotator.session import SKIP_LABELLED_BY
+from viewer.candidate_overlay import LABEL_NAMES
 from viewer.state import CLOUD_COLORS, COLOR_BY
 
 if TYPE_CHECKING:
@@ -144,7 +145,7 @@ class Panel:
         else:
             c = g.candidates
             code = int(view.session.labels.codes[index])
-            label = ("unlabelled", "feasible", "infeasible", "skip")[code]
+            label = LABEL_NAMES[code]
             who = view.session.labels.operators[index]
             pos = f"{view.session.position + 1}/{len(view.session.queue)}"
             kind = "CNN score" if g.score_kind == "cnn" else "sampler quality"

@@ -205,6 +205,16 @@ def test_move_past_my_labels_only_gives_both_operators_the_same_grasp(served):
     assert b.gui.skip_labelled_by.value == "me"
 
 
+def test_a_disputed_candidate_can_be_selected_and_shows_as_disputed(served):
+    a, b = served.connect("ana"), served.connect("ben")
+    head = a.state.selected
+    a.label("feasible")
+    b.select(head)
+    b.label("infeasible")
+    b.select(head)
+    assert b.state.selected == head and "label **disputed**" in b.gui.candidate.content
+
+
 def test_operator_names_per_client(served):
     view = served.connect("ana")
     view.set_operator("")
