@@ -23,8 +23,6 @@ flags of :mod:`cli.scene_args` apply) and prints how many were found and how lon
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,6 +46,7 @@ from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
 from store.read import read_scene
 from store.scene import Scene
+from store.write import atomic_paths
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_GRIPPER = ROOT / "sample_scenes" / "gripper.toml"
@@ -197,21 +196,11 @@ def _write_atomic(flag: str, path: Path, write: Callable[[IO[bytes]], object]) -
         raise ConfigError(f"{flag}: folder {folder} does not exist")
     if path.is_dir():
         raise ConfigError(f"{flag}: {path} is a folder; give a file name")
-    tmp: str | None = None
     try:
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=path.suffix + ".tmp")
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_paths([path]) as (temp,), open(temp, "wb") as fh:
             write(fh)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # the mode of an ordinary new file, not mkstemp's 0600
-        os.replace(tmp, path)
-        tmp = None
     except OSError as error:
         raise ConfigError(f"{flag}: cannot write {path} ({error.strerror or error})") from None
-    finally:
-        if tmp is not None and os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def write_png(path: Path, image: np.ndarray) -> None:
