@@ -33,6 +33,7 @@ import trimesh
 from sim.bin import BinConfig
 from sim.camera import StereoCameraConfig
 from store.errors import SceneFormatError
+from store.write import atomic_paths
 
 FORMAT = "binpick-synthetic-ground-truth"
 VERSION = 1
@@ -98,13 +99,12 @@ def write_ground_truth(path: Path, gt: GroundTruth) -> Path:
     mesh_path = path.with_name(mesh_file)
     blob = gt.mesh.export(file_type="ply", encoding="binary")
     assert isinstance(blob, bytes)
+    # unique temporary names: worker processes writing scenes of one part share the mesh file
     if not (mesh_path.exists() and mesh_path.read_bytes() == blob):
-        tmp = mesh_path.with_name(mesh_path.name + ".tmp")
-        tmp.write_bytes(blob)
-        tmp.replace(mesh_path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(gt.to_json(mesh_file), indent=1))
-    tmp.replace(path)
+        with atomic_paths([mesh_path]) as (temp,):
+            temp.write_bytes(blob)
+    with atomic_paths([path]) as (temp,):
+        temp.write_text(json.dumps(gt.to_json(mesh_file), indent=1))
     return path
 
 
