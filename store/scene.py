@@ -31,6 +31,12 @@ class SceneSource:
     content_hash: str
     capture: str | None = None
 
+    @property
+    def scene_id(self) -> str:
+        """Stable identity: the content hash (16 hex) plus the capture name for multi-capture files."""
+        head = self.content_hash[:16]
+        return f"{head}:{self.capture}" if self.capture else head
+
 
 @dataclass(frozen=True, eq=False)
 class Scene:
@@ -79,9 +85,8 @@ class Scene:
 
     @property
     def scene_id(self) -> str:
-        """Stable identity: the content hash (16 hex) plus the capture name for multi-capture files."""
-        head = self.source.content_hash[:16]
-        return f"{head}:{self.source.capture}" if self.source.capture else head
+        """Stable identity: ``SceneSource.scene_id`` of where the scene came from."""
+        return self.source.scene_id
 
     @property
     def valid_fraction(self) -> float:

@@ -21,8 +21,8 @@ from store.db.records import RelinkResult, SceneRecord
 from store.errors import BinpickError
 from store.read import find_scenes, read_scenes
 from store.readers.common import sha256_bytes
-from store.readers.ensenso import captures_in
-from store.scene import sha256_file
+from store.readers.ensenso import FORMAT, captures_in
+from store.scene import SceneSource, sha256_file
 
 ENSENSO_FORMAT = "ensenso-filecamera"
 
@@ -85,8 +85,7 @@ def ensenso_scene_ids(path: Path) -> list[str]:
     except (OSError, zipfile.BadZipFile, zlib.error, EOFError, ValueError, NotImplementedError):
         return []
     multi = len(captures) > 1
-    ids = []
-    for capture, parts in zip(captures, blobs, strict=True):
-        head = sha256_bytes(*parts)[:16]
-        ids.append(f"{head}:{capture.base}" if multi else head)
-    return ids
+    return [
+        SceneSource(path, FORMAT, sha256_bytes(*parts), capture.base if multi else None).scene_id
+        for capture, parts in zip(captures, blobs, strict=True)
+    ]
