@@ -46,13 +46,12 @@ class EvaluateSimArgs:
 def main(argv: list[str]) -> int:
     args = tyro.cli(EvaluateSimArgs, args=argv, prog="binpick evaluate-sim")
     from model.gripper import Gripper
-    from model.inference import load_model
-    from sim.evaluate import EvaluateConfig, evaluate
+    from sim.evaluate import EvaluateConfig, cached_model, evaluate
 
     if args.gripper is not None:
         gripper = Gripper.load(args.gripper)
     else:
-        gripper = load_model(args.model, device="cpu").gripper
+        gripper = cached_model(args.model).gripper  # the same load the heaps use (one worker)
         if gripper is None:
             raise ConfigError("the model stores no complete gripper; pass --gripper FILE")
     config = EvaluateConfig(

@@ -83,7 +83,7 @@ def evaluate_heap(
     import torch
 
     from model.approach import four_dof_approach
-    from model.inference import load_model, predict_scene
+    from model.inference import predict_scene
     from model.sampling import SamplerConfig
     from sim.bin import STANDARD_BIN
     from sim.camera import ENSENSO_N35_150457
@@ -95,7 +95,7 @@ def evaluate_heap(
 
     if config.workers > 1:
         torch.set_num_threads(1)
-    model = _cached_model(model_path, load_model)
+    model = cached_model(model_path)
     part = get_part(part_name)
     heap_config = HeapConfig(count_min=config.count_min, count_max=config.count_max)
     seed = _part_seed(config, part_index)
@@ -186,10 +186,14 @@ def view_axis_lift(dot_uv: np.ndarray, grasps: Any, camera: Any, length_m: float
 _MODELS: dict[str | None, Any] = {}
 
 
-def _cached_model(path: str | None, load):
-    if path not in _MODELS:
-        _MODELS[path] = load(path, device="cpu")
-    return _MODELS[path]
+def cached_model(path: Path | str | None = None) -> Any:
+    """The :class:`model.inference.GraspModel` at ``path`` (None: the default) on the CPU, loaded once per process."""
+    from model.inference import load_model
+
+    key = None if path is None else str(path)
+    if key not in _MODELS:
+        _MODELS[key] = load_model(key, device="cpu")
+    return _MODELS[key]
 
 
 def summarise(rows: list[dict[str, Any]], wide: dict[str, bool]) -> dict[str, Any]:
