@@ -86,7 +86,12 @@ def find_synthetic_scenes(folder: Path) -> list[Path]:
         raise BinpickError(f"--scenes: {folder} is not a folder")
     found = []
     for gt_path in sorted(folder.rglob(f"*{GT_SUFFIX}")):  # one per scene file
-        data = json.loads(gt_path.read_text())
+        try:
+            data = json.loads(gt_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+            raise BinpickError(f"{gt_path}: cannot read ground truth ({error})") from None
+        if not isinstance(data, dict):
+            raise BinpickError(f"{gt_path}: ground truth is not a JSON object")
         scene_path = gt_path.with_name(str(data.get("scene", "")))
         if scene_path.is_file():
             found.append(scene_path)
