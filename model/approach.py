@@ -68,9 +68,11 @@ def heatmap_peaks(heatmaps: np.ndarray, refine: bool = True) -> np.ndarray:
     if h.ndim != 3:
         raise ValueError(f"heatmaps: expected (N, S, S) or (N, 1, S, S), got {np.shape(heatmaps)}")
     n, rows, cols = h.shape
+    if n == 0:
+        return np.zeros((0, 2))
     flat = h.reshape(n, -1).argmax(axis=1)
     peak = np.stack([flat % cols, flat // cols], axis=1).astype(np.float64)
-    if not refine or n == 0:
+    if not refine:
         return peak
     offsets = np.array([-1, 0, 1])
     du, dv = np.meshgrid(offsets, offsets)  # (3, 3) each

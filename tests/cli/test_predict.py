@@ -79,3 +79,17 @@ def test_bad_top_and_bad_model_are_refused(capsys, tmp_path):
     assert "--top" in capsys.readouterr().err
     assert binpick(["predict", path, "--model", str(tmp_path)]) == 2
     assert "not a checkpoint" in capsys.readouterr().err
+
+
+def test_a_scene_with_no_candidates_is_an_empty_result_exit_0(capsys, tmp_path):
+    path = str(find_scenes(SAMPLE_SCENES)[0])
+    preview = tmp_path / "empty.png"
+    region = ["--roi-box-min", "5", "5", "5", "--roi-box-max", "6", "6", "6"]  # no contact can lie there
+    assert binpick(["predict", path, "--json", "--preview", str(preview), *region]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert result["candidates"] == 0 and result["grasps"] == []
+    assert "no grasp candidates" in captured.err and "Traceback" not in captured.err
+    assert cv2.imread(str(preview)) is not None
+    assert binpick(["predict", path, *region]) == 0
+    assert "0 candidates" in capsys.readouterr().out
