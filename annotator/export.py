@@ -307,8 +307,16 @@ def _recorded(
     started: float,
     labels: TrainingLabels,
 ) -> ExportResult:
-    """Record the published export ``out`` in the database and describe it."""
-    record = store.record_export(kind, out / "manifest.json", count)
+    """Record the published export ``out`` in the database and describe it.
+
+    When the database refuses the record (read-only, full disk) the published folder is removed
+    again (it was absent or empty before the export), so a failed export leaves nothing.
+    """
+    try:
+        record = store.record_export(kind, out / "manifest.json", count)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
     return ExportResult(
         out, out / "manifest.json", count, files, record.id, record.sha256, time.perf_counter() - started,
         labels.counts(),

@@ -101,7 +101,7 @@ def _table(stats: dict, prefix: str = "") -> list[str]:
 def run(args: object) -> int:
     """Execute one parsed subcommand."""
     if isinstance(args, Init):
-        with LabelStore.open(args.db) as store:
+        with LabelStore.open(args.db, init_empty=True) as store:
             print(f"{args.db}: schema version {store.schema_version} (of {store.latest_schema_version()})")
         return 0
     if isinstance(args, Stats):

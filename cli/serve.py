@@ -96,6 +96,12 @@ def make_reader(options: ReadOptions):
     return lambda path: read_scene(path, options)
 
 
+def _first_read_once(reader, first):
+    """``reader``, except that its first call returns ``first`` (a scene already read) instead."""
+    pending = [first] if first is not None else []
+    return lambda path: pending.pop() if pending else reader(path)
+
+
 def make_sampler(gripper: Gripper):
     """The candidate sampler of ``model.sampling`` for this gripper."""
     from model.sampling import SamplerConfig, sample_candidates
@@ -136,11 +142,13 @@ def main(argv: list[str]) -> int:
     from store.db import LabelStore
     from viewer.app import AppConfig, BinpickApp
 
+    reader = make_reader(options)
+    first = reader(entries[0].path) if entries[0].path is not None else None  # a bad file fails before the db exists
     args.db.parent.mkdir(parents=True, exist_ok=True)
     store = LabelStore.open(args.db)
     book = LabelBook(store)
-    catalog = SceneCatalog(entries, make_reader(options), make_sampler(gripper), scorer, gripper, book)
-    catalog.get(0)  # the first scene is ready before anyone connects (a bad file fails here)
+    catalog = SceneCatalog(entries, _first_read_once(reader, first), make_sampler(gripper), scorer, gripper, book)
+    catalog.get(0)  # the first scene is ready before anyone connects
     server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
     config = AppConfig(
         operator=operator, hotkeys=hotkeys, target=args.target, order=args.order, max_points=args.max_points

@@ -87,6 +87,9 @@ def test_the_environment_under_test_is_the_cpu_lock():
     installed = {canonicalize_name(d.metadata["Name"]): Version(d.version) for d in metadata.distributions()}
     if "open3d" in installed and "open3d-cpu" not in installed:
         pytest.skip("a GPU environment from requirements-cuda.lock")
-    drift = {name: (str(installed.get(name)), str(version)) for name, (version, _) in lock.items()
-             if installed.get(name) != version}
+    drift = {
+        name: (str(installed.get(name)), str(version))
+        for name, (version, _) in lock.items()
+        if installed.get(name) != version
+    }
     assert drift == {}, f"installed vs locked: {drift}"

@@ -59,6 +59,11 @@ def parse_time(text: str) -> str:
     return format_time(moment)
 
 
+def is_full(error: sqlite3.Error) -> bool:
+    """Whether ``error`` is SQLite's "database or disk is full" (SQLITE_FULL)."""
+    return getattr(error, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL or "disk is full" in str(error)
+
+
 def _is_busy(error: sqlite3.OperationalError) -> bool:
     message = str(error).lower()
     return "locked" in message or "busy" in message

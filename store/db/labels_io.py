@@ -6,19 +6,23 @@ Fields of a line (``export-labels`` writes every field; ``import-labels`` needs 
 - ``label`` (required): ``feasible``, ``infeasible`` or ``skip``.
 - ``operator`` (required): who gave the label, a non-empty string.
 - ``scene_id``: the candidate's ``Scene.scene_id``; when given it must match the database.
-- ``time``: when the label was given, ISO-8601 with a timezone (``2026-12-14T01:17:11.123Z``);
-  stored as UTC with milliseconds. Default: the time of the import.
-- ``source``: ``human``, ``robot``, ``import`` or ``synthetic``. Default: ``import``.
+- ``time``: when the label was given, ISO-8601 with a timezone (``2026-12-14T01:17:11.123Z``),
+  between 1970 and 2200; stored as UTC with milliseconds. Default: the time of the import.
+- ``source``: ``human``, ``robot``, ``import`` or ``synthetic``. Default (absent or null): ``import``.
 - ``model_version``: the model whose score was shown when labelling, or null.
 - ``note``, ``failure_cause``: free text or null.
 
 Unknown fields are an error (a misspelt field would otherwise be lost silently). Blank lines
-are ignored. Undo events are not exported: an export holds the effective labels (those not
+are ignored. A line is a duplicate, and adds nothing, when the same event is already stored:
+with ``time``, an event of the same candidate, operator, time, label and source; without it
+(its time would be the import's), when the operator's current label of that candidate already
+has that label, source and model version. So importing a file a second time adds nothing. Undo events are not exported: an export holds the effective labels (those not
 undone), so importing it reproduces every operator's current labels.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -37,8 +41,10 @@ OPTIONAL = ("scene_id", "time", "source", "model_version", "note", "failure_caus
 _HEX16 = re.compile(r"[0-9a-fA-F]{16}")
 
 #: one parsed line: (line number, candidate id, scene_id, label, operator, time, source,
-#: model_version, note, failure_cause).
-Row = tuple[int, int, str | None, str, str, str, str, str | None, str | None, str | None]
+#: model_version, note, failure_cause, timed: whether the line gave its time).
+Row = tuple[int, int, str | None, str, str, str, str, str | None, str | None, str | None, bool]
+#: the years a label's ``time`` may fall in (anything else is a typo or a broken clock).
+YEARS = (1970, 2200)
 
 
 def _optional_text(record: dict[str, Any], key: str) -> str | None:
@@ -67,8 +73,9 @@ def parse_record(record: Any, now: str) -> tuple:
     operator = record["operator"]
     if problem := operator_problem(operator):
         raise ValueError(f"operator {problem}")
-    source = record.get("source") or "import"
-    if source not in SOURCES:
+    source = record.get("source")
+    source = "import" if source is None else source
+    if not isinstance(source, str) or source not in SOURCES:
         raise ValueError(f"source must be one of {', '.join(SOURCES)}, got {source!r}")
     time = record.get("time")
     if time is None:
@@ -78,8 +85,10 @@ def parse_record(record: Any, now: str) -> tuple:
     else:
         try:
             created_at = parse_time(time)
-        except ValueError as error:
+        except (ValueError, OverflowError) as error:
             raise ValueError(f"time: {error}") from None
+        if not YEARS[0] <= int(created_at[:4]) < YEARS[1]:
+            raise ValueError(f"time {time!r} is outside the years {YEARS[0]}-{YEARS[1] - 1}")
     return (
         hex_to_id(candidate),
         _optional_text(record, "scene_id"),
@@ -90,6 +99,7 @@ def parse_record(record: Any, now: str) -> tuple:
         _optional_text(record, "model_version"),
         _optional_text(record, "note"),
         _optional_text(record, "failure_cause"),
+        time is not None,
     )
 
 
@@ -126,11 +136,11 @@ def insert_rows(conn: sqlite3.Connection, rows: list[Row], name: str) -> tuple[i
     conn.execute(
         "CREATE TEMP TABLE IF NOT EXISTS import_rows (line INTEGER PRIMARY KEY, candidate_id INTEGER, scene_id TEXT,"
         " label TEXT, operator TEXT, created_at TEXT, source TEXT, model_version TEXT, note TEXT, failure_cause TEXT,"
-        " present INTEGER NOT NULL DEFAULT 0)"
+        " timed INTEGER NOT NULL, present INTEGER NOT NULL DEFAULT 0)"
     )
     try:
         conn.execute("DELETE FROM import_rows")
-        conn.executemany("INSERT INTO import_rows VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)", rows)
+        conn.executemany("INSERT INTO import_rows VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)", rows)
         bad = conn.execute(
             "SELECT r.line, r.candidate_id, r.scene_id, c.scene_id FROM import_rows r"
             " LEFT JOIN candidates c ON c.id = r.candidate_id"
@@ -147,10 +157,13 @@ def insert_rows(conn: sqlite3.Connection, rows: list[Row], name: str) -> tuple[i
             raise ImportFormatError(f"{name}:{line}: {problem}")
         # duplicates are judged against the events stored before this import, not within the file
         conn.execute(
-            "UPDATE import_rows SET present = EXISTS (SELECT 1 FROM label_events e"
+            "UPDATE import_rows SET present = CASE WHEN timed THEN EXISTS (SELECT 1 FROM label_events e"
             " WHERE e.candidate_id = import_rows.candidate_id AND e.operator = import_rows.operator"
             " AND e.created_at = import_rows.created_at AND e.label = import_rows.label"
             " AND e.source = import_rows.source)"
+            " ELSE EXISTS (SELECT 1 FROM operator_labels o WHERE o.candidate_id = import_rows.candidate_id"
+            " AND o.operator = import_rows.operator AND o.label = import_rows.label"
+            " AND o.source = import_rows.source AND o.model_version IS import_rows.model_version) END"
         )
         cursor = conn.execute(
             "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
@@ -159,7 +172,8 @@ def insert_rows(conn: sqlite3.Connection, rows: list[Row], name: str) -> tuple[i
         )
         imported = cursor.rowcount
     finally:
-        conn.execute("DELETE FROM import_rows")
+        with contextlib.suppress(sqlite3.Error):  # never mask the error that got us here (e.g. a full disk)
+            conn.execute("DELETE FROM import_rows")
     return imported, len(rows) - imported
 
 

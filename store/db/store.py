@@ -22,7 +22,7 @@ from sqlite_utils import Database
 
 from store.candidates import Candidates, id_to_hex
 from store.db import labels_io, queue_sql
-from store.db.connection import connect, utc_now, write
+from store.db.connection import connect, is_full, utc_now, write
 from store.db.errors import LabelError, NotFoundError, StoreError
 from store.db.records import (
     DISPUTED,
@@ -140,12 +140,16 @@ class LabelStore:
     # ----------------------------------------------------------------------------- lifecycle
 
     @classmethod
-    def open(cls, path: Path | str, *, create: bool = True, synchronous: str = "FULL") -> LabelStore:
+    def open(
+        cls, path: Path | str, *, create: bool = True, synchronous: str = "FULL", init_empty: bool = False
+    ) -> LabelStore:
         """Open (and with ``create`` make) the database at ``path`` and apply pending migrations.
 
         ``":memory:"`` gives a private in-memory database (tests). Raises
         :class:`SchemaVersionError` for a database written by a newer binpick, :class:`StoreError`
-        for a missing file when ``create`` is False or a file that is not a database.
+        for a missing file when ``create`` is False, a file that is not a database, or an empty
+        (zero-byte) file unless ``init_empty`` (``binpick db init``): an empty file where a
+        database should be is a lost or truncated database, never silently a new one.
         ``synchronous``: ``"FULL"`` (default; every acknowledged label survives a power cut) or
         ``"NORMAL"`` (survives a killed process; see :func:`store.db.connection.connect`).
         """
@@ -155,6 +159,11 @@ class LabelStore:
                 raise StoreError(f"{path}: no database here (create one with 'binpick db init --db {path}')")
             if path.is_dir():
                 raise StoreError(f"{path}: is a folder, expected a database file")
+            if not init_empty and path.is_file() and path.stat().st_size == 0:
+                raise StoreError(
+                    f"{path}: is an empty file, not a database (truncated?); restore a backup, or make it a new"
+                    f" database with 'binpick db init --db {path}'"
+                )
         conn = connect(path, synchronous=synchronous)
         store = cls(conn, path)
         try:
@@ -896,12 +905,17 @@ class LabelStore:
         """Write every effective label event (not undone; no undo events) as JSON Lines, oldest first.
 
         The file is written to a temporary name, fsynced and renamed, so it is whole or absent.
-        The export is recorded in ``exports`` (what ``"label_events"``, sha256, count).
+        The export is recorded in ``exports`` (what ``"label_events"``, sha256, count); when that
+        record cannot be written (a read-only or full database) the file is removed again.
         """
         path = Path(path)
         with self._lock:
             count = labels_io.write_file(self._conn, path, operator, scene_id)
-        return self.record_export("label_events", path, count)
+        try:
+            return self.record_export("label_events", path, count)
+        except BaseException:  # a read-only or full database: the export failed, so it leaves no file
+            path.unlink(missing_ok=True)
+            raise
 
     def label_lines(self, operator: str | None = None, scene_id: str | None = None) -> list[str]:
         """The export of :meth:`export_labels` as a list of JSON lines (no trailing newlines)."""
@@ -1011,6 +1025,11 @@ class _Guard:
 
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, _tb: object) -> None:
         self._lock.release()
+        if isinstance(error, sqlite3.DatabaseError) and is_full(error):
+            raise StoreError(
+                f"{self._path}: the disk is full (or the database reached its page limit); nothing of this"
+                " write was stored: free space and retry"
+            ) from None
         if isinstance(error, sqlite3.DatabaseError) and not isinstance(error, sqlite3.IntegrityError):
             raise StoreError(
                 f"{self._path}: database error ({error}); check it with PRAGMA integrity_check or restore a backup"

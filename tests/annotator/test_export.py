@@ -150,3 +150,16 @@ def test_a_scene_missing_halfway_leaves_no_partial_export(db, tmp_path):
     assert not (tmp_path / "ex").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".ex")]
     assert db.store.exports() == []
+
+
+@pytest.mark.parametrize(
+    "export", [lambda store, out: export_crops(store, out, TINY_CROP), export_cornell], ids=["crops", "cornell"]
+)
+def test_an_export_the_database_cannot_record_leaves_no_folder(db, tmp_path, export):
+    from store.db import StoreError
+
+    db.store._read("PRAGMA query_only = 1")  # a read-only database: the export's record is refused
+    with pytest.raises(StoreError):
+        export(db.store, tmp_path / "ex")
+    assert not (tmp_path / "ex").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".ex")]

@@ -186,3 +186,17 @@ def test_stats_target_must_be_positive(db, capsys, target):
     assert main(["db", "stats", "--db", str(db), "--target", target]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--target" in err
+
+
+def test_a_zero_byte_database_is_refused_by_every_command_but_init(tmp_path, capsys):
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    for command in (["stats"], ["import-labels", str(tmp_path / "x.jsonl")], ["export-labels", "-"]):
+        capsys.readouterr()
+        assert main(["db", *command, "--db", str(empty)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(empty) in err and "empty file" in err and "db init" in err
+        assert empty.stat().st_size == 0
+    assert main(["db", "init", "--db", str(empty)]) == 0
+    assert empty.stat().st_size > 0
+    assert main(["db", "stats", "--db", str(empty)]) == 0

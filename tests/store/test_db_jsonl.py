@@ -115,3 +115,56 @@ def test_export_of_one_operator_and_scene(store, cands, tmp_path):
     store.append_label(cands[0].ids[1], "feasible", "ben")
     assert store.export_labels(tmp_path / "a.jsonl", operator="ana").count == 2
     assert store.export_labels(tmp_path / "b.jsonl", operator="ana", scene_id=cands[0].scene_id).count == 1
+
+
+def test_importing_lines_without_time_twice_adds_nothing_but_a_changed_label_is_added(store, cands, tmp_path):
+    lines = [line(cands[0].ids[0]), line(cands[0].ids[1], label="infeasible", model_version="m1")]
+    assert store.import_labels(lines).imported == 2
+    for _ in range(2):
+        assert (store.import_labels(lines).imported, store.import_labels(lines).duplicates) == (0, 2)
+    assert len(store.events()) == 2
+    assert store.import_labels([line(cands[0].ids[0], label="skip")]).imported == 1
+    assert store.import_labels([line(cands[0].ids[0])]).imported == 1  # back to feasible: a new event
+    assert len(store.events()) == 4
+
+
+@pytest.mark.parametrize(
+    ("fields", "problem"),
+    [
+        ({"source": ""}, "source must be one of"),
+        ({"source": False}, "source must be one of"),
+        ({"source": 3}, "source must be one of"),
+        ({"time": "9999-12-31T23:59:59.999-23:59"}, "time"),
+        ({"time": "0001-01-01T00:00:00+23:59"}, "time"),
+        ({"time": "1900-01-01T00:00:00Z"}, "outside the years"),
+        ({"time": "2500-01-01T00:00:00Z"}, "outside the years"),
+    ],
+)
+def test_empty_or_wrongly_typed_sources_and_extreme_times_are_refused(store, cands, fields, problem):
+    with pytest.raises(ImportFormatError, match=rf"<input>:1: .*{problem}"):
+        store.import_labels([line(cands[0].ids[0], **fields)])
+    assert store.events() == []
+
+
+def test_a_full_disk_during_an_import_is_reported_as_a_full_disk_and_writes_nothing(store, cands):
+    from store.db import StoreError
+
+    store.append_label(cands[0].ids[0], "feasible", "ana")
+    pages = store._read("PRAGMA page_count")[0][0]
+    store._read(f"PRAGMA max_page_count = {pages}")
+    lines = [line(int(c), operator=f"op{k}", note="x" * 2000) for k, c in enumerate(cands[1].ids)]
+    with pytest.raises(StoreError, match=r"the disk is full .*nothing of this write was stored"):
+        store.import_labels(lines)
+    store._read("PRAGMA max_page_count = 1073741823")
+    assert len(store.events()) == 1
+
+
+def test_an_export_the_database_cannot_record_leaves_no_file(store, cands, tmp_path):
+    from store.db import StoreError
+
+    store.append_label(cands[0].ids[0], "feasible", "ana")
+    store._read("PRAGMA query_only = 1")  # a read-only database: the export's record is refused
+    path = tmp_path / "labels.jsonl"
+    with pytest.raises(StoreError):
+        store.export_labels(path)
+    assert list(tmp_path.glob("labels*")) == []

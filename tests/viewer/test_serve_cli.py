@@ -49,3 +49,13 @@ def test_binding_beyond_localhost_warns():
     assert exposure_warning("127.0.0.1", 8080) is None
     message = exposure_warning("0.0.0.0", 8080)
     assert message and "anyone who can reach port 8080 can label" in message
+
+
+def test_an_unreadable_first_scene_is_refused_before_the_database_is_created(tmp_path, capsys):
+    broken = tmp_path / "broken.tiff"
+    broken.write_bytes(b"II*\x00 not really a tiff")
+    db = tmp_path / "var" / "x.db"
+    assert binpick(["serve", str(broken), "--db", str(db), "--no-model"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "broken.tiff" in err and "Traceback" not in err
+    assert not db.exists() and not db.parent.exists()
