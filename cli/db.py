@@ -20,7 +20,7 @@ from pathlib import Path
 import tyro
 
 from store.db import LabelStore
-from store.errors import ConfigError
+from store.errors import ConfigError, printable
 
 
 @dataclass
@@ -117,7 +117,7 @@ def run(args: object) -> int:
                 print(f"relinked {result.scene_id}: {result.old_path} -> {result.new_path}")
             missing = store.missing_scenes()
         for scene in missing:
-            print(f"still missing {scene.scene_id}: {scene.path}", file=sys.stderr)
+            print(printable(f"still missing {scene.scene_id}: {scene.path}"), file=sys.stderr)
         return 0
     if isinstance(args, ImportLabels):
         with LabelStore.open(args.db, create=False) as store:

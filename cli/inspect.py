@@ -23,7 +23,7 @@ import numpy as np
 import tyro
 
 from cli.scene_args import SceneArgs
-from store.errors import BinpickError, ConfigError, SceneFormatError
+from store.errors import BinpickError, ConfigError, SceneFormatError, printable
 from store.read import ReadOptions, find_scenes, read_scenes
 from store.readers.ensenso import is_file_camera_folder
 from store.scene import Scene
@@ -149,9 +149,9 @@ def main(argv: list[str]) -> int:
     scenes, errors = collect(args.paths, options)
     for scene in scenes:
         r = report(scene)
-        print(json.dumps(r) if args.json else text_line(r))
+        print(json.dumps(r) if args.json else printable(text_line(r)))
     for error in errors:
-        print(f"binpick inspect: error: {error}", file=sys.stderr)
+        print(printable(f"binpick inspect: error: {error}"), file=sys.stderr)
     if errors:
         return 2
     if args.preview is not None:

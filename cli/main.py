@@ -16,7 +16,7 @@ import sys
 # shared machine with few cores.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from store.errors import BinpickError
+from store.errors import BinpickError, printable
 
 #: subcommand -> (module, one-line help). Nested groups (``db init``) dispatch inside their module.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         module = importlib.import_module(COMMANDS[name][0])
         return int(module.main(rest) or 0)
     except BinpickError as error:
-        print(f"binpick {name}: error: {error}", file=sys.stderr)
+        print(printable(f"binpick {name}: error: {error}"), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -17,3 +17,9 @@ class SceneFormatError(BinpickError):
 
 class ConfigError(BinpickError):
     """A configuration value (gripper, camera, model, CLI flag) is invalid; names the field."""
+
+
+def printable(text: str) -> str:
+    """``text`` on one line that a terminal shows as it is: control characters (newlines, escape
+    sequences in a file name, ...) are written as Python escapes (``\\n``, ``\\x1b``)."""
+    return "".join(ch if ch.isprintable() or ch == " " else ascii(ch)[1:-1] for ch in text)

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from store.errors import SceneFormatError
-from store.readers import ensenso, pcd, ply, png, tiff
+from store.readers import common, ensenso, pcd, ply, png, tiff
 from store.readers.options import ReadOptions
 from store.scene import Scene
 
@@ -53,6 +53,8 @@ def read_scenes(path: Path | str, options: ReadOptions | None = None) -> list[Sc
     if not path.exists():
         raise SceneFormatError(f"{path}: no such file or folder")
     reader = _READERS.get(path.suffix.lower())
+    if reader is not None:
+        common.check_regular_file(path)
     if reader is None:
         known = ", ".join(SCENE_EXTENSIONS)
         raise SceneFormatError(
@@ -116,6 +118,8 @@ def _is_scene_file(path: Path) -> bool:
     suffix = path.suffix.lower()
     if suffix not in _READERS or _is_ground_truth(path):
         return False
+    if not common.is_regular_file(path):
+        return True  # a FIFO or device named like a scene: refused when read, never opened here
     if suffix == ".png":
         return png.is_depth_png(path)
     if suffix in (".zip", ".enscam"):

@@ -122,6 +122,8 @@ def parse_lines(lines: Iterable[str] | Iterable[bytes], name: str) -> list[Row]:
             rows.append((number, *parse_record(json.loads(line), now)))
         except json.JSONDecodeError as error:
             raise ImportFormatError(f"{name}:{number}: not valid JSON ({error.msg} at column {error.colno})") from None
+        except RecursionError:
+            raise ImportFormatError(f"{name}:{number}: JSON nested too deeply") from None
         except ValueError as error:
             raise ImportFormatError(f"{name}:{number}: {error}") from None
     return rows

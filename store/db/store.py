@@ -13,6 +13,7 @@ import json
 import math
 import sqlite3
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -159,7 +160,7 @@ class LabelStore:
                 raise StoreError(f"{path}: no database here (create one with 'binpick db init --db {path}')")
             if path.is_dir():
                 raise StoreError(f"{path}: is a folder, expected a database file")
-            if not init_empty and path.is_file() and path.stat().st_size == 0:
+            if not init_empty and _stays_empty(path):
                 raise StoreError(
                     f"{path}: is an empty file, not a database (truncated?); restore a backup, or make it a new"
                     f" database with 'binpick db init --db {path}'"
@@ -1010,6 +1011,20 @@ def _where(*terms: tuple[str, Any]) -> tuple[str, tuple[Any, ...]]:
     if not used:
         return "", ()
     return "WHERE " + " AND ".join(f"{column} = ?" for column, _ in used), tuple(v for _, v in used)
+
+
+def _stays_empty(path: Path, patience_s: float = 1.0) -> bool:
+    """True when ``path`` is a zero-byte file that stays empty for ``patience_s``.
+
+    Another process creating the database right now has an empty file for the few milliseconds
+    between SQLite creating it and writing the WAL header; a lost or truncated database stays empty.
+    """
+    deadline = time.monotonic() + patience_s
+    while path.is_file() and path.stat().st_size == 0:
+        if time.monotonic() > deadline:
+            return True
+        time.sleep(0.02)
+    return False
 
 
 class _Guard:

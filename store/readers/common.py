@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import os
 import re
+import stat
 import struct
+import tempfile
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import cv2
@@ -19,12 +23,84 @@ from store.scene import Scene, SceneSource
 
 #: the most pixels (or points) a reader allocates for one scene: 64 Mpx, far above any real sensor.
 MAX_PIXELS = 64 * 1024 * 1024
+#: the largest file a reader opens (symlinks followed): a 1280x1024 Ensenso point map is 16 MB.
+MAX_FILE_BYTES = 512 * 1024 * 1024
+
+
+def check_regular_file(path: Path) -> int:
+    """Size in bytes of the regular file at ``path`` (symlinks followed), checked before anything is read.
+
+    Refuses FIFOs, devices and sockets (reading them would block or never end) and files over
+    :data:`MAX_FILE_BYTES` (a symlink to a huge or sparse file counts at its target's size).
+    """
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        raise SceneFormatError(f"{path}: no such file") from None
+    except OSError as error:
+        raise SceneFormatError(f"{path}: cannot read ({error.strerror or error})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise SceneFormatError(f"{path}: is a folder, expected a file")
+    if not stat.S_ISREG(info.st_mode):
+        kind = "FIFO" if stat.S_ISFIFO(info.st_mode) else "socket" if stat.S_ISSOCK(info.st_mode) else "device"
+        raise SceneFormatError(f"{path}: is a {kind}, not a regular file (binpick reads only files)")
+    if info.st_size > MAX_FILE_BYTES:
+        raise SceneFormatError(
+            f"{path}: {info.st_size:,} bytes, more than the {MAX_FILE_BYTES:,} a scene file may have"
+        )
+    return info.st_size
+
+
+def is_regular_file(path: Path) -> bool:
+    """True for a regular file (symlinks followed); False for folders, FIFOs, devices, missing paths."""
+    try:
+        return stat.S_ISREG(path.stat().st_mode)
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def native_stderr() -> Iterator[list[str]]:
+    """Capture what native libraries (libpng, libtiff, RPly, OpenCV) write to file descriptor 2.
+
+    Yields a list that holds, after the block, the captured text as stripped non-empty lines, so a
+    reader can fold it into its one-line error instead of letting it reach the terminal.
+    """
+    lines: list[str] = []
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to capture (closed descriptor)
+        yield lines
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            text = sink.read(64 * 1024).decode("utf-8", "replace")
+            lines += [line.strip() for line in text.splitlines() if line.strip()]
 
 
 def check_pixels(path: Path, count: int, what: str = "pixels") -> None:
     """Refuse before allocating when a header promises more than :data:`MAX_PIXELS`."""
     if count > MAX_PIXELS:
         raise SceneFormatError(f"{path}: header claims {count:,} {what}, more than the {MAX_PIXELS:,} binpick reads")
+
+
+def decode_image(raw: bytes) -> tuple[np.ndarray | None, str]:
+    """``cv2.imdecode`` of an encoded image (unchanged depth and channels) with libpng's / libtiff's
+    complaints caught: (image or None, what the library said, as one line, "" when silent)."""
+    with native_stderr() as said:
+        image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    return image, "; ".join(said)
+
+
+def because(said: str) -> str:
+    """`` (what a native library said)`` for an error message, or nothing when it said nothing."""
+    return f" ({said})" if said else ""
 
 
 def sha256_bytes(*blobs: bytes) -> str:
@@ -35,6 +111,8 @@ def sha256_bytes(*blobs: bytes) -> str:
 
 
 def read_bytes(path: Path) -> bytes:
+    """The whole file at ``path`` (a regular file within :data:`MAX_FILE_BYTES`), or a one-line error."""
+    check_regular_file(path)
     try:
         return path.read_bytes()
     except FileNotFoundError:
@@ -187,12 +265,14 @@ def read_open3d_points(path: Path, points: int, promised: str):
     names that count in the error, e.g. ``"POINTS 1,000"``)."""
     o3d = open3d()
     try:
-        with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # we report problems
+        with native_stderr() as said, o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
             pc = o3d.t.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
     except RuntimeError as error:
         raise SceneFormatError(f"{path}: open3d cannot read it ({_open3d_message(error)})") from None
     if "positions" not in pc.point or len(pc.point.positions) != points:
-        raise SceneFormatError(f"{path}: open3d decoded a different number of points than {promised}")
+        raise SceneFormatError(
+            f"{path}: open3d decoded a different number of points than {promised}{because('; '.join(said))}"
+        )
     return pc.point
 
 
@@ -209,9 +289,11 @@ def registered_image(path: Path, shape: tuple[int, ...]) -> tuple[np.ndarray | N
     if raw[:8] != b"\x89PNG\r\n\x1a\n":
         raise SceneFormatError(f"{found}: not a PNG file (beside {path.name})")
     check_png_chunks(raw, str(found))
-    image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    image, said = decode_image(raw)
     if image is None or image.dtype != np.uint8 or image.shape[:2] != tuple(shape):
-        raise SceneFormatError(f"{found}: expected an 8-bit image of {shape[1]}x{shape[0]} beside {path.name}")
+        raise SceneFormatError(
+            f"{found}: expected an 8-bit image of {shape[1]}x{shape[0]} beside {path.name}{because(said)}"
+        )
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB)
     return image, raw

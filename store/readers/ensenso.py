@@ -40,6 +40,8 @@ from store.scene import Scene, SceneSource
 FORMAT = "ensenso-filecamera"
 #: largest archive member binpick inflates (a raw 1280x1024 PNG is about 0.6 MB)
 MAX_MEMBER_BYTES = 256 * 1024 * 1024
+#: the most bytes read out of one archive in all (members add up: a real N35 capture holds 1.3 MB)
+MAX_ARCHIVE_BYTES = 256 * 1024 * 1024
 #: the most memory stereo matching may take for its cost volume (the real N35 capture needs 0.16 GiB)
 MAX_COST_VOLUME_BYTES = 2 * 2**30
 _CALIB = re.compile(r"^(?P<base>.+)_calib\.json$")
@@ -117,6 +119,7 @@ class _Members:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.archive: zipfile.ZipFile | None = None
+        self.read_total = 0  # bytes read out of the archive so far (see MAX_ARCHIVE_BYTES)
         if path.is_dir():
             self.names = [p.name for p in path.iterdir() if p.is_file()]
             return
@@ -130,11 +133,20 @@ class _Members:
         self.sizes = {info.filename: info.file_size for info in infos}
         self.names = [info.filename for info in infos if not info.is_dir()]
 
-    def read(self, name: str) -> bytes:
+    def read(self, name: str, limit: int = MAX_MEMBER_BYTES) -> bytes:
+        """The bytes of member ``name``, refused (before reading) above ``limit`` bytes."""
         if self.archive is None:
+            if (self.path / name).stat().st_size > limit:
+                raise SceneFormatError(f"{self.path / name}: {(self.path / name).stat().st_size:,} bytes, too large")
             return common.read_bytes(self.path / name)
-        if self.sizes[name] > MAX_MEMBER_BYTES:
+        if self.sizes[name] > limit:
             raise SceneFormatError(f"{self.path}: member {name} claims {self.sizes[name]:,} bytes, too large")
+        self.read_total += self.sizes[name]
+        if self.read_total > MAX_ARCHIVE_BYTES:
+            raise SceneFormatError(
+                f"{self.path}: its members add up to more than the {MAX_ARCHIVE_BYTES:,} bytes binpick reads"
+                f" from one archive (at {name})"
+            )
         try:
             return self.archive.read(name)
         except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError) as error:
@@ -174,10 +186,10 @@ def parse_calibration(node: dict[str, Any], where: str) -> StereoCalibration:
     ):
         raise SceneFormatError(f"{where}: Sensor/Size must be [width, height], got {size_value!r}")
     sides = ("Left", "Right")
-    K = tuple(ensenso_json.matrix(node, f"Calibration/Monocular/{s}/Camera", (3, 3), where) for s in sides)
+    K = tuple(ensenso_json.camera_matrix(node, f"Calibration/Monocular/{s}/Camera", where) for s in sides)
     D = tuple(ensenso_json.distortion(node, f"Calibration/Monocular/{s}/Distortion", where) for s in sides)
     R = tuple(ensenso_json.matrix(node, f"Calibration/Stereo/{s}/Rotation", (3, 3), where) for s in sides)
-    P = tuple(ensenso_json.matrix(node, f"Calibration/Stereo/{s}/Camera", (3, 3), where) for s in sides)
+    P = tuple(ensenso_json.camera_matrix(node, f"Calibration/Stereo/{s}/Camera", where) for s in sides)
     Q = ensenso_json.matrix(node, "Calibration/Stereo/Reprojection", (4, 4), where)
     dm = "Parameters/DisparityMap"
     scaling = ensenso_json.number(node, f"{dm}/Scaling", where) if ensenso_json.has(node, f"{dm}/Scaling") else 1.0
@@ -261,9 +273,9 @@ def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np
     if (header[0], header[1]) != size:
         raise SceneFormatError(f"{path}: {name} is {header[0]}x{header[1]}, the camera JSON says {size[0]}x{size[1]}")
     common.check_png_chunks(raw, f"{path}: {name}")
-    decoded = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    decoded, said = common.decode_image(raw)
     if decoded is None:
-        raise SceneFormatError(f"{path}: {name} is not a readable PNG")
+        raise SceneFormatError(f"{path}: {name} is not a readable PNG{common.because(said)}")
     image = np.asarray(decoded)
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
@@ -322,7 +334,7 @@ def reproject(disp: np.ndarray, valid: np.ndarray, Q: np.ndarray) -> tuple[np.nd
 
 
 def _reconstruct(path: Path, capture: CaptureFiles, members: _Members, options: ReadOptions, multi: bool) -> Scene:
-    calib_raw = members.read(capture.calib)
+    calib_raw = members.read(capture.calib, limit=ensenso_json.MAX_JSON_BYTES)
     where = f"{path}: {capture.calib}" if members.archive is not None or path.is_dir() else str(path)
     node = ensenso_json.parse_json(calib_raw, where)
     calib = parse_calibration(node, where)

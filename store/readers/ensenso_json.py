@@ -15,13 +15,20 @@ import numpy as np
 
 from store.errors import SceneFormatError
 
+#: the largest JSON file (camera node, sidecar) parsed: a real Ensenso camera JSON is ~10 kB.
+MAX_JSON_BYTES = 16 * 1024 * 1024
+
 
 def parse_json(raw: bytes, where: Path | str) -> dict[str, Any]:
     """Parse JSON bytes into a dict, or raise :class:`SceneFormatError` naming ``where``."""
+    if len(raw) > MAX_JSON_BYTES:
+        raise SceneFormatError(f"{where}: {len(raw):,} bytes of JSON, more than the {MAX_JSON_BYTES:,} binpick parses")
     try:
         data = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise SceneFormatError(f"{where}: not valid JSON ({error})") from None
+    except RecursionError:
+        raise SceneFormatError(f"{where}: JSON nested too deeply to read") from None
     if not isinstance(data, dict):
         raise SceneFormatError(f"{where}: expected a JSON object at the top level")
     return data
@@ -46,16 +53,41 @@ def has(node: dict[str, Any], key: str) -> bool:
     return True
 
 
+def numeric_array(value: Any, key: str, where: Path | str) -> np.ndarray:
+    """``value`` (a number or nested lists of numbers, rectangular) as a float64 array.
+
+    Strings, booleans, nulls and ragged lists are refused naming ``key`` (NumPy alone would turn
+    ``"1.5"`` into 1.5 and a ragged list into an object array).
+    """
+    try:
+        cells = np.asarray(value, dtype=object)
+    except ValueError:
+        raise SceneFormatError(f"{where}: {key} is a ragged array, expected a rectangular one") from None
+    flat = cells.ravel().tolist()
+    if any(isinstance(v, list) for v in flat):  # NumPy keeps the rows of a ragged list as objects
+        raise SceneFormatError(f"{where}: {key} is a ragged array, expected a rectangular one")
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in flat):  # a few dozen cells
+        bad = next(v for v in flat if not isinstance(v, int | float) or isinstance(v, bool))
+        raise SceneFormatError(f"{where}: {key} must hold numbers only, found {bad!r}")
+    return np.asarray(flat, dtype=np.float64).reshape(cells.shape)
+
+
 def matrix(node: dict[str, Any], key: str, shape: tuple[int, int], where: Path | str) -> np.ndarray:
     """A column-major matrix from the file as a row-major float64 array of ``shape``."""
-    value = get(node, key, where)
-    try:
-        array = np.asarray(value, dtype=np.float64).T
-    except (TypeError, ValueError):
-        raise SceneFormatError(f"{where}: {key} is not a numeric matrix") from None
+    array = numeric_array(get(node, key, where), key, where).T
     if array.shape != shape or not np.isfinite(array).all():
         raise SceneFormatError(f"{where}: {key} must be a finite {shape[0]}x{shape[1]} matrix, got shape {array.shape}")
     return array
+
+
+def camera_matrix(node: dict[str, Any], key: str, where: Path | str) -> np.ndarray:
+    """A 3x3 pinhole camera matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``: positive focal lengths, invertible."""
+    K = matrix(node, key, (3, 3), where)
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise SceneFormatError(f"{where}: {key} needs positive focal lengths, got fx={K[0, 0]:g}, fy={K[1, 1]:g}")
+    if K[2, 2] == 0 or abs(np.linalg.det(K)) < 1e-12 * K[0, 0] * K[1, 1] * abs(K[2, 2]):
+        raise SceneFormatError(f"{where}: {key} is a singular camera matrix (its last row must be [0, 0, 1])")
+    return K
 
 
 def column_major(array: np.ndarray) -> list[list[float]]:
@@ -82,10 +114,7 @@ def distortion(node: dict[str, Any], key: str, where: Path | str) -> np.ndarray:
         if missing:
             raise SceneFormatError(f"{where}: {key} is missing {', '.join(missing)}")
         value = [value["K1"], value["K2"], value["T1"], value["T2"], value["K3"]]
-    try:
-        vector = np.asarray(value, dtype=np.float64).ravel()
-    except (TypeError, ValueError):
-        raise SceneFormatError(f"{where}: {key} is not numeric") from None
+    vector = numeric_array(value, key, where).ravel()
     if vector.size not in (4, 5, 8, 12, 14) or not np.isfinite(vector).all():
         raise SceneFormatError(f"{where}: {key} must hold 4, 5, 8, 12 or 14 finite coefficients, got {vector.size}")
     return vector
@@ -100,8 +129,12 @@ def link_to_matrix(node: dict[str, Any], where: Path | str) -> np.ndarray | None
     if not has(node, "Link/Rotation") and not has(node, "Link/Translation"):
         return None
     angle = number(node, "Link/Rotation/Angle", where) if has(node, "Link/Rotation") else 0.0
-    axis = np.asarray(get(node, "Link/Rotation/Axis", where) if angle else [0.0, 0.0, 1.0], dtype=np.float64)
-    translation = np.asarray(get(node, "Link/Translation", where) if has(node, "Link/Translation") else [0, 0, 0])
+    axis = numeric_array(
+        get(node, "Link/Rotation/Axis", where) if angle else [0.0, 0.0, 1.0], "Link/Rotation/Axis", where
+    )
+    translation = numeric_array(
+        get(node, "Link/Translation", where) if has(node, "Link/Translation") else [0, 0, 0], "Link/Translation", where
+    )
     if axis.shape != (3,) or translation.shape != (3,) or not np.isfinite(np.r_[axis, translation]).all():
         raise SceneFormatError(f"{where}: Link needs a 3-vector Rotation/Axis and Translation")
     norm = np.linalg.norm(axis)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from store.errors import SceneFormatError
@@ -35,6 +34,8 @@ def png_header(raw: bytes) -> tuple[int, int, int, int] | None:
 
 def is_depth_png(path: Path) -> bool:
     """True for a 16-bit single-channel PNG (8-bit PNGs are images, not depth)."""
+    if not common.is_regular_file(path):
+        return True  # reported when read, never opened here (a FIFO would block)
     try:
         with open(path, "rb") as fh:
             header = png_header(fh.read(33))
@@ -56,9 +57,9 @@ def read(path: Path, options: ReadOptions) -> list[Scene]:
         )
     common.check_pixels(path, width * height)
     common.check_png_chunks(raw, str(path))
-    counts = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    counts, said = common.decode_image(raw)
     if counts is None or counts.shape != (height, width) or counts.dtype != np.uint16:
-        raise SceneFormatError(f"{path}: PNG is truncated or corrupt")
+        raise SceneFormatError(f"{path}: PNG is truncated or corrupt{common.because(said)}")
     side = sidecar.find(path)
     intrinsics = sidecar.Intrinsics.of(options.camera) if options.camera else (side.intrinsics if side else None)
     if intrinsics is None:

@@ -17,6 +17,7 @@ Sidecar names tried beside ``<dir>/<stem>.<ext>``: ``<stem>.json|yaml|yml``,
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ import numpy as np
 
 from store import camera as cam
 from store.errors import SceneFormatError
-from store.readers import ensenso_json
+from store.readers import common, ensenso_json
 
 SIDECAR_EXTENSIONS = (".json", ".yaml", ".yml")
 _STEM_SUFFIXES = ("", "_intrinsics", "_camera", "_calib")
@@ -88,24 +89,30 @@ def find(path: Path) -> Sidecar | None:
 
 def load(path: Path) -> Sidecar:
     """Parse one sidecar file (JSON or YAML) or raise :class:`SceneFormatError` naming it."""
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise SceneFormatError(f"{path}: cannot read ({error.strerror})") from None
+    raw = common.read_bytes(path)
     data = ensenso_json.parse_json(raw, path) if path.suffix == ".json" else _parse_yaml(path)
     return Sidecar(path, raw, _intrinsics(data, path), _depth_scale(data, path), _pose(data, path), data)
 
 
 def _parse_yaml(path: Path) -> dict[str, Any]:
     try:
-        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        ok = storage.isOpened()
-    except cv2.error:
-        ok = False
+        with common.native_stderr() as said:
+            storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+            ok = storage.isOpened()
+    except (cv2.error, SystemError) as error:  # SystemError: OpenCV's parser raised inside the constructor
+        inner = (error.__cause__ or error.__context__ or error) if isinstance(error, SystemError) else error
+        where = str(getattr(inner, "func", "") or "")  # OpenCV puts "<file>(<line>): <problem>" there
+        reason = re.sub(r"^\((\d+)\):", r"line \1:", where.rsplit(str(path), 1)[-1].strip())
+        reason = reason or " ".join(str(inner).split()) or (said[-1] if said else "")
+        raise SceneFormatError(f"{path}: not a readable YAML file ({reason})") from None
     if not ok:
         raise SceneFormatError(f"{path}: not a readable YAML file")
-    data = _node_to_python(storage.root())
-    storage.release()
+    try:
+        data = _node_to_python(storage.root())
+    except RecursionError:
+        raise SceneFormatError(f"{path}: YAML nested too deeply") from None
+    finally:
+        storage.release()
     if not isinstance(data, dict):
         raise SceneFormatError(f"{path}: expected a mapping at the top level")
     return data

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from store.candidates import id_to_hex
 from store.db import ImportFormatError, LabelStore, NotFoundError
@@ -168,3 +170,36 @@ def test_an_export_the_database_cannot_record_leaves_no_file(store, cands, tmp_p
     with pytest.raises(StoreError):
         store.export_labels(path)
     assert list(tmp_path.glob("labels*")) == []
+
+
+_JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=10),
+    lambda children: st.lists(children, max_size=3) | st.dictionaries(st.text(max_size=8), children, max_size=3),
+    max_leaves=10,
+)
+_FIELDS = ("candidate", "label", "operator", "scene_id", "time", "source", "model_version", "note", "failure_cause")
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    records=st.lists(
+        st.dictionaries(
+            st.sampled_from(_FIELDS), _JSON_VALUES | st.sampled_from(["feasible", "ana", "2026-01-01T00:00:00Z"])
+        )
+        | _JSON_VALUES,
+        max_size=4,
+    ),
+    raw=st.lists(st.binary(max_size=30), max_size=2),
+)
+def test_fuzzed_label_lines_are_imported_or_refused_with_a_line_number_never_a_traceback(store, cands, records, raw):
+    lines = [json.dumps(r).encode() for r in records] + raw
+    try:
+        store.import_labels(lines)
+    except ImportFormatError as error:
+        assert str(error).startswith("<input>:") and "\n" not in str(error)
+
+
+def test_a_line_nested_too_deeply_is_refused_with_its_number(store, cands):
+    with pytest.raises(ImportFormatError, match="<input>:2: JSON nested too deeply"):
+        store.import_labels([line(cands[0].ids[0]), "[" * 100_000 + "]" * 100_000])
+    assert store.events() == []
