@@ -180,11 +180,7 @@ class StereoCalibration:
 
 def parse_calibration(node: dict[str, Any], where: str) -> StereoCalibration:
     """Typed calibration from an Ensenso camera node; a missing key raises naming it."""
-    size_value = ensenso_json.get(node, "Sensor/Size", where)
-    if not (
-        isinstance(size_value, list) and len(size_value) == 2 and all(isinstance(v, int) and v > 0 for v in size_value)
-    ):
-        raise SceneFormatError(f"{where}: Sensor/Size must be [width, height], got {size_value!r}")
+    size_value = ensenso_json.image_size(node, "Sensor/Size", where)
     sides = ("Left", "Right")
     K = tuple(ensenso_json.camera_matrix(node, f"Calibration/Monocular/{s}/Camera", where) for s in sides)
     D = tuple(ensenso_json.distortion(node, f"Calibration/Monocular/{s}/Distortion", where) for s in sides)

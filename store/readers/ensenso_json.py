@@ -80,6 +80,18 @@ def matrix(node: dict[str, Any], key: str, shape: tuple[int, int], where: Path |
     return array
 
 
+def image_size(node: dict[str, Any], key: str, where: Path | str) -> tuple[int, int]:
+    """``[width, height]`` at ``key``: two positive integers (not strings, not booleans)."""
+    value = get(node, key, where)
+    if not (
+        isinstance(value, list)
+        and len(value) == 2
+        and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in value)
+    ):
+        raise SceneFormatError(f"{where}: {key} must be [width, height] in pixels, got {value!r}")
+    return int(value[0]), int(value[1])
+
+
 def camera_matrix(node: dict[str, Any], key: str, where: Path | str) -> np.ndarray:
     """A 3x3 pinhole camera matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``: positive focal lengths, invertible."""
     K = matrix(node, key, (3, 3), where)

@@ -73,6 +73,10 @@ def parse_header(raw: bytes, path: Path) -> PcdHeader:
         raise SceneFormatError(f"{path}: PCD header needs fields x y z with one SIZE and COUNT each")
     if min(width, height, points) < 0:
         raise SceneFormatError(f"{path}: PCD header has negative WIDTH, HEIGHT or POINTS")
+    if height > 1 and width * height != points:  # an organized grid that is not the points (0 x 0: unorganized)
+        raise SceneFormatError(
+            f"{path}: PCD header's WIDTH x HEIGHT ({width:,} x {height:,}) is not its POINTS ({points:,})"
+        )
     if data not in ("ascii", "binary", "binary_compressed"):
         raise SceneFormatError(f"{path}: unknown PCD DATA kind {data!r}")
     header = PcdHeader(fields, sizes, counts, width, height, points, data, offset)

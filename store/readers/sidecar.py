@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from store import camera as cam
-from store.errors import SceneFormatError
+from store.errors import ConfigError, SceneFormatError
 from store.readers import common, ensenso_json
 
 SIDECAR_EXTENSIONS = (".json", ".yaml", ".yml")
@@ -46,6 +46,8 @@ class Intrinsics:
     pixel_size_m: float = math.nan
     width: int | None = None
     height: int | None = None
+    #: the sidecar file these intrinsics came from (None: the command line), named in errors
+    where: str | None = None
 
     @classmethod
     def of(cls, camera: cam.Camera) -> Intrinsics:
@@ -55,9 +57,18 @@ class Intrinsics:
                    width=camera.width, height=camera.height)  # fmt: skip
 
     def camera(self, width: int, height: int) -> cam.Camera:
-        if self.model == "pinhole":
-            return cam.PinholeCamera(width, height, self.fx, self.fy, self.cx, self.cy)
-        return cam.TelecentricCamera(width, height, self.pixel_size_m, self.cx, self.cy)
+        """The camera for an image of ``width`` x ``height``; a sidecar that states another size, or
+        values no camera can have (focal lengths <= 0, ...), raise :class:`SceneFormatError` naming it."""
+        if self.where is not None and self.width is not None and (self.width, self.height) != (width, height):
+            raise SceneFormatError(
+                f"{self.where}: says the image is {self.width}x{self.height}, but it is {width}x{height}"
+            )
+        try:
+            if self.model == "pinhole":
+                return cam.PinholeCamera(width, height, self.fx, self.fy, self.cx, self.cy)
+            return cam.TelecentricCamera(width, height, self.pixel_size_m, self.cx, self.cy)
+        except ConfigError as error:
+            raise SceneFormatError(f"{self.where or 'the camera flags'}: {error}") from None
 
 
 @dataclass(frozen=True)
@@ -91,7 +102,10 @@ def load(path: Path) -> Sidecar:
     """Parse one sidecar file (JSON or YAML) or raise :class:`SceneFormatError` naming it."""
     raw = common.read_bytes(path)
     data = ensenso_json.parse_json(raw, path) if path.suffix == ".json" else _parse_yaml(path)
-    return Sidecar(path, raw, _intrinsics(data, path), _depth_scale(data, path), _pose(data, path), data)
+    intrinsics = _intrinsics(data, path)
+    if intrinsics is not None:
+        intrinsics = replace(intrinsics, where=str(path))
+    return Sidecar(path, raw, intrinsics, _depth_scale(data, path), _pose(data, path), data)
 
 
 def _parse_yaml(path: Path) -> dict[str, Any]:
@@ -150,8 +164,8 @@ def _size(data: dict[str, Any], where: Path) -> tuple[int | None, int | None]:
 def _finite_matrix(value: Any, n: int, where: Path, key: str, alternative: str = "") -> np.ndarray:
     """``value`` as a finite (n, n) float64 matrix; ``alternative`` extends the shape in the error."""
     try:
-        matrix = np.asarray(value, dtype=np.float64).reshape(n, n)
-    except (TypeError, ValueError):
+        matrix = ensenso_json.numeric_array(value, key, where).reshape(n, n)
+    except ValueError:
         raise SceneFormatError(f"{where}: {key} must be a {n}x{n} matrix{alternative}") from None
     if not np.isfinite(matrix).all():
         raise SceneFormatError(f"{where}: {key} has non-finite entries")
@@ -168,9 +182,8 @@ def _intrinsics(data: dict[str, Any], where: Path) -> Intrinsics | None:
     width, height = _size(data, where)
     if "Calibration" in data:  # an Ensenso camera node: the rectified left camera
         K = ensenso_json.matrix(data, "Calibration/Stereo/Left/Camera", (3, 3), where)
-        size = ensenso_json.get(data, "Sensor/Size", where) if ensenso_json.has(data, "Sensor/Size") else None
-        if size is not None:
-            width, height = int(size[0]), int(size[1])
+        if ensenso_json.has(data, "Sensor/Size"):
+            width, height = ensenso_json.image_size(data, "Sensor/Size", where)
         return Intrinsics("pinhole", K[0, 0], K[1, 1], K[0, 2], K[1, 2], width=width, height=height)
     model = data.get("model")
     if model == "telecentric" or ("pixel_size_m" in data and model is None):

@@ -264,3 +264,33 @@ def test_what_libpng_says_about_a_corrupt_png_is_folded_into_the_one_line(tmp_pa
     assert binpick(["inspect", str(path)]) == 2
     err = capfd.readouterr().err  # file descriptor 2 itself: what libpng writes there too
     assert err.count("\n") == 1 and "corrupt.png: PNG is truncated or corrupt (libpng error:" in err
+
+
+def test_a_pcd_header_promising_a_grid_of_billions_with_ten_points_is_refused(tmp_path, capsys):
+    header = (
+        "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2147483648\nHEIGHT 2147483648\n"
+        "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 10\nDATA ascii\n"
+    )
+    path = tmp_path / "lying.pcd"
+    path.write_text(header + "0.1 0.2 0.5\n" * 10)
+    capsys.readouterr()
+    assert binpick(["inspect", str(path), "--fx", "500", "--fy", "500", "--cx", "320", "--cy", "240"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "lying.pcd: PCD header's WIDTH x HEIGHT" in err
+
+
+@pytest.mark.parametrize(
+    ("intrinsics", "problem"),
+    [
+        ({"fx": -500.0, "fy": 500.0, "cx": 4.0, "cy": 3.0}, "fx must be a positive"),
+        ({"fx": 500.0, "fy": 500.0, "cx": 4.0, "cy": 3.0, "width": 640, "height": 480}, "says the image is 640x480"),
+        ({"K": [["500", 0, 4], [0, 500, 3], [0, 0, 1]]}, "K must hold numbers only"),
+        ({"K": [[500, 0, 4], [0, 500], [0, 0, 1]]}, "K is a ragged array"),
+        ({"Calibration": {"Stereo": {"Left": {"Camera": [[500, 0, 0], [0, 500, 0], [4, 3, 1]]}}}, "Sensor": {"Size": "12"}},
+         "Sensor/Size must be [width, height]"),
+    ],
+)  # fmt: skip
+def test_sidecar_values_no_camera_can_have_are_refused_naming_the_sidecar(tmp_path, capsys, intrinsics, problem):
+    scene = depth_tiff_with_sidecar(tmp_path, json.dumps({**intrinsics, "depth_scale_m": 1.0}).encode())
+    line = inspect_line(capsys, scene)
+    assert "scene.json" in line and problem in line
