@@ -149,6 +149,8 @@ class _Members:
             )
         try:
             return self.archive.read(name)
+        except RuntimeError as error:  # zipfile's "File ... is encrypted, password required for extraction"
+            raise SceneFormatError(f"{self.path}: member {name} cannot be read ({error})") from None
         except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, NotImplementedError) as error:
             raise SceneFormatError(f"{self.path}: member {name} is truncated or corrupt ({error})") from None
 

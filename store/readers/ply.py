@@ -37,6 +37,10 @@ class PlyHeader:
     properties: list[str]
     unit_m: float | None
     data_offset: int
+    #: rows of every element together (ASCII: at least this many lines) and the fewest bytes they
+    #: take in binary (a list property counts its length field only)
+    rows: int = 0
+    min_body_bytes: int = 0
 
 
 def parse_header(raw: bytes, path: Path) -> PlyHeader:
@@ -50,6 +54,7 @@ def parse_header(raw: bytes, path: Path) -> PlyHeader:
     lines = raw[:end].decode("ascii", errors="replace").splitlines()
     fmt, unit = None, None
     elements: list[tuple[str, int, list[str], int | None]] = []
+    min_row_bytes: list[int] = []
     for line in lines[1:]:
         parts = line.split()
         if not parts:
@@ -68,6 +73,7 @@ def parse_header(raw: bytes, path: Path) -> PlyHeader:
         elif parts[0] == "element" and len(parts) == 3:
             try:
                 elements.append((parts[1], int(parts[2]), [], 0))
+                min_row_bytes.append(0)
             except ValueError:
                 raise SceneFormatError(f"{path}: PLY element count {parts[2]!r} is not an integer") from None
         elif parts[0] == "property" and elements:
@@ -75,6 +81,7 @@ def parse_header(raw: bytes, path: Path) -> PlyHeader:
             props.append(parts[-1])
             size = None if parts[1] == "list" or size is None else size + _TYPE_BYTES.get(parts[1], 0)
             elements[-1] = (name, count, props, size)
+            min_row_bytes[-1] += _TYPE_BYTES.get(parts[2] if parts[1] == "list" and len(parts) > 2 else parts[1], 0)
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise SceneFormatError(f"{path}: unknown PLY format {fmt!r}")
     vertex = [i for i, e in enumerate(elements) if e[0] == "vertex"]
@@ -83,22 +90,35 @@ def parse_header(raw: bytes, path: Path) -> PlyHeader:
     _, count, props, size = elements[vertex[0]]
     if count < 0 or not {"x", "y", "z"} <= set(props):
         raise SceneFormatError(f"{path}: PLY vertex element needs x y z and a non-negative count")
+    if any(e[1] < 0 for e in elements):
+        raise SceneFormatError(f"{path}: PLY element counts must be non-negative")
     common.check_pixels(path, count, "points")
-    header = PlyHeader(fmt, count, size, vertex[0] == 0, props, unit, offset)
+    rows = sum(e[1] for e in elements)
+    min_body = sum(e[1] * b for e, b in zip(elements, min_row_bytes, strict=True))
+    header = PlyHeader(fmt, count, size, vertex[0] == 0, props, unit, offset, rows, min_body)
     _check_body(raw, header, path)
     return header
 
 
 def _check_body(raw: bytes, header: PlyHeader, path: Path) -> None:
+    """Refuse a body shorter than the header promises (open3d would pad it with zeros)."""
     body = len(raw) - header.data_offset
     if header.format == "ascii":
         holds = common.count_text_lines(raw[header.data_offset :])
-    elif header.vertex_bytes and header.vertex_first:
-        holds = body // header.vertex_bytes
-    else:
+        if header.vertex_first and holds < header.vertices:
+            raise SceneFormatError(f"{path}: header promises {header.vertices:,} points, the file holds {holds:,}")
+        if holds < header.rows:
+            raise SceneFormatError(
+                f"{path}: header promises {header.rows:,} rows over its elements, the file holds {holds:,} lines"
+            )
         return
-    if holds < header.vertices:
+    if header.vertex_bytes and header.vertex_first and body // header.vertex_bytes < header.vertices:
+        holds = body // header.vertex_bytes
         raise SceneFormatError(f"{path}: header promises {header.vertices:,} points, the file holds {holds:,}")
+    if body < header.min_body_bytes:
+        raise SceneFormatError(
+            f"{path}: header promises at least {header.min_body_bytes:,} bytes of elements, the file holds {body:,}"
+        )
 
 
 def read(path: Path, options: ReadOptions) -> list[Scene]:

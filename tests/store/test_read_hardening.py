@@ -294,3 +294,42 @@ def test_sidecar_values_no_camera_can_have_are_refused_naming_the_sidecar(tmp_pa
     scene = depth_tiff_with_sidecar(tmp_path, json.dumps({**intrinsics, "depth_scale_m": 1.0}).encode())
     line = inspect_line(capsys, scene)
     assert "scene.json" in line and problem in line
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["ascii", "binary"])
+def test_a_ply_whose_vertices_follow_another_element_and_lie_about_their_count_is_refused(tmp_path, capsys, binary):
+    import numpy as np
+
+    fmt = "binary_little_endian" if binary else "ascii"
+    header = (
+        f"ply\nformat {fmt} 1.0\nelement face 1\nproperty list uchar int vertex_indices\n"
+        "element vertex 500\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    vertices = np.array([[0, 0, 0.5], [0.1, 0, 0.5]], np.float32)
+    if binary:
+        body = bytes([3]) + np.array([0, 1, 0], "<i4").tobytes() + vertices.astype("<f4").tobytes()
+    else:
+        body = ("3 0 1 0\n" + "".join(f"{x} {y} {z}\n" for x, y, z in vertices)).encode()
+    path = tmp_path / "lying.ply"
+    path.write_bytes(header.encode() + body)
+    capsys.readouterr()
+    flags = ["--fx", "500", "--fy", "500", "--cx", "320", "--cy", "240", "--width", "640", "--height", "480"]
+    assert binpick(["inspect", str(path), *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "lying.ply: header promises" in err
+
+
+def test_an_encrypted_archive_member_is_one_line(tmp_path, capsys):
+    path = tmp_path / "locked.zip"
+    with zipfile.ZipFile(path, "w") as archive:
+        for side in ("calib.json", "left.png", "right.png"):
+            archive.writestr(f"{BASE}_{side}", b"{}")
+    raw = bytearray(path.read_bytes())
+    for signature, flag_at in ((b"PK\x03\x04", 6), (b"PK\x01\x02", 8)):  # local and central headers
+        at = raw.find(signature)
+        while at >= 0:
+            raw[at + flag_at] |= 0x01  # "encrypted"
+            at = raw.find(signature, at + 4)
+    path.write_bytes(bytes(raw))
+    line = inspect_line(capsys, path)
+    assert "locked.zip: member" in line and "encrypted" in line
