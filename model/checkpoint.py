@@ -110,6 +110,17 @@ def read_meta(folder: Path | str) -> dict[str, Any]:
     return meta
 
 
+def _check_crop(crop: dict[str, Any], where: Path) -> None:
+    from model.crops import CropConfig
+
+    try:
+        CropConfig.from_dict(crop)
+    except ConfigError as error:
+        raise ConfigError(f"{where}: {error}") from None
+    except TypeError as error:  # a field CropConfig does not take
+        raise ConfigError(f"{where}: crop: {error}") from None
+
+
 def load_checkpoint(
     folder: Path | str,
     expect_net: NetConfig | None = None,
@@ -126,6 +137,7 @@ def load_checkpoint(
     folder = _folder(folder)
     meta = read_meta(folder)
     net_config = NetConfig.from_dict(meta["net"], origin=f"{folder / META}: net")
+    _check_crop(meta["crop"], folder / META)  # before the network is built: every size is checked first
     differences = []
     if expect_net is not None:
         differences += _differences("net", net_config.to_dict(), expect_net.to_dict())

@@ -33,6 +33,16 @@ from torch import nn
 
 from store.errors import ConfigError
 
+#: caps on a network's shape, checked before anything is allocated: a checkpoint description
+#: asking for more is refused (the default net is 48 px, widths 8..64, dense 512 / 256).
+MAX_CROP_SIZE = 512
+MAX_WIDTH = 1024
+MAX_DENSE = 8192
+
+
+def _integer_in(value: Any, low: int, high: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+
 
 @dataclass(frozen=True)
 class NetConfig:
@@ -49,14 +59,16 @@ class NetConfig:
     dense: tuple[int, int] = (512, 256)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.crop_size, int) or self.crop_size < 16 or self.crop_size % 8:
-            raise ConfigError(f"NetConfig.crop_size must be a multiple of 8 and >= 16, got {self.crop_size!r}")
+        if not _integer_in(self.crop_size, 16, MAX_CROP_SIZE) or self.crop_size % 8:
+            raise ConfigError(
+                f"NetConfig.crop_size must be a multiple of 8 in 16..{MAX_CROP_SIZE}, got {self.crop_size!r}"
+            )
         widths = tuple(self.widths)
-        if len(widths) != 4 or not all(isinstance(w, int) and w > 0 for w in widths):
-            raise ConfigError(f"NetConfig.widths must be 4 positive integers, got {self.widths!r}")
+        if len(widths) != 4 or not all(_integer_in(w, 1, MAX_WIDTH) for w in widths):
+            raise ConfigError(f"NetConfig.widths must be 4 integers in 1..{MAX_WIDTH}, got {self.widths!r}")
         dense = tuple(self.dense)
-        if len(dense) != 2 or not all(isinstance(d, int) and d > 0 for d in dense):
-            raise ConfigError(f"NetConfig.dense must be 2 positive integers, got {self.dense!r}")
+        if len(dense) != 2 or not all(_integer_in(d, 1, MAX_DENSE) for d in dense):
+            raise ConfigError(f"NetConfig.dense must be 2 integers in 1..{MAX_DENSE}, got {self.dense!r}")
         object.__setattr__(self, "widths", widths)
         object.__setattr__(self, "dense", dense)
 
@@ -75,8 +87,13 @@ class NetConfig:
         values = dict(data)
         for key in ("widths", "dense"):
             if key in values:
+                if not isinstance(values[key], list | tuple):
+                    raise ConfigError(f"{origin}: {key} must be a list of integers, got {values[key]!r}")
                 values[key] = tuple(values[key])
-        return cls(**values)
+        try:
+            return cls(**values)
+        except ConfigError as error:
+            raise ConfigError(f"{origin}: {error}") from None
 
 
 class ResidualBlock(nn.Module):

@@ -105,3 +105,33 @@ def test_wrong_version_is_refused(tmp_path):
     (folder / "model.json").write_text(json.dumps(meta))
     with pytest.raises(ConfigError, match="version 99"):
         load_checkpoint(folder)
+
+
+@pytest.mark.parametrize(
+    ("section", "field", "value", "problem"),
+    [
+        ("net", "widths", [8, 16, 32, 10**6], "widths must be 4 integers in 1..1024"),
+        ("net", "dense", [10**7, 256], "dense must be 2 integers in 1..8192"),
+        ("net", "crop_size", 2**20, "crop_size must be a multiple of 8"),
+        ("net", "crop_size", "48", "crop_size must be a multiple of 8"),
+        ("net", "crop_size", True, "crop_size must be a multiple of 8"),
+        ("net", "widths", 64, "widths must be a list of integers"),
+        ("crop", "size_px", "16", "size_px must be an integer"),
+        ("crop", "extent", -1, "extent must be a positive number"),
+    ],
+)
+def test_absurd_or_mistyped_sizes_are_refused_naming_the_file_before_any_allocation(
+    tmp_path, monkeypatch, section, field, value, problem
+):
+    _, folder = _saved(tmp_path)
+    meta = json.loads((folder / "model.json").read_text())
+    meta[section][field] = value
+    (folder / "model.json").write_text(json.dumps(meta))
+    import model.checkpoint
+
+    def no_network(*_args, **_kwargs):
+        raise AssertionError("a network was built before the configuration was checked")
+
+    monkeypatch.setattr(model.checkpoint, "GraspNet", no_network)
+    with pytest.raises(ConfigError, match=f"model.json: .*{problem}"):
+        load_checkpoint(folder)
