@@ -20,6 +20,7 @@ import tyro
 #: section name -> module with ``run(quick: bool) -> dict``; order is the order they run in.
 SECTIONS: dict[str, str] = {
     "load": "store.bench",
+    "matcher": "store.bench_matcher",
     "store": "store.db.bench",
     "sample": "model.bench_geometry",
     "cnn": "model.bench_cnn",
@@ -36,7 +37,7 @@ class BenchArgs:
     json: bool = False
     """Print one JSON object instead of a table."""
     only: list[str] = field(default_factory=list)
-    """Run only these sections (of: load, store, sample, cnn, sim, retrain, app)."""
+    """Run only these sections (of: load, matcher, store, sample, cnn, sim, retrain, app)."""
     quick: bool = False
     """Fewer repetitions (for smoke tests; the numbers are noisier)."""
 

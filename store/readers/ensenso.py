@@ -4,8 +4,34 @@ NxLib cannot run here, so depth is rebuilt as NxLib would: undistort and rectify
 images with the camera JSON's calibration (``cv2.initUndistortRectifyMap`` / ``remap``), match
 them with OpenCV's semi-global matcher at the JSON's ``Parameters/DisparityMap/Scaling`` (0.5
 on an N35, as the camera itself does) over its disparity range
-(``StereoMatching/MinimumDisparity``, ``NumberOfDisparities``), upsample the disparity to full
+(``StereoMatching/ScaledMinimumDisparity``, ``ScaledNumberOfDisparities``; else
+``MinimumDisparity``, ``NumberOfDisparities`` times Scaling), upsample the disparity to full
 resolution and reproject it with the JSON's ``Q`` (``Calibration/Stereo/Reprojection``).
+
+**Padding** (``StereoMatching/Padding``, default true): both images are rectified onto canvases
+wider than the image, so every column is matched over the whole disparity range, whether it is
+negative, positive or straddles zero (:func:`canvas`); without it OpenCV leaves the first
+``MinimumDisparity + NumberOfDisparities`` and the last ``-MinimumDisparity`` columns empty (the
+whole right bin of the shared N35 capture). Matches that fall where the other camera's sensor saw
+nothing are dropped.
+
+**NxLib's matcher settings** in the JSON, and what becomes of each:
+
+- honoured: ``PostProcessing/UniquenessRatio`` (``uniquenessRatio``),
+  ``SpeckleRemoval/RegionSize`` and ``ComponentThreshold`` (``speckleWindowSize``,
+  ``speckleRange``, in pixels of the matching resolution), ``MedianFilterRadius`` (a 3x3 or 5x5
+  median; OpenCV's int16 median stops at radius 2), ``Filling/RegionSize`` and ``BorderSpread``
+  (:func:`fill_holes`), ``StereoMatching/ShadowingThreshold`` as the left-right check's
+  tolerance (``disp12MaxDiff``, :class:`MatcherSettings`), ``Padding``, the scaled range;
+- not honoured, no OpenCV equivalent: ``UniquenessOffset`` (OpenCV's uniqueness has no offset),
+  ``CostScale``, ``PropagationDecay``, ``DepthChangeCost`` / ``DepthStepCost`` (NxLib's penalty
+  units differ from SGBM's P1 / P2, which stay 8 / 32 x the window area),
+  ``MeasurementVolume`` and ``AreaOfInterest`` (the disparity range already bounds the depth);
+- ``Method`` (``SgmAlignedAndDiagonal``, 8 paths) would be OpenCV's HH mode, which measured
+  slower (about 2.5x) and no better than the 5-path default (``python -m store.bench_matcher``).
+
+The matching window (7 px) and the other choices the JSON does not make are
+:class:`MatcherSettings`, chosen by that sweep; the README has its table.
 
 The Scene is in the **left rectified camera frame** (metres; pinhole camera =
 ``Calibration/Stereo/Left/Camera``), with the rectified left image as intensity.
@@ -172,6 +198,10 @@ class StereoCalibration:
     speckle_window: int
     speckle_range: int
     median_radius: int
+    padding: bool = True
+    shadowing_threshold: int = 1
+    fill_region: int = 0
+    fill_border_spread: float = 0.0
 
     def key(self) -> str:
         digest = hashlib.sha256(repr((*self.size, self.scaling)).encode())
@@ -205,13 +235,14 @@ def parse_calibration(node: dict[str, Any], where: str) -> StereoCalibration:
         raise SceneFormatError(
             f"{where}: {dm}/StereoMatching/MinimumDisparity must be within +-{width} (the image width), got {min_d:g}"
         )
-    cost_volume = round(width * scaling) * round(height * scaling) * num_d * scaling * 2  # SGBM's int16 costs
+    min_scaled, num_scaled = _scaled_range(node, min_d, num_d, scaling, where)
+    cost_volume = round(width * scaling) * round(height * scaling) * num_scaled * 2  # SGBM's int16 costs
     if cost_volume > MAX_COST_VOLUME_BYTES:
         raise SceneFormatError(
             f"{where}: stereo matching {width}x{height} at Scaling {scaling:g} over {num_d:g} disparities needs "
             f"{cost_volume / 2**30:.1f} GiB, more than binpick allows ({MAX_COST_VOLUME_BYTES / 2**30:.0f} GiB)"
         )
-    pp = f"{dm}/PostProcessing"
+    pp, sm = f"{dm}/PostProcessing", f"{dm}/StereoMatching"
 
     def optional(key: str, default: float, limit: float = 1e6) -> float:
         value = ensenso_json.number(node, key, where) if ensenso_json.has(node, key) else default
@@ -223,13 +254,46 @@ def parse_calibration(node: dict[str, Any], where: str) -> StereoCalibration:
         size=(width, height),
         K=K, D=D, R=R, P=P, Q=Q,  # type: ignore[arg-type]
         scaling=scaling,
-        min_disparity=int(np.floor(min_d * scaling)),
-        num_disparities=max(16, int(np.ceil(num_d * scaling / 16.0)) * 16),
+        min_disparity=min_scaled,
+        num_disparities=num_scaled,
         uniqueness_ratio=int(optional(f"{pp}/UniquenessRatio", 10, 100)),
         speckle_window=int(optional(f"{pp}/SpeckleRemoval/RegionSize", 150)),
         speckle_range=int(optional(f"{pp}/SpeckleRemoval/ComponentThreshold", 2)),
         median_radius=int(optional(f"{pp}/MedianFilterRadius", 0)),
+        padding=_flag(node, f"{sm}/Padding", where),
+        shadowing_threshold=int(optional(f"{sm}/ShadowingThreshold", 1, 1000)),
+        fill_region=int(optional(f"{pp}/Filling/RegionSize", 0)),
+        fill_border_spread=optional(f"{pp}/Filling/BorderSpread", 0, 1000),
     )  # fmt: skip
+
+
+def _flag(node: dict[str, Any], key: str, where: str, default: bool = True) -> bool:
+    if not ensenso_json.has(node, key):
+        return default
+    value = ensenso_json.get(node, key, where)
+    if not isinstance(value, bool):
+        raise SceneFormatError(f"{where}: {key} must be true or false, got {value!r}")
+    return value
+
+
+def _scaled_range(node: dict[str, Any], min_d: float, num_d: float, scaling: float, where: str) -> tuple[int, int]:
+    """(minimum disparity, number of disparities) at the matching resolution, in its pixels.
+
+    The JSON's ``ScaledMinimumDisparity`` / ``ScaledNumberOfDisparities`` (NxLib's own rounding:
+    -191 for -380 at 0.5) where given and within 2 px of the full-size values times ``Scaling``
+    (a file whose Scaling was edited afterwards falls back to the product); the number is rounded
+    up to a multiple of 16, as OpenCV needs.
+    """
+    sm = "Parameters/DisparityMap/StereoMatching"
+    low, count = float(np.floor(min_d * scaling)), num_d * scaling
+    if ensenso_json.has(node, f"{sm}/ScaledMinimumDisparity") and ensenso_json.has(
+        node, f"{sm}/ScaledNumberOfDisparities"
+    ):
+        given_low = ensenso_json.number(node, f"{sm}/ScaledMinimumDisparity", where)
+        given_count = ensenso_json.number(node, f"{sm}/ScaledNumberOfDisparities", where)
+        if abs(given_low - min_d * scaling) <= 2 and abs(given_count - num_d * scaling) <= 2 and given_count > 0:
+            low, count = given_low, given_count
+    return int(low), max(16, int(np.ceil(count / 16.0)) * 16)
 
 
 def _scaled(P: np.ndarray, s: float) -> np.ndarray:
@@ -241,26 +305,89 @@ def _scaled(P: np.ndarray, s: float) -> np.ndarray:
     return Ps
 
 
-_MAPS: dict[str, tuple[tuple[np.ndarray, np.ndarray], ...]] = {}
+@dataclass(frozen=True)
+class Canvas:
+    """Where the matcher's images sit: left-canvas column ``x_left + left``, right-canvas column
+    ``x_right + right``, both ``width`` columns wide (matching resolution).
+
+    A disparity ``d = x_left - x_right`` is ``d + left - right`` on the canvases.
+    """
+
+    left: int
+    right: int
+    width: int
 
 
-def rectification_maps(calib: StereoCalibration) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-    """(left full, left scaled, right scaled) fixed-point remap maps, cached per calibration."""
-    key = calib.key()
+def canvas(calib: StereoCalibration, pad: bool) -> Canvas:
+    """The canvas of the JSON's ``StereoMatching/Padding``: every column sees the whole disparity range.
+
+    OpenCV's SGBM matches a left column ``c`` only when ``c - maxD >= 0`` and ``c - minD < width``
+    for its range ``[minD, maxD)``: without padding the first ``maxD`` and the last ``-minD``
+    columns get no depth. Padded, the left image is rectified ``N = NumberOfDisparities`` columns
+    to the right (it spans ``x_left`` in ``[-N, w)``) and the right image ``N + minD`` columns
+    (``x_right`` in ``[-maxD, w - minD)``, exactly the columns any left pixel can match), on
+    canvases ``w + N`` wide. The canvas range is then ``[0, N)`` for any range, negative, positive
+    or straddling zero, and every left column ``0..w-1`` sits at ``N..N+w-1``, inside SGBM's band.
+    The canvases are sampled from the raw images, not repeated edge pixels, so a match beyond the
+    rectified image's edge is a real one where the raw sensor saw it; matches outside what the
+    sensor saw are dropped. A non-negative range also lets OpenCV's left-right check run: it
+    skips pixels whose right-image disparity is negative.
+    """
+    w = round(calib.size[0] * calib.scaling)
+    if not pad:
+        return Canvas(0, 0, w)
+    n = calib.num_disparities
+    return Canvas(n, n + calib.min_disparity, w + n)
+
+
+@dataclass(frozen=True)
+class RectificationMaps:
+    """Fixed-point remap maps of one calibration and canvas.
+
+    left_full: the left image at full size (the Scene's intensity and depth grid); left, right:
+    both images at the matching resolution on ``canvas``; left_seen, right_seen: (h, canvas.width)
+    bool, True where the canvas samples the sensor.
+    """
+
+    left_full: tuple[np.ndarray, np.ndarray]
+    left: tuple[np.ndarray, np.ndarray]
+    right: tuple[np.ndarray, np.ndarray]
+    left_seen: np.ndarray
+    right_seen: np.ndarray
+    canvas: Canvas
+
+
+_MAPS: dict[tuple[str, Canvas], RectificationMaps] = {}
+
+
+def rectification_maps(calib: StereoCalibration, where: Canvas | None = None) -> RectificationMaps:
+    """The remap maps of ``calib`` onto ``where`` (default: no padding), cached per calibration and canvas."""
+    where = where or canvas(calib, pad=False)
+    key = (calib.key(), where)
     if key not in _MAPS:
         w, h = calib.size
         s = calib.scaling
-        small = (round(w * s), round(h * s))
+        small = (where.width, round(h * s))
 
         def maps(i: int, P: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
             return cv2.initUndistortRectifyMap(calib.K[i], calib.D[i], calib.R[i], P, size, cv2.CV_16SC2)
 
+        def shifted(i: int, columns: int) -> np.ndarray:
+            P = _scaled(calib.P[i], s)
+            P[0, 2] += columns
+            return P
+
+        def seen(m: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+            ones = np.ones((h, w), np.uint8)
+            return cv2.remap(ones, *m, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0
+
         left_full = maps(0, calib.P[0], (w, h))
-        left_small = left_full if s == 1.0 else maps(0, _scaled(calib.P[0], s), small)
-        right_small = maps(1, _scaled(calib.P[1], s), small)
+        plain = s == 1.0 and where == Canvas(0, 0, w)
+        left = left_full if plain else maps(0, shifted(0, where.left), small)
+        right = maps(1, shifted(1, where.right), small)
         if len(_MAPS) > 8:
             _MAPS.clear()
-        _MAPS[key] = (left_full, left_small, right_small)
+        _MAPS[key] = RectificationMaps(left_full, left, right, seen(left), seen(right), where)
     return _MAPS[key]
 
 
@@ -288,29 +415,154 @@ def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np
     return image
 
 
-def disparity(left: np.ndarray, right: np.ndarray, calib: StereoCalibration) -> tuple[np.ndarray, np.ndarray]:
-    """SGBM on rectified (scaled) images -> (disparity float32 full-res pixels, valid bool), scaled size."""
-    block = 5
-    matcher = cv2.StereoSGBM.create(
-        minDisparity=calib.min_disparity,
+@dataclass(frozen=True)
+class MatcherSettings:
+    """The matcher's choices that the camera JSON does not make (defaults measured on the shared
+    N35 capture: ``python -m store.bench_matcher``).
+
+    block_size: SGBM's matching window (odd, pixels of the matching resolution); P1 / P2 are
+        8 / 32 x its area, OpenCV's usual smoothness penalties.
+    mode: ``"sgbm"`` (5 paths, one pass), ``"hh"`` (8 paths, full cost volume), ``"3way"``,
+        ``"hh4"``: OpenCV's ``STEREO_SGBM_MODE_*``.
+    left_right: the left-right check, with the JSON's ``ShadowingThreshold`` as its tolerance:
+        ``"mirror"`` matches the right image against the left as well (both mirrored) and drops
+        the pixels whose match there found a different disparity (twice the matching time); ``"opencv"`` is
+        SGBM's own check (``disp12MaxDiff``), which rejected nothing measurable here;
+        ``"off"``.
+    fill: run the JSON's ``PostProcessing/Filling`` (:func:`fill_holes`).
+    pad: honour ``StereoMatching/Padding`` (False: never pad, OpenCV's own border).
+    """
+
+    block_size: int = 7
+    mode: str = "sgbm"
+    left_right: str = "opencv"
+    fill: bool = True
+    pad: bool = True
+
+    def __post_init__(self) -> None:
+        if self.block_size < 1 or self.block_size % 2 == 0:
+            raise ValueError(f"block_size: expected an odd number >= 1, got {self.block_size}")
+        if self.mode not in _MODES:
+            raise ValueError(f"mode: expected one of {', '.join(_MODES)}, got {self.mode!r}")
+        if self.left_right not in ("mirror", "opencv", "off"):
+            raise ValueError(f"left_right: expected mirror, opencv or off, got {self.left_right!r}")
+
+
+_MODES = {
+    "sgbm": cv2.STEREO_SGBM_MODE_SGBM,
+    "hh": cv2.STEREO_SGBM_MODE_HH,
+    "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    "hh4": cv2.STEREO_SGBM_MODE_HH4,
+}
+DEFAULT_MATCHER = MatcherSettings()
+
+
+def _sgbm(calib: StereoCalibration, settings: MatcherSettings, min_disparity: int, check: bool = True):
+    block = settings.block_size
+    return cv2.StereoSGBM.create(
+        minDisparity=min_disparity,
         numDisparities=calib.num_disparities,
         blockSize=block,
         P1=8 * block * block,
         P2=32 * block * block,
-        disp12MaxDiff=1,
+        disp12MaxDiff=calib.shadowing_threshold if check and settings.left_right == "opencv" else -1,
         preFilterCap=63,
         uniquenessRatio=calib.uniqueness_ratio,
         speckleWindowSize=calib.speckle_window,
         speckleRange=calib.speckle_range,
-        mode=cv2.STEREO_SGBM_MODE_SGBM,
+        mode=_MODES[settings.mode],
     )
-    raw = matcher.compute(left, right)
-    lo, hi = calib.min_disparity * 16, (calib.min_disparity + calib.num_disparities - 1) * 16
-    valid = (raw > lo) & (raw < hi)  # the range's ends are where failed matches pile up
+
+
+def disparity(
+    left: np.ndarray,
+    right: np.ndarray,
+    calib: StereoCalibration,
+    settings: MatcherSettings = DEFAULT_MATCHER,
+    where: Canvas | None = None,
+    seen: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """SGBM on rectified (scaled) images -> (disparity float32 full-res pixels, valid bool), scaled size.
+
+    left, right: (h, where.width) uint8, rectified onto ``where`` (:func:`canvas`, default: the
+    plain images); seen: their (left_seen, right_seen) masks, and a disparity is kept only where
+    the left pixel and its match both sampled the sensor. Then the median filter and hole filling
+    run on the ``w`` columns of the image.
+    """
+    where = where or Canvas(0, 0, left.shape[1])
+    shift = where.left - where.right  # canvas disparity - disparity
+    low = calib.min_disparity + shift
+    full = _sgbm(calib, settings, low).compute(left, right)
+    lo, hi = low * 16, (low + calib.num_disparities - 1) * 16
+    valid = (full > lo) & (full < hi)  # the range's ends are where failed matches pile up
+    target = np.rint(np.arange(full.shape[1])[None, :] - full / 16.0).astype(np.int64)  # match's column
+    valid &= (target >= 0) & (target < full.shape[1])
+    target = np.clip(target, 0, full.shape[1] - 1)
+    rows = np.arange(full.shape[0])[:, None]
+    if seen is not None:
+        valid &= seen[0] & seen[1][rows, target]
+    if settings.left_right == "mirror":
+        from_right = _right_disparity(left, right, calib, settings, low)[rows, target]
+        known = (from_right > lo) & (from_right < hi)  # where the right image found no match, no verdict
+        valid &= ~known | (np.abs(from_right.astype(np.int32) - full) <= 16 * max(calib.shadowing_threshold, 1))
+    w = round(calib.size[0] * calib.scaling)
+    raw, valid = full[:, where.left : where.left + w], valid[:, where.left : where.left + w]
     if calib.median_radius > 0:
-        raw = cv2.medianBlur(raw, 2 * min(calib.median_radius, 2) + 1)
+        marked = np.where(valid, raw, lo - 16).astype(np.int16)  # SGBM's own mark of no match
+        raw = cv2.medianBlur(marked, 2 * min(calib.median_radius, 2) + 1)
         valid &= (raw > lo) & (raw < hi)
-    return raw.astype(np.float32) / (16.0 * calib.scaling), valid
+    disp = raw.astype(np.float32) / 16.0 - shift
+    if settings.fill and calib.fill_region > 0:
+        disp, valid = fill_holes(disp, valid, calib.fill_region, calib.fill_border_spread)
+    return disp / calib.scaling, valid
+
+
+def _right_disparity(
+    left: np.ndarray, right: np.ndarray, calib: StereoCalibration, settings: MatcherSettings, low: int
+) -> np.ndarray:
+    """SGBM's int16 disparity (x16) of every right-canvas column: both canvases mirrored and swapped
+    (``x_left - x_right`` is unchanged), black columns added so every column is matched."""
+    before, after = max(-low, 0), max(low + calib.num_disparities, 0)
+
+    def mirrored(image: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(
+            cv2.copyMakeBorder(image, 0, 0, before, after, cv2.BORDER_CONSTANT, value=0)[:, ::-1]
+        )
+
+    disp = _sgbm(calib, settings, low, check=False).compute(mirrored(right), mirrored(left))[:, ::-1]
+    return disp[:, before : before + left.shape[1]]
+
+
+def fill_holes(
+    disp: np.ndarray, valid: np.ndarray, max_area: int, border_spread: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """NxLib's ``Filling``: holes of at most ``max_area`` pixels whose border disparities span at most
+    ``border_spread`` pixels are filled with the mean of their border; holes touching the image
+    border are left.
+
+    disp, valid: (H, W) float32 disparity (matching resolution) and its mask; 4-connected holes.
+    """
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8), connectivity=4)
+    if count <= 1:
+        return disp, valid
+    h, w = valid.shape
+    x, y, bw, bh, area = (stats[:, i] for i in range(5))
+    small = (area <= max_area) & (x > 0) & (y > 0) & (x + bw < w) & (y + bh < h)
+    small[0] = False  # the label of the valid pixels
+    grown = cv2.dilate(np.where(small[labels], labels, 0).astype(np.float32), np.ones((3, 3), np.uint8))
+    border = valid & (grown > 0)
+    owner = grown[border].astype(np.int64)
+    values = disp[border].astype(np.float64)
+    low = np.full(count, np.inf)
+    high = np.full(count, -np.inf)
+    np.minimum.at(low, owner, values)
+    np.maximum.at(high, owner, values)
+    mean = np.bincount(owner, values, count) / np.maximum(np.bincount(owner, minlength=count), 1)
+    fillable = small & (high - low <= border_spread)
+    holes = fillable[labels] & ~valid
+    out = disp.copy()
+    out[holes] = mean[labels[holes]]
+    return out, valid | holes
 
 
 def _upsample(disp: np.ndarray, valid: np.ndarray, size: tuple[int, int], s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -331,6 +583,20 @@ def reproject(disp: np.ndarray, valid: np.ndarray, Q: np.ndarray) -> tuple[np.nd
     return (z_mm * 0.001).astype(np.float32), ok & (z_mm > 0)
 
 
+def reconstruct(
+    left: np.ndarray, right: np.ndarray, calib: StereoCalibration, settings: MatcherSettings = DEFAULT_MATCHER
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Raw (H, W) uint8 images -> (depth (H, W) float32 metres, valid, left rectified image uint8)."""
+    maps = rectification_maps(calib, canvas(calib, calib.padding and settings.pad))
+    left_rect = cv2.remap(left, *maps.left_full, cv2.INTER_LINEAR)
+    left_small = left_rect if maps.left is maps.left_full else cv2.remap(left, *maps.left, cv2.INTER_LINEAR)
+    right_small = cv2.remap(right, *maps.right, cv2.INTER_LINEAR)
+    disp, valid = disparity(left_small, right_small, calib, settings, maps.canvas, (maps.left_seen, maps.right_seen))
+    disp, valid = _upsample(disp, valid, calib.size, calib.scaling)
+    depth, valid = reproject(disp, valid, calib.Q)
+    return depth, valid, left_rect
+
+
 def _reconstruct(path: Path, capture: CaptureFiles, members: _Members, options: ReadOptions, multi: bool) -> Scene:
     calib_raw = members.read(capture.calib, limit=ensenso_json.MAX_JSON_BYTES)
     where = f"{path}: {capture.calib}" if members.archive is not None or path.is_dir() else str(path)
@@ -339,16 +605,7 @@ def _reconstruct(path: Path, capture: CaptureFiles, members: _Members, options: 
     left_raw, right_raw = members.read(capture.left), members.read(capture.right)
     left = _decode_grey(left_raw, capture.left, path, calib.size)
     right = _decode_grey(right_raw, capture.right, path, calib.size)
-    left_full_map, left_map, right_map = rectification_maps(calib)
-    left_rect = cv2.remap(left, *left_full_map, cv2.INTER_LINEAR)
-    if left_map is left_full_map:
-        left_small = left_rect
-    else:
-        left_small = cv2.remap(left, *left_map, cv2.INTER_LINEAR)
-    right_small = cv2.remap(right, *right_map, cv2.INTER_LINEAR)
-    disp, valid = disparity(left_small, right_small, calib)
-    disp, valid = _upsample(disp, valid, calib.size, calib.scaling)
-    depth, valid = reproject(disp, valid, calib.Q)
+    depth, _, left_rect = reconstruct(left, right, calib)  # depth is 0 where invalid
     P = calib.P[0]
     camera = PinholeCamera(calib.size[0], calib.size[1], *(float(P[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2))))
     T = ensenso_json.link_to_matrix(node, where) if options.apply_link else None

@@ -13,6 +13,7 @@ import pytest
 
 from store.errors import SceneFormatError
 from store.read import ReadOptions, find_scenes, read_scene, read_scenes
+from store.bench_matcher import PLATE, RIGHT_BIN, plane_rms_mm
 from store.readers import ensenso
 from store.scene import Scene
 from tests.conftest import ENSENSO_ZIP, require_real
@@ -40,18 +41,7 @@ def write_zip(path: Path, files: dict[str, bytes]) -> Path:
 
 
 def plate_points(scene: Scene) -> np.ndarray:
-    rows, cols = slice(260, 600), slice(470, 820)
-    return scene.point_map()[rows, cols][scene.valid[rows, cols]].astype(np.float64)
-
-
-def plane_rms_after_dropping_worst(points: np.ndarray, drop: float = 0.05) -> tuple[float, np.ndarray]:
-    """Fit a plane, drop the worst ``drop`` of the residuals, refit: (RMS metres, centroid)."""
-    for _ in range(2):
-        centre = points.mean(axis=0)
-        normal = np.linalg.svd(points - centre, full_matrices=False)[2][2]
-        residual = np.abs((points - centre) @ normal)
-        points = points[residual <= np.quantile(residual, 1 - drop)] if _ == 0 else points
-    return float(np.sqrt(np.mean(residual**2))), centre
+    return scene.point_map()[PLATE][scene.valid[PLATE]].astype(np.float64)
 
 
 def test_real_capture_is_1280x1024_pinhole_with_plausible_depth(scene):
@@ -67,9 +57,15 @@ def test_real_capture_is_1280x1024_pinhole_with_plausible_depth(scene):
 def test_calibration_plate_is_a_plane_at_half_a_metre(scene):
     points = plate_points(scene)
     assert len(points) > 0.5 * 340 * 350
-    rms, centre = plane_rms_after_dropping_worst(points)
-    assert rms <= 0.001
-    assert 0.50 <= centre[2] <= 0.51
+    assert plane_rms_mm(points) <= 0.6
+    assert 0.50 <= np.median(points[:, 2]) <= 0.51
+
+
+def test_depth_covers_both_bins(scene):
+    """Issue 17: padding and the JSON's matcher settings give depth across the whole image."""
+    assert scene.valid_fraction >= 0.38
+    assert scene.valid.any(axis=0).mean() >= 0.97
+    assert scene.valid[RIGHT_BIN].mean() >= 0.40
 
 
 def test_depth_is_zero_exactly_where_invalid_and_points_agree(scene):
