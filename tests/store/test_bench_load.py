@@ -14,3 +14,15 @@ def test_load_bench_reports_both_medians_in_milliseconds():
     results = bench.run(quick=True)
     assert results["load_ensenso_ms"] > 0 and results["load_tiff_ms"] > 0
     assert results["load_ensenso_cold_ms"] > 0
+
+
+@pytest.mark.real_data
+def test_matcher_bench_reports_the_before_and_default_settings():
+    from store import bench_matcher
+
+    require_real(ENSENSO_ZIP)
+    results = bench_matcher.run(quick=True)["matcher"]
+    assert len(results) == 2
+    for row in results.values():
+        assert set(row) == {"valid", "columns", "right_bin", "left_bin", "plate_rms_mm", "outliers", "ms"}
+    assert "| setting |" in bench_matcher.markdown(results)
