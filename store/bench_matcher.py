@@ -10,6 +10,10 @@ and reports, at full resolution:
   their plane, after dropping the worst 5 % (:func:`plane_rms_mm`);
 - ``outliers``: fraction of valid pixels more than 3 mm from the median of their 5x5
   neighbourhood (isolated or noisy depth);
+- ``bleed``: in the right bin's window, the fraction of dark pixels (grey < 65) within 8 px of a
+  bright object (grey > 110: spheres, fittings) that took that object's depth (within 8 mm of the
+  nearest object depth within 10 px): a larger matching window widens the objects' silhouettes
+  (depth outside the objects; a proxy, as nothing here has ground truth);
 - ``ms``: median time of the matching (rectification to depth; decoding excluded).
 
 ``python -m store.bench_matcher`` prints the same as a Markdown table.
@@ -77,6 +81,20 @@ def plane_rms_mm(points: np.ndarray, drop: float = 0.05) -> float:
     return float(1000 * np.sqrt(np.mean(residual**2)))
 
 
+def bleed(depth: np.ndarray, valid: np.ndarray, grey: np.ndarray) -> float:
+    """The ``bleed`` of the module docstring; depth (H, W) metres, grey the rectified left image."""
+    objects = cv2.morphologyEx((grey > 110).astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+    near = cv2.dilate(objects, np.ones((17, 17), np.uint8)) > 0
+    ring = near & ~(cv2.dilate(objects, np.ones((3, 3), np.uint8)) > 0) & (grey < 65)
+    window = np.zeros_like(ring)
+    window[RIGHT_BIN] = True
+    ring &= window
+    object_depth = np.where(valid & (objects > 0), depth, np.float32(np.inf)).astype(np.float32)
+    nearest = cv2.erode(object_depth, np.ones((21, 21), np.uint8))
+    taken = ring & valid & (np.abs(depth - nearest) < 0.008)
+    return float(taken.sum() / max(int(ring.sum()), 1))
+
+
 def load_capture(path: Path) -> tuple[np.ndarray, np.ndarray, ensenso.StereoCalibration]:
     """The first capture's raw left and right images (uint8) and its calibration."""
     with zipfile.ZipFile(path) as archive:
@@ -97,7 +115,7 @@ def measure(
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        depth, valid, _ = ensenso.reconstruct(left, right, calib, settings)
+        depth, valid, grey = ensenso.reconstruct(left, right, calib, settings)
         times.append(time.perf_counter() - start)
     P = calib.P[0]
     camera = PinholeCamera(calib.size[0], calib.size[1], P[0, 0], P[1, 1], P[0, 2], P[1, 2])
@@ -106,6 +124,7 @@ def measure(
     near = np.abs(cv2.medianBlur(depth_mm, 5).astype(np.float32) - depth_mm)[valid] > 3
     return {
         "valid": round(float(valid.mean()), 4),
+        "bleed": round(bleed(depth, valid, grey), 4),
         "columns": round(float(valid.any(axis=0).mean()), 4),
         "right_bin": round(float(valid[RIGHT_BIN].mean()), 4),
         "left_bin": round(float(valid[LEFT_BIN].mean()), 4),
@@ -135,13 +154,13 @@ def run(quick: bool) -> dict[str, Any]:
 
 def markdown(results: dict[str, dict[str, Any]]) -> str:
     lines = [
-        "| setting | valid | columns | right bin | left bin | plate RMS (mm) | outliers | time (ms) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| setting | valid | columns | right bin | left bin | plate RMS (mm) | outliers | bleed | time (ms) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         lines.append(
             f"| {name} | {r['valid']:.3f} | {r['columns']:.3f} | {r['right_bin']:.3f} | {r['left_bin']:.3f} "
-            f"| {r['plate_rms_mm']} | {r['outliers']:.3f} | {r['ms']:.0f} |"
+            f"| {r['plate_rms_mm']} | {r['outliers']:.3f} | {r['bleed']:.3f} | {r['ms']:.0f} |"
         )
     return "\n".join(lines)
 

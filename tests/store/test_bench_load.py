@@ -24,5 +24,5 @@ def test_matcher_bench_reports_the_before_and_default_settings():
     results = bench_matcher.run(quick=True)["matcher"]
     assert len(results) == 2
     for row in results.values():
-        assert set(row) == {"valid", "columns", "right_bin", "left_bin", "plate_rms_mm", "outliers", "ms"}
+        assert set(row) == {"valid", "bleed", "columns", "right_bin", "left_bin", "plate_rms_mm", "outliers", "ms"}
     assert "| setting |" in bench_matcher.markdown(results)
