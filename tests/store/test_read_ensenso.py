@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from store.bench_matcher import PLATE, RIGHT_BIN, plane_rms_mm
 from store.errors import SceneFormatError
 from store.read import ReadOptions, find_scenes, read_scene, read_scenes
-from store.bench_matcher import PLATE, RIGHT_BIN, plane_rms_mm
 from store.readers import ensenso
 from store.scene import Scene
 from tests.conftest import ENSENSO_ZIP, require_real
