@@ -12,7 +12,7 @@ import pytest
 
 from store.read import read_scene
 from store.readers import ensenso
-from tests.store.stereo_pairs import expected_depth_m, write_file_camera
+from tests.store.stereo_pairs import camera_json, expected_depth_m, write_file_camera
 
 #: (name, disparities at full size (the range's ends and its middle), MinimumDisparity, NumberOfDisparities)
 RANGES = [
@@ -68,3 +68,40 @@ def _calibration(min_d: int, num_d: int) -> ensenso.StereoCalibration:
         scaling=1.0, min_disparity=min_d, num_disparities=num_d, uniqueness_ratio=10, speckle_window=0,
         speckle_range=1, median_radius=0,
     )  # fmt: skip
+
+
+def test_filling_fills_small_flat_holes_only():
+    disp = np.full((40, 60), 10.0, np.float32)
+    valid = np.ones((40, 60), bool)
+    valid[10:13, 10:13] = False  # small, flat border: filled with the border's mean
+    valid[20:35, 30:50] = False  # 300 px: too large
+    valid[0:3, 55:60] = False  # touches the image border
+    disp[5:8, 40:45] = 30.0
+    valid[6, 42] = False  # a one-pixel hole inside a plateau of 30: filled with 30
+    filled, now = ensenso.fill_holes(disp, valid, max_area=150, border_spread=3)
+    assert now[10:13, 10:13].all() and np.allclose(filled[10:13, 10:13], 10.0)
+    assert not now[20:35, 30:50].any() and not now[0:3, 55:60].any()
+    assert now[6, 42] and filled[6, 42] == 30.0
+
+
+def test_filling_leaves_a_hole_whose_border_spans_more_than_the_spread():
+    disp = np.tile(np.arange(20, dtype=np.float32), (20, 1))  # the border of a 5 px wide hole spans 6 px
+    valid = np.ones((20, 20), bool)
+    valid[8:11, 8:13] = False
+    _, now = ensenso.fill_holes(disp, valid, max_area=150, border_spread=3)
+    assert not now[8:11, 8:13].any()
+
+
+@pytest.mark.parametrize(
+    ("scaled", "expected"),
+    [((-191, 256), (-191, 256)), ((-100, 256), (-190, 256)), (None, (-190, 256))],
+    ids=["given", "stale", "absent"],
+)
+def test_the_json_scaled_range_is_used_where_it_agrees_with_scaling(tmp_path, scaled, expected):
+    node = camera_json(256, 96, -380, 512, 0.5, offset=400.0)
+    node["Sensor"]["Size"] = [1280, 1024]
+    if scaled is not None:
+        matching = node["Parameters"]["DisparityMap"]["StereoMatching"]
+        matching["ScaledMinimumDisparity"], matching["ScaledNumberOfDisparities"] = scaled
+    calib = ensenso.parse_calibration(node, "test")
+    assert (calib.min_disparity, calib.num_disparities) == expected
