@@ -68,7 +68,7 @@ FORMAT = "ensenso-filecamera"
 MAX_MEMBER_BYTES = 256 * 1024 * 1024
 #: the most bytes read out of one archive in all (members add up: a real N35 capture holds 1.3 MB)
 MAX_ARCHIVE_BYTES = 256 * 1024 * 1024
-#: the most memory stereo matching may take for its cost volume (the real N35 capture needs 0.16 GiB)
+#: the most memory stereo matching may take for its cost volume (the real N35 capture needs 0.22 GiB)
 MAX_COST_VOLUME_BYTES = 2 * 2**30
 _CALIB = re.compile(r"^(?P<base>.+)_calib\.json$")
 
@@ -236,7 +236,8 @@ def parse_calibration(node: dict[str, Any], where: str) -> StereoCalibration:
             f"{where}: {dm}/StereoMatching/MinimumDisparity must be within +-{width} (the image width), got {min_d:g}"
         )
     min_scaled, num_scaled = _scaled_range(node, min_d, num_d, scaling, where)
-    cost_volume = round(width * scaling) * round(height * scaling) * num_scaled * 2  # SGBM's int16 costs
+    # SGBM's int16 costs over the padded canvas (see canvas())
+    cost_volume = (round(width * scaling) + num_scaled) * round(height * scaling) * num_scaled * 2
     if cost_volume > MAX_COST_VOLUME_BYTES:
         raise SceneFormatError(
             f"{where}: stereo matching {width}x{height} at Scaling {scaling:g} over {num_d:g} disparities needs "
@@ -330,8 +331,7 @@ def canvas(calib: StereoCalibration, pad: bool) -> Canvas:
     or straddling zero, and every left column ``0..w-1`` sits at ``N..N+w-1``, inside SGBM's band.
     The canvases are sampled from the raw images, not repeated edge pixels, so a match beyond the
     rectified image's edge is a real one where the raw sensor saw it; matches outside what the
-    sensor saw are dropped. A non-negative range also lets OpenCV's left-right check run: it
-    skips pixels whose right-image disparity is negative.
+    sensor saw are dropped.
     """
     w = round(calib.size[0] * calib.scaling)
     if not pad:
@@ -425,9 +425,10 @@ class MatcherSettings:
     mode: ``"sgbm"`` (5 paths, one pass), ``"hh"`` (8 paths, full cost volume), ``"3way"``,
         ``"hh4"``: OpenCV's ``STEREO_SGBM_MODE_*``.
     left_right: the left-right check, with the JSON's ``ShadowingThreshold`` as its tolerance:
-        ``"mirror"`` matches the right image against the left as well (both mirrored) and drops
-        the pixels whose match there found a different disparity (twice the matching time); ``"opencv"`` is
-        SGBM's own check (``disp12MaxDiff``), which rejected nothing measurable here;
+        ``"opencv"``: SGBM's own check (``disp12MaxDiff``; on the shared capture it rejected
+        nothing measurable); ``"mirror"``: the right image is matched against the left as well
+        (both mirrored) and pixels whose match there found another disparity are dropped (twice
+        the matching time, 2 % fewer valid pixels, a slightly better plate fit: not the default);
         ``"off"``.
     fill: run the JSON's ``PostProcessing/Filling`` (:func:`fill_holes`).
     pad: honour ``StereoMatching/Padding`` (False: never pad, OpenCV's own border).

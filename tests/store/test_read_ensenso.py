@@ -151,7 +151,7 @@ def test_calibration_with_a_key_missing_names_the_key(members, tmp_path, key):
         ("Parameters/DisparityMap/StereoMatching/MinimumDisparity", -1e12, "must be within +-1280"),
         ("Parameters/DisparityMap/PostProcessing/UniquenessRatio", 1e12, "must be in 0..100"),
         ("Parameters/DisparityMap/PostProcessing/SpeckleRemoval/RegionSize", -5, "must be in 0..1e+06"),
-        ("Parameters/DisparityMap/Scaling", 1.0, "needs 2.5 GiB"),
+        ("Parameters/DisparityMap/Scaling", 1.0, "needs 4.5 GiB"),
     ],
 )
 def test_calibration_values_that_would_overflow_or_exhaust_the_matcher_are_refused(
@@ -163,7 +163,7 @@ def test_calibration_values_that_would_overflow_or_exhaust_the_matcher_are_refus
     for part in path:
         parent = parent[part]
     parent[last] = value
-    if key.endswith("Scaling"):  # full resolution over 1,024 disparities: 1280 x 1024 x 1024 int16 costs
+    if key.endswith("Scaling"):  # full resolution over 1,024 disparities: (1280 + 1024) x 1024 x 1024 int16 costs
         node["Parameters"]["DisparityMap"]["StereoMatching"]["NumberOfDisparities"] = 1024
     files = dict(members) | {f"{BASE}_calib.json": json.dumps(node).encode()}
     with pytest.raises(
