@@ -18,8 +18,8 @@ from typing import Annotated
 
 import tyro
 
-from annotator.catalog import SceneCatalog, SceneEntry
-from annotator.grasps import SamplerQualityScorer, Scorer
+from annotator.catalog import SceneEntry
+from annotator.factory import make_catalog, make_reader, make_scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from annotator.queue import ORDERS
@@ -27,7 +27,7 @@ from annotator.session import check_operator
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
 from store.errors import ConfigError
-from store.read import ReadOptions, find_scenes, read_scene
+from store.read import find_scenes
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_SCENES = ROOT / "sample_scenes"
@@ -92,34 +92,14 @@ def _short_name(file: Path, given: Path) -> str:
         return file.name
 
 
-def make_reader(options: ReadOptions):
-    return lambda path: read_scene(path, options)
-
-
 def _first_read_once(reader, first):
     """``reader``, except that its first call returns ``first`` (a scene already read) instead."""
     pending = [first] if first is not None else []
     return lambda path: pending.pop() if pending else reader(path)
 
 
-def make_sampler(gripper: Gripper):
-    """The candidate sampler of ``model.sampling`` for this gripper."""
-    from model.sampling import SamplerConfig, sample_candidates
-
-    config = SamplerConfig()
-    return lambda scene: sample_candidates(scene, gripper, config)
-
-
-def make_scorer(args: ServeArgs, gripper: Gripper) -> Scorer:
-    if args.no_model:
-        return SamplerQualityScorer(gripper)
-    from annotator.cnn_scorer import CnnScorer
-    from model.inference import DEFAULT_MODEL
-
-    if args.model is None and not (DEFAULT_MODEL / "model.json").exists():
-        print(f"binpick serve: no default model at {DEFAULT_MODEL}; showing the sampler's quality", file=sys.stderr)
-        return SamplerQualityScorer(gripper)
-    return CnnScorer.load(args.model, gripper)
+def _warn(message: str) -> None:
+    print(f"binpick serve: {message}", file=sys.stderr)
 
 
 def main(argv: list[str]) -> int:
@@ -135,7 +115,7 @@ def main(argv: list[str]) -> int:
     gripper = Gripper.load(args.gripper)
     entries = scene_entries(args.scenes)
     options = args.scene.read_options()
-    scorer = make_scorer(args, gripper)
+    scorer = make_scorer(gripper, args.model, use_model=not args.no_model, warn=_warn)
 
     import viser
 
@@ -147,7 +127,7 @@ def main(argv: list[str]) -> int:
     args.db.parent.mkdir(parents=True, exist_ok=True)
     store = LabelStore.open(args.db)
     book = LabelBook(store)
-    catalog = SceneCatalog(entries, _first_read_once(reader, first), make_sampler(gripper), scorer, gripper, book)
+    catalog = make_catalog(entries, gripper, book, reader=_first_read_once(reader, first), scorer=scorer)
     catalog.get(0)  # the first scene is ready before anyone connects
     server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
     config = AppConfig(

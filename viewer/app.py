@@ -106,16 +106,10 @@ class BinpickApp:
     def client(self, client_id: int) -> ClientView:
         return self.clients[client_id]
 
-    def wait_for_clients(self, n: int, timeout_s: float = 20.0) -> list[ClientView]:
-        """Block until ``n`` clients are connected and built (for tests and benchmarks)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            with self._lock:
-                views = [v for v in self.clients.values() if v.ready]
-            if len(views) >= n:
-                return views
-            time.sleep(0.02)
-        raise TimeoutError(f"{n} client(s) did not connect within {timeout_s} s")
+    def ready_views(self) -> list[ClientView]:
+        """The client views whose GUI and scene are built (their first candidate selected)."""
+        with self._lock:
+            return [v for v in self.clients.values() if v.ready]
 
     def labels_changed(self, scene_id: str, source: ClientView) -> None:
         """Another client labelled in ``scene_id``: recolour it everywhere else it is open."""

@@ -28,7 +28,7 @@ nothing are dropped.
   units differ from SGBM's P1 / P2, which stay 8 / 32 x the window area),
   ``MeasurementVolume`` and ``AreaOfInterest`` (the disparity range already bounds the depth);
 - ``Method`` (``SgmAlignedAndDiagonal``, 8 paths) would be OpenCV's HH mode, which measured
-  slower (about 2.5x) and no better than the 5-path default (``python -m store.bench_matcher``).
+  slower (about 2.5x) and no better than the 5-path default (``python -m bench.matcher``).
 
 The matching window (7 px) and the other choices the JSON does not make are
 :class:`MatcherSettings`, chosen by that sweep; the README has its table.
@@ -418,7 +418,7 @@ def _decode_grey(raw: bytes, name: str, path: Path, size: tuple[int, int]) -> np
 @dataclass(frozen=True)
 class MatcherSettings:
     """The matcher's choices that the camera JSON does not make (defaults measured on the shared
-    N35 capture: ``python -m store.bench_matcher``).
+    N35 capture: ``python -m bench.matcher``).
 
     block_size: SGBM's matching window (odd, pixels of the matching resolution); P1 / P2 are
         8 / 32 x its area, OpenCV's usual smoothness penalties.

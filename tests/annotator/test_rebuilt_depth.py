@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from annotator.labels import LabelBook
+from bench.matcher import load_capture
 from cli.serve import DEFAULT_GRIPPER
 from model.gripper import Gripper
 from model.sampling import SamplerConfig, sample_candidates
-from store.bench_matcher import load_capture
 from store.db import LabelStore
 from store.read import read_scene
 from store.readers import ensenso

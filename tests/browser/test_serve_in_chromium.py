@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from bench.browser import CHROMIUM, canvas_variance, chromium_page, open_and_render, serve_subprocess
 from store.read import find_scenes
-from viewer.browser_check import CHROMIUM, canvas_variance, chromium_page, open_and_render, serve_subprocess
 
 ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOTS = ROOT / "var" / "screenshots"

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from store.bench_matcher import PLATE, RIGHT_BIN, plane_rms_mm
+from bench.matcher import PLATE, RIGHT_BIN, plane_rms_mm
 from store.errors import SceneFormatError
 from store.read import ReadOptions, find_scenes, read_scene, read_scenes
 from store.readers import ensenso

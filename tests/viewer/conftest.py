@@ -9,15 +9,16 @@ from pathlib import Path
 import pytest
 import viser
 
-from annotator.catalog import SceneCatalog, SceneEntry
-from annotator.grasps import Sampler, SamplerQualityScorer, Scorer
+from annotator.catalog import SceneEntry
+from annotator.factory import make_catalog, make_scorer
+from annotator.grasps import Sampler, Scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
+from bench.fake_browser import FakeBrowser, wait_for_views
 from store.db import LabelStore
 from store.read import read_scene
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
 from viewer.app import AppConfig, BinpickApp, ClientView
-from viewer.fake_browser import FakeBrowser
 
 
 @dataclass
@@ -32,7 +33,7 @@ class Served:
         """Open one more fake browser tab; returns its view once its first candidate is selected."""
         before = set(self.app.clients)
         self.browsers.append(FakeBrowser(self.server.get_port()))
-        views = self.app.wait_for_clients(len(before) + 1)
+        views = wait_for_views(self.app, len(before) + 1)
         view = next(v for v in views if v.client.client_id not in before)
         if operator:
             view.set_operator(operator)
@@ -52,7 +53,9 @@ def serve(
     store = LabelStore.open(db_path)
     book = LabelBook(store)
     entries = [SceneEntry(f"box-{i}", scene=box_scene(i)) for i in range(scenes)] + list(extra_entries)
-    catalog = SceneCatalog(entries, read_scene, sampler, scorer or SamplerQualityScorer(GRIPPER), GRIPPER, book)
+    catalog = make_catalog(
+        entries, GRIPPER, book, reader=read_scene, sampler=sampler, scorer=scorer or make_scorer(GRIPPER, use_model=False)
+    )
     app = BinpickApp(server, catalog, AppConfig(operator="ana", hotkeys=hotkeys or Hotkeys()))
     return Served(server, app, store, db_path)
 

@@ -6,18 +6,18 @@ import numpy as np
 import pytest
 import viser
 
-from annotator.catalog import SceneCatalog, SceneEntry
+from annotator.catalog import SceneEntry
 from annotator.cnn_scorer import CnnScorer
+from annotator.factory import make_catalog
 from annotator.labels import LabelBook
-from cli.serve import DEFAULT_GRIPPER, make_sampler
+from bench.fake_browser import FakeBrowser, wait_for_views
+from cli.serve import DEFAULT_GRIPPER
 from model.gripper import Gripper
 from model.inference import DEFAULT_MODEL
 from store.db import LabelStore
-from store.read import read_scene
 from tests.annotator.labelled_db import tiny_checkpoint
 from tests.conftest import ENSENSO_ZIP, require_real
 from viewer.app import AppConfig, BinpickApp
-from viewer.fake_browser import FakeBrowser
 
 
 @pytest.mark.real_data
@@ -27,14 +27,12 @@ def test_real_ensenso_bin_with_candidates_and_predictions(tmp_path):
     has_default = (DEFAULT_MODEL / "model.json").exists()
     scorer = CnnScorer.load(None if has_default else tiny_checkpoint(tmp_path / "tiny"), gripper)
     store = LabelStore.open(tmp_path / "real.db")
-    catalog = SceneCatalog(
-        [SceneEntry(path.name, path=path)], read_scene, make_sampler(gripper), scorer, gripper, LabelBook(store)
-    )
+    catalog = make_catalog([SceneEntry(path.name, path=path)], gripper, LabelBook(store), scorer=scorer)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     app = BinpickApp(server, catalog, AppConfig(operator="real"))
     browser = FakeBrowser(server.get_port())
     try:
-        view = app.wait_for_clients(1, timeout_s=60)[0]
+        view = wait_for_views(app, 1, timeout_s=60)[0]
         g = view.grasps
         assert g is not None
         assert (g.scene.width, g.scene.height) == (1280, 1024)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from store.db import bench
+from bench import db as bench
 
 
 def test_bench_reports_the_store_section(monkeypatch):

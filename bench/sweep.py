@@ -1,6 +1,6 @@
 """A small measured sweep of the network's speed against its accuracy (crop size x channel widths).
 
-``python -m model.sweep --data DATASET [--epochs E] [--max-minutes M] [--out sweep.json]``
+``python -m bench.sweep --data DATASET [--epochs E] [--max-minutes M] [--out sweep.json]``
 
 Every configuration trains stage 1 with the default recipe for the same number of epochs (and at
 most ``--max-minutes``) on the dataset's crops resampled to its crop size
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.bench_cnn import median_time
+from bench.cnn import median_time
 from model.checkpoint import Checkpoint
 from model.crops import CropConfig
 from model.data import load_stage, resize_crops

@@ -1,4 +1,4 @@
-"""``python -m viewer.screenshot [--zoom-out=N] [--pan-px=N] OUT.png [SERVE ARGS...]``: a screenshot of ``binpick serve`` in headless Chromium.
+"""``python -m bench.screenshot [--zoom-out=N] [--pan-px=N] OUT.png [SERVE ARGS...]``: a screenshot of ``binpick serve`` in headless Chromium.
 
 Starts ``binpick serve SERVE ARGS`` (a temporary database unless ``--db`` is given), waits for the
 scene to render, closes the software-WebGL notice and saves the page. Used for
@@ -11,7 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from viewer.browser_check import chromium_page, open_and_render, serve_subprocess
+from bench.browser import chromium_page, open_and_render, serve_subprocess
 
 
 def take(out: Path, serve_args: list[str], settle_ms: int = 4000, zoom_out: int = 0, pan_px: int = 0) -> float:

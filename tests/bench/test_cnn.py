@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from model.bench_cnn import matmul_gflops, run
+from bench.cnn import matmul_gflops, run
 
 
 def test_matmul_rate_is_measured():

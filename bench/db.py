@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.timing import times_s
 from store.camera import PinholeCamera
 from store.candidates import Candidates, candidate_ids, id_to_hex
 from store.db.store import LabelStore
@@ -107,11 +108,8 @@ def _label_lines(ids: np.ndarray, scores: np.ndarray, scene_of: list[str], rng: 
 
 
 def _median_ms(fn, repeats: int) -> tuple[float, list[float]]:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
+    """Median milliseconds of ``repeats`` calls (no warm-up) and every call's milliseconds."""
+    times = [1e3 * t for t in times_s(fn, repeats)]
     return statistics.median(times), times
 
 

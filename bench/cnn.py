@@ -24,14 +24,13 @@ import os
 # small shared CPU the spinning default made convolutions 2-4x slower under load (measured).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import statistics
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from bench.timing import median_s
 from model.net import NetConfig, build_net, count_flops
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,13 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def median_time(fn, repeats: int) -> float:
     """Median seconds of ``repeats`` calls of ``fn`` after one warm-up call."""
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    return median_s(fn, repeats, warmup=True)
 
 
 def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:

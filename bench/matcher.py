@@ -16,7 +16,7 @@ and reports, at full resolution:
   (depth outside the objects; a proxy, as nothing here has ground truth);
 - ``ms``: median time of the matching (rectification to depth; decoding excluded).
 
-``python -m store.bench_matcher`` prints the same as a Markdown table.
+``python -m bench.matcher`` prints the same as a Markdown table.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from store.bench import find_real_ensenso_zip
+from bench.load import find_real_ensenso_zip
 from store.camera import PinholeCamera, pixel_grid
 from store.readers import ensenso, ensenso_json
 from store.readers.ensenso import MatcherSettings

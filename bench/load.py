@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.timing import median_ms
 from store.camera import PinholeCamera
 from store.read import read_scene
 from store.readers import ensenso
@@ -35,15 +35,6 @@ def find_real_ensenso_zip() -> Path:
     return next((p for p in (beside_checkout, beside_cwd) if p.exists()), beside_checkout)
 
 
-def _median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return round(1000 * statistics.median(times), 1)
-
-
 def _plane_scene() -> Scene:
     camera = PinholeCamera(1280, 1024, 1473.9, 1473.9, 640.0, 512.0)
     depth = np.full((1024, 1280), 0.5, dtype=np.float32)
@@ -59,7 +50,7 @@ def run(quick: bool) -> dict[str, Any]:
         start = time.perf_counter()
         scene = read_scene(capture)
         results["load_ensenso_cold_ms"] = round(1000 * (time.perf_counter() - start), 1)
-        results["load_ensenso_ms"] = _median_ms(lambda: read_scene(capture), repeats)
+        results["load_ensenso_ms"] = median_ms(lambda: read_scene(capture), repeats)
     else:
         scene = _plane_scene()
         results["load_ensenso_ms"] = None
@@ -67,8 +58,8 @@ def run(quick: bool) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "pointmap.tiff"
         write_point_map_tiff(path, scene)
-        results["load_tiff_ms"] = _median_ms(lambda: read_scene(path), repeats)
+        results["load_tiff_ms"] = median_ms(lambda: read_scene(path), repeats)
         zipped = Path(tmp) / "pointmap-zlib.tiff"
         write_point_map_tiff(zipped, scene, compress=True)
-        results["load_tiff_zlib_ms"] = _median_ms(lambda: read_scene(zipped), repeats)
+        results["load_tiff_zlib_ms"] = median_ms(lambda: read_scene(zipped), repeats)
     return results

@@ -27,14 +27,15 @@ import numpy as np
 import viser
 
 from annotator.catalog import SceneCatalog, SceneEntry
-from annotator.grasps import SamplerQualityScorer, Scorer
+from annotator.factory import make_catalog, make_scorer
+from annotator.grasps import Scorer
 from annotator.labels import LabelBook
+from bench.fake_browser import FakeBrowser, wait_for_views
 from model.gripper import Gripper
 from store.camera import PinholeCamera, pixel_grid
 from store.read import find_scenes, read_scene
 from store.scene import Scene, SceneSource, sha256_arrays
 from viewer.app import AppConfig, BinpickApp
-from viewer.fake_browser import FakeBrowser
 
 ROOT = Path(__file__).resolve().parent.parent
 W, H = 1280, 1024
@@ -85,15 +86,11 @@ def _scenes(folder: Path, n: int) -> list[Path]:
 
 
 def _scorer(gripper: Gripper) -> Scorer:
+    """The default model when it loads, else the sampler's quality."""
     try:
-        from annotator.cnn_scorer import CnnScorer
-        from model.inference import DEFAULT_MODEL
-
-        if (DEFAULT_MODEL / "model.json").exists():
-            return CnnScorer.load(None, gripper)
+        return make_scorer(gripper)
     except Exception:
-        pass
-    return SamplerQualityScorer(gripper)
+        return make_scorer(gripper, use_model=False)
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -103,7 +100,6 @@ def run(quick: bool = False) -> dict[str, Any]:
 
 
 def _run(quick: bool) -> dict[str, Any]:
-    from cli.serve import make_sampler
     from store.db import LabelStore
 
     gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
@@ -116,13 +112,13 @@ def _run(quick: bool) -> dict[str, Any]:
         book = LabelBook(store)
         scorer = _scorer(gripper)
         entries = [SceneEntry(p.name, path=p) for p in paths]
-        catalog = SceneCatalog(entries, read_scene, make_sampler(gripper), scorer, gripper, book, cache_size=n_scenes)
+        catalog = make_catalog(entries, gripper, book, scorer=scorer, cache_size=n_scenes)
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         app = BinpickApp(server, catalog, AppConfig(operator="bench"))
         app_result: dict[str, Any] = {}
         browser = FakeBrowser(server.get_port())
         try:
-            view = app.wait_for_clients(1)[0]
+            view = wait_for_views(app, 1)[0]
             _wait_loaded(catalog, 1)
             times = []
             for _ in range(labels):
@@ -165,7 +161,7 @@ def _wait_loaded(catalog: SceneCatalog, index: int, timeout_s: float = 60.0) -> 
 
 def _browser_first_render(port: int) -> float | None:
     try:
-        from viewer.browser_check import CHROMIUM, chromium_page, open_and_render
+        from bench.browser import CHROMIUM, chromium_page, open_and_render
 
         if not CHROMIUM.exists():
             return None

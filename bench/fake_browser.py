@@ -2,17 +2,21 @@
 
 viser counts a client as connected once it has reported its camera; this client does that,
 then reads (and drops) everything the server sends, so server-side tests get real
-``ClientHandle`` objects without Chromium.
+``ClientHandle`` objects without Chromium. viser has no public Python client, so this uses its
+private ``_messages`` module (the version is pinned by the lock file).
 """
 
 from __future__ import annotations
 
 import threading
+import time
 
 import msgspec
 import viser
 from viser._messages import ViewerCameraMessage
 from websockets.sync.client import ClientConnection, connect
+
+from viewer.app import BinpickApp, ClientView
 
 
 class FakeBrowser:
@@ -53,3 +57,14 @@ class FakeBrowser:
 
     def close(self) -> None:
         self.ws.close()
+
+
+def wait_for_views(app: BinpickApp, n: int, timeout_s: float = 20.0) -> list[ClientView]:
+    """Block until ``n`` clients of ``app`` are connected and built; returns their views."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        views = app.ready_views()
+        if len(views) >= n:
+            return views
+        time.sleep(0.02)
+    raise TimeoutError(f"{n} client(s) did not connect within {timeout_s} s")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from annotator.bench_retrain import run
+from bench.retrain import run
 
 
 @pytest.mark.slow

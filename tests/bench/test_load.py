@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from store import bench
+from bench import load as bench
 from tests.conftest import ENSENSO_ZIP, require_real
 
 
@@ -18,7 +18,7 @@ def test_load_bench_reports_both_medians_in_milliseconds():
 
 @pytest.mark.real_data
 def test_matcher_bench_reports_the_before_and_default_settings():
-    from store import bench_matcher
+    from bench import matcher as bench_matcher
 
     require_real(ENSENSO_ZIP)
     results = bench_matcher.run(quick=True)["matcher"]

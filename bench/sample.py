@@ -16,17 +16,17 @@ from __future__ import annotations
 import os
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from bench.load import find_real_ensenso_zip
+from bench.timing import median_ms
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
 from model.sampling import SamplerConfig, sample_candidates
-from store.bench import find_real_ensenso_zip
 from store.camera import PinholeCamera
 from store.candidates import Candidates
 from store.scene import Scene, SceneSource, sha256_arrays
@@ -60,16 +60,6 @@ def bench_scene(seed: int = 0, parts: int = 40) -> Scene:
     depth = np.where(valid, depth, 0).astype(np.float32)
     source = SceneSource(Path("bench-bin"), "synthetic", sha256_arrays(depth, valid))
     return Scene(depth=depth, valid=valid, camera=camera, source=source)
-
-
-def _median_ms(fn: Callable[[], Any], repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return round(1000 * statistics.median(times), 1)
 
 
 def _sampling(scene: Scene, gripper: Gripper, config: SamplerConfig, repeats: int) -> tuple[dict[str, Any], Candidates]:
@@ -112,8 +102,8 @@ def run(quick: bool) -> dict[str, Any]:
     crop = CropConfig.for_gripper(gripper.opening_max_m, size_px=size)
     results["crops_size_px"] = size
     for method in ("warp_affine", "remap", "grid_sample"):
-        results[f"crops_1000_{method}_ms"] = _median_ms(
-            lambda m=method: extract_crops(scene, grasps, crop, method=m), repeats
+        results[f"crops_1000_{method}_ms"] = median_ms(
+            lambda m=method: extract_crops(scene, grasps, crop, method=m), repeats, warmup=True
         )
     results["crops_1000_ms"] = results["crops_1000_warp_affine_ms"]
     real_zip = find_real_ensenso_zip()

@@ -1,0 +1,75 @@
+"""The composition root of the app: the reader, sampler, scorer and scene catalog built from options.
+
+``binpick serve``, the app benchmark and the viewer tests build what they serve here, so the
+wiring (which sampler, which model, what to do when there is none) is written once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from annotator.catalog import SceneCatalog, SceneEntry, SceneReader
+from annotator.grasps import Sampler, SamplerQualityScorer, Scorer
+from annotator.labels import LabelBook
+from model.gripper import Gripper
+from model.sampling import SamplerConfig
+from store.read import ReadOptions, read_scene
+
+
+def make_reader(options: ReadOptions | None = None) -> SceneReader:
+    """Scene files read with ``options`` (the scene-reading flags of ``binpick inspect``)."""
+    if options is None:
+        return read_scene
+    return lambda path: read_scene(path, options)
+
+
+def make_sampler(gripper: Gripper, config: SamplerConfig | None = None) -> Sampler:
+    """The candidate sampler of ``model.sampling`` for this gripper (default :class:`SamplerConfig`)."""
+    from model.sampling import sample_candidates
+
+    config = config or SamplerConfig()
+    return lambda scene: sample_candidates(scene, gripper, config)
+
+
+def make_scorer(
+    gripper: Gripper, model: Path | None = None, use_model: bool = True, warn: Callable[[str], None] | None = None
+) -> Scorer:
+    """The CNN of checkpoint ``model`` (None: the committed default model), or the sampler's quality.
+
+    use_model False: the sampler's quality, no model loaded. When ``model`` is None and there is no
+    default model, the sampler's quality too, and ``warn`` is told why.
+    """
+    if not use_model:
+        return SamplerQualityScorer(gripper)
+    from annotator.cnn_scorer import CnnScorer
+    from model.inference import DEFAULT_MODEL
+
+    if model is None and not (DEFAULT_MODEL / "model.json").exists():
+        if warn is not None:
+            warn(f"no default model at {DEFAULT_MODEL}; showing the sampler's quality")
+        return SamplerQualityScorer(gripper)
+    return CnnScorer.load(model, gripper)
+
+
+def make_catalog(
+    entries: list[SceneEntry],
+    gripper: Gripper,
+    book: LabelBook,
+    *,
+    reader: SceneReader | None = None,
+    sampler: Sampler | None = None,
+    scorer: Scorer | None = None,
+    cache_size: int = 4,
+) -> SceneCatalog:
+    """The scene catalog the app serves: ``reader`` / ``sampler`` / ``scorer`` default to
+    :func:`make_reader`, :func:`make_sampler` and the sampler's quality."""
+    return SceneCatalog(
+        entries,
+        reader or make_reader(),
+        sampler or make_sampler(gripper),
+        scorer or SamplerQualityScorer(gripper),
+        gripper,
+        book,
+        cache_size=cache_size,
+    )
