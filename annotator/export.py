@@ -34,7 +34,6 @@ content hash, image size, camera).
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import sys
@@ -60,6 +59,7 @@ from store.candidates import id_to_hex
 from store.db import LabelStore
 from store.errors import BinpickError, ConfigError
 from store.scene import sha256_file
+from store.write import atomic_folder
 
 FORMAT_CROPS = "binpick-labelled-crops"
 FORMAT_CORNELL = "binpick-cornell-rectangles"
@@ -126,9 +126,8 @@ def export_crops(
     out = Path(out)
     _check_out(out)
     labels = _labels(store, rule, scene_id)
-    tmp = _tmp_folder(out)
-    try:
-        (tmp / "stage1").mkdir(parents=True)
+    with atomic_folder(out) as tmp:
+        (tmp / "stage1").mkdir()
         writer = _ShardWriter(tmp / "stage1", shard_size, compress)
         scenes: list[dict[str, Any]] = []
         for item in labelled_scenes(store, labels):  # a loop over scenes
@@ -181,10 +180,6 @@ def export_crops(
             "arrays": _ARRAYS,
         }
         _write_json(tmp / "manifest.json", manifest)
-        _publish(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return _recorded(store, FORMAT_CROPS, out, len(labels), files, started, labels)
 
 
@@ -203,9 +198,7 @@ def export_cornell(
     out = Path(out)
     _check_out(out)
     labels = _labels(store, rule, scene_id)
-    tmp = _tmp_folder(out)
-    try:
-        tmp.mkdir(parents=True)
+    with atomic_folder(out) as tmp:
         files: list[dict[str, Any]] = []
         scenes: list[dict[str, Any]] = []
         for sid in labels.scenes():  # a loop over scenes
@@ -238,10 +231,6 @@ def export_cornell(
             "files": files,
         }
         _write_json(tmp / "manifest.json", manifest)
-        _publish(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     count = int(labels.label.sum()) + (int((labels.label == 0).sum()) if negatives else 0)
     return _recorded(store, FORMAT_CORNELL, out, count, files, started, labels)
 
@@ -375,21 +364,6 @@ def _check_out(out: Path) -> None:
         raise ExportError(f"{out}: already exists and is not an empty folder; choose a new --out")
     if not out.parent.exists():
         raise ExportError(f"{out.parent}: no such folder for the export")
-
-
-def _tmp_folder(out: Path) -> Path:
-    return out.parent / f".{out.name}.tmp-{os.getpid()}"
-
-
-def _publish(tmp: Path, out: Path) -> None:
-    """Fsync the files and rename the finished folder into place."""
-    for path in tmp.rglob("*"):
-        if path.is_file():
-            with open(path, "rb") as fh:
-                os.fsync(fh.fileno())
-    if out.exists():
-        out.rmdir()  # empty (checked before writing)
-    tmp.replace(out)
 
 
 def _safe_name(text: str) -> str:

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import shutil
 import sys
 import time
@@ -57,6 +56,7 @@ from store.db import SOURCES, LabelStore, ModelRecord, SceneRecord
 from store.errors import BinpickError, ConfigError, SceneFormatError
 from store.read import ReadOptions, read_scene
 from store.scene import Scene, sha256_file
+from store.write import atomic_folder
 
 Disagreements = Literal["exclude", "majority"]
 
@@ -567,15 +567,8 @@ def retrain(
         training={**parent_meta["training"], "stage1": retrain_info, "retrain": retrain_info},
         metrics=json_safe(metrics),
     )
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    try:
+    with atomic_folder(out) as tmp:  # out is absent or empty (checked above)
         save_checkpoint(checkpoint, tmp)
-        if out.exists():
-            out.rmdir()  # empty (checked above)
-        tmp.replace(out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     try:
         version = _register(store, out, checkpoint, parent_version, retrain_info)
     except BaseException:

@@ -32,6 +32,7 @@ import tyro
 from cli.sample import RoiArgs
 from cli.scene_args import SceneArgs
 from store.errors import ConfigError
+from store.write import atomic_file
 
 
 @dataclass
@@ -175,11 +176,11 @@ def write_preview(path: Path, scene, ranked) -> None:
         cv2.line(image, centre, dot, (0, 0, 255), thick)
         cv2.circle(image, dot, 3 * thick, (0, 0, 255), -1)
         cv2.putText(image, str(rank + 1), tuple(p[2] + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick, colour, thick)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    if not cv2.imwrite(str(tmp), image):
+    ok, encoded = cv2.imencode(path.suffix, image)
+    if not ok:
         raise ConfigError(f"{path}: cannot write the preview")
-    tmp.replace(path)
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(encoded.tobytes())
 
 
 def _text(result: dict[str, Any]) -> str:

@@ -28,6 +28,7 @@ from safetensors.torch import load_file, save_file
 
 from model.net import GraspNet, NetConfig
 from store.errors import ConfigError
+from store.write import atomic_paths
 
 FORMAT = "binpick-grasp-cnn"
 VERSION = 1
@@ -74,17 +75,14 @@ class Checkpoint:
 
 
 def save_checkpoint(checkpoint: Checkpoint, folder: Path | str) -> Path:
-    """Write ``folder/model.safetensors`` and ``folder/model.json`` (each via a temporary file, then renamed)."""
+    """Write ``folder/model.safetensors`` and ``folder/model.json`` atomically (:func:`store.write.atomic_paths`)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in checkpoint.net.state_dict().items()}
     meta = checkpoint.meta()
-    tmp_weights = folder / (WEIGHTS + ".tmp")
-    tmp_meta = folder / (META + ".tmp")
-    save_file(state, str(tmp_weights), metadata={"format": FORMAT, "version": str(VERSION)})
-    tmp_meta.write_text(json.dumps(meta, indent=2, sort_keys=False, default=_json_default) + "\n")
-    tmp_weights.replace(folder / WEIGHTS)
-    tmp_meta.replace(folder / META)
+    with atomic_paths([folder / WEIGHTS, folder / META]) as (tmp_weights, tmp_meta):
+        save_file(state, str(tmp_weights), metadata={"format": FORMAT, "version": str(VERSION)})
+        tmp_meta.write_text(json.dumps(meta, indent=2, sort_keys=False, default=_json_default) + "\n")
     checkpoint.path = folder
     checkpoint.created = meta["created"]
     return folder

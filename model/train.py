@@ -51,6 +51,7 @@ from model.loss import FocalLossConfig, heatmap_loss, quality_loss
 from model.metrics import approach_metrics, quality_metrics
 from model.net import GraspNet
 from store.errors import ConfigError
+from store.write import atomic_file
 
 
 @dataclass(frozen=True)
@@ -532,10 +533,8 @@ def _save_state(
         "best_score": best_score,
         "best_model": best_state,
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
+    with atomic_file(path) as tmp:
+        torch.save(state, tmp)
 
 
 def _history_from_tensor(keys: list[str] | None, table: torch.Tensor | None) -> list[dict[str, Any]]:

@@ -28,8 +28,6 @@ Both stages carry ``source`` <U12 (N,): ``sampler`` or ``ground-truth``.
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -48,6 +46,7 @@ from sim.workers import map_in_processes
 from store.candidates import hash_str64
 from store.errors import BinpickError
 from store.read import read_scene
+from store.write import atomic_file, atomic_folder
 
 SHARD_SIZE = 8192
 
@@ -221,9 +220,8 @@ class ShardWriter:
         head = {k: v[:rows] for k, v in merged.items()}
         rest = {k: v[rows:] for k, v in merged.items()}
         path = self.folder / f"shard-{self.written:05d}.npz"
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, **head)  # pyright: ignore[reportArgumentType]
-        tmp.replace(path)
+        with atomic_file(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **head)  # pyright: ignore[reportArgumentType]
         self.written += 1
         self.rows -= rows
         self.pending = [rest] if self.rows else []
@@ -251,18 +249,8 @@ def build_dataset(
     """
     if out.exists() and any(out.iterdir()):
         raise BinpickError(f"--out: {out} exists and is not empty; choose a new folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # everything is written into a hidden sibling first and renamed into place when complete
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    try:
-        meta = _build(paths, work, config, workers, progress, previews)
-        if out.exists():
-            out.rmdir()
-        work.replace(out)
-    except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
-        raise
-    return meta
+    with atomic_folder(out) as work:  # a hidden sibling, renamed into place when complete
+        return _build(paths, work, config, workers, progress, previews)
 
 
 def _build(

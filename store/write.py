@@ -2,7 +2,9 @@
 
 Every writer is atomic: all files of a scene (the image and its sidecars) are written to
 temporary files in the target folder first and renamed into place only when all of them are
-complete, so an error leaves nothing half-written. Reading what a writer wrote gives back the
+complete, so an error leaves nothing half-written. :func:`atomic_paths` / :func:`atomic_file` and
+:func:`atomic_folder` are the project's one way to write a file or a folder atomically (every
+writer in every layer uses them). Reading what a writer wrote gives back the
 same Scene: validity, camera and ``T_world_camera`` exactly; depth and points exactly for every
 scene a reader returned (read -> write -> read is the identity). Formats in millimetres cannot
 hold every float32 metre value (about 2 % of them fall between two float32 millimetre values), so an
@@ -28,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -60,10 +63,20 @@ def _umask() -> int:
     return current
 
 
+def _fsync(path: Path) -> None:
+    """Flush a file's (or a folder's entries') content to disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_paths(paths: list[Path]) -> Iterator[list[Path]]:
-    """Yield temporary paths beside ``paths`` (folders made as needed); on success rename them all
-    into place with an ordinary new file's mode; on any error remove them, leaving nothing behind."""
+    """The one atomic file writer: yield temporary paths beside ``paths`` (folders made as needed,
+    names ``.<name>.<random>.tmp``); on success fsync each, rename them all into place with an
+    ordinary new file's mode and fsync their folders; on any error remove them, leaving nothing behind."""
     temps: list[Path] = []
     try:
         for path in paths:
@@ -73,12 +86,46 @@ def atomic_paths(paths: list[Path]) -> Iterator[list[Path]]:
             temps.append(Path(name))
         yield temps
         mode = 0o666 & ~_umask()
+        for temp in temps:
+            os.chmod(temp, mode)  # mkstemp makes 0600 files; written files get the usual mode
+            _fsync(temp)
         for temp, path in zip(temps, paths, strict=True):
-            os.chmod(temp, mode)  # mkstemp makes 0600 files; written scenes get the usual mode
             os.replace(temp, path)
+        for folder in {path.parent for path in paths}:
+            _fsync(folder)
     finally:
         for temp in temps:
             temp.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def atomic_file(path: Path) -> Iterator[Path]:
+    """:func:`atomic_paths` for one file: yield its temporary path, renamed to ``path`` on success."""
+    with atomic_paths([Path(path)]) as (temp,):
+        yield temp
+
+
+@contextlib.contextmanager
+def atomic_folder(out: Path) -> Iterator[Path]:
+    """The one atomic folder writer: yield an empty temporary folder beside ``out`` (``.<name>.<random>.partial``);
+    on success fsync every file in it and rename it to ``out`` (which must be absent or an empty
+    folder); on any error remove it, so ``out`` appears only when complete."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        yield work
+        os.chmod(work, 0o777 & ~_umask())  # mkdtemp makes 0700 folders
+        for path in sorted(work.rglob("*"), reverse=True):  # files before the folders holding them
+            _fsync(path)
+        _fsync(work)
+        if out.exists():
+            out.rmdir()  # empty (callers check before writing)
+        work.replace(out)
+        _fsync(out.parent)
+    finally:
+        if work.exists():
+            shutil.rmtree(work, ignore_errors=True)
 
 
 def _write_all(files: dict[Path, Callable[[Path], None]]) -> None:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import re
 import sqlite3
 from collections.abc import Iterable
@@ -35,6 +34,7 @@ from store.candidates import hex_to_id, id_to_hex
 from store.db.connection import parse_time, utc_now
 from store.db.errors import ImportFormatError, StoreError
 from store.db.records import LABELS, SOURCES, operator_problem
+from store.write import atomic_file
 
 REQUIRED = ("candidate", "label", "operator")
 OPTIONAL = ("scene_id", "time", "source", "model_version", "note", "failure_cause")
@@ -205,20 +205,12 @@ def write_file(conn: sqlite3.Connection, path: Path, operator: str | None, scene
     """Write the export to ``path`` atomically (temporary file, fsync, rename); returns the line count."""
     if path.is_dir():
         raise StoreError(f"{path}: is a folder; give the label file to write")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     count = 0
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "w", encoding="utf-8") as fh:
+        with atomic_file(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
             for record in export_records(conn, operator, scene_id):
                 fh.write(json.dumps(record, ensure_ascii=False) + "\n")
                 count += 1
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
     except OSError as error:
         raise StoreError(f"{path}: cannot write the label file ({error.strerror or error})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return count
