@@ -19,7 +19,7 @@ import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from store.errors import ConfigError
+from store.errors import ConfigError, check_fields
 
 SPECIAL_KEYS = frozenset(
     "space enter escape tab backspace delete insert home end pageup pagedown "
@@ -68,12 +68,7 @@ class Hotkeys:
         table = data.get("hotkeys", data)
         if not isinstance(table, dict):
             raise ConfigError(f"{path}: [hotkeys] must be a table")
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(table) - names)
-        if unknown:
-            raise ConfigError(
-                f"{path}: unknown hotkey action(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}"
-            )
+        check_fields(table, cls, str(path), "hotkey action", list_known=True)
         values = {}
         for name, key in table.items():
             if not isinstance(key, str):

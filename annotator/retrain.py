@@ -38,7 +38,6 @@ checked against their content hash; a moved file is found with ``binpick db reli
 from __future__ import annotations
 
 import copy
-import math
 import shutil
 import sys
 import time
@@ -54,6 +53,7 @@ from model.gripper import Gripper
 from store.candidates import Candidates
 from store.db import SOURCES, LabelStore, ModelRecord, SceneRecord
 from store.errors import BinpickError, ConfigError, SceneFormatError
+from store.jsonio import json_safe
 from store.read import ReadOptions, read_scene
 from store.scene import Scene, sha256_file
 from store.write import atomic_folder
@@ -682,23 +682,6 @@ def _check_labels(labels: TrainingLabels, db_path: Path | str) -> None:
             f"{db_path}: labels of one class only ({n_pos} feasible, {len(labels) - n_pos} infeasible); "
             "label some of each before retraining"
         )
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with NaN / infinity as None and numpy scalars as Python numbers (strict JSON)."""
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return json_safe(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 def stderr_log(line: str) -> None:

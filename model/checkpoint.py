@@ -27,7 +27,8 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from model.net import GraspNet, NetConfig
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
+from store.jsonio import json_safe, read_json
 from store.write import atomic_paths
 
 FORMAT = "binpick-grasp-cnn"
@@ -82,7 +83,7 @@ def save_checkpoint(checkpoint: Checkpoint, folder: Path | str) -> Path:
     meta = checkpoint.meta()
     with atomic_paths([folder / WEIGHTS, folder / META]) as (tmp_weights, tmp_meta):
         save_file(state, str(tmp_weights), metadata={"format": FORMAT, "version": str(VERSION)})
-        tmp_meta.write_text(json.dumps(meta, indent=2, sort_keys=False, default=_json_default) + "\n")
+        tmp_meta.write_text(json.dumps(json_safe(meta, finite=False), indent=2, sort_keys=False) + "\n")
     checkpoint.path = folder
     checkpoint.created = meta["created"]
     return folder
@@ -92,12 +93,7 @@ def read_meta(folder: Path | str) -> dict[str, Any]:
     """The parsed ``model.json`` of a checkpoint folder (or of the folder holding a given ``model.json``)."""
     folder = _folder(folder)
     path = folder / META
-    try:
-        meta = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{folder}: not a checkpoint (no {META})") from None
-    except (OSError, json.JSONDecodeError) as error:
-        raise ConfigError(f"{path}: cannot read checkpoint description ({error})") from None
+    meta = read_json(path, "checkpoint description", ConfigError, missing=f"{folder}: not a checkpoint (no {META})")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ConfigError(f"{path}: not a {FORMAT} checkpoint description")
     if meta.get("version") != VERSION:
@@ -149,7 +145,7 @@ def load_checkpoint(
     try:
         state = load_file(str(folder / WEIGHTS))
     except FileNotFoundError:
-        raise ConfigError(f"{folder}: checkpoint has no {WEIGHTS}") from None
+        raise NotFoundError(f"{folder}: checkpoint has no {WEIGHTS}") from None
     except (SafetensorError, OSError) as error:
         raise ConfigError(f"{folder / WEIGHTS}: cannot read weights ({error})") from None
     _check_state(folder, net, state)
@@ -198,20 +194,8 @@ def _differences(prefix: str, stored: dict[str, Any], expected: dict[str, Any]) 
 
 
 def _plain(value: Any) -> Any:
-    """JSON round trip, so tuples/lists and ints/floats compare as they are stored."""
-    if hasattr(value, "to_dict"):
-        value = value.to_dict()
-    return json.loads(json.dumps(value, default=_json_default))
-
-
-def _json_default(value: Any) -> Any:
-    if hasattr(value, "to_dict"):
-        return value.to_dict()
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+    """As stored in JSON, so tuples/lists compare as they are stored."""
+    return json_safe(value, finite=False)
 
 
 def _folder(path: Path | str) -> Path:

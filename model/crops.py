@@ -26,14 +26,14 @@ bilinearly; a crop pixel whose interpolation touches a hole (or lies outside the
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Literal, Protocol
 
 import cv2
 import numpy as np
 
 from store.camera import Camera
-from store.errors import ConfigError
+from store.errors import ConfigError, check_fields
 from store.scene import Scene
 
 Scale = Literal["metric", "pixel"]
@@ -81,10 +81,7 @@ class CropConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CropConfig:
         """Inverse of :meth:`to_dict`; unknown or missing keys raise :class:`ConfigError`."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"crop: unknown field(s) {', '.join(unknown)}")
+        check_fields(data, cls, "crop")
         for key in ("size_px", "extent"):
             if key not in data:
                 raise ConfigError(f"crop: missing field {key}")

@@ -14,7 +14,6 @@ Shards are concatenated in name order. Everything is held in memory (float16: 64
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ import numpy as np
 
 from store.candidates import hash_str64
 from store.errors import BinpickError
+from store.jsonio import read_json
 
 
 class DatasetError(BinpickError):
@@ -82,12 +82,7 @@ class CropSet:
 def read_meta(folder: Path | str) -> DatasetMeta:
     folder = Path(folder)
     path = folder / "meta.json"
-    try:
-        raw = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DatasetError(f"{folder}: not a dataset folder (no meta.json)") from None
-    except (OSError, json.JSONDecodeError) as error:
-        raise DatasetError(f"{path}: cannot read ({error})") from None
+    raw = read_json(path, error=DatasetError, missing=f"{folder}: not a dataset folder (no meta.json)")
     if not isinstance(raw, dict) or not isinstance(raw.get("crop"), dict) or not isinstance(raw.get("gripper"), dict):
         raise DatasetError(f"{path}: expected an object with 'crop' and 'gripper' objects")
     return DatasetMeta(

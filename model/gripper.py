@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from store.errors import ConfigError
+from store.errors import ConfigError, check_fields
 
 
 @dataclass(frozen=True)
@@ -62,10 +62,7 @@ class Gripper:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], origin: str = "gripper") -> Gripper:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"{origin}: unknown gripper field(s) {', '.join(unknown)}")
+        names = check_fields(data, cls, origin, "gripper field")
         missing = sorted(names - set(data))
         if missing:
             raise ConfigError(f"{origin}: missing gripper field(s) {', '.join(missing)}")

@@ -25,13 +25,13 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import copy
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
 from torch import nn
 
-from store.errors import ConfigError
+from store.errors import ConfigError, check_fields
 
 #: caps on a network's shape, checked before anything is allocated: a checkpoint description
 #: asking for more is refused (the default net is 48 px, widths 8..64, dense 512 / 256).
@@ -80,10 +80,7 @@ class NetConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], origin: str = "NetConfig") -> NetConfig:
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"{origin}: unknown field(s) {', '.join(unknown)}")
+        check_fields(data, cls, origin)
         values = dict(data)
         for key in ("widths", "dense"):
             if key in values:

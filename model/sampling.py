@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import cv2
@@ -42,7 +42,7 @@ import numpy as np
 
 from model.gripper import Gripper
 from store.candidates import Candidates, candidate_ids
-from store.errors import ConfigError
+from store.errors import ConfigError, check_fields
 from store.scene import Scene
 
 _GRADIENT_QUANTUM_M = 1e-5  # metres per pixel per int16 unit fed to cv2.Canny (range +-0.33 m/px)
@@ -148,9 +148,7 @@ class SamplerConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SamplerConfig:
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ConfigError(f"sampler: unknown field(s) {', '.join(unknown)}")
+        check_fields(data, cls, "sampler")
         return cls(**data)
 
 

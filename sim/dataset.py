@@ -45,6 +45,7 @@ from sim.labels import LabelConfig, SceneLabeller
 from sim.workers import map_in_processes
 from store.candidates import hash_str64
 from store.errors import BinpickError
+from store.jsonio import read_json
 from store.read import read_scene
 from store.write import atomic_file, atomic_folder
 
@@ -85,10 +86,7 @@ def find_synthetic_scenes(folder: Path) -> list[Path]:
         raise BinpickError(f"--scenes: {folder} is not a folder")
     found = []
     for gt_path in sorted(folder.rglob(f"*{GT_SUFFIX}")):  # one per scene file
-        try:
-            data = json.loads(gt_path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise BinpickError(f"{gt_path}: cannot read ground truth ({error})") from None
+        data = read_json(gt_path, "ground truth")
         if not isinstance(data, dict):
             raise BinpickError(f"{gt_path}: ground truth is not a JSON object")
         scene_path = gt_path.with_name(str(data.get("scene", "")))

@@ -33,6 +33,7 @@ import trimesh
 from sim.bin import BinConfig
 from sim.camera import StereoCameraConfig
 from store.errors import SceneFormatError
+from store.jsonio import read_json
 from store.write import atomic_paths
 
 FORMAT = "binpick-synthetic-ground-truth"
@@ -113,12 +114,9 @@ def read_ground_truth(path: Path | str) -> GroundTruth:
     path = Path(path)
     if not path.name.endswith(GT_SUFFIX):
         path = gt_path_for(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SceneFormatError(f"{path}: no ground-truth sidecar (is this a synthetic scene?)") from None
-    except (OSError, json.JSONDecodeError) as error:
-        raise SceneFormatError(f"{path}: cannot read ground truth ({error})") from None
+    data = read_json(
+        path, "ground truth", SceneFormatError, missing=f"{path}: no ground-truth sidecar (is this a synthetic scene?)"
+    )
     if data.get("format") != FORMAT or data.get("version") != VERSION:
         raise SceneFormatError(f"{path}: not a binpick ground-truth file of version {VERSION}")
     try:

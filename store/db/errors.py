@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from store import errors
 from store.errors import BinpickError
 
 
@@ -13,7 +14,7 @@ class SchemaVersionError(StoreError):
     """The database was written by a newer binpick (a schema migration this version does not know)."""
 
 
-class NotFoundError(StoreError):
+class NotFoundError(StoreError, errors.NotFoundError):
     """A scene, candidate, model or event the caller named is not in the database."""
 
 

@@ -42,6 +42,7 @@ from store.db.records import (
     operator_problem,
 )
 from store.db.schema import check_not_newer, known_migrations, migrate
+from store.jsonio import json_safe
 from store.scene import Scene, sha256_file
 
 T = TypeVar("T")
@@ -59,18 +60,8 @@ _EVENT_COLUMNS = (
 )
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
-
-
 def _dumps(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, default=_json_default, allow_nan=False)
+    return json.dumps(json_safe(value, finite=False), sort_keys=True, allow_nan=False)
 
 
 def _geometry_matrix(candidates: Candidates) -> np.ndarray:

@@ -10,7 +10,7 @@ import torch
 from model.checkpoint import Checkpoint, load_checkpoint, read_meta, save_checkpoint
 from model.crops import CropConfig
 from model.net import NetConfig, build_net
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
 
 TINY = NetConfig(crop_size=16, widths=(2, 4, 4, 8), dense=(8, 4))
 CROP = CropConfig(size_px=16, extent=0.09)
@@ -90,7 +90,7 @@ def test_weights_that_do_not_fit_the_json_are_refused(tmp_path):
 
 
 def test_missing_and_corrupt_files_are_clear(tmp_path):
-    with pytest.raises(ConfigError, match="not a checkpoint"):
+    with pytest.raises(NotFoundError, match="not a checkpoint"):
         load_checkpoint(tmp_path)
     _, folder = _saved(tmp_path)
     (folder / "model.safetensors").write_bytes(b"garbage")

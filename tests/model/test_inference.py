@@ -14,7 +14,7 @@ from model.gripper import Gripper
 from model.inference import DEFAULT_MODEL, approach_for, load_model, predict_scene, rank, score_candidates
 from model.net import NetConfig, build_net
 from model.sampling import SamplerConfig, sample_candidates
-from store.errors import ConfigError
+from store.errors import NotFoundError
 from tests.model.synthetic import boxes_scene
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -119,7 +119,7 @@ def test_approach_for_checks_indices(tiny_model, scene):
 
 
 def test_load_model_names_the_folder(tmp_path):
-    with pytest.raises(ConfigError, match=str(tmp_path)):
+    with pytest.raises(NotFoundError, match=str(tmp_path)):
         load_model(tmp_path)
 
 

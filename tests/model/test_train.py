@@ -9,7 +9,7 @@ import torch
 from model.data import DatasetError, load_stage, read_meta, split_by_scene
 from model.net import NetConfig, build_net
 from model.train import flip_batch, named_config, train_stage
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
 from tests.model.synthetic_crops import synthetic_crops, write_dataset
 
 NET = NetConfig(crop_size=16, widths=(4, 8, 8, 16), dense=(32, 16))
@@ -148,7 +148,7 @@ def test_dataset_folder_round_trip(tmp_path):
 
 
 def test_dataset_errors_name_the_file(tmp_path):
-    with pytest.raises(DatasetError, match=r"no meta\.json"):
+    with pytest.raises(NotFoundError, match=r"no meta\.json"):
         read_meta(tmp_path)
     data = synthetic_crops(n=10, size=16)
     write_dataset(tmp_path, data, crop={"size_px": 16, "extent": 0.09}, gripper={"name": "g"}, shards=1)
