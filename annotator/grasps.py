@@ -12,10 +12,11 @@ from typing import Protocol
 
 import numpy as np
 
-from annotator.physics import PhysicsHints, friction_angles, hint_region_corners, physics_hints
+from annotator.physics import PhysicsHints, hint_region_corners, physics_hints
 from annotator.poses import four_dof_poses, six_dof_poses
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
+from model.sampling import contact_friction_angles
 from store.candidates import Candidates
 from store.scene import Scene
 
@@ -169,6 +170,6 @@ def build_scene_grasps(scene: Scene, candidates: Candidates, scorer: Scorer, gri
         scores=scores,
         score_kind="sampler" if scorer.version is None else "cnn",
         model_version=scorer.version,
-        friction=friction_angles(scene, candidates) if len(candidates) else np.zeros((0, 2)),
+        friction=contact_friction_angles(scene, candidates),
         gripper=gripper,
     )

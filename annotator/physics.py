@@ -12,12 +12,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from model.gripper import Gripper
-from store.candidates import Candidates
-from store.scene import Scene
 
 #: extra opening beyond the contact width before the jaws close, metres (each side gets half)
 PRE_GRASP_MARGIN_M = 0.01
@@ -35,7 +32,8 @@ class PhysicsHints:
 
     width_in_range: the contact width lies inside the gripper's opening range.
     friction_angle_rad: (2,) angle between each contact's outward image-plane normal and the
-        direction the finger pushes from, compared against ``friction_limit_rad`` = atan(mu).
+        direction the finger pushes from, compared against ``friction_limit_rad`` = atan(mu):
+        the sampler's own test on the sampler's normals (:func:`model.sampling.contact_friction_angles`).
     closing_points: cloud points between the jaws (the material that would be grasped).
     finger_points: cloud points in the way of the two open fingers between the approach's start
         of the fingers and ``MIN_FINGER_REACH_M`` past the grasp centre (the fingers cannot close).
@@ -108,39 +106,6 @@ class PhysicsHints:
             f" clearance {self.clearance_m * 1000:.1f} mm",
         ]
         return "  \n".join(lines)
-
-
-def contact_normals_2d(scene: Scene, contacts_uv: np.ndarray) -> np.ndarray:
-    """Outward image-plane normals at contact pixels, from the depth gradient.
-
-    contacts_uv: (N, 2, 2) pixels -> (N, 2, 2) unit vectors (u, v); outward = towards larger depth
-    (away from the part, which is nearer the camera than what surrounds it). Holes are filled with
-    the largest valid depth first, so a hole beside a part counts as "outside".
-    """
-    depth = scene.depth.copy()
-    if scene.valid.any():
-        depth[~scene.valid] = depth[scene.valid].max()
-    du = cv2.Sobel(depth, cv2.CV_32F, 1, 0, ksize=5)
-    dv = cv2.Sobel(depth, cv2.CV_32F, 0, 1, ksize=5)
-    px = np.rint(contacts_uv).astype(np.int64)
-    cols = np.clip(px[..., 0], 0, scene.width - 1)
-    rows = np.clip(px[..., 1], 0, scene.height - 1)
-    g = np.stack([du[rows, cols], dv[rows, cols]], axis=-1).astype(np.float64)
-    return g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)
-
-
-def friction_angles(scene: Scene, candidates: Candidates) -> np.ndarray:
-    """(N, 2) radians: angle between each contact's outward normal and the opposite of its push.
-
-    Finger 1 pushes from contact 1 towards contact 2 (along ``u``), so its contact's outward
-    normal should point along ``-u``; finger 2's along ``+u``.
-    """
-    normals = contact_normals_2d(scene, candidates.contacts_uv)
-    d = candidates.contacts_uv[:, 1].astype(np.float64) - candidates.contacts_uv[:, 0]
-    u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    cos1 = np.einsum("nk,nk->n", normals[:, 0], -u)
-    cos2 = np.einsum("nk,nk->n", normals[:, 1], u)
-    return np.arccos(np.clip(np.stack([cos1, cos2], axis=1), -1.0, 1.0))
 
 
 def pre_grasp_opening(width_m: float, gripper: Gripper) -> float:

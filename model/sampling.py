@@ -564,6 +564,27 @@ def friction_cone_angles(contacts_uv: np.ndarray, normals: np.ndarray) -> np.nda
     return np.arccos(np.clip(np.stack([cos1, cos2], axis=1), -1.0, 1.0))
 
 
+def contact_friction_angles(scene: Scene, candidates: Candidates) -> np.ndarray:
+    """(N, 2) radians: the sampler's friction-cone test (:func:`friction_cone_angles`) on the
+    sampler's own normals, for candidates from anywhere (the app's physics hints).
+
+    The normals are the unit depth gradient of :func:`detect_edges` (hole filling, smoothing and
+    Sobel of the configuration the candidates were sampled with, recorded in their ``sampler``;
+    the default configuration otherwise) at each contact's nearest pixel.
+    """
+    if not len(candidates):
+        return np.zeros((0, 2))
+    recorded = candidates.sampler.get("config") if isinstance(candidates.sampler, dict) else None
+    try:
+        config = SamplerConfig.from_dict(recorded) if isinstance(recorded, dict) else SamplerConfig()
+    except (ConfigError, TypeError):  # a configuration of another binpick version
+        config = SamplerConfig()
+    edge_map = detect_edges(scene, config)
+    rows, cols = nearest_pixel(candidates.contacts_uv.reshape(-1, 2), scene.depth.shape)
+    normals = _unit2(edge_map.gradient_at(np.stack([cols, rows], axis=1))).reshape(-1, 2, 2)
+    return friction_cone_angles(candidates.contacts_uv, normals)
+
+
 # --- 4: suppression ------------------------------------------------------------------------------
 
 

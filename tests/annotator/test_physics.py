@@ -5,8 +5,10 @@ import math
 import numpy as np
 
 from annotator.grasps import SamplerQualityScorer, build_scene_grasps
-from annotator.physics import COLLISION_POINTS, friction_angles
+from annotator.physics import COLLISION_POINTS
 from annotator.poses import four_dof_poses
+from model.sampling import SamplerConfig, sample_candidates
+from model.sampling import contact_friction_angles as friction_angles
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
 
 
@@ -39,11 +41,21 @@ def test_a_grasp_wider_than_the_stroke_on_the_floor_is_flagged():
 def test_friction_angles_across_the_box_are_small_and_pushing_from_inside_is_large():
     g = grasps()
     c = g.candidates.subset(np.arange(1, 6))
-    assert np.all(friction_angles(g.scene, c) < math.radians(20))  # near the corners the 5x5 gradient tilts
+    assert np.all(friction_angles(g.scene, c) < math.radians(20))  # near the corners the gradient tilts
     uv = c.contacts_uv.copy()
     uv[:, 1] = 2 * uv[:, 0] - uv[:, 1]  # contact 2 mirrored to the far side of contact 1: closing points outwards
     outwards = type(c)(**{**c.arrays(), "contacts_uv": uv}, scene_id=c.scene_id)
     assert np.all(friction_angles(g.scene, outwards)[:, 0] > math.radians(160))
+
+
+def test_the_hints_friction_angles_are_the_samplers_own_test():
+    scene = box_scene(1)
+    sampled = sample_candidates(scene, GRIPPER, SamplerConfig())
+    assert len(sampled) > 0
+    angles = friction_angles(scene, sampled)
+    assert np.all(angles <= GRIPPER.friction_half_angle_rad + 1e-6)  # every sampled grasp passes in the app too
+    quality = 1.0 - angles.max(axis=1) / GRIPPER.friction_half_angle_rad  # the sampler's quality, from the same normals
+    assert np.allclose(quality, sampled.quality, atol=1e-5)
 
 
 def test_four_dof_pose_approaches_along_the_view_axis_with_x_along_closing():
