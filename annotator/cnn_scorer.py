@@ -2,26 +2,17 @@
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
 
 from annotator.grasps import GraspDetails
+from model.checkpoint import model_version
 from model.crops import extract_crops
 from model.gripper import Gripper
 from model.inference import GraspModel, approach_for, load_model, score_candidates
 from store.candidates import Candidates
 from store.scene import Scene
-
-
-def model_version(folder: Path) -> str:
-    """``<folder name>-<12 hex of the sha256 over the folder's files>``: names the exact weights."""
-    digest = hashlib.sha256()
-    for path in sorted(p for p in Path(folder).iterdir() if p.is_file()):
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
-    return f"{Path(folder).name}-{digest.hexdigest()[:12]}"
 
 
 class CnnScorer:

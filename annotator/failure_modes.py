@@ -461,7 +461,7 @@ def failure_report(
     likely label errors cover all labels with out-of-sample scores (Cleanlab's setting). k
     fine-tunes cost k retrains.
     """
-    from annotator.cnn_scorer import model_version
+    from model.checkpoint import model_version
     from model.inference import load_model
 
     if not 0.0 < threshold < 1.0:

@@ -13,7 +13,7 @@ from typing import Protocol
 import numpy as np
 
 from annotator.physics import PhysicsHints, hint_region_corners, physics_hints
-from annotator.poses import four_dof_poses, six_dof_poses
+from model.approach import four_dof_poses, six_dof_poses
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
 from model.sampling import contact_friction_angles

@@ -332,8 +332,7 @@ def latest_parent(store: LabelStore) -> Path | None:
 
 def ensure_registered(store: LabelStore, folder: Path) -> str:
     """The version of the checkpoint ``folder`` (``annotator.cnn_scorer.model_version``), registered if new."""
-    from annotator.cnn_scorer import model_version
-    from model.checkpoint import read_meta
+    from model.checkpoint import model_version, read_meta
 
     version = model_version(folder)
     if version not in {m.version for m in store.models()}:
@@ -457,8 +456,8 @@ def retrain(
     from model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
     from model.data import CropSet, split_by_scene
     from model.inference import checkpoint_crop
-    from model.net import NetConfig, build_net
-    from model.train import named_config, pick_device, train_stage
+    from model.net import NetConfig, build_net, pick_device
+    from model.train import named_config, train_stage
 
     config = config or RetrainConfig()
     say = log or (lambda _line: None)
@@ -636,7 +635,7 @@ def score_database(
 
 
 def _register(store: LabelStore, out: Path, checkpoint: Any, parent_version: str | None, info: dict[str, Any]) -> str:
-    from annotator.cnn_scorer import model_version
+    from model.checkpoint import model_version
 
     version = model_version(out)
     meta = checkpoint.meta()
@@ -734,7 +733,8 @@ def out_of_fold_scores(
     """
     from model.checkpoint import load_checkpoint
     from model.data import CropSet
-    from model.train import named_config, pick_device, predict_batched, train_stage
+    from model.net import pick_device
+    from model.train import named_config, predict_batched, train_stage
 
     fold = scene_folds(scene_id, folds, seed)
     parent_net = load_checkpoint(parent).net  # read once; each fold fine-tunes a copy

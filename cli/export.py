@@ -77,7 +77,7 @@ def run(args: ExportArgs) -> dict[str, Any]:
                 raise ConfigError(
                     "no model to take the crop configuration from: give --model CKPT or --crop-size N --crop-extent-m M"
                 )
-            from annotator.cnn_scorer import model_version
+            from model.checkpoint import model_version
 
             meta = read_meta(folder)
             crop = CropConfig.from_dict(meta["crop"])

@@ -64,8 +64,8 @@ def train(args: TrainArgs) -> dict[str, Any]:
     from model.crops import CropConfig
     from model.data import load_stage
     from model.data import read_meta as read_dataset_meta
-    from model.net import NetConfig, build_net
-    from model.train import named_config, pick_device, train_stage
+    from model.net import NetConfig, build_net, pick_device
+    from model.train import named_config, train_stage
 
     if args.stage not in (1, 2):
         raise ConfigError(f"--stage must be 1 or 2, got {args.stage}")

@@ -34,6 +34,9 @@ import numpy as np
 from model.crops import apply_affines
 from store.camera import Camera, TelecentricCamera
 
+#: the 4-DoF approach direction: straight along the camera's view axis (+z, into the scene)
+VIEW_AXIS = np.array([0.0, 0.0, 1.0])
+
 
 def _rows(name: str, array: np.ndarray, size: int) -> np.ndarray:
     a = np.asarray(array, dtype=np.float64)
@@ -189,16 +192,30 @@ def four_dof_approach(n: int, length_m: float) -> np.ndarray:
     return v
 
 
-def four_dof_poses(center_m: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
-    """The 4-DoF baseline: (N, 4, 4) T_camera_gripper approaching along the camera's +z.
-
-    center_m: (N, 3); angle_rad: (N,) image angle ψ of the closing direction. The closing axis is
-    ``(cos ψ, sin ψ, 0)`` in the camera frame: a rotation about the view axis only.
-    """
-    P = _rows("center_m", center_m, 3)
+def closing_from_angle(angle_rad: np.ndarray) -> np.ndarray:
+    """(N, 3) closing directions ``(cos ψ, sin ψ, 0)`` (camera frame) of image angles ψ (N,)."""
     psi = np.asarray(angle_rad, dtype=np.float64).reshape(-1)
-    closing = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
-    return gripper_poses(P, closing, four_dof_approach(len(P), 1.0))
+    return np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
+
+
+def four_dof_poses(center_m: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """The 4-DoF baseline: (N, 4, 4) T_camera_gripper approaching straight along the camera's +z
+    (:data:`VIEW_AXIS`): a rotation about the view axis only.
+
+    center_m: (N, 3); closing: (N, 3) closing directions (e.g. ``Candidates.closing_m``, or
+    :func:`closing_from_angle` of the image angles), made perpendicular to the view axis.
+    """
+    P = _rows("center_m", np.asarray(center_m).reshape(-1, 3), 3)
+    return gripper_poses(P, _rows("closing", np.asarray(closing).reshape(-1, 3), 3), four_dof_approach(len(P), 1.0))
+
+
+def six_dof_poses(center_m: np.ndarray, closing: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) T_camera_gripper from approach pose vectors ``v`` (N, 3) (centre -> tip, opposite
+    to the approach); rows whose ``v`` is NaN (no prediction) get the 4-DoF pose."""
+    v = np.asarray(v, dtype=np.float64).reshape(-1, 3)
+    v = np.where(np.isfinite(v).all(axis=1, keepdims=True), v, -VIEW_AXIS)
+    P = _rows("center_m", np.asarray(center_m).reshape(-1, 3), 3)
+    return gripper_poses(P, _rows("closing", np.asarray(closing).reshape(-1, 3), 3), v)
 
 
 # --- Euler angles (boundary format) --------------------------------------------------------------

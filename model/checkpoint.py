@@ -15,6 +15,7 @@ the file raises one :class:`ConfigError` naming every field that differs.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -87,6 +88,15 @@ def save_checkpoint(checkpoint: Checkpoint, folder: Path | str) -> Path:
     checkpoint.path = folder
     checkpoint.created = meta["created"]
     return folder
+
+
+def model_version(folder: Path | str) -> str:
+    """``<folder name>-<12 hex of the sha256 over the folder's files>``: names the exact weights."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in Path(folder).iterdir() if p.is_file()):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return f"{Path(folder).name}-{digest.hexdigest()[:12]}"
 
 
 def read_meta(folder: Path | str) -> dict[str, Any]:

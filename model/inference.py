@@ -34,8 +34,7 @@ from model.approach import approach_from_crop_dot, gripper_poses, heatmap_peaks
 from model.checkpoint import Checkpoint, load_checkpoint
 from model.crops import CropConfig, Crops, apply_affines, extract_crops
 from model.gripper import Gripper
-from model.net import GraspNet, fuse_for_inference
-from model.train import pick_device
+from model.net import GraspNet, fuse_for_inference, pick_device
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
 from store.scene import Scene

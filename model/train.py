@@ -49,7 +49,7 @@ from tqdm import tqdm
 from model.data import CropSet, split_by_scene
 from model.loss import FocalLossConfig, heatmap_loss, quality_loss
 from model.metrics import approach_metrics, quality_metrics
-from model.net import GraspNet
+from model.net import GraspNet, pick_device
 from store.errors import ConfigError
 from store.write import atomic_file
 
@@ -171,13 +171,6 @@ def set_threads(threads: int | None) -> int:
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     torch.set_num_threads(max(1, threads))
     return torch.get_num_threads()
-
-
-def pick_device(device: str | torch.device | None = None) -> torch.device:
-    """``device`` if given, else CUDA when available, else the CPU."""
-    if device:
-        return torch.device(device)
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
 @dataclass

@@ -21,10 +21,10 @@ from annotator.catalog import SceneCatalog
 from annotator.grasps import SceneGrasps, Scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
-from annotator.poses import VIEW_AXIS
 from annotator.progress import Progress, progress_summary
 from annotator.queue import CandidateFilter
 from annotator.session import LabellingSession
+from model.approach import VIEW_AXIS
 from store.errors import BinpickError
 from viewer.candidate_overlay import CandidateOverlay, legend_markdown
 from viewer.crop_view import render_crop

@@ -6,7 +6,7 @@ import numpy as np
 
 from annotator.grasps import SamplerQualityScorer, build_scene_grasps
 from annotator.physics import COLLISION_POINTS
-from annotator.poses import four_dof_poses
+from model.approach import four_dof_poses
 from model.sampling import SamplerConfig, sample_candidates
 from model.sampling import contact_friction_angles as friction_angles
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene

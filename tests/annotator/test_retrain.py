@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 
-from annotator.cnn_scorer import model_version
 from annotator.failure_modes import held_out_scenes
 from annotator.retrain import (
     LabelRule,
@@ -21,7 +20,7 @@ from annotator.retrain import (
     scene_folds,
     training_labels,
 )
-from model.checkpoint import read_meta
+from model.checkpoint import model_version, read_meta
 from model.crops import CropConfig
 from store.errors import ConfigError, SceneFormatError
 from tests.annotator.labelled_db import TINY_CROP, add_box_scene, labelled_db, tiny_checkpoint

@@ -11,6 +11,7 @@ from model.approach import (
     approach_dot_in_crop,
     approach_from_crop_dot,
     approach_from_euler,
+    closing_from_angle,
     euler_from_approach,
     four_dof_approach,
     four_dof_poses,
@@ -137,7 +138,7 @@ def test_gripper_pose_axes():
 
 
 def test_four_dof_pose_approaches_along_the_view_axis():
-    T = four_dof_poses(np.array([[0.0, 0.1, 0.5]]), np.array([np.pi / 6]))
+    T = four_dof_poses(np.array([[0.0, 0.1, 0.5]]), closing_from_angle(np.array([np.pi / 6])))
     assert np.allclose(T[0, :3, 2], [0, 0, 1])
     assert np.allclose(T[0, :3, 0], [np.cos(np.pi / 6), np.sin(np.pi / 6), 0])
 
