@@ -1,6 +1,8 @@
-"""The ``load`` bench section runs and reports its keys (no timing thresholds here)."""
+"""The ``load`` bench section on the real capture: both medians measured (no timing thresholds here)."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 
@@ -11,9 +13,13 @@ from tests.conftest import ENSENSO_ZIP, require_real
 @pytest.mark.real_data
 def test_load_bench_reports_both_medians_in_milliseconds():
     require_real(ENSENSO_ZIP)
+    assert bench.find_real_ensenso_zip().exists()
     results = bench.run(quick=True)
-    assert results["load_ensenso_ms"] > 0 and results["load_tiff_ms"] > 0
-    assert results["load_ensenso_cold_ms"] > 0
+    assert "load_ensenso_note" not in results  # the real capture was timed, not the synthetic stand-in
+    keys = ("load_ensenso_ms", "load_ensenso_cold_ms", "load_tiff_ms", "load_tiff_zlib_ms")
+    for key in keys:
+        assert isinstance(results[key], float) and math.isfinite(results[key]) and results[key] > 0, key
+    assert set(results) == set(keys)
 
 
 @pytest.mark.real_data

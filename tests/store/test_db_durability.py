@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -101,7 +102,9 @@ def test_a_store_is_safe_to_share_between_threads(db):
         assert len(set(event_ids)) == 200 == store.stats()["label_events"]["total"]
 
 
-def _hold_write_lock(path: Path, seconds: float):
+def _hold_write_lock(path: Path, seconds: float, releasing=None):
+    """Hold the database's write lock for ``seconds`` in a thread; ``releasing`` (an Event) is set
+    just before the lock is given up."""
     import sqlite3
     import threading
 
@@ -112,6 +115,8 @@ def _hold_write_lock(path: Path, seconds: float):
         conn.execute("BEGIN IMMEDIATE")
         locked.set()
         time.sleep(seconds)
+        if releasing is not None:
+            releasing.set()
         conn.execute("COMMIT")
         conn.close()
 
@@ -124,13 +129,15 @@ def _hold_write_lock(path: Path, seconds: float):
 def test_a_writer_waits_for_a_long_transaction_instead_of_failing(db):
     with LabelStore.open(db) as store:
         candidate = store.db.execute("SELECT id FROM candidates LIMIT 1").fetchone()[0]
-        holder = _hold_write_lock(db, 0.5)
+        releasing = threading.Event()
+        holder = _hold_write_lock(db, 0.5, releasing)
         assert store.stats()["label_events"]["total"] == 0  # readers do not wait for the writer
-        start = time.perf_counter()
         event = store.append_label(candidate, "feasible", "ana")
-        waited = time.perf_counter() - start
+        # the write went through only once the other transaction was giving up its lock (an
+        # ordering of events, not a duration: it holds however slow the machine is)
+        assert releasing.is_set()
         holder.join()
-        assert store.event(event.id) == event and waited > 0.2
+        assert store.event(event.id) == event
         assert store.current_labels(operator="ana") == {candidate: "feasible"}
 
 

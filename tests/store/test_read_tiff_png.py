@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -155,9 +154,11 @@ def test_find_scenes_in_the_shared_real_data():
 
 
 def test_folder_that_is_not_a_file_camera_is_not_a_scene(tmp_path):
-    with pytest.raises(SceneFormatError, match="not an Ensenso file camera"):
+    (tmp_path / "notes.txt").write_text("not a capture")
+    with pytest.raises(SceneFormatError, match="not an Ensenso file camera") as error:
         read_scene(tmp_path)
-    assert Path(tmp_path).is_dir()
+    assert str(tmp_path) in str(error.value) and "\n" not in str(error.value)  # one line naming the folder
+    assert find_scenes(tmp_path) == []  # and the folder's search finds no scene in it
 
 
 def world_render(h: int = 5, w: int = 7, ps: float = 0.0005, rows_along_minus_y: bool = True) -> np.ndarray:
