@@ -19,7 +19,7 @@ import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from store.errors import ConfigError, check_fields
+from store.errors import ConfigError, NotFoundError, check_fields
 
 SPECIAL_KEYS = frozenset(
     "space enter escape tab backspace delete insert home end pageup pagedown "
@@ -61,6 +61,8 @@ class Hotkeys:
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text())
+        except FileNotFoundError as error:
+            raise NotFoundError(f"{path}: cannot read hotkey file ({error.strerror})") from None
         except OSError as error:
             raise ConfigError(f"{path}: cannot read hotkey file ({error.strerror})") from None
         except tomllib.TOMLDecodeError as error:

@@ -23,7 +23,7 @@ import numpy as np
 import tyro
 
 from cli.scene_args import SceneArgs
-from store.errors import BinpickError, ConfigError, SceneFormatError, printable
+from store.errors import BinpickError, ConfigError, NotFoundError, SceneFormatError, printable
 from store.read import ReadOptions, find_scenes, read_scenes
 from store.readers.ensenso import is_file_camera_folder
 from store.scene import Scene
@@ -145,7 +145,7 @@ def main(argv: list[str]) -> int:
         if args.preview.suffix.lower() != ".png":
             raise ConfigError(f"--preview: {args.preview} must end in .png")
         if not args.preview.parent.is_dir():
-            raise ConfigError(f"--preview: folder {args.preview.parent} does not exist")
+            raise NotFoundError(f"--preview: folder {args.preview.parent} does not exist")
     scenes, errors = collect(args.paths, options)
     for scene in scenes:
         r = report(scene)

@@ -43,7 +43,7 @@ from model.sampling import (
     sample_with_edges,
 )
 from store.candidates import Candidates, id_to_hex
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
 from store.read import read_scene
 from store.scene import Scene
 from store.write import atomic_paths
@@ -193,7 +193,7 @@ def _write_atomic(flag: str, path: Path, write: Callable[[IO[bytes]], object]) -
     :class:`ConfigError` naming ``flag`` and the path on any file-system error, nothing left behind."""
     folder = path.resolve().parent
     if not folder.is_dir():
-        raise ConfigError(f"{flag}: folder {folder} does not exist")
+        raise NotFoundError(f"{flag}: folder {folder} does not exist")
     if path.is_dir():
         raise ConfigError(f"{flag}: {path} is a folder; give a file name")
     try:

@@ -26,7 +26,7 @@ from annotator.queue import ORDERS
 from annotator.session import check_operator
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
 from store.read import find_scenes
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -71,7 +71,7 @@ def scene_entries(paths: list[Path]) -> list[SceneEntry]:
     entries: list[SceneEntry] = []
     for path in paths or [SAMPLE_SCENES]:
         if not path.exists():
-            raise ConfigError(f"{path}: no such file or folder")
+            raise NotFoundError(f"{path}: no such file or folder")
         files = find_scenes(path) if path.is_dir() and not _is_file_camera(path) else [path]
         entries += [SceneEntry(name=_short_name(f, path), path=f) for f in files]
     if not entries:

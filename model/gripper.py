@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from store.errors import ConfigError, check_fields
+from store.errors import ConfigError, NotFoundError, check_fields
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,8 @@ class Gripper:
         path = Path(path)
         try:
             text = path.read_text()
+        except FileNotFoundError as error:
+            raise NotFoundError(f"{path}: cannot read gripper file ({error.strerror})") from None
         except OSError as error:
             raise ConfigError(f"{path}: cannot read gripper file ({error.strerror})") from None
         try:

@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 import trimesh
 
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
 
 ShapeKind = Literal["box", "cylinder", "mesh"]
 
@@ -227,7 +227,7 @@ def load_mesh_part(path: Path | str, units: str, *, wide: bool | None = None, pi
     if path.suffix.lower() not in (".stl", ".obj", ".ply"):
         raise ConfigError(f"{path}: part mesh must be .stl, .obj or .ply")
     if not path.is_file():
-        raise ConfigError(f"{path}: no such mesh file")
+        raise NotFoundError(f"{path}: no such mesh file")
     try:
         loaded = trimesh.load(path, force="mesh")
     except Exception as error:  # trimesh raises many kinds for corrupt files

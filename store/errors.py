@@ -27,6 +27,10 @@ class NotFoundError(BinpickError):
     """A file, folder, checkpoint or record the caller named does not exist."""
 
 
+class SceneNotFoundError(SceneFormatError, NotFoundError):
+    """A scene file (or a file of an Ensenso file camera) the caller named does not exist."""
+
+
 def printable(text: str) -> str:
     """``text`` on one line that a terminal shows as it is: control characters (newlines, escape
     sequences in a file name, ...) are written as Python escapes (``\\n``, ``\\x1b``)."""

@@ -17,7 +17,7 @@ import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
-from store.errors import SceneFormatError
+from store.errors import SceneFormatError, SceneNotFoundError
 from store.readers import common, ensenso, pcd, ply, png, tiff
 from store.readers.options import ReadOptions
 from store.scene import Scene
@@ -51,7 +51,7 @@ def read_scenes(path: Path | str, options: ReadOptions | None = None) -> list[Sc
             )
         return ensenso.read(path, options)
     if not path.exists():
-        raise SceneFormatError(f"{path}: no such file or folder")
+        raise SceneNotFoundError(f"{path}: no such file or folder")
     reader = _READERS.get(path.suffix.lower())
     if reader is not None:
         common.check_regular_file(path)

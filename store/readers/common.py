@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from store.camera import Camera, pixel_grid
-from store.errors import SceneFormatError
+from store.errors import SceneFormatError, SceneNotFoundError
 from store.open3d_import import open3d
 from store.scene import Scene, SceneSource
 
@@ -116,7 +116,7 @@ def read_bytes(path: Path) -> bytes:
     try:
         return path.read_bytes()
     except FileNotFoundError:
-        raise SceneFormatError(f"{path}: no such file") from None
+        raise SceneNotFoundError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise SceneFormatError(f"{path}: is a folder, expected a file") from None
     except OSError as error:

@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 
 from annotator.hotkeys import Hotkeys
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
 
 
 def test_defaults_are_the_documented_keys():
@@ -43,5 +43,5 @@ def test_bad_files_name_the_problem(tmp_path, text, message):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(ConfigError, match="cannot read hotkey file"):
+    with pytest.raises(NotFoundError, match="cannot read hotkey file"):
         Hotkeys.load(tmp_path / "nope.toml")

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from model.gripper import Gripper
-from store.errors import ConfigError
+from store.errors import ConfigError, NotFoundError
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_scenes" / "gripper.toml"
 
@@ -52,5 +52,5 @@ def test_bad_gripper_files_name_the_problem(tmp_path, text, message):
 
 
 def test_missing_file_names_the_path(tmp_path):
-    with pytest.raises(ConfigError, match=r"nope\.toml"):
+    with pytest.raises(NotFoundError, match=r"nope\.toml"):
         Gripper.load(tmp_path / "nope.toml")
