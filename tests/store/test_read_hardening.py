@@ -39,10 +39,14 @@ def inspect_line(capsys, path: Path) -> str:
 
 
 def peak_rss_of_inspect(path: Path) -> tuple[int, str]:
-    """(peak resident memory in bytes, stderr) of ``binpick inspect PATH`` in a fresh process."""
+    """(peak resident memory in bytes, stderr) of ``binpick inspect PATH`` in a fresh process.
+
+    The peak is the process's own ``VmHWM`` (reset by exec), not ``ru_maxrss``, which Linux
+    carries over from the forked copy of this (large) test process."""
     code = (
-        "import resource, sys\nfrom cli.main import main\nrc = main(['inspect', sys.argv[1]])\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)\nsys.exit(rc)"
+        "import sys\nfrom cli.main import main\nrc = main(['inspect', sys.argv[1]])\n"
+        "hwm = [line for line in open('/proc/self/status') if line.startswith('VmHWM:')][0]\n"
+        "print(int(hwm.split()[1]) * 1024)\nsys.exit(rc)"
     )
     done = subprocess.run(
         [sys.executable, "-c", code, str(path)], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False
