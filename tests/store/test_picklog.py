@@ -31,10 +31,19 @@ def _one(record: dict) -> PickRecord:
 def test_a_full_record_round_trips_through_a_file(tmp_path):
     records = [
         PickRecord(
-            scene="a.tif", outcome="failure", T_camera_gripper=np.eye(4), width_m=0.03, failure_cause="slipped",
-            time="2026-12-16T10:00:00.000Z", model_version="m1", approach="4dof", width_at_close_m=0.0,
-            attempt=3, cycle="c1", extra={"part": "tee", "score": 0.5},
-        ),  # fmt: skip
+            scene="a.tif",
+            outcome="failure",
+            T_camera_gripper=np.eye(4),
+            width_m=0.03,
+            failure_cause="slipped",
+            time="2026-12-16T10:00:00.000Z",
+            model_version="m1",
+            approach="4dof",
+            width_at_close_m=0.0,
+            attempt=3,
+            cycle="c1",
+            extra={"part": "tee", "score": 0.5},
+        ),
         PickRecord(scene="sha256:" + "0" * 64, outcome="success", candidate_id="00000000000000ab"),
     ]
     path = tmp_path / "log.jsonl"
@@ -85,7 +94,7 @@ def test_every_bad_field_is_one_error_naming_the_line_and_the_field(field, chang
 @pytest.mark.parametrize("key", ["scene", "outcome"])
 def test_a_missing_required_field_is_named(key):
     record = {k: v for k, v in GOOD.items() if k != key}
-    with pytest.raises(PickLogError, match=f"log.jsonl:1: {key}: missing"):
+    with pytest.raises(PickLogError, match=rf"log\.jsonl:1: {key}: missing"):
         parse_lines([json.dumps(record)], "log.jsonl")
 
 
@@ -99,7 +108,7 @@ def test_check_lines_keeps_the_good_lines_and_names_every_bad_one():
 def test_non_utf8_and_nan_are_errors_not_tracebacks(tmp_path):
     path = tmp_path / "log.jsonl"
     path.write_bytes(json.dumps(GOOD).encode() + b"\n\xff\xfe\n")
-    with pytest.raises(PickLogError, match="log.jsonl:2: not UTF-8"):
+    with pytest.raises(PickLogError, match=r"log\.jsonl:2: not UTF-8"):
         read_pick_log(path)
     with pytest.raises(PickLogError, match=":1: not valid JSON"):
         parse_lines(['{"scene": "a", "outcome": "success", "candidate_id": "00000000000000ab", "width_m": NaN}'], "x")
