@@ -12,7 +12,8 @@ The dataset folder (read by :mod:`model.data`)::
                             "scenes": [...], "counts": {...}}
     stage1/shard-00000.npz crops float16 (N, 1, S, S), label uint8 (N,) (1 = feasible),
                            scene <U64 (N,), part <U32 (N,); also reason uint8 (N,) (index into
-                           sim.labels.REASONS), candidate_id int64 (N,)
+                           sim.labels.REASONS), feasible_4dof uint8 (N,) (straight down
+                           succeeds), reason_4dof uint8 (N,), candidate_id int64 (N,)
     stage2/shard-00000.npz crops float16 (N, 1, S, S), target_uv int16 (N, 2) crop pixel (col, row)
                            of the approach label, scene, part; also approach_v float32 (N, 3)
                            (camera frame, metres), tilt_deg float32 (N,), candidate_id int64 (N,)
@@ -108,6 +109,8 @@ def _crop_arrays(scene, candidates, labels, config: DatasetConfig, name: str, pa
         "scene": np.full(n, name, dtype="<U64"),
         "part": np.full(n, part, dtype="<U32"),
         "reason": labels.reason.astype(np.uint8),
+        "feasible_4dof": labels.feasible_4dof.astype(np.uint8),
+        "reason_4dof": labels.reason_4dof.astype(np.uint8),
         "candidate_id": candidates.ids.astype(np.int64),
         "source": np.full(n, source, dtype="<U12"),
     }
@@ -172,7 +175,8 @@ def label_scene(path: Path, config: DatasetConfig, preview: bool = False) -> dic
         "stage1": len(stage1["crops"]),
         "stage2": len(stage2["crops"]),
         "dot_outside_crop": outside + e_outside,
-        "free_4dof": int(labels.free_4dof.sum()),
+        "feasible_4dof": int(labels.feasible_4dof.sum()),
+        "feasible_6dof": int(labels.feasible_6dof.sum()),
         "reasons": labels.reason_counts(),
         "seconds": {"sample": t1 - t0, "label": t2 - t1, "crop": t3 - t2},
     }

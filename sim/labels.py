@@ -13,14 +13,31 @@ Stage 1 (feasible / infeasible), judged against the meshes and poses, not the no
    ``atan(mu)``), and their distance is inside the gripper's opening range.
 3. *Occlusion.* At most ``max_occluded_fraction`` of the instance's camera-facing surface is hidden
    from the camera by other parts or the bin.
-4. *Collision.* Some approach (below) moves the gripper in without touching anything.
+4. *Torque* (the paper's wrench criterion). Lifted, the part hangs from the contact line; gravity
+   acts at its centre of mass (from the mesh, and its mass from the mesh volume and
+   ``GroundTruth.density_kg_m3``). Two soft-finger contacts pressed with ``grip_force_n`` resist
+   the load's component across the contact line ``f_t`` by friction (up to ``2 mu F``) and its
+   torque about the contact line ``tau`` by torsional friction over a contact patch of radius
+   ``contact_patch_m`` (up to ``2 (2/3) mu F a``); the grasp holds when
+   ``(f_t / 2 mu F)^2 + (tau / (4/3) mu F a)^2 <= 1`` (an elliptic limit surface). A grasp far
+   from the centre of mass of a long, heavy part fails here.
+5. *Collision.* Some approach of the approach set (below) moves the gripper in without touching anything.
 
-Stage 2 (the approach label, METHOD.md): approach vectors ``v`` are sampled on the plane
-perpendicular to the stroke (``approach_samples`` around the circle, those within ``max_tilt_deg``
-of "up" kept), and the gripper is swept in along each: first against the part itself in its
-object frame, then against the other parts and the bin in the heap. Of the collision-free ones the
-most upward (smallest dot product with gravity) is the label; its tip ``P + v`` projected into the
-crop (:func:`model.approach.approach_dot_in_crop`) is the positive pixel.
+The approach set is the plane perpendicular to the stroke (``approach_samples`` around the circle,
+those within ``max_tilt_deg`` of "up" kept) **plus straight down** the camera axis (the 4-DoF
+approach, ``v = [0, 0, -L]``). For the perpendicular approaches the fingers close along the
+candidate's stroke; for the straight-down one they close on the horizontal line a 4-DoF gripper
+closes on (:meth:`SceneLabeller.judge`), so checks 1-5 are made for both routes. A candidate is
+**stage-1 feasible when some approach in the set succeeds**; ``feasible_4dof`` (the straight-down
+approach succeeds) is kept separately, and each route keeps the reason it failed (``reason``:
+the perpendicular route, ``reason_4dof``: straight down; ``reason`` is 0 when either succeeds).
+
+Stage 2 (the approach label, METHOD.md): each perpendicular approach is swept in against the part
+itself in its object frame, then against the other parts and the bin in the heap. Of the
+successful approaches of the set (the collision-free perpendicular ones when that route's checks
+pass, straight down when it succeeds) the most upward (smallest dot product with gravity) is the
+label; its tip ``P + v`` projected into the crop (:func:`model.approach.approach_dot_in_crop`) is
+the positive pixel.
 
 The gripper's volume (gripper frame: origin between the touch points, z the approach direction, x
 the closing direction): two fingers (``finger_thickness_m`` along x outside the open width,
@@ -58,7 +75,15 @@ REASONS = (
     "width",  # outside the gripper's opening range
     "occluded",  # the part is mostly hidden
     "collision",  # every approach collides
+    "torque",  # gravity's torque about the contact line exceeds the friction (checked before collision)
 )
+
+#: the order checks are made in (a reason's code is its index in REASONS, which stays stable)
+CHECK_ORDER = ("no_touch", "not_one_part", "contact_off_part", "not_antipodal", "width", "occluded", "torque",
+               "collision")  # fmt: skip
+GRAVITY_M_S2 = 9.81
+#: the density of a part whose ground truth records none (steel), kg/m^3
+DEFAULT_DENSITY_KG_M3 = 7800.0
 
 
 @dataclass(frozen=True)
@@ -77,6 +102,8 @@ class LabelConfig:
     heap_voxel_m: float = 0.002
     point_spacing_m: float = 0.0035
     surface_samples: int = 3000
+    grip_force_n: float = 80.0
+    contact_patch_m: float = 0.005
 
     def __post_init__(self) -> None:
         for key, value in asdict(self).items():
@@ -95,13 +122,17 @@ class LabelConfig:
 class GraspLabels:
     """Labels of N candidates, struct of arrays (camera frame, metres).
 
-    feasible: (N,) bool, the stage-1 label. reason: (N,) int8 index into :data:`REASONS`.
-    instance: (N,) int16 the part both fingers touch (-1 none). touch_m: (N, 2, 3) the touch
-    points (NaN where none). width_m: (N,) their distance. occluded_fraction: (N,) of that part.
-    approach_v: (N, 3) the stage-2 approach vector (length L), NaN where there is none.
-    tilt_deg: (N,) angle between ``approach_v`` and "up". free_4dof: (N,) bool, the 4-DoF grasp
-    (straight down the camera's z axis, fingers closing perpendicular to it) would succeed:
-    :meth:`SceneLabeller.judge` with ``v = [0, 0, -L]``.
+    feasible: (N,) bool, the stage-1 label (some approach of the set succeeds). reason: (N,) int8
+    index into :data:`REASONS`, why the perpendicular route fails (0 where the candidate is
+    feasible by either route). instance: (N,) int16 the part both fingers touch (-1 none).
+    touch_m: (N, 2, 3) the touch points (NaN where none). width_m: (N,) their distance.
+    occluded_fraction: (N,) of that part. approach_v: (N, 3) the stage-2 approach vector (length
+    L; the most upward successful approach of the set), NaN where there is none. tilt_deg: (N,)
+    angle between ``approach_v`` and "up". feasible_4dof: (N,) bool, the 4-DoF grasp (straight
+    down the camera's z axis, fingers closing perpendicular to it) succeeds:
+    :meth:`SceneLabeller.judge` with ``v = [0, 0, -L]``; reason_4dof: (N,) int8 why it fails.
+    feasible_6dof: (N,) bool, the perpendicular route succeeds (some collision-free perpendicular
+    approach); reason_6dof: (N,) int8 why it fails (kept also where the straight-down route succeeds).
     """
 
     feasible: np.ndarray
@@ -112,13 +143,18 @@ class GraspLabels:
     occluded_fraction: np.ndarray
     approach_v: np.ndarray
     tilt_deg: np.ndarray
-    free_4dof: np.ndarray
+    feasible_4dof: np.ndarray
+    reason_4dof: np.ndarray
+    feasible_6dof: np.ndarray
+    reason_6dof: np.ndarray
 
     def __len__(self) -> int:
         return len(self.feasible)
 
-    def reason_counts(self) -> dict[str, int]:
-        counts = np.bincount(self.reason.astype(np.int64), minlength=len(REASONS))
+    def reason_counts(self, route: str = "label") -> dict[str, int]:
+        """Candidates per reason: of the stage-1 label (``label``), or of one route (``6dof``, ``4dof``)."""
+        reason = {"label": self.reason, "6dof": self.reason_6dof, "4dof": self.reason_4dof}[route]
+        counts = np.bincount(reason.astype(np.int64), minlength=len(REASONS))
         return {name: int(c) for name, c in zip(REASONS, counts, strict=True)}
 
 
@@ -218,11 +254,36 @@ class SceneLabeller:
         self.occluded = occluded_fractions(self.geometry, gt, self.image, config.surface_samples)
         self.volume, self.volume_side = gripper_volume(gripper, config)
         self.up = _unit(gt.up_camera)
+        density = float(gt.part.get("density_kg_m3", DEFAULT_DENSITY_KG_M3))
+        self.mass_kg = abs(float(gt.mesh.volume)) * density
+        self.com_object = np.asarray(gt.mesh.center_mass, dtype=np.float64)
 
-    # --- checks 1-3 -------------------------------------------------------------------------------
+    def holds_against_gravity(self, touch: np.ndarray, instance: np.ndarray) -> np.ndarray:
+        """Check 4 (torque): (N,) bool, the grasp on ``touch`` (N, 2, 3) touch points of part
+        ``instance`` (N,) holds the part's weight (module docstring); False where there is no touch."""
+        n = len(touch)
+        ok = np.isfinite(touch).all(axis=(1, 2)) & (instance >= 0)
+        out = np.zeros(n, bool)
+        if not ok.any():
+            return out
+        T = self.gt.T_camera_object[instance[ok].astype(np.int64)]
+        com = np.einsum("nij,j->ni", T[:, :3, :3], self.com_object) + T[:, :3, 3]
+        t = touch[ok]
+        u = _unit(t[:, 1] - t[:, 0])
+        weight = -self.up * self.mass_kg * GRAVITY_M_S2  # (3,) newtons, camera frame
+        torque = np.cross(com - t.mean(axis=1), weight)
+        tau = np.abs(np.sum(torque * u, axis=1))
+        f_along = np.sum(weight * u, axis=1)
+        f_t = np.sqrt(np.maximum(weight @ weight - f_along**2, 0.0))
+        mu, force = self.gripper.mu, self.config.grip_force_n
+        load = (f_t / (2 * mu * force)) ** 2 + (tau / (4 / 3 * mu * force * self.config.contact_patch_m)) ** 2
+        out[ok] = load <= 1.0
+        return out
+
+    # --- checks 1-4 -------------------------------------------------------------------------------
 
     def _touch(self, candidates: Candidates, approach: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Checks 1-3 for every candidate: touch points, instance, width and the failing reason.
+        """Checks 1-4 for every candidate: touch points, instance, width and the failing reason.
 
         approach: (N, 3) unit approach directions, or None for approaches perpendicular to the
         candidate's stroke (the fingers then close along the stroke, pads ``closing_depth_m`` down
@@ -262,12 +323,16 @@ class SceneLabeller:
         occluded = np.where(instance >= 0, self.occluded[np.maximum(instance, 0)], np.nan)
         visible = occluded <= c.max_occluded_fraction
 
-        reason = np.zeros(n, np.int8)
-        for code, passed in reversed(list(enumerate([touched, one_part, on_part, antipodal, width_ok, visible], 1))):
-            reason[~passed] = code  # six checks; the first failing one wins
         t1f, t2f = np.where(np.isfinite(t1), t1, 0.0), np.where(np.isfinite(t2), t2, 0.0)
         touch = np.stack([origins[:n] + u * t1f[:, None], origins[n:] - u * t2f[:, None]], axis=1)
         touch[~touched] = np.nan
+        checks = {
+            "no_touch": touched, "not_one_part": one_part, "contact_off_part": on_part, "not_antipodal": antipodal,
+            "width": width_ok, "occluded": visible, "torque": self.holds_against_gravity(touch, instance),
+        }  # fmt: skip
+        reason = np.zeros(n, np.int8)
+        for name in reversed(CHECK_ORDER[:-1]):  # the first failing check wins (collision comes later)
+            reason[~checks[name]] = REASONS.index(name)
         return {"reason": reason, "instance": instance, "touch": touch, "width": width, "occluded": occluded, "u": u}
 
     # --- collision ------------------------------------------------------------------------------
@@ -360,8 +425,7 @@ class SceneLabeller:
         ok = touch["reason"] == 0
         L = self.gripper.approach_length_m
         approach_v = np.full((n, 3), np.nan)
-        tilt = np.full(n, np.nan)
-        free_4dof = np.zeros(n, bool)
+        upness = np.full(n, -np.inf)  # of the best perpendicular approach
         has_free = np.zeros(n, bool)
         idx = np.flatnonzero(ok)
         if len(idx):
@@ -375,29 +439,39 @@ class SceneLabeller:
             has_free[idx] = good
             chosen = v_hat[np.arange(len(idx)), np.maximum(best, 0)]
             approach_v[idx[good]] = L * chosen[good]
-            tilt[idx[good]] = np.rad2deg(np.arccos(np.clip(chosen[good] @ self.up, -1, 1)))
+            upness[idx[good]] = chosen[good] @ self.up
         reason = touch["reason"].copy()
         reason[ok & ~has_free] = REASONS.index("collision")
-        if n:
-            straight = np.broadcast_to(np.array([0.0, 0.0, -L]), (n, 3))
-            free_4dof = self.judge(candidates, straight)["success"]
+        straight = np.broadcast_to(np.array([0.0, 0.0, -L]), (n, 3))
+        four = self.judge(candidates, straight)
+        feasible_4dof = four["success"]
+        # the straight-down approach is the label where it succeeds and is more upward than the best perpendicular one
+        take_straight = feasible_4dof & (np.array([0.0, 0.0, -1.0]) @ self.up > upness)
+        approach_v[take_straight] = straight[take_straight]
+        feasible = has_free | feasible_4dof
+        tilt = np.full(n, np.nan)
+        tilt[feasible] = np.rad2deg(np.arccos(np.clip(_unit(approach_v[feasible]) @ self.up, -1, 1)))
+        instance = np.where(has_free | ~feasible_4dof, touch["instance"], four["instance"]).astype(np.int16)
         return GraspLabels(
-            feasible=reason == 0,
-            reason=reason,
-            instance=touch["instance"],
+            feasible=feasible,
+            reason=np.where(feasible, 0, reason).astype(np.int8),
+            reason_6dof=reason.astype(np.int8),
+            instance=instance,
             touch_m=touch["touch"],
             width_m=touch["width"],
             occluded_fraction=touch["occluded"],
             approach_v=approach_v,
             tilt_deg=tilt,
-            free_4dof=free_4dof,
+            feasible_4dof=feasible_4dof,
+            reason_4dof=four["reason"].astype(np.int8),
+            feasible_6dof=has_free,
         )
 
     def judge(self, candidates: Candidates, approach_v: np.ndarray) -> dict[str, np.ndarray]:
         """Would these grasps succeed with these approach vectors? (the simulated pick)
 
         approach_v: (N, 3) camera frame (any length; against the approach direction, as
-        ``model.approach``). Returns ``success`` (N,) bool = checks 1-3 pass and the gripper sweeps
+        ``model.approach``). Returns ``success`` (N,) bool = checks 1-4 pass and the gripper sweeps
         in along ``-approach_v`` without collision; ``reason`` (N,) int8 (:data:`REASONS`);
         ``instance`` (N,) int16, the part that would be picked (-1 where none).
         """

@@ -25,6 +25,7 @@ COLOURS = (
     (160, 160, 255),  # width
     (255, 140, 0),  # occluded
     (0, 120, 255),  # collision
+    (0, 60, 140),  # torque
 )
 
 

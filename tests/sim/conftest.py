@@ -32,7 +32,8 @@ def tee_scene() -> SynthScene:
 
 @pytest.fixture(scope="session")
 def channel_part():
-    return make_channel()
+    """A long, tall U-channel (150 x 50 x 25 mm): the geometry the label tests were built on."""
+    return make_channel(length=0.150, height=0.025)
 
 
 def pose(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:

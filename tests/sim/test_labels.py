@@ -46,7 +46,7 @@ def test_flat_part_alone_gets_a_feasible_label_pointing_straight_up(channel_part
     assert np.linalg.norm(v) == pytest.approx(gripper.approach_length_m)
     up = synth.gt.up_camera
     assert np.degrees(np.arccos(v @ up / np.linalg.norm(v))) < 1.0
-    assert labels.free_4dof[0]
+    assert labels.feasible_4dof[0]
 
 
 def test_a_finger_in_a_neighbour_makes_the_grasp_infeasible(channel_part, gripper):
@@ -62,7 +62,7 @@ def test_a_finger_in_a_neighbour_makes_the_grasp_infeasible(channel_part, grippe
     assert results["alone"].feasible[0] and results["apart"].feasible[0]
     assert not results["crowded"].feasible[0]
     assert REASONS[results["crowded"].reason[0]] == "collision"
-    assert not results["crowded"].free_4dof[0]
+    assert not results["crowded"].feasible_4dof[0]
 
 
 def test_a_neighbour_above_one_side_tilts_the_approach_away_from_it(channel_part, gripper):
@@ -72,7 +72,7 @@ def test_a_neighbour_above_one_side_tilts_the_approach_away_from_it(channel_part
     synth = _scene(channel_part, [target, blocker])
     labels = SceneLabeller(synth.gt, gripper, LabelConfig()).label(_across_walls(synth))
     assert labels.feasible[0], REASONS[labels.reason[0]]
-    assert not labels.free_4dof[0]
+    assert not labels.feasible_4dof[0]
     assert labels.tilt_deg[0] > 5.0
     # tilted away from the blocker (at -x in the world): the tip of v leans towards +x
     v_world = synth.gt.T_world_camera[:3, :3] @ labels.approach_v[0]
@@ -150,5 +150,42 @@ def test_a_tilted_wide_part_needs_the_tilted_approach(channel_part, gripper):
     assert labels.tilt_deg[0] == pytest.approx(25.0, abs=6.0)
     assert labeller.judge(cand, labels.approach_v)["success"][0]
     four = labeller.judge(cand, np.array([[0.0, 0.0, -gripper.approach_length_m]]))
-    assert not four["success"][0] and not labels.free_4dof[0]
+    assert not four["success"][0] and not labels.feasible_4dof[0]
     assert REASONS[four["reason"][0]] in ("no_touch", "not_one_part", "contact_off_part", "not_antipodal", "width")
+
+
+def test_a_grasp_that_succeeds_only_straight_down_is_feasible_and_feasible_4dof(channel_part, gripper):
+    # contact 2 measured 22 mm down the right wall's outer face (as depth at an edge can show it): the
+    # stroke tilts about 24 degrees, so the fingers closing along it fail, but a 4-DoF gripper coming
+    # straight down closes horizontally across both walls and holds the channel
+    synth = _scene(channel_part, [pose(0, 0, 0.1)])
+    gt = synth.gt
+    half_width, top = gt.mesh.bounds[1, 1], gt.mesh.bounds[1, 2]
+    T = gt.T_camera_object[0]
+    c_obj = np.array([[0.0, -half_width, top], [0.0, half_width, top - 0.022]])
+    cand = candidates_from_contacts((c_obj @ T[:3, :3].T + T[:3, 3])[None], gt.camera.left, "t", 0.012)
+    labels = SceneLabeller(gt, gripper, LabelConfig()).label(cand)
+    assert labels.feasible_4dof[0] and labels.feasible[0] and REASONS[labels.reason[0]] == "feasible"
+    assert not labels.feasible_6dof[0] and REASONS[labels.reason_6dof[0]] != "feasible"  # its reason is kept
+    # the stage-2 target is the straight-down approach, the only one that succeeds
+    np.testing.assert_allclose(labels.approach_v[0], [0.0, 0.0, -gripper.approach_length_m])
+
+
+def test_a_grasp_far_from_the_centre_of_mass_of_a_long_part_fails_the_torque_check(channel_part, gripper):
+    # a 150 mm steel channel (about 0.47 kg) held across its walls 65 mm from its middle: gravity's
+    # torque about the contact line (about 0.3 N m) is more than the fingers' torsional friction holds
+    synth = _scene(channel_part, [pose(0, 0, 0.1)])
+    gt = synth.gt
+    half_width, top = gt.mesh.bounds[1, 1], gt.mesh.bounds[1, 2]
+    T = gt.T_camera_object[0]
+    pairs = np.array([[[x, -half_width, top], [x, half_width, top]] for x in (0.0, 0.065)])
+    cand = candidates_from_contacts(pairs @ T[:3, :3].T + T[:3, 3], gt.camera.left, "t", 0.012)
+    labeller = SceneLabeller(gt, gripper, LabelConfig())
+    assert 0.4 < labeller.mass_kg < 0.55
+    labels = labeller.label(cand)
+    assert labels.feasible[0], REASONS[labels.reason[0]]
+    assert not labels.feasible[1]
+    assert REASONS[labels.reason[1]] == "torque" and REASONS[labels.reason_4dof[1]] == "torque"
+    # a light part (a tenth of the density) held at the same place holds
+    light = dataclasses.replace(gt, part={**gt.part, "density_kg_m3": 780.0})
+    assert SceneLabeller(light, gripper, LabelConfig()).label(cand).feasible[1]
