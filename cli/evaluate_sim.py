@@ -1,9 +1,12 @@
-"""``binpick evaluate-sim [--json] [--model CKPT] [--gripper FILE] [--parts ...] [--heaps N] [--attempts A]``
+"""``binpick evaluate-sim [--json] [--model CKPT] [--gripper FILE] [--parts ...] [--heaps N] [--rows FILE] [--pick-log FILE.jsonl]``
 
 The paper's experiment in simulation (:mod:`sim.evaluate`): held-out synthetic heaps of each
-part, top-1 grasp per attempt, 6-DoF (predicted approach) against 4-DoF (straight down), judged
-against ground truth, the targeted part removed between attempts. ``--json`` prints
-``{"per_part": {NAME: {"six_dof", "four_dof", "attempts", "wide", ...}}, "config", "model", "seconds"}``.
+part emptied pick by pick, the 6-DoF arm (predicted approach) driving the heap, the 4-DoF arm
+(straight down) and the baselines (random, topmost, analytic) judged on the same heap states
+against ground truth. ``--json`` prints ``{"per_part": {NAME: {"six_dof", "four_dof", "attempts",
+"heaps", "wide", "six_dof_ci", "four_dof_ci", "discordant", "clearance", "ceiling_six_dof",
+"ceiling_four_dof", "vertical_fails_share", "baselines", ...}}, "config", "model", "seconds"}``;
+without it, one table per part.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import tyro
 
@@ -19,28 +23,65 @@ from store.errors import ConfigError
 
 @dataclass
 class EvaluateSimArgs:
-    """6-DoF against 4-DoF top-1 picking on held-out synthetic heaps."""
+    """Empty held-out synthetic heaps: 6-DoF against 4-DoF and baselines, paired."""
 
     json: bool = False
-    """Print one JSON object instead of a table."""
+    """Print one JSON object instead of the tables."""
     model: Path | None = None
     """Checkpoint folder (default: the committed model/default/)."""
     gripper: Path | None = None
     """Gripper file; default: the gripper stored with the model."""
     parts: tuple[str, ...] = ("tee", "bracket", "flange", "channel")
     """Parts (sim.parts names or mesh files in metres)."""
-    heaps: int = 50
-    """Held-out heaps per part."""
-    attempts: int = 2
-    """Picks per heap, the targeted part removed between them."""
+    heaps: int = 3
+    """Held-out heaps per part (each emptied: about 2 minutes a heap on the 2-core machine)."""
+    max_failures: int = 3
+    """Consecutive failed picks that end a heap."""
+    max_attempts: int = 0
+    """Attempts per heap at most (0: until the bin is empty or --max-failures)."""
     seed: int = 900_001
     """Base seed of the held-out heaps (datasets are made with other seeds)."""
     workers: int = 1
     """Worker processes."""
+    no_ceilings: bool = False
+    """Skip labelling every candidate of every state (no ceilings, no vertical_fails_share)."""
     rows: Path | None = None
-    """Also append every attempt to this JSON-lines file as it finishes (usable if interrupted)."""
+    """Append every heap's per-attempt rows to this JSON-lines file; a run given an existing file resumes it."""
+    pick_log: Path | None = None
+    """Also write one pick-log line (store.picklog) per attempt and arm here, each state's scene in <stem>_scenes/ beside it."""
     quiet: bool = False
     """No progress bar."""
+
+
+def _pct(value: Any) -> str:
+    return "-" if value is None else f"{value:.0%}"
+
+
+def _ci(value: Any) -> str:
+    return "-" if not value else f"[{value[0]:.0%}, {value[1]:.0%}]"
+
+
+def table(name: str, row: dict[str, Any]) -> list[str]:
+    """The text table of one part."""
+    lines = [f"{name} ({'wide' if row['wide'] else 'small'}): {row['attempts']} attempts on {row['heaps']} heaps"]
+    lines.append(f"  {'arm':<10} {'success':>8} {'95% CI (heaps)':>16}")
+    lines.append(f"  {'6-DoF':<10} {_pct(row.get('six_dof')):>8} {_ci(row.get('six_dof_ci')):>16}")
+    lines.append(f"  {'4-DoF':<10} {_pct(row.get('four_dof')):>8} {_ci(row.get('four_dof_ci')):>16}")
+    for base, b in row.get("baselines", {}).items():
+        lines.append(f"  {base:<10} {_pct(b['rate']):>8} {_ci(b['ci']):>16}")
+    d = row["discordant"]
+    lines.append(f"  discordant: 6-DoF only {d['six_only']}, 4-DoF only {d['four_only']}")
+    if "clearance" in row:
+        c = row["clearance"]
+        lines.append(
+            f"  clearance: {_pct(c['parts_removed_share'])} of the parts removed, {c['picks_per_heap']} picks per heap"
+        )
+    if "ceiling_six_dof" in row:
+        lines.append(
+            f"  ceilings: 6-DoF {_pct(row['ceiling_six_dof'])}, 4-DoF {_pct(row['ceiling_four_dof'])} of {row['states']}"
+            f" states; vertical_fails_share {_pct(row['vertical_fails_share'])}"
+        )
+    return lines
 
 
 def main(argv: list[str]) -> int:
@@ -54,16 +95,17 @@ def main(argv: list[str]) -> int:
         gripper = cached_model(args.model).gripper  # the same load the heaps use (one worker)
         if gripper is None:
             raise ConfigError("the model stores no complete gripper; pass --gripper FILE")
+    if args.pick_log is not None and args.pick_log.suffix != ".jsonl":
+        raise ConfigError(f"--pick-log: {args.pick_log}: expected a .jsonl file")
     config = EvaluateConfig(
-        parts=tuple(args.parts), heaps=args.heaps, attempts=args.attempts, seed=args.seed, workers=args.workers
-    )
-    result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows)
+        parts=tuple(args.parts), heaps=args.heaps, max_failures=args.max_failures, max_attempts=args.max_attempts,
+        seed=args.seed, workers=args.workers, ceilings=not args.no_ceilings,
+    )  # fmt: skip
+    result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows, pick_log=args.pick_log)
     if args.json:
         print(json.dumps(result))
         return 0
-    print(
-        f"{'part':<10} {'wide':<5} {'attempts':>8} {'6-DoF':>7} {'4-DoF':>7}  (model {result['model']}, {result['seconds']} s)"
-    )
+    print(f"model {result['model']}, {result['seconds']} s")
     for name, row in result["per_part"].items():
-        print(f"{name:<10} {row['wide']!s:<5} {row['attempts']:>8} {row['six_dof']:>7.1%} {row['four_dof']:>7.1%}")
+        print("\n".join(table(name, row)))
     return 0

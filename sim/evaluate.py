@@ -1,26 +1,38 @@
-"""The paper's picking experiment in simulation: 6-DoF (predicted approach) against 4-DoF
-(straight down the camera axis), top-1 grasp per attempt, judged against ground truth.
+"""The paper's experiment in simulation: emptying held-out heaps, 6-DoF against 4-DoF, paired.
 
-For each part, ``heaps`` fresh heaps are simulated with seeds that no training dataset uses
-(:attr:`EvaluateConfig.seed`), captured with the Ensenso-like camera, and picked ``attempts``
-times each:
+Each held-out heap (seeds from 900001, never used for training) is made like the training heaps
+(:func:`sim.synth.make_scene`) and then emptied, one pick at a time:
 
-1. sample candidates on the noisy depth image inside the bin (its rim as the region of interest,
-   as the training data was sampled, :func:`sim.dataset.bin_roi`), score them all with the CNN, take the best one and
-   its predicted approach (:func:`model.inference.predict_scene` with ``top_k=1``);
-2. judge that one grasp twice with :meth:`sim.labels.SceneLabeller.judge`: with the predicted
-   approach vector (6-DoF) and with ``v = [0, 0, -L]`` (4-DoF: the same rectangle, the gripper
-   coming straight down the view axis). A pick succeeds when both fingers touch the same part,
-   the contacts lie on it inside the friction cone, it is not mostly occluded, and the gripper
-   sweeps in along its approach without touching anything else;
-3. remove the part that grasp targets (picked, or cleared by hand after a failure, so the same
-   grasp is not tried forever), re-capture the heap without it, and attempt again.
+1. **A heap state** is the heap as it lies, captured with the Ensenso-like camera. Candidates are
+   sampled on the noisy depth inside the bin (:func:`sim.dataset.bin_roi`) and scored by the CNN.
+2. **An attempt**: the model's best candidate not yet excluded from this state, with its
+   predicted approach (the pose decoder), is judged against the ground truth
+   (:meth:`sim.labels.SceneLabeller.judge`: contacts on one part inside the friction cone, not
+   mostly occluded, the part's weight held against gravity's torque, the gripper free of
+   collisions along its approach): the ``six_dof`` arm. The same candidate judged with the
+   approach straight down the camera axis is the ``four_dof`` arm (paired: same state, same
+   rectangle). The baselines pick on the same state, each from the candidates it has not yet
+   failed on there: ``random`` (a uniformly random candidate), ``topmost`` (the candidate nearest
+   the camera), ``analytic`` (no network: the candidate with the sampler's best friction margin);
+   all three approach perpendicular to the stroke and as upward as possible, from the depth alone
+   (:func:`analytic_approach`).
+3. **The 6-DoF arm drives the heap.** After its success the picked part is removed, the rest
+   settles again in MuJoCo (:func:`sim.heap.settle_from`) and the new state is captured (a new
+   render, new noise). After its failure the failed candidate is excluded from that state and the
+   next attempt is made on the same state. A heap ends when the bin is empty, after
+   ``max_failures`` consecutive failures, when no candidate is left, or after ``max_attempts``.
+4. **Ceilings** (per state, from the ground-truth labels of every sampled candidate,
+   :meth:`sim.labels.SceneLabeller.label`): is there any candidate that succeeds with its best
+   approach (``ceiling_six_dof``) / straight down (``ceiling_four_dof``); and the counts behind
+   ``vertical_fails_share`` (of the candidates feasible by the perpendicular route, the share
+   whose straight-down approach fails: how often the paper's mechanism is present).
 
-An attempt where the sampler finds no candidate counts as a failure of both. A third,
-diagnostic arm ``six_dof_view_axis`` judges the same predicted dot lifted relative to the camera
-axis instead of the viewing ray (:func:`view_axis_lift`). Rates are
-successes over attempts. :func:`evaluate` returns ``{"per_part": {NAME: {"six_dof", "four_dof",
-"attempts", "wide", ...}}, ...}``.
+Rows (:func:`evaluate_heap`): one ``state`` row per heap state, one ``attempt`` row per attempt,
+one ``heap`` row when the heap ends; with ``rows_path`` they are appended as JSON lines as each
+heap finishes (after a ``config`` line), and a run given the same file resumes: heaps with a
+``heap`` row are not run again. :func:`summarise` turns rows into the per-part table, with 95 %
+intervals from a bootstrap over heaps (:func:`bootstrap_ci`: attempts within one heap are
+correlated, so heaps are resampled, not attempts).
 """
 
 from __future__ import annotations
@@ -39,30 +51,40 @@ from store.errors import ConfigError
 
 #: the four procedural parts of sim.parts (two small, two wide)
 PARTS = ("tee", "bracket", "flange", "channel")
+#: arms judged on every attempt: the model's pick (two approaches) and the baselines
+BASELINES = ("random", "topmost", "analytic")
+ARMS = ("six_dof", "four_dof", *BASELINES)
 
 
 @dataclass(frozen=True)
 class EvaluateConfig:
     """parts: names (or mesh paths) for :func:`sim.parts.get_part`; heaps: heaps per part;
-    attempts: picks per heap (the targeted part removed between them); seed: base seed of the
-    held-out heaps; count_min / count_max: parts per heap; workers: processes (each scores on
-    one CPU thread); max_candidates: the sampler's cap."""
+    max_failures: consecutive failures that end a heap; max_attempts: attempts per heap at most
+    (0: no limit but the others); seed: base seed of the held-out heaps; count_min / count_max:
+    parts per heap; workers: processes (each scores on one CPU thread); max_candidates: the
+    sampler's cap; ceilings: label every candidate of every state (the ceilings and
+    ``vertical_fails_share``; about a second per state); bootstrap: resamples of the intervals."""
 
     parts: tuple[str, ...] = PARTS
-    heaps: int = 50
-    attempts: int = 2
+    heaps: int = 3
+    max_failures: int = 3
+    max_attempts: int = 0
     seed: int = 900_001
     count_min: int = 20
     count_max: int = 25
     workers: int = 1
     max_candidates: int = 1000
+    ceilings: bool = True
+    bootstrap: int = 2000
 
     def __post_init__(self) -> None:
         if not self.parts:
             raise ConfigError("evaluate: need at least one part")
-        for key in ("heaps", "attempts", "workers", "max_candidates"):
+        for key in ("heaps", "max_failures", "workers", "max_candidates", "bootstrap"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"evaluate: {key} must be >= 1, got {getattr(self, key)}")
+        if self.max_attempts < 0:
+            raise ConfigError(f"evaluate: max_attempts must be >= 0, got {self.max_attempts}")
         if not 1 <= self.count_min <= self.count_max:
             raise ConfigError(f"evaluate: need 1 <= count_min <= count_max, got {self.count_min}, {self.count_max}")
 
@@ -71,95 +93,225 @@ class EvaluateConfig:
         d["parts"] = list(self.parts)
         return d
 
+    def run_key(self) -> dict[str, Any]:
+        """What a resumed run must share with the rows file (heaps and workers may differ)."""
+        return {k: v for k, v in self.to_dict().items() if k not in ("heaps", "workers", "bootstrap")}
+
 
 def _part_seed(config: EvaluateConfig, part_index: int) -> int:
     return config.seed + 7919 * part_index
 
 
-def evaluate_heap(
-    part_name: str, part_index: int, heap_index: int, config: EvaluateConfig, model_path: str | None, gripper: Gripper
-) -> list[dict[str, Any]]:
-    """All attempts on one held-out heap: a list of per-attempt dicts (see :func:`evaluate`)."""
-    import torch
+def analytic_approach(candidates: Any, length_m: float) -> np.ndarray:
+    """(N, 3) approach vectors from the depth alone: perpendicular to each stroke and as close to
+    straight back up the camera axis as that allows (``v = [0, 0, -L]`` minus its stroke component)."""
+    from model.approach import four_dof_approach, remove_stroke_component
 
-    from model.approach import four_dof_approach
-    from model.inference import predict_scene
-    from model.sampling import SamplerConfig
-    from sim.bin import STANDARD_BIN
-    from sim.camera import ENSENSO_N35_150457
-    from sim.dataset import bin_roi
-    from sim.heap import HeapConfig
-    from sim.labels import REASONS, LabelConfig, SceneLabeller
-    from sim.parts import get_part
-    from sim.synth import ViewConfig, capture, make_scene, scene_rng
+    n = len(candidates)
+    return remove_stroke_component(
+        four_dof_approach(n, length_m), candidates.closing_m, candidates.center_m.astype(np.float64), length_m
+    )
+
+
+def baseline_order(name: str, candidates: Any, rng: np.random.Generator) -> np.ndarray:
+    """The order a baseline tries the candidates of one state in (best first)."""
+    n = len(candidates)
+    if name == "random":
+        return rng.permutation(n)
+    if name == "topmost":
+        return np.argsort(candidates.center_m[:, 2], kind="stable")
+    if name == "analytic":
+        return np.argsort(-candidates.quality, kind="stable")
+    raise ValueError(f"unknown baseline {name!r}")
+
+
+class HeapRun:
+    """One held-out heap being emptied (see the module docstring); :meth:`run` returns its rows.
+
+    scene_dir: where to write every state's scene (for a pick log), or None.
+    """
+
+    def __init__(
+        self, part_name: str, part_index: int, heap_index: int, config: EvaluateConfig, model: Any,
+        gripper: Gripper, scene_dir: Path | None = None,
+    ) -> None:  # fmt: skip
+        from sim.bin import STANDARD_BIN
+        from sim.camera import ENSENSO_N35_150457
+        from sim.heap import HeapConfig
+        from sim.parts import get_part
+        from sim.synth import ViewConfig, make_scene, scene_rng
+
+        self.part_name, self.heap_index, self.config = part_name, heap_index, config
+        self.model, self.gripper, self.scene_dir = model, gripper, scene_dir
+        self.part = get_part(part_name)
+        self.bin = STANDARD_BIN
+        self.camera = ENSENSO_N35_150457
+        self.heap_config = HeapConfig(count_min=config.count_min, count_max=config.count_max)
+        seed = _part_seed(config, part_index)
+        self.synth = make_scene(self.part, self.bin, self.heap_config, self.camera, ViewConfig(), seed=seed,
+                                index=heap_index)  # fmt: skip
+        self.T_world_object = np.asarray(self.synth.heap.T_world_object)
+        self.capture_rng = scene_rng(seed + 1, heap_index)
+        self.baseline_rng = scene_rng(seed + 2, heap_index)
+        self.object_grid = None
+        self.timings: dict[str, float] = {"settle_s": 0.0, "render_s": 0.0, "state_s": 0.0, "ceiling_s": 0.0,
+                                          "judge_s": 0.0}  # fmt: skip
+
+    def _state(self, state: int) -> dict[str, Any]:
+        """Sample, score and (with ceilings) label the current heap state."""
+        from model.inference import score_candidates
+        from model.sampling import SamplerConfig, sample_candidates
+        from sim.dataset import bin_roi
+        from sim.labels import LabelConfig, SceneLabeller
+
+        t0 = time.perf_counter()
+        labeller = SceneLabeller(self.synth.gt, self.gripper, LabelConfig(), object_grid=self.object_grid)
+        self.object_grid = labeller.object_grid
+        scene = self.synth.scene
+        sampler = SamplerConfig(max_candidates=self.config.max_candidates)
+        candidates = sample_candidates(scene, self.gripper, sampler, roi=bin_roi(self.synth.gt))
+        if len(candidates):
+            scores, crops = score_candidates(self.model, scene, candidates)
+        else:
+            scores, crops = np.zeros(0, np.float32), None
+        t1 = time.perf_counter()
+        self.timings["state_s"] += t1 - t0
+        row: dict[str, Any] = {
+            "kind": "state", "part": self.part_name, "heap": self.heap_index, "state": state,
+            "parts_in_bin": len(self.T_world_object), "candidates": len(candidates),
+        }  # fmt: skip
+        if self.config.ceilings:
+            labels = labeller.label(candidates)
+            row.update(
+                ceiling_six_dof=bool(labels.feasible.any()),
+                ceiling_four_dof=bool(labels.feasible_4dof.any()),
+                feasible=int(labels.feasible.sum()),
+                feasible_6dof=int(labels.feasible_6dof.sum()),
+                vertical_fails=int((labels.feasible_6dof & ~labels.feasible_4dof).sum()),
+            )
+            self.timings["ceiling_s"] += time.perf_counter() - t1
+        if self.scene_dir is not None:
+            from sim.synth import write_synth_scene
+
+            name = f"{self.part_name}-h{self.heap_index:03d}-s{state:03d}.tif"
+            write_synth_scene(self.scene_dir / name, self.synth)
+            row["scene_file"] = name
+        return {"row": row, "labeller": labeller, "candidates": candidates, "scores": scores, "crops": crops}
+
+    def _judge(self, labeller: Any, candidates: Any, index: int, v: np.ndarray) -> tuple[bool, str, int]:
+        from sim.labels import REASONS
+
+        verdict = labeller.judge(candidates.subset(np.array([index])), v.reshape(1, 3))
+        return bool(verdict["success"][0]), REASONS[int(verdict["reason"][0])], int(verdict["instance"][0])
+
+    def _approach(self, s: dict[str, Any], k: int) -> np.ndarray:
+        """(1, 3) the model's predicted approach vector of candidate ``k`` of state ``s``."""
+        from model.inference import approach_for
+
+        return approach_for(self.model, self.synth.scene, s["candidates"], [k], self.gripper, crops=s["crops"]).vector_m
+
+    def _resettle(self, picked: int) -> None:
+        from sim.heap import settle_from
+        from sim.synth import capture
+
+        t0 = time.perf_counter()
+        remaining = np.delete(self.T_world_object, picked, axis=0)
+        self.T_world_object = np.asarray(settle_from(self.part, self.bin, remaining, self.heap_config).T_world_object)
+        t1 = time.perf_counter()
+        self.synth = capture(self.part, self.bin, self.T_world_object, self.camera, self.synth.gt.T_world_camera,
+                             self.capture_rng)  # fmt: skip
+        self.timings["settle_s"] += t1 - t0
+        self.timings["render_s"] += time.perf_counter() - t1
+
+    def run(self) -> list[dict[str, Any]]:
+        from model.approach import four_dof_approach
+        from store.candidates import id_to_hex
+
+        c = self.config
+        L = self.gripper.approach_length_m
+        rows: list[dict[str, Any]] = []
+        initial = len(self.T_world_object)
+        attempt = state = failures = removed = 0
+        stop = "empty"
+        while True:
+            if len(self.T_world_object) == 0:
+                stop = "empty"
+                break
+            s = self._state(state)
+            rows.append(s["row"])
+            labeller, cands, scores = s["labeller"], s["candidates"], s["scores"]
+            model_order = list(np.argsort(-scores, kind="stable"))
+            orders = {b: list(baseline_order(b, cands, self.baseline_rng)) for b in BASELINES}
+            picked = -1
+            while picked < 0:
+                if c.max_attempts and attempt >= c.max_attempts:
+                    stop = "max_attempts"
+                    break
+                if not model_order:
+                    stop = "no_candidate"
+                    break
+                t0 = time.perf_counter()
+                k = int(model_order.pop(0))
+                v6 = self._approach(s, k)
+                six, reason6, instance = self._judge(labeller, cands, k, v6[0])
+                four, reason4, _ = self._judge(labeller, cands, k, four_dof_approach(1, L)[0])
+                tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
+                row: dict[str, Any] = {
+                    "kind": "attempt", "part": self.part_name, "heap": self.heap_index, "state": state,
+                    "attempt": attempt, "candidate": id_to_hex(int(cands.ids[k])), "score": float(scores[k]),
+                    "width_m": float(cands.width_m[k]), "approach_v": np.round(v6[0], 6).tolist(),
+                    "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6,
+                    "reason_four": reason4,
+                }  # fmt: skip
+                for name in BASELINES:
+                    order = orders[name]
+                    if not order:
+                        row[name], row[f"reason_{name}"] = False, "no_candidate"
+                        continue
+                    j = int(order[0])
+                    ok, why, _ = self._judge(labeller, cands, j, analytic_approach(cands.subset(np.array([j])), L)[0])
+                    row[name], row[f"reason_{name}"] = ok, why
+                    if ok:
+                        order.clear()  # one success per state: the state changes after the driving arm's success
+                    else:
+                        order.pop(0)
+                self.timings["judge_s"] += time.perf_counter() - t0
+                rows.append(row)
+                attempt += 1
+                if six and 0 <= instance < len(self.T_world_object):
+                    picked = instance
+                    failures = 0
+                else:
+                    failures += 1
+                    if failures >= c.max_failures:
+                        stop = "failures"
+                        break
+            if picked < 0:
+                break
+            removed += 1
+            state += 1
+            self._resettle(picked)
+        rows.append(
+            {
+                "kind": "heap", "part": self.part_name, "heap": self.heap_index, "parts_initial": initial,
+                "removed": removed, "left": len(self.T_world_object), "attempts": attempt,
+                "states": state + (1 if stop != "empty" else 0), "stop": stop,
+                "timings_s": {k: round(v, 3) for k, v in self.timings.items()},
+            }
+        )  # fmt: skip
+        return rows
+
+
+def evaluate_heap(
+    part_name: str, part_index: int, heap_index: int, config: EvaluateConfig, model_path: str | None, gripper: Gripper,
+    scene_dir: Path | None = None,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """All rows of one held-out heap emptied (see the module docstring)."""
+    import torch
 
     if config.workers > 1:
         torch.set_num_threads(1)
-    model = cached_model(model_path)
-    part = get_part(part_name)
-    heap_config = HeapConfig(count_min=config.count_min, count_max=config.count_max)
-    seed = _part_seed(config, part_index)
-    synth = make_scene(part, STANDARD_BIN, heap_config, ENSENSO_N35_150457, ViewConfig(), seed=seed, index=heap_index)
-    rng = scene_rng(seed + 1, heap_index)
-    T_world_object = np.asarray(synth.heap.T_world_object)
-    sampler = SamplerConfig(max_candidates=config.max_candidates)
-    labels = LabelConfig()
-    object_grid = None
-    rows = []
-    for attempt in range(config.attempts):
-        if len(T_world_object) == 0:
-            break
-        if attempt > 0:
-            synth = capture(part, STANDARD_BIN, T_world_object, ENSENSO_N35_150457, synth.gt.T_world_camera, rng)
-        labeller = SceneLabeller(synth.gt, gripper, labels, object_grid=object_grid)
-        object_grid = labeller.object_grid
-        ranked = predict_scene(synth.scene, model, gripper, sampler, top_k=1, roi=bin_roi(synth.gt))
-        row: dict[str, Any] = {
-            "part": part_name,
-            "heap": heap_index,
-            "attempt": attempt,
-            "candidates": len(ranked.candidates),
-        }
-        if len(ranked) == 0:
-            rows.append(
-                {
-                    **row,
-                    "six_dof": False,
-                    "four_dof": False,
-                    "reason_six": "no_candidate",
-                    "reason_four": "no_candidate",
-                }
-            )
-            break
-        best = ranked.candidates.subset(ranked.index)
-        v6 = ranked.approach.vector_m
-        v4 = four_dof_approach(1, gripper.approach_length_m)
-        six = labeller.judge(best, v6)
-        four = labeller.judge(best, v4)
-        view = labeller.judge(
-            best, view_axis_lift(ranked.approach.dot_uv, best, synth.scene.camera, gripper.approach_length_m)
-        )
-        tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
-        rows.append(
-            {
-                **row,
-                "score": float(ranked.scores[ranked.index[0]]),
-                "tilt_deg": tilt,
-                "six_dof": bool(six["success"][0]),
-                "four_dof": bool(four["success"][0]),
-                "six_dof_view_axis": bool(view["success"][0]),
-                "reason_six": REASONS[int(six["reason"][0])],
-                "reason_four": REASONS[int(four["reason"][0])],
-            }
-        )
-        target = int(six["instance"][0])
-        if target < 0:
-            _, ids, _ = labeller.geometry.closest(best.center_m.astype(np.float64))
-            target = int(ids[0])
-        if target < 0 or target >= len(T_world_object):
-            break  # the grasp was on the bin: nothing to remove, the next attempt would repeat it
-        T_world_object = np.delete(T_world_object, target, axis=0)
-    return rows
+    return HeapRun(part_name, part_index, heap_index, config, cached_model(model_path), gripper, scene_dir).run()
 
 
 def view_axis_lift(dot_uv: np.ndarray, grasps: Any, camera: Any, length_m: float) -> np.ndarray:
@@ -196,35 +348,133 @@ def cached_model(path: Path | str | None = None) -> Any:
     return _MODELS[key]
 
 
-def summarise(rows: list[dict[str, Any]], wide: dict[str, bool]) -> dict[str, Any]:
-    """Per-part rates from per-attempt rows."""
+# --- summary ---------------------------------------------------------------------------------------
+
+
+def bootstrap_ci(
+    successes: np.ndarray, attempts: np.ndarray, resamples: int = 2000, seed: int = 0, level: float = 0.95
+) -> list[float] | None:
+    """Percentile interval of the pooled rate sum(successes) / sum(attempts), resampling heaps.
+
+    successes, attempts: (H,) per heap. Each resample draws H heaps with replacement (the
+    attempts of one heap stay together: they are correlated); resamples with no attempt are
+    dropped. None when there is no attempt at all.
+    """
+    s = np.asarray(successes, dtype=np.float64)
+    a = np.asarray(attempts, dtype=np.float64)
+    if len(a) == 0 or a.sum() == 0:
+        return None
+    idx = np.random.default_rng(seed).integers(0, len(a), size=(resamples, len(a)))
+    total = a[idx].sum(axis=1)
+    rates = s[idx].sum(axis=1)[total > 0] / total[total > 0]
+    tail = (1 - level) / 2
+    lo, hi = np.quantile(rates, [tail, 1 - tail])
+    return [round(float(lo), 4), round(float(hi), 4)]
+
+
+def _rate(n: int, k: int) -> float | None:
+    return round(k / n, 4) if n else None
+
+
+def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int = 2000) -> dict[str, Any]:
+    """Per-part table from the rows of :func:`evaluate_heap` (see :func:`evaluate`)."""
     per_part: dict[str, Any] = {}
-    for name in dict.fromkeys(r["part"] for r in rows):
-        mine = [r for r in rows if r["part"] == name]
-        n = len(mine)
-        six = sum(r["six_dof"] for r in mine)
-        four = sum(r["four_dof"] for r in mine)
-        view = sum(r.get("six_dof_view_axis", False) for r in mine)
-        reasons_six: dict[str, int] = {}
-        reasons_four: dict[str, int] = {}
-        for r in mine:
-            reasons_six[r["reason_six"]] = reasons_six.get(r["reason_six"], 0) + 1
-            reasons_four[r["reason_four"]] = reasons_four.get(r["reason_four"], 0) + 1
-        tilts = [r["tilt_deg"] for r in mine if "tilt_deg" in r]
-        per_part[name] = {
-            "six_dof": round(six / n, 4) if n else None,
-            "four_dof": round(four / n, 4) if n else None,
-            "six_dof_view_axis": round(view / n, 4) if n else None,
-            "attempts": n,
-            "heaps": len({r["heap"] for r in mine}),
-            "wide": bool(wide.get(name, False)),
-            "six_dof_successes": six,
-            "four_dof_successes": four,
-            "outcomes_six_dof": reasons_six,
-            "outcomes_four_dof": reasons_four,
-            "median_tilt_deg": round(float(np.median(tilts)), 2) if tilts else None,
+    for name in dict.fromkeys(r["part"] for r in rows if "part" in r):
+        mine = [r for r in rows if r.get("part") == name]
+        attempts = [r for r in mine if r.get("kind", "attempt") == "attempt"]
+        states = [r for r in mine if r.get("kind") == "state"]
+        heaps_done = [r for r in mine if r.get("kind") == "heap"]
+        heap_ids = sorted({r["heap"] for r in mine})
+        n = len(attempts)
+        out: dict[str, Any] = {"attempts": n, "heaps": len(heap_ids), "wide": bool(wide.get(name, False))}
+        for arm in ARMS:
+            if not any(arm in r for r in attempts):
+                continue
+            k = sum(bool(r.get(arm, False)) for r in attempts)
+            per_heap = np.array([[sum(bool(r.get(arm)) for r in attempts if r["heap"] == h),
+                                  sum(1 for r in attempts if r["heap"] == h)] for h in heap_ids])  # fmt: skip
+            ci = bootstrap_ci(per_heap[:, 0], per_heap[:, 1], resamples) if len(per_heap) else None
+            if arm in ("six_dof", "four_dof"):
+                out[arm], out[f"{arm}_ci"], out[f"{arm}_successes"] = _rate(n, k), ci, k
+            else:
+                out.setdefault("baselines", {})[arm] = {"rate": _rate(n, k), "ci": ci, "successes": k}
+        out["discordant"] = {
+            "six_only": sum(bool(r["six_dof"]) and not r["four_dof"] for r in attempts),
+            "four_only": sum(bool(r["four_dof"]) and not r["six_dof"] for r in attempts),
         }
+        if heaps_done:
+            initial = sum(r["parts_initial"] for r in heaps_done)
+            removed = sum(r["removed"] for r in heaps_done)
+            out["clearance"] = {
+                "parts_removed_share": _rate(initial, removed),
+                "picks_per_heap": round(removed / len(heaps_done), 2),
+                "stops": {s: sum(r["stop"] == s for r in heaps_done) for s in dict.fromkeys(r["stop"] for r in heaps_done)},
+            }  # fmt: skip
+        judged = [r for r in states if "ceiling_six_dof" in r]
+        if judged:
+            out["ceiling_six_dof"] = _rate(len(judged), sum(r["ceiling_six_dof"] for r in judged))
+            out["ceiling_four_dof"] = _rate(len(judged), sum(r["ceiling_four_dof"] for r in judged))
+            out["states"] = len(judged)
+            out["vertical_fails_share"] = _rate(
+                sum(r["feasible_6dof"] for r in judged), sum(r["vertical_fails"] for r in judged)
+            )
+        for arm in ("six_dof", "four_dof"):
+            counts: dict[str, int] = {}
+            for r in attempts:
+                key = r[f"reason_{'six' if arm == 'six_dof' else 'four'}"]
+                counts[key] = counts.get(key, 0) + 1
+            out[f"outcomes_{arm}"] = counts
+        tilts = [r["tilt_deg"] for r in attempts if "tilt_deg" in r]
+        out["median_tilt_deg"] = round(float(np.median(tilts)), 2) if tilts else None
+        per_part[name] = out
     return per_part
+
+
+# --- the run ---------------------------------------------------------------------------------------
+
+
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a rows file; an incomplete last line (an interrupted write) is ignored."""
+    rows = []
+    lines = path.read_text(encoding="utf-8").splitlines() if path.exists() else []
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            if number == len(lines):
+                break
+            raise ConfigError(f"{path}:{number}: not a rows line (not JSON)") from None
+    return rows
+
+
+def pick_records(rows: list[dict[str, Any]], scene_folder: str, model_version: str) -> list[Any]:
+    """Pick-log records (:mod:`store.picklog`) of attempt rows: the 6-DoF and the 4-DoF judgement
+    of each attempt (two lines sharing ``attempt``), each pointing at its state's scene file."""
+    from store.picklog import PickRecord, cause_for_reason, parse_record
+
+    scenes = {(r["part"], r["heap"], r["state"]): r.get("scene_file") for r in rows if r.get("kind") == "state"}
+    now = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    records = []
+    for r in rows:
+        if r.get("kind") != "attempt":
+            continue
+        scene = scenes.get((r["part"], r["heap"], r["state"]))
+        if scene is None:
+            continue
+        for arm, approach, reason in (("six_dof", "6dof", r["reason_six"]), ("four_dof", "4dof", r["reason_four"])):
+            record = PickRecord(
+                scene=f"{scene_folder}/{scene}", outcome="success" if r[arm] else "failure",
+                candidate_id=r["candidate"], width_m=r["width_m"] or None,
+                failure_cause=None if r[arm] else cause_for_reason(reason), time=now, model_version=model_version,
+                approach=approach, attempt=f"{r['part']}-h{r['heap']:03d}-a{r['attempt']:03d}",
+                cycle=f"{r['part']}-h{r['heap']:03d}",
+                extra={"part": r["part"], "heap": r["heap"], "state": r["state"], "sim_reason": reason,
+                       "score": round(r["score"], 6), "approach_v_m": r["approach_v"] if arm == "six_dof" else None},
+            )  # fmt: skip
+            records.append(parse_record(record.to_json()))  # validated: a line the reader accepts
+    return records
 
 
 def evaluate(
@@ -233,56 +483,80 @@ def evaluate(
     model_path: Path | str | None = None,
     progress: bool = True,
     rows_path: Path | None = None,
+    pick_log: Path | None = None,
 ) -> dict[str, Any]:
     """Run the experiment; returns ``{"per_part": ..., "config": ..., "model": ..., "seconds": ...}``.
 
-    Heaps run interleaved over the parts (heap 0 of every part, then heap 1, ...); with
-    ``rows_path`` every attempt is appended there as one JSON line as soon as its heap is done,
-    so an interrupted run still leaves balanced, usable results (:func:`summarise_rows_file`).
+    Heaps run interleaved over the parts (heap 0 of every part, then heap 1, ...). With
+    ``rows_path`` every heap's rows are appended there as it finishes, and heaps already there are
+    not run again (resume). With ``pick_log`` every attempt is appended there as pick-log lines and
+    every state's scene is written to ``<log stem>_scenes/`` beside it.
     """
     from tqdm import tqdm
 
     from sim.parts import get_part
+    from store.picklog import append_pick_lines
 
     wide = {name: get_part(name).wide for name in config.parts}
-    jobs = [(name, i, h) for h in range(config.heaps) for i, name in enumerate(config.parts)]
     path = None if model_path is None else str(model_path)
-    started = time.perf_counter()
+    header = {"kind": "config", **config.run_key(), "model": path or "model/default", "gripper": gripper.name}
     rows: list[dict[str, Any]] = []
+    if rows_path is not None and rows_path.exists():
+        old = read_rows(rows_path)
+        first = next((r for r in old if r.get("kind") == "config"), None)
+        if first is not None and first != header:
+            differ = sorted(k for k in set(first) | set(header) if first.get(k) != header.get(k))
+            raise ConfigError(
+                f"{rows_path}: written by a run with other settings ({', '.join(differ)}); give a new --rows file"
+            )
+        done = {(r["part"], r["heap"]) for r in old if r.get("kind") == "heap"}
+        rows = [r for r in old if r.get("kind") != "config" and (r.get("part"), r.get("heap")) in done]
+    elif rows_path is not None:
+        rows_path.parent.mkdir(parents=True, exist_ok=True)
+        rows_path.write_text(json.dumps(header) + "\n")
+    done = {(r["part"], r["heap"]) for r in rows if r.get("kind") == "heap"}
+    jobs = [(name, i, h) for h in range(config.heaps) for i, name in enumerate(config.parts) if (name, h) not in done]
+    scene_dir = None
+    if pick_log is not None:
+        scene_dir = pick_log.parent / f"{pick_log.stem}_scenes"
+        scene_dir.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="evaluate-sim heaps", disable=not progress)
-    out = rows_path.open("a") if rows_path is not None else None
 
     def keep(new_rows: list[dict[str, Any]]) -> None:
         rows.extend(new_rows)
-        if out is not None:
-            out.write("".join(json.dumps({**r, "wide": wide[r["part"]]}) + "\n" for r in new_rows))
-            out.flush()
+        if rows_path is not None:
+            with rows_path.open("a", encoding="utf-8") as out:
+                out.write("".join(json.dumps({**r, "wide": wide[r["part"]]}) + "\n" for r in new_rows))
+        if pick_log is not None:
+            append_pick_lines(pick_log, pick_records(new_rows, scene_dir.name if scene_dir else "", path or "default"))
         bar.update(1)
 
     try:
         if config.workers == 1:
             for name, i, h in jobs:
-                keep(evaluate_heap(name, i, h, config, path, gripper))
+                keep(evaluate_heap(name, i, h, config, path, gripper, scene_dir))
         else:
             with ProcessPoolExecutor(max_workers=config.workers) as pool:
-                futures = [pool.submit(evaluate_heap, name, i, h, config, path, gripper) for name, i, h in jobs]
+                futures = [
+                    pool.submit(evaluate_heap, name, i, h, config, path, gripper, scene_dir) for name, i, h in jobs
+                ]
                 for future in futures:
                     keep(future.result())
     finally:
         bar.close()
-        if out is not None:
-            out.close()
     return {
-        "per_part": summarise(rows, wide),
+        "per_part": summarise(rows, wide, config.bootstrap),
         "config": config.to_dict(),
         "model": path or "model/default",
         "gripper": gripper.name,
         "seconds": round(time.perf_counter() - started, 1),
+        "resumed_heaps": len(done),
     }
 
 
 def summarise_rows_file(path: Path | str) -> dict[str, Any]:
     """``{"per_part": ...}`` from a rows file written by :func:`evaluate` (complete or not)."""
-    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+    rows = [r for r in read_rows(Path(path)) if r.get("kind") != "config"]
     wide = {r["part"]: bool(r.get("wide", False)) for r in rows}
     return {"per_part": summarise(rows, wide), "rows": len(rows), "from": str(path)}

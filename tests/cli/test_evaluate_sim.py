@@ -58,13 +58,23 @@ def test_bad_config_is_refused():
 
 @pytest.mark.slow
 def test_one_heap_of_one_part_gives_the_promised_json(capsys):
-    code = binpick(["evaluate-sim", "--json", "--quiet", "--parts", "flange", "--heaps", "1", "--attempts", "2"])
+    code = binpick(["evaluate-sim", "--json", "--quiet", "--parts", "flange", "--heaps", "1", "--max-attempts", "2"])
     assert code == 0
     result = json.loads(capsys.readouterr().out)
     row = result["per_part"]["flange"]
-    assert set(row) >= {"six_dof", "four_dof", "attempts", "wide"}
+    assert set(row) >= {
+        "six_dof", "four_dof", "attempts", "heaps", "wide", "six_dof_ci", "four_dof_ci", "discordant", "clearance",
+        "ceiling_six_dof", "ceiling_four_dof", "vertical_fails_share", "baselines",
+    }  # fmt: skip
     assert row["wide"] is True and 1 <= row["attempts"] <= 2
     assert 0.0 <= row["six_dof"] <= 1.0 and 0.0 <= row["four_dof"] <= 1.0
+    assert set(row["baselines"]) == {"random", "topmost", "analytic"}
+
+
+def test_a_pick_log_must_be_jsonl(tmp_path, capsys):
+    args = ["evaluate-sim", "--quiet", "--parts", "tee", "--heaps", "1", "--pick-log", str(tmp_path / "x.txt")]
+    assert binpick(args) == 2
+    assert "expected a .jsonl file" in capsys.readouterr().err
 
 
 def test_view_axis_lift_of_a_centre_dot_is_straight_down_the_camera_axis():

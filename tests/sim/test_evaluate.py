@@ -1,0 +1,158 @@
+"""sim.evaluate: emptying a heap (the 6-DoF arm drives it, every arm sees the same states), the
+bootstrap interval, the summary, and one real emptied heap whose pick log the validator accepts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sim.evaluate import ARMS, EvaluateConfig, HeapRun, bootstrap_ci, evaluate, pick_records, summarise
+from sim.labels import candidates_from_contacts
+from store.picklog import read_pick_log
+from tests.model.synthetic import camera
+
+SIX_V = np.array([0.0, 0.01, -0.0995])  # the fake model's approach vector
+
+
+class _Labeller:
+    def __init__(self, state: int) -> None:
+        self.state = state
+
+
+def _candidates(n: int):
+    x = np.linspace(-0.05, 0.05, n)
+    contacts = np.stack([np.stack([x - 0.01, 0 * x, 0.6 + x / 10], 1), np.stack([x + 0.01, 0 * x, 0.6 + x / 10], 1)], 1)
+    return candidates_from_contacts(contacts, camera(), "s", 0.012)
+
+
+def _fake_run(outcomes: dict[tuple[int, int], bool], parts: int = 3, candidates: int = 4):
+    """A HeapRun without physics or rendering: ``outcomes[(state, candidate)]`` is the 6-DoF verdict
+    (default False); every judge call is recorded with the state it was made on."""
+    run = HeapRun.__new__(HeapRun)
+    run.part_name, run.heap_index = "tee", 0
+    run.config = EvaluateConfig(parts=("tee",), max_failures=3)
+    run.gripper = type("G", (), {"approach_length_m": 0.1})()
+    run.T_world_object = np.tile(np.eye(4), (parts, 1, 1))
+    run.T_world_object[:, 0, 3] = np.arange(parts)  # instance i sits at x = i
+    run.baseline_rng = np.random.default_rng(0)
+    run.timings = {"settle_s": 0.0, "render_s": 0.0, "state_s": 0.0, "ceiling_s": 0.0, "judge_s": 0.0}
+    calls: list[tuple[int, int, str]] = []
+    resettled: list[int] = []
+    scores = np.linspace(0.9, 0.1, candidates).astype(np.float32)  # the model ranks candidate 0 first
+
+    def state(k):
+        return {"row": {"kind": "state", "part": "tee", "heap": 0, "state": k, "parts_in_bin": len(run.T_world_object)},
+                "labeller": _Labeller(k), "candidates": _candidates(candidates), "scores": scores, "crops": None}  # fmt: skip
+
+    def judge(labeller, cands, index, v):
+        kind = "six" if np.allclose(v, SIX_V) else "four" if np.allclose(v, [0, 0, -0.1]) else "baseline"
+        calls.append((labeller.state, index, kind))
+        ok = outcomes.get((labeller.state, index), False) and kind == "six"  # baselines always fail here
+        return ok, "feasible" if ok else "collision", 0 if ok else -1
+
+    def resettle(picked):
+        resettled.append(float(run.T_world_object[picked, 0, 3]))
+        run.T_world_object = np.delete(run.T_world_object, picked, axis=0)
+
+    run._state, run._judge, run._resettle = state, judge, resettle
+    run._approach = lambda s, k: SIX_V[None]
+    return run, calls, resettled
+
+
+def test_emptying_removes_the_picked_part_and_excludes_a_failed_candidate():
+    # state 0: candidates 0 and 1 fail, 2 succeeds; state 1: candidate 0 succeeds; state 2: three failures end it
+    run, calls, resettled = _fake_run({(0, 2): True, (1, 0): True})
+    rows = run.run()
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert [(r["state"], r["six_dof"]) for r in attempts] == [
+        (0, False),
+        (0, False),
+        (0, True),
+        (1, True),
+        (2, False),
+        (2, False),
+        (2, False),
+    ]
+    # on state 0 the model tried candidates 0, 1, 2 (each failure excluded), never one twice
+    six_on_0 = [i for s, i, kind in calls if s == 0 and kind == "six"]
+    assert six_on_0 == [0, 1, 2]
+    assert resettled == [0.0, 1.0]  # the picked instance (0 each time) was removed, then the next
+    heap = rows[-1]
+    assert heap["kind"] == "heap" and heap["removed"] == 2 and heap["left"] == 1 and heap["stop"] == "failures"
+
+
+def test_all_arms_are_judged_on_the_same_heap_state_as_the_driving_arm():
+    run, calls, _ = _fake_run({(0, 1): True})
+    rows = run.run()
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert all(set(ARMS) <= set(r) for r in attempts)
+    # each attempt makes five judge calls (6-DoF, 4-DoF, three baselines), all on that attempt's state
+    assert len(calls) == 5 * len(attempts)
+    for n, row in enumerate(attempts):
+        assert {s for s, _, _ in calls[5 * n : 5 * n + 5]} == {row["state"]}
+    # the 4-DoF arm judges the 6-DoF arm's candidate straight down (paired)
+    for n in range(len(attempts)):
+        (s6, i6, _), (s4, i4, kind4) = calls[5 * n], calls[5 * n + 1]
+        assert calls[5 * n][2] == "six" and (s6, i6) == (s4, i4) and kind4 == "four"
+
+
+def test_bootstrap_over_heaps_matches_the_hand_computed_interval():
+    # heaps (3 of 4) and (1 of 2): resampling two heaps gives 6/8, 4/6 or 2/4 with probability
+    # 1/4, 1/2, 1/4, so the 2.5 % and 97.5 % quantiles are 0.5 and 0.75
+    assert bootstrap_ci(np.array([3, 1]), np.array([4, 2]), resamples=4000) == [0.5, 0.75]
+    assert bootstrap_ci(np.array([2, 2, 2]), np.array([4, 4, 4])) == [0.5, 0.5]  # no spread, no width
+    assert bootstrap_ci(np.array([]), np.array([])) is None
+
+
+def test_summary_reports_every_key_of_the_table():
+    run, _, _ = _fake_run({(0, 2): True, (1, 0): True})
+    rows = run.run()
+    for r in rows:
+        if r["kind"] == "state":
+            r.update(
+                ceiling_six_dof=True, ceiling_four_dof=r["state"] == 0, feasible=4, feasible_6dof=4, vertical_fails=1
+            )
+    out = summarise(rows, {"tee": False})["tee"]
+    assert {"six_dof", "four_dof", "attempts", "heaps", "wide", "six_dof_ci", "four_dof_ci", "discordant", "clearance",
+            "ceiling_six_dof", "ceiling_four_dof", "vertical_fails_share", "baselines"} <= set(out)  # fmt: skip
+    assert out["six_dof"] == pytest.approx(2 / 7, abs=1e-4) and out["four_dof"] == 0.0 and out["attempts"] == 7
+    assert out["discordant"] == {"six_only": 2, "four_only": 0}
+    assert out["clearance"]["parts_removed_share"] == pytest.approx(2 / 3, abs=1e-4)
+    assert out["ceiling_four_dof"] == pytest.approx(1 / 3, abs=1e-4) and out["vertical_fails_share"] == 0.25
+    assert set(out["baselines"]) == {"random", "topmost", "analytic"}
+
+
+def test_pick_records_of_attempt_rows_pass_the_validator(tmp_path):
+    run, _, _ = _fake_run({(0, 2): True})
+    rows = run.run()
+    for r in rows:
+        if r["kind"] == "state":
+            r["scene_file"] = f"s{r['state']}.tif"
+    records = pick_records(rows, "log_scenes", "default")
+    assert len(records) == 2 * sum(r["kind"] == "attempt" for r in rows)
+    path = tmp_path / "log.jsonl"
+    path.write_text("".join(r.line() + "\n" for r in records))
+    back = read_pick_log(path)
+    assert {r.approach for r in back} == {"6dof", "4dof"}
+    assert [r.failure_cause for r in back[:2]] == ["collision", "collision"] and back[4].outcome == "success"
+
+
+@pytest.mark.slow
+def test_a_small_heap_is_emptied_and_its_pick_log_validates_and_the_run_resumes(tmp_path):
+    from model.gripper import Gripper
+    from tests.sim.conftest import ROOT
+
+    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    config = EvaluateConfig(parts=("bracket",), heaps=1, count_min=3, count_max=3, max_attempts=4)
+    rows_path, log = tmp_path / "rows.jsonl", tmp_path / "picks.jsonl"
+    result = evaluate(config, gripper, progress=False, rows_path=rows_path, pick_log=log)
+    row = result["per_part"]["bracket"]
+    assert 1 <= row["attempts"] <= 4 and row["heaps"] == 1 and "ceiling_six_dof" in row
+    records = read_pick_log(log)
+    assert len(records) == 2 * row["attempts"]
+    assert all(r.scene_path(log).is_file() for r in records)
+    again = evaluate(config, gripper, progress=False, rows_path=rows_path)  # resumes: nothing left to run
+    assert again["resumed_heaps"] == 1 and again["per_part"]["bracket"]["attempts"] == row["attempts"]
+    assert json.loads(rows_path.read_text().splitlines()[0])["kind"] == "config"
