@@ -6,7 +6,16 @@ mass) for rendering and ground truth, plus a composition of convex collision sha
 
 The procedural parts are in the spirit of the paper's objects A-D, sized for a parallel-jaw gripper
 of about 60 mm stroke: two small parts (``tee``: a T-pipe fitting, ``bracket``: an L-bracket) and two
-wide ones (``flange``: a flanged plate, ``channel``: a U-channel).
+wide ones (``flange``: a blind flange, ``channel``: a U-channel).
+
+**What makes a part wide** is the width the gripper closes across: 50-52 mm (the flange's
+diameter, the channel's width), close to the 60 mm stroke, on contact faces only 12-16 mm high
+(the channel's walls, the flange's rim). A part lying tilted by ``theta`` puts its two contacts
+``w sin(theta)`` apart in height (22 mm at 25 degrees for w = 50 mm): a 4-DoF gripper coming
+straight down closes on a horizontal line that misses the lower contact face or meets the faces
+outside the friction cone, while a 6-DoF approach perpendicular to the stroke closes along it
+(the paper's mechanism). The small parts are grasped across 20-30 mm, where the same tilt opens
+a gap of a few millimetres.
 """
 
 from __future__ import annotations
@@ -62,6 +71,7 @@ class Part:
     wide: bool
     source: str = "procedural"
     density_kg_m3: float = 7800.0
+    #: ``grasp_width_m``: the width the gripper closes across (what makes a part wide), and the sizes
     meta: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -147,7 +157,9 @@ def make_tee(
         _cyl_shape(rs, socket_length, _Z_TO_X, (-half + socket_length / 2, 0, 0)),
         _cyl_shape(rs, socket_length, _Z_TO_Y, (0, branch_length - socket_length / 2, 0)),
     ]
-    return _finish("tee", mesh, shapes, wide=False, meta={"outer_d": outer_d, "run_length": run_length})
+    return _finish(
+        "tee", mesh, shapes, wide=False, meta={"outer_d": outer_d, "run_length": run_length, "grasp_width_m": outer_d}
+    )
 
 
 def make_bracket(
@@ -170,39 +182,43 @@ def make_bracket(
         _box_shape((base_length, width, t), (base_length / 2, 0, t / 2)),
         _box_shape((t, width, leg_height - t), (t / 2, 0, t + (leg_height - t) / 2)),
     ]
-    return _finish("bracket", mesh, shapes, wide=False, meta={"width": width, "thickness": t})
+    return _finish("bracket", mesh, shapes, wide=False, meta={"width": width, "thickness": t, "grasp_width_m": width})
 
 
 def make_flange(
-    plate_d: float = 0.110, plate_thickness: float = 0.008, hub_d: float = 0.044, hub_height: float = 0.018,
-    bore_d: float = 0.024, bolt_d: float = 0.010, bolt_circle_d: float = 0.080,
-) -> Part:  # fmt: skip
-    """Flanged plate: a round plate with a raised hub, a through bore and four bolt holes. Wide part."""
+    plate_d: float = 0.052, plate_thickness: float = 0.016, bolt_d: float = 0.006, bolt_circle_d: float = 0.040
+) -> Part:
+    """Blind flange: a round plate with four bolt holes (no hub, no bore: nothing between the rims
+    for the depth edges to stop at). Wide part: the gripper closes across its 52 mm diameter
+    (``plate_d``) on a rim only ``plate_thickness`` high (thick enough for the fingers to reach
+    past the contacts when it lies flat)."""
     plate = _cylinder(plate_d / 2, plate_thickness, np.eye(3), (0, 0, plate_thickness / 2))
-    hub = _cylinder(hub_d / 2, hub_height, np.eye(3), (0, 0, plate_thickness + hub_height / 2 - 0.0005))
-    total = plate_thickness + hub_height
-    cut = [_cylinder(bore_d / 2, total + 0.01, np.eye(3), (0, 0, total / 2))]
+    cut = []
     for k in range(4):
         a = np.pi / 4 + k * np.pi / 2
         centre = (bolt_circle_d / 2 * np.cos(a), bolt_circle_d / 2 * np.sin(a), plate_thickness / 2)
         cut.append(_cylinder(bolt_d / 2, plate_thickness + 0.01, np.eye(3), centre))
-    mesh = trimesh.boolean.difference([trimesh.boolean.union([plate, hub]), *cut])
-    shapes = [
-        _cyl_shape(plate_d / 2, plate_thickness, np.eye(3), (0, 0, plate_thickness / 2)),
-        _cyl_shape(hub_d / 2, hub_height, np.eye(3), (0, 0, plate_thickness + hub_height / 2)),
-    ]
-    return _finish("flange", mesh, shapes, wide=True, meta={"plate_d": plate_d, "hub_d": hub_d})
+    mesh = trimesh.boolean.difference([plate, *cut])
+    shapes = [_cyl_shape(plate_d / 2, plate_thickness, np.eye(3), (0, 0, plate_thickness / 2))]
+    return _finish(
+        "flange",
+        mesh,
+        shapes,
+        wide=True,
+        meta={"plate_d": plate_d, "thickness": plate_thickness, "grasp_width_m": plate_d},
+    )
 
 
-def make_channel(length: float = 0.150, width: float = 0.050, height: float = 0.025, wall: float = 0.004) -> Part:
-    """U-channel: a web along x (``length`` x ``width``) with two side walls along +z. Wide part."""
+def make_channel(length: float = 0.120, width: float = 0.050, height: float = 0.012, wall: float = 0.004) -> Part:
+    """U-channel: a web along x (``length`` x ``width``) with two low side walls along +z. Wide
+    part: the gripper closes across its 50 mm ``width``, on walls (or web edges) only 12 mm high."""
     web = (length, width, wall), (0, 0, wall / 2)
     left = (length, wall, height), (0, -(width - wall) / 2, height / 2)
     right = (length, wall, height), (0, (width - wall) / 2, height / 2)
     boxes = [web, left, right]
     mesh = trimesh.boolean.union([_box(e, c) for e, c in boxes])
     shapes = [_box_shape(e, c) for e, c in boxes]
-    return _finish("channel", mesh, shapes, wide=True, meta={"length": length, "width": width})
+    return _finish("channel", mesh, shapes, wide=True, meta={"length": length, "width": width, "grasp_width_m": width})
 
 
 PROCEDURAL: dict[str, Callable[[], Part]] = {

@@ -152,6 +152,7 @@ def capture(
             "name": part.name,
             "mesh_sha256": part.mesh_sha256(),
             "wide": part.wide,
+            "density_kg_m3": part.density_kg_m3,
             "source": part.source,
             "units": "m",
         },

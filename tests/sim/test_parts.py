@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from model.gripper import Gripper
 from sim.parts import PROCEDURAL, get_part, load_mesh_part
 from store.errors import ConfigError
+from tests.sim.conftest import ROOT
 
 
 @pytest.mark.parametrize("name", sorted(PROCEDURAL))
@@ -22,10 +24,17 @@ def test_procedural_parts_are_closed_metric_and_centred(name):
     assert part.collision, "needs collision shapes for the physics"
 
 
-def test_wide_parts_are_wider_than_small_ones():
-    small = max(PROCEDURAL[n]().mesh.extents.max() for n in ("tee", "bracket"))
-    wide = min(PROCEDURAL[n]().mesh.extents.max() for n in ("flange", "channel"))
-    assert wide > 1.4 * small
+def test_wide_parts_are_grasped_across_a_width_near_the_stroke_and_small_ones_across_far_less():
+    # "wide" is the width the gripper closes across (sim.parts docstring): near the default 60 mm
+    # stroke for the wide parts (so they can be grasped across it), at most 30 mm for the small ones
+    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    for name in PROCEDURAL:
+        part = PROCEDURAL[name]()
+        width = part.meta["grasp_width_m"]
+        if part.wide:
+            assert 0.75 * gripper.opening_max_m <= width < gripper.opening_max_m, name
+        else:
+            assert width <= 0.5 * gripper.opening_max_m, name
 
 
 def test_a_user_mesh_in_millimetres_becomes_metres(tmp_path):
