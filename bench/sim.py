@@ -5,6 +5,13 @@ For each part (quick: the tee only): drop 25 copies (``heap_s``), render the ste
 sample candidates, label them from the ground truth and cut crops (``labels_s``).
 ``scene_25_parts_s`` = heap + render + labels (the target is <= 30 s on the 2-core machine);
 ``dataset_crops_per_min`` = crops (both stages) per minute of the per-scene dataset work, one process.
+
+``evaluate_s_per_attempt``: what ``binpick evaluate-sim`` spends per pick attempt while emptying a
+held-out heap (:class:`sim.evaluate.HeapRun`, the default model, one process, ceilings off):
+sampling, scoring, the judgements of every arm, and after each success the re-settle in MuJoCo
+and the re-render; the first heap's simulation is not counted (target <= 3 s on the 2-core
+machine). ``evaluate_cpu_s_per_attempt`` is the same in process CPU time (the wall time grows
+when other processes share the cores); ``evaluate_breakdown_s`` splits the wall time.
 """
 
 from __future__ import annotations
@@ -69,6 +76,29 @@ def _one_part(name: str, workdir: Path) -> dict[str, Any]:
     }
 
 
+def evaluate_attempts(quick: bool, part: str = "tee") -> dict[str, Any]:
+    """Seconds per evaluate-sim attempt (module docstring) on one held-out heap of ``part``."""
+    from model.gripper import Gripper
+    from sim.evaluate import EvaluateConfig, HeapRun, cached_model
+
+    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    config = EvaluateConfig(parts=(part,), heaps=1, max_attempts=4 if quick else 12, ceilings=False)
+    model = cached_model(None)
+    run = HeapRun(part, 0, 0, config, model, gripper)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    rows = run.run()
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    heap = rows[-1]
+    attempts = max(1, heap["attempts"])
+    return {
+        "evaluate_s_per_attempt": round(wall / attempts, 3),
+        "evaluate_cpu_s_per_attempt": round(cpu / attempts, 3),
+        "evaluate_attempts": heap["attempts"],
+        "evaluate_resettles": heap["removed"],
+        "evaluate_breakdown_s": {k: round(v / attempts, 3) for k, v in heap["timings_s"].items()},
+    }
+
+
 def run(quick: bool) -> dict[str, Any]:
     from sim.parts import PROCEDURAL
 
@@ -88,6 +118,7 @@ def run(quick: bool) -> dict[str, Any]:
             "labels_s": worst["labels_s"],
             "dataset_crops_per_min": round(60 * total_crops / max(total_label_s, 1e-9), 1),
             "scene_25_parts_s_median": float(np.median([r["scene_25_parts_s"] for r in per_part.values()])),
+            **evaluate_attempts(quick),
             "per_part": per_part,
         }
     }

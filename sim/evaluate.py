@@ -165,7 +165,9 @@ class HeapRun:
         from sim.labels import LabelConfig, SceneLabeller
 
         t0 = time.perf_counter()
-        labeller = SceneLabeller(self.synth.gt, self.gripper, LabelConfig(), object_grid=self.object_grid)
+        synth = self.synth
+        rendered = None if synth.geometry is None or synth.gt_image is None else (synth.geometry, synth.gt_image)
+        labeller = SceneLabeller(synth.gt, self.gripper, LabelConfig(), object_grid=self.object_grid, rendered=rendered)
         self.object_grid = labeller.object_grid
         scene = self.synth.scene
         sampler = SamplerConfig(max_candidates=self.config.max_candidates)

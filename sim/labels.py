@@ -242,11 +242,15 @@ class SceneLabeller:
     """
 
     def __init__(
-        self, gt: GroundTruth, gripper: Gripper, config: LabelConfig, object_grid: ObjectGrid | None = None
-    ) -> None:
+        self, gt: GroundTruth, gripper: Gripper, config: LabelConfig, object_grid: ObjectGrid | None = None,
+        rendered: tuple[SceneGeometry, GroundTruthImage] | None = None,
+    ) -> None:  # fmt: skip
         self.gt, self.gripper, self.config = gt, gripper, config
-        self.geometry = SceneGeometry.from_poses(gt.mesh, gt.T_camera_object, gt.bin_mesh_camera())
-        self.image = render_ground_truth(self.geometry, gt.camera.left)
+        if rendered is None:  # the capture's own geometry and noise-free render may be passed in instead
+            self.geometry = SceneGeometry.from_poses(gt.mesh, gt.T_camera_object, gt.bin_mesh_camera())
+            self.image = render_ground_truth(self.geometry, gt.camera.left)
+        else:
+            self.geometry, self.image = rendered
         self.object_grid = object_grid or cached_object_grid(gt.mesh, config.object_voxel_m)
         self.heap_grid = HeapGrid.build(
             gt.bin, self.object_grid, gt.T_world_camera @ gt.T_camera_object, config.heap_voxel_m

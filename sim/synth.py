@@ -22,7 +22,14 @@ from sim.camera import StereoCameraConfig
 from sim.ground_truth import GroundTruth, gt_path_for, write_ground_truth
 from sim.heap import Heap, HeapConfig, simulate_heap
 from sim.parts import Part
-from sim.render import SceneGeometry, StereoImage, render_ground_truth, simulate_stereo, telecentric_top_view
+from sim.render import (
+    GroundTruthImage,
+    SceneGeometry,
+    StereoImage,
+    render_ground_truth,
+    simulate_stereo,
+    telecentric_top_view,
+)
 from sim.workers import map_in_processes
 from store.candidates import hash_str64
 from store.errors import ConfigError
@@ -70,13 +77,16 @@ def camera_pose(camera: StereoCameraConfig, view: ViewConfig, rng: np.random.Gen
 
 @dataclass(frozen=True, eq=False)
 class SynthScene:
-    """A synthetic capture: the scene as a reader would return it, its ground truth and timings."""
+    """A synthetic capture: the scene as a reader would return it, its ground truth and timings;
+    ``geometry`` and ``gt_image`` are what it was rendered from (for :class:`sim.labels.SceneLabeller`)."""
 
     scene: Scene
     gt: GroundTruth
     stereo: StereoImage
     heap: Heap
     timings_s: dict[str, float]
+    geometry: SceneGeometry | None = None
+    gt_image: GroundTruthImage | None = None
 
 
 def scene_rng(seed: int, index: int) -> np.random.Generator:
@@ -111,7 +121,8 @@ def make_scene(
     }
     synth = capture(part, bin_config, heap.T_world_object, camera, T_world_camera, rng, scene_file, extra)
     t2 = time.perf_counter()
-    return SynthScene(synth.scene, synth.gt, synth.stereo, heap, {"heap_s": t1 - t0, "render_s": t2 - t1})
+    timings = {"heap_s": t1 - t0, "render_s": t2 - t1}
+    return SynthScene(synth.scene, synth.gt, synth.stereo, heap, timings, synth.geometry, synth.gt_image)
 
 
 def capture(
@@ -160,7 +171,7 @@ def capture(
         extra={**(extra or {}), "artefacts": stereo.reasons, "valid_fraction": float(stereo.valid.mean())},
     )
     heap = Heap(T_world_object=np.asarray(T_world_object), dropped=len(T_world_object), sim_time_s=0.0, at_rest=True)
-    return SynthScene(scene, gt, stereo, heap, {"render_s": time.perf_counter() - t0})
+    return SynthScene(scene, gt, stereo, heap, {"render_s": time.perf_counter() - t0}, geometry, gt_image)
 
 
 def write_synth_scene(
