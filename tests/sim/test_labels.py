@@ -189,3 +189,30 @@ def test_a_grasp_far_from_the_centre_of_mass_of_a_long_part_fails_the_torque_che
     # a light part (a tenth of the density) held at the same place holds
     light = dataclasses.replace(gt, part={**gt.part, "density_kg_m3": 780.0})
     assert SceneLabeller(light, gripper, LabelConfig()).label(cand).feasible[1]
+
+
+def test_a_grasp_across_a_wide_part_tilted_30_degrees_needs_the_perpendicular_approach(gripper):
+    # the blind flange (52 mm across, 16 mm rim) tilted 30 degrees: its rims lie 26 mm apart in
+    # height, so a horizontal closing line (4-DoF, straight down) cannot hold both; closing along
+    # the tilted stroke with the approach perpendicular to it does
+    from sim.parts import make_flange
+
+    flange = make_flange()
+    T = pose(0, 0, 0.1)
+    tilt = np.deg2rad(30.0)
+    T[:3, :3] = [[1, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]]
+    synth = _scene(flange, [T])
+    gt = synth.gt
+    radius, top = gt.mesh.bounds[1, 1], gt.mesh.bounds[1, 2]
+    c_obj = np.array([[0.0, -radius, top - 0.004], [0.0, radius, top - 0.004]])
+    T_co = gt.T_camera_object[0]
+    cand = candidates_from_contacts((c_obj @ T_co[:3, :3].T + T_co[:3, 3])[None], gt.camera.left, "t", 0.012)
+    labeller = SceneLabeller(gt, gripper, LabelConfig())
+    labels = labeller.label(cand)
+    assert labels.feasible_6dof[0] and labels.feasible[0], REASONS[labels.reason_6dof[0]]
+    assert not labels.feasible_4dof[0]
+    assert labels.tilt_deg[0] == pytest.approx(30.0, abs=6.0)
+    assert labeller.judge(cand, labels.approach_v)["success"][0]
+    four = labeller.judge(cand, np.array([[0.0, 0.0, -gripper.approach_length_m]]))
+    assert not four["success"][0]
+    assert REASONS[four["reason"][0]] in ("no_touch", "not_one_part", "contact_off_part", "not_antipodal", "width")
