@@ -33,8 +33,8 @@ class EvaluateSimArgs:
     """Gripper file; default: the gripper stored with the model."""
     parts: tuple[str, ...] = ("tee", "bracket", "flange", "channel")
     """Parts (sim.parts names or mesh files in metres)."""
-    heaps: int = 3
-    """Held-out heaps per part (each emptied: about 2 minutes a heap on the 2-core machine)."""
+    heaps: int = 12
+    """Held-out heaps per part (each emptied; the default run takes about 25 minutes on the 2-core machine)."""
     max_failures: int = 3
     """Consecutive failed picks that end a heap."""
     max_attempts: int = 0

@@ -66,7 +66,7 @@ class EvaluateConfig:
     ``vertical_fails_share``; about a second per state); bootstrap: resamples of the intervals."""
 
     parts: tuple[str, ...] = PARTS
-    heaps: int = 3
+    heaps: int = 12
     max_failures: int = 3
     max_attempts: int = 0
     seed: int = 900_001
