@@ -244,6 +244,7 @@ class HeapRun:
             labeller, cands, scores = s["labeller"], s["candidates"], s["scores"]
             model_order = list(np.argsort(-scores, kind="stable"))
             orders = {b: list(baseline_order(b, cands, self.baseline_rng)) for b in BASELINES}
+            succeeded: set[str] = set()
             picked = -1
             while picked < 0:
                 if c.max_attempts and attempt >= c.max_attempts:
@@ -267,14 +268,15 @@ class HeapRun:
                 }  # fmt: skip
                 for name in BASELINES:
                     order = orders[name]
-                    if not order:
-                        row[name], row[f"reason_{name}"] = False, "no_candidate"
+                    if not order:  # none left, or it already succeeded on this state (not judged again)
+                        row[name], row[f"reason_{name}"] = None, "done" if name in succeeded else "no_candidate"
                         continue
                     j = int(order[0])
                     ok, why, _ = self._judge(labeller, cands, j, analytic_approach(cands.subset(np.array([j])), L)[0])
                     row[name], row[f"reason_{name}"] = ok, why
                     if ok:
-                        order.clear()  # one success per state: the state changes after the driving arm's success
+                        succeeded.add(name)
+                        order.clear()  # one success per state: in its own run the heap would change now
                     else:
                         order.pop(0)
                 self.timings["judge_s"] += time.perf_counter() - t0
@@ -378,6 +380,23 @@ def _rate(n: int, k: int) -> float | None:
     return round(k / n, 4) if n else None
 
 
+def _judged(attempts: list[dict[str, Any]], arm: str) -> list[dict[str, Any]]:
+    """The attempt rows on which ``arm`` was judged: a baseline that succeeded on a heap state is
+    not judged again on that state (in a run of its own the heap would have changed)."""
+    if arm in ("six_dof", "four_dof"):
+        return [r for r in attempts if arm in r]
+    done: set[tuple[Any, Any]] = set()
+    out = []
+    for r in attempts:
+        key = (r["heap"], r["state"])
+        if r.get(arm) is None or key in done:
+            continue
+        out.append(r)
+        if r[arm]:
+            done.add(key)
+    return out
+
+
 def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int = 2000) -> dict[str, Any]:
     """Per-part table from the rows of :func:`evaluate_heap` (see :func:`evaluate`)."""
     per_part: dict[str, Any] = {}
@@ -392,14 +411,16 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
         for arm in ARMS:
             if not any(arm in r for r in attempts):
                 continue
-            k = sum(bool(r.get(arm, False)) for r in attempts)
-            per_heap = np.array([[sum(bool(r.get(arm)) for r in attempts if r["heap"] == h),
-                                  sum(1 for r in attempts if r["heap"] == h)] for h in heap_ids])  # fmt: skip
+            judged = _judged(attempts, arm)
+            k = sum(bool(r[arm]) for r in judged)
+            per_heap = np.array([[sum(bool(r[arm]) for r in judged if r["heap"] == h),
+                                  sum(1 for r in judged if r["heap"] == h)] for h in heap_ids])  # fmt: skip
             ci = bootstrap_ci(per_heap[:, 0], per_heap[:, 1], resamples) if len(per_heap) else None
             if arm in ("six_dof", "four_dof"):
                 out[arm], out[f"{arm}_ci"], out[f"{arm}_successes"] = _rate(n, k), ci, k
             else:
-                out.setdefault("baselines", {})[arm] = {"rate": _rate(n, k), "ci": ci, "successes": k}
+                out.setdefault("baselines", {})[arm] = {"rate": _rate(len(judged), k), "ci": ci, "successes": k,
+                                                        "attempts": len(judged)}  # fmt: skip
         out["discordant"] = {
             "six_only": sum(bool(r["six_dof"]) and not r["four_dof"] for r in attempts),
             "four_only": sum(bool(r["four_dof"]) and not r["six_dof"] for r in attempts),

@@ -156,3 +156,13 @@ def test_a_small_heap_is_emptied_and_its_pick_log_validates_and_the_run_resumes(
     again = evaluate(config, gripper, progress=False, rows_path=rows_path)  # resumes: nothing left to run
     assert again["resumed_heaps"] == 1 and again["per_part"]["bracket"]["attempts"] == row["attempts"]
     assert json.loads(rows_path.read_text().splitlines()[0])["kind"] == "config"
+
+
+def test_a_baseline_that_succeeded_on_a_state_is_not_judged_again_there():
+    def row(state, attempt, random):
+        return {"kind": "attempt", "part": "tee", "heap": 0, "state": state, "attempt": attempt, "six_dof": False,
+                "four_dof": False, "reason_six": "collision", "reason_four": "collision", "random": random}  # fmt: skip
+
+    rows = [row(0, 0, False), row(0, 1, True), row(0, 2, None), row(0, 3, False), row(1, 4, False)]
+    random = summarise(rows, {"tee": False})["tee"]["baselines"]["random"]
+    assert random["attempts"] == 3 and random["successes"] == 1  # attempts 2 and 3 came after its success
