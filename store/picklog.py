@@ -15,7 +15,8 @@ it). Fields of a line:
   (0, 1]) is optional with ``candidate_id``.
 - ``outcome`` (required): ``success`` or ``failure``.
 - ``failure_cause``: only on a failure; one of :data:`CAUSES` or free text; or null.
-- ``time``: ISO 8601 with a time zone, normalised to UTC with milliseconds; or null.
+- ``time``: ISO 8601 with a time zone, between 1970 and 2200 (as label files), normalised to UTC
+  with milliseconds; or null.
 - ``model_version``: the model that chose the grasp, or null.
 - ``approach``: ``6dof`` (default) or ``4dof`` (straight down the camera axis).
 - ``width_at_close_m``: the jaw opening measured after closing (metres, >= 0), or null.
@@ -41,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from store.db.connection import parse_time
+from store.db.labels_io import YEARS
 from store.errors import BinpickError
 
 OUTCOMES = ("success", "failure")
@@ -227,6 +229,8 @@ def parse_record(record: Any) -> PickRecord:
             values["time"] = parse_time(text)
         except (ValueError, OverflowError) as error:
             raise _Bad("time", f"not an ISO 8601 time with a time zone ({error})") from None
+        if not YEARS[0] <= int(values["time"][:4]) < YEARS[1]:
+            raise _Bad("time", f"{text!r} is outside the years {YEARS[0]}-{YEARS[1] - 1}")
     if record.get("model_version") is not None:
         values["model_version"] = _text(record["model_version"], "model_version")
     approach = record.get("approach")

@@ -73,6 +73,8 @@ BAD_FIELDS = [
     ("failure_cause", {"outcome": "failure", "failure_cause": 3}),
     ("time", {"time": "yesterday"}),
     ("time", {"time": "2026-12-16T10:00:00"}),
+    ("time", {"time": "0001-01-01T00:00:00+01:00"}),
+    ("time", {"time": "2300-01-01T00:00:00Z"}),
     ("model_version", {"model_version": 1}),
     ("approach", {"approach": "5dof"}),
     ("width_at_close_m", {"width_at_close_m": "wide"}),
