@@ -18,16 +18,18 @@ from store.scene import Scene
 class CnnScorer:
     """Scores with the quality head; approach (pose decoder) and crops only for candidates shown."""
 
-    def __init__(self, model: GraspModel, gripper: Gripper, version: str) -> None:
+    def __init__(self, model: GraspModel, gripper: Gripper, version: str, max_tilt_rad: float | None = None) -> None:
         self.model = model
         self.gripper = gripper
         self._version = version
+        #: approaches tilted more than this from the view axis are turned back to it (None: as predicted)
+        self.max_tilt_rad = max_tilt_rad
 
     @classmethod
-    def load(cls, folder: Path | str | None, gripper: Gripper) -> CnnScorer:
+    def load(cls, folder: Path | str | None, gripper: Gripper, max_tilt_rad: float | None = None) -> CnnScorer:
         model = load_model(folder)
         path = model.checkpoint.path or Path(folder or ".")
-        return cls(model, gripper, model_version(path if path.is_dir() else path.parent))
+        return cls(model, gripper, model_version(path if path.is_dir() else path.parent), max_tilt_rad)
 
     @property
     def version(self) -> str | None:
@@ -41,7 +43,15 @@ class CnnScorer:
 
     def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
         crops = extract_crops(scene, candidates, self.model.crop)  # cut once: shown, and fed to the decoder
-        approach = approach_for(self.model, scene, candidates, np.arange(len(candidates)), self.gripper, crops=crops)
+        approach = approach_for(
+            self.model,
+            scene,
+            candidates,
+            np.arange(len(candidates)),
+            self.gripper,
+            crops=crops,
+            max_tilt_rad=self.max_tilt_rad,
+        )
         return GraspDetails(
             v=np.asarray(approach.vector_m, dtype=np.float64),
             crops=crops.images[:, 0],

@@ -13,8 +13,10 @@ from annotator.catalog import SceneCatalog, SceneEntry, SceneReader
 from annotator.grasps import Sampler, SamplerQualityScorer, Scorer
 from annotator.labels import LabelBook
 from model.gripper import Gripper
-from model.sampling import SamplerConfig
+from model.guards import GuardConfig
+from model.sampling import RegionOfInterest, SamplerConfig
 from store.read import ReadOptions, read_scene
+from store.scene import Scene
 
 
 def make_reader(options: ReadOptions | None = None) -> SceneReader:
@@ -24,21 +26,42 @@ def make_reader(options: ReadOptions | None = None) -> SceneReader:
     return lambda path: read_scene(path, options)
 
 
-def make_sampler(gripper: Gripper, config: SamplerConfig | None = None) -> Sampler:
-    """The candidate sampler of ``model.sampling`` for this gripper (default :class:`SamplerConfig`)."""
-    from model.sampling import sample_candidates
+def make_sampler(
+    gripper: Gripper,
+    config: SamplerConfig | None = None,
+    guards: GuardConfig | None = None,
+    roi: RegionOfInterest | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> Sampler:
+    """The candidate sampler of ``model.sampling`` for this gripper (default :class:`SamplerConfig`),
+    behind the real-depth guards (:func:`model.guards.guarded_sample`; default :class:`GuardConfig`,
+    on), inside ``roi`` when given; ``warn`` is told each scene's guard report."""
+    from model.guards import guard_line, guarded_sample
 
     config = config or SamplerConfig()
-    return lambda scene: sample_candidates(scene, gripper, config)
+    guard_config = guards if guards is not None else GuardConfig()
+
+    def sample(scene: Scene):
+        candidates, _, report = guarded_sample(scene, gripper, config, guard_config, roi)
+        if warn is not None:
+            warn(f"{scene.source.path}: {guard_line(report.to_dict())}")
+        return candidates
+
+    return sample
 
 
 def make_scorer(
-    gripper: Gripper, model: Path | None = None, use_model: bool = True, warn: Callable[[str], None] | None = None
+    gripper: Gripper,
+    model: Path | None = None,
+    use_model: bool = True,
+    warn: Callable[[str], None] | None = None,
+    max_tilt_rad: float | None = None,
 ) -> Scorer:
     """The CNN of checkpoint ``model`` (None: the committed default model), or the sampler's quality.
 
     use_model False: the sampler's quality, no model loaded. When ``model`` is None and there is no
-    default model, the sampler's quality too, and ``warn`` is told why.
+    default model, the sampler's quality too, and ``warn`` is told why. max_tilt_rad: the CNN's
+    approaches tilted more than this from the view axis are turned back to it (the tilt guard).
     """
     if not use_model:
         return SamplerQualityScorer(gripper)
@@ -49,7 +72,7 @@ def make_scorer(
         if warn is not None:
             warn(f"no default model at {DEFAULT_MODEL}; showing the sampler's quality")
         return SamplerQualityScorer(gripper)
-    return CnnScorer.load(model, gripper)
+    return CnnScorer.load(model, gripper, max_tilt_rad=max_tilt_rad)
 
 
 def make_catalog(

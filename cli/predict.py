@@ -4,10 +4,15 @@ Samples the scene's antipodal candidates, crops and scores all of them with the 
 head, runs the pose decoder on the best K, lifts each heatmap peak to a 3D approach and prints
 the K grasps as 6-DoF poses. ``--json`` prints one object::
 
-    {"path", "scene_id", "model", "gripper", "candidates": N, "seconds": {"read", "sample", "score", "approach"},
+    {"path", "scene_id", "model", "gripper", "candidates": N, "roi", "guards", "seconds": {"read", "sample", "score", "approach"},
      "grasps": [{"rank", "candidate" (16 hex id), "score", "T_camera_gripper" (4x4, camera frame, m),
                  "approach" (unit, the direction the gripper moves in), "closing" (unit),
                  "width_m", "center_m", "center_uv", "dot_uv", "angle_rad", "tilt_deg"}, ...]}
+
+``guards`` reports the real-depth guards (:mod:`model.guards`, on by default: the working depth
+range, estimated from the scene's support plane unless ``--depth-min-m`` / ``--depth-max-m`` give
+it, candidates dropped per reason, approaches whose tilt was limited); ``--guards.no-enabled``
+turns them off, ``--guards.max-height-m``, ``--guards.max-tilt-deg``, ... tune them.
 
 ``--preview`` draws the depth image with the K grasp rectangles (the best in green, the others in
 yellow, numbered by rank; the jaws drawn thick) and each approach dot in red with a line from the
@@ -31,6 +36,7 @@ import tyro
 
 from cli.sample import RoiArgs
 from cli.scene_args import SceneArgs
+from model.guards import GuardConfig, guard_line
 from store.errors import ConfigError
 from store.write import atomic_file
 
@@ -58,8 +64,14 @@ class PredictArgs:
     bin_from_ground_truth: bool = True
     """Synthetic scenes with a ground-truth sidecar (<stem>.gt.json) and no --roi flag: sample inside its bin's rim
     (as the training data was sampled); --no-bin-from-ground-truth samples the whole image."""
+    depth_min_m: float | None = None
+    """Nearest depth (m) of the working range (default: estimated from the scene, see --guards.*)."""
+    depth_max_m: float | None = None
+    """Farthest depth (m) of the working range (default: estimated from the scene)."""
     scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
     roi: Annotated[RoiArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=RoiArgs)
+    guards: GuardConfig = field(default_factory=GuardConfig)
+    """Real-depth guards (model.guards): working volume, narrow / tilted candidates, approach tilt."""
 
 
 def predict(args: PredictArgs) -> dict[str, Any]:
@@ -83,7 +95,7 @@ def predict(args: PredictArgs) -> dict[str, Any]:
         gripper = model.gripper
         if gripper is None:
             raise ConfigError(f"{model.checkpoint.path}: the model stores no complete gripper; pass --gripper FILE")
-    sampler = SamplerConfig()
+    sampler = SamplerConfig(depth_min_m=args.depth_min_m, depth_max_m=args.depth_max_m)
     if args.max_candidates is not None:
         sampler = replace(sampler, max_candidates=args.max_candidates)
     roi = args.roi.region()
@@ -91,7 +103,7 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     if roi is None and args.bin_from_ground_truth:
         roi = _bin_roi_from_ground_truth(args.path)
         roi_source = "ground-truth bin" if roi is not None else None
-    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi)
+    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi, guards=args.guards)
     grasps = ranked.to_json()
     for row, approach in zip(grasps, ranked.approach.approach, strict=True):
         row["tilt_deg"] = round(float(np.degrees(np.arccos(np.clip(approach[2], -1.0, 1.0)))), 2)
@@ -102,6 +114,7 @@ def predict(args: PredictArgs) -> dict[str, Any]:
         "gripper": gripper.name,
         "candidates": len(ranked.candidates),
         "roi": roi_source,
+        "guards": ranked.guards.to_dict() if ranked.guards is not None else None,
         "seconds": {"read": round(read_s, 4), **{k: round(v, 4) for k, v in ranked.seconds.items()}},
         "grasps": grasps,
     }
@@ -190,6 +203,8 @@ def _text(result: dict[str, Any]) -> str:
         + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in result["seconds"].items())
         + ")"
     ]
+    if result.get("guards"):
+        lines.append("  " + guard_line(result["guards"]))
     for g in result["grasps"]:
         t = np.asarray(g["T_camera_gripper"])[:3, 3]
         lines.append(

@@ -10,8 +10,12 @@ flags of :mod:`cli.scene_args` apply) and prints how many were found and how lon
 - Region of interest (contacts only inside): ``--roi-polygon "U,V U,V U,V ..."`` (pixels; several
   quoted polygons are their union) and/or
   ``--roi-box-min X Y Z --roi-box-max X Y Z`` (camera frame, metres).
+- Real-depth guards (:mod:`model.guards`, on by default; ``--guards.no-enabled`` turns them off):
+  the working depth range (estimated from the scene's support plane unless ``--depth-min-m`` and
+  ``--depth-max-m`` give it), narrow candidates and strokes that leave the image plane dropped;
+  ``--guards.max-height-m``, ``--guards.min-width-px``, ... tune them.
 - ``--json``: one object ``{"path", "capture", "scene_id", "candidates", "seconds", "timings_ms",
-  "on_valid_depth", "gripper", "sampler", "roi", "best"}``; ``best`` lists the first 10
+  "on_valid_depth", "gripper", "sampler", "roi", "guards", "best"}``; ``best`` lists the first 10
   candidates (id hex, centre, angle, width, quality).
 - ``--preview OUT.png``: the depth image (grey, near = bright, holes white) with the depth
   edges in black and every candidate as a blue closing line with its two jaws (the paper's
@@ -35,12 +39,12 @@ import tyro
 
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
+from model.guards import GuardConfig, GuardReport, guard_line, guarded_sample
 from model.sampling import (
     EdgeMap,
     RegionOfInterest,
     SamplerConfig,
     nearest_pixel,
-    sample_with_edges,
 )
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError, NotFoundError
@@ -123,6 +127,8 @@ class SampleArgs:
     sampler: Annotated[SamplerConfig, tyro.conf.OmitArgPrefixes] = field(default_factory=SamplerConfig)
     roi: Annotated[RoiArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=RoiArgs)
     scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
+    guards: GuardConfig = field(default_factory=GuardConfig)
+    """Real-depth guards (model.guards): the working volume, narrow and tilted candidates."""
 
 
 def on_valid_depth(scene: Scene, uv: np.ndarray) -> np.ndarray:
@@ -130,7 +136,9 @@ def on_valid_depth(scene: Scene, uv: np.ndarray) -> np.ndarray:
     return scene.valid[nearest_pixel(uv, scene.valid.shape)]
 
 
-def summary(scene: Scene, candidates: Candidates, seconds: float, timings: dict[str, float]) -> dict[str, Any]:
+def summary(
+    scene: Scene, candidates: Candidates, seconds: float, timings: dict[str, float], guards: GuardReport | None = None
+) -> dict[str, Any]:
     n = len(candidates)
     best = [
         {
@@ -157,6 +165,7 @@ def summary(scene: Scene, candidates: Candidates, seconds: float, timings: dict[
         "gripper": candidates.sampler["gripper"],
         "sampler": candidates.sampler["config"],
         "roi": candidates.sampler["roi"],
+        "guards": guards.to_dict() if guards is not None else None,
         "best": best,
     }
 
@@ -229,15 +238,16 @@ def main(argv: list[str]) -> int:
     scene = read_scene(args.path, args.scene.read_options())
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    candidates, edges = sample_with_edges(scene, gripper, args.sampler, roi, timings=timings)
+    candidates, edges, guards = guarded_sample(scene, gripper, args.sampler, args.guards, roi, timings=timings)
     seconds = time.perf_counter() - start
     if args.preview is not None:
         write_png(args.preview, render_preview(scene, candidates, edges, roi))
     if args.save is not None:
         save_npz(args.save, candidates)
     if args.json:
-        print(json.dumps(summary(scene, candidates, seconds, timings)))
+        print(json.dumps(summary(scene, candidates, seconds, timings, guards)))
     else:
         where = f"{scene.source.path}" + (f" [{scene.source.capture}]" if scene.source.capture else "")
         print(f"{where}: {len(candidates)} candidates in {seconds:.3f} s")
+        print(f"  {guard_line(guards.to_dict())}")
     return 0

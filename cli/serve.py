@@ -4,10 +4,15 @@ Runs the labelling and inspection app (viser) in the browser. With no arguments 
 ``sample_scenes/`` with the database ``var/binpick.db`` and the default model. It binds
 127.0.0.1 unless ``--host`` says otherwise, and then warns that anyone who can reach the port
 can label. Hotkeys can be remapped with ``--hotkeys FILE`` (see :mod:`annotator.hotkeys`).
+Candidates are sampled behind the real-depth guards (:mod:`model.guards`, as in ``binpick sample``
+and ``predict``: ``--depth-min-m`` / ``--depth-max-m``, ``--roi-polygon`` /
+``--roi-box-min --roi-box-max``, ``--guards.*``); each scene's guard report goes to stderr, and
+the predicted approach is limited to ``--guards.max-tilt-deg``.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -19,13 +24,16 @@ from typing import Annotated
 import tyro
 
 from annotator.catalog import SceneEntry
-from annotator.factory import make_catalog, make_reader, make_scorer
+from annotator.factory import make_catalog, make_reader, make_sampler, make_scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from annotator.queue import ORDERS
 from annotator.session import check_operator
+from cli.sample import RoiArgs
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
+from model.guards import GuardConfig
+from model.sampling import SamplerConfig
 from store.errors import ConfigError, NotFoundError
 from store.read import find_scenes
 
@@ -63,7 +71,14 @@ class ServeArgs:
     """Number of labels aimed for (progress bar)."""
     max_points: int = 300_000
     """Points of a scene sent to the browser by default (full resolution on request in the app)."""
+    depth_min_m: float | None = None
+    """Nearest depth (m) of the working range (default: estimated per scene, see --guards.*)."""
+    depth_max_m: float | None = None
+    """Farthest depth (m) of the working range (default: estimated per scene)."""
     scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
+    roi: Annotated[RoiArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=RoiArgs)
+    guards: GuardConfig = field(default_factory=GuardConfig)
+    """Real-depth guards (model.guards): the working volume, narrow and tilted candidates, approach tilt."""
 
 
 def scene_entries(paths: list[Path]) -> list[SceneEntry]:
@@ -115,7 +130,11 @@ def main(argv: list[str]) -> int:
     gripper = Gripper.load(args.gripper)
     entries = scene_entries(args.scenes)
     options = args.scene.read_options()
-    scorer = make_scorer(gripper, args.model, use_model=not args.no_model, warn=_warn)
+    roi = args.roi.region()  # a bad flag fails before anything is read
+    max_tilt = math.radians(args.guards.max_tilt_deg) if args.guards.enabled else None
+    scorer = make_scorer(gripper, args.model, use_model=not args.no_model, warn=_warn, max_tilt_rad=max_tilt)
+    sampler_config = SamplerConfig(depth_min_m=args.depth_min_m, depth_max_m=args.depth_max_m)
+    sampler = make_sampler(gripper, sampler_config, guards=args.guards, roi=roi, warn=_warn)
 
     import viser
 
@@ -127,7 +146,9 @@ def main(argv: list[str]) -> int:
     args.db.parent.mkdir(parents=True, exist_ok=True)
     store = LabelStore.open(args.db)
     book = LabelBook(store)
-    catalog = make_catalog(entries, gripper, book, reader=_first_read_once(reader, first), scorer=scorer)
+    catalog = make_catalog(
+        entries, gripper, book, reader=_first_read_once(reader, first), sampler=sampler, scorer=scorer
+    )
     catalog.get(0)  # the first scene is ready before anyone connects
     server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
     config = AppConfig(

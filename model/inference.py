@@ -34,6 +34,7 @@ from model.approach import approach_from_crop_dot, gripper_poses, heatmap_peaks
 from model.checkpoint import Checkpoint, load_checkpoint
 from model.crops import CropConfig, Crops, apply_affines, extract_crops
 from model.gripper import Gripper
+from model.guards import GuardConfig, GuardReport, clamp_tilt, guarded_sample
 from model.net import GraspNet, fuse_for_inference, pick_device
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
@@ -145,7 +146,8 @@ class Approach:
     dot_crop / dot_uv: (K, 2) the heatmap peak in crop / image pixels;
     vector_m: (K, 3) the approach pose vector v (grasp centre -> tip, length L, pointing back
     towards where the gripper comes from); approach: (K, 3) unit direction the gripper moves in
-    (= -v / |v|, the gripper frame's z); T_camera_gripper: (K, 4, 4).
+    (= -v / |v|, the gripper frame's z); T_camera_gripper: (K, 4, 4); tilt_clamped: (K,) bool,
+    approaches the tilt guard turned back (None: no guard).
     """
 
     index: np.ndarray
@@ -155,6 +157,7 @@ class Approach:
     vector_m: np.ndarray
     approach: np.ndarray
     T_camera_gripper: np.ndarray
+    tilt_clamped: np.ndarray | None = None
 
 
 def approach_for(
@@ -164,10 +167,13 @@ def approach_for(
     indices: np.ndarray | list[int],
     gripper: Gripper,
     crops: Crops | None = None,
+    max_tilt_rad: float | None = None,
 ) -> Approach:
     """Run the pose decoder on the candidates at ``indices`` and lift their dots to 6-DoF poses.
 
-    crops: the crops of *all* candidates when already cut (from :func:`score_candidates`).
+    crops: the crops of *all* candidates when already cut (from :func:`score_candidates`);
+    max_tilt_rad: approaches tilted more than this from the view axis are turned back to it
+    (:func:`model.guards.clamp_tilt`; ``Approach.tilt_clamped`` says which).
     """
     index = np.asarray(indices, dtype=np.int64).reshape(-1)
     if len(index) and (index.min() < 0 or index.max() >= len(candidates)):
@@ -183,6 +189,9 @@ def approach_for(
     center = chosen.center_m.astype(np.float64)
     closing = chosen.closing_m
     v = approach_from_crop_dot(dot_crop, c2i, center, closing, scene.camera, gripper.approach_length_m)
+    clamped = np.zeros(len(index), bool)
+    if max_tilt_rad is not None:
+        v, clamped = clamp_tilt(v, closing, max_tilt_rad)
     dot_uv = apply_affines(c2i, dot_crop) if len(index) else np.zeros((0, 2))
     T = gripper_poses(center, closing, v)
     return Approach(
@@ -193,6 +202,7 @@ def approach_for(
         vector_m=v,
         approach=T[:, :3, 2].copy(),
         T_camera_gripper=T,
+        tilt_clamped=clamped,
     )
 
 
@@ -209,6 +219,7 @@ class RankedGrasps:
     scores: np.ndarray
     approach: Approach
     seconds: dict[str, float]
+    guards: GuardReport | None = None
 
     def __len__(self) -> int:
         return len(self.approach.index)
@@ -256,27 +267,43 @@ def predict_scene(
     top_k: int = 10,
     candidates: Candidates | None = None,
     roi: Any = None,
+    guards: GuardConfig | None = None,
 ) -> RankedGrasps:
     """Scene -> ranked 6-DoF grasps: sample (unless ``candidates`` are given), crop, score all,
     decode the approach of the ``top_k`` best, lift to ``T_camera_gripper``.
 
     sampler_config: a :class:`model.sampling.SamplerConfig` (None: its defaults); roi: an
-    optional :class:`model.sampling.RegionOfInterest` (e.g. the inside of the bin).
+    optional :class:`model.sampling.RegionOfInterest` (e.g. the inside of the bin); guards: the
+    real-depth guards (:mod:`model.guards`: sampling in the working volume, narrow and tilted
+    candidates dropped, approach tilt limited; ``RankedGrasps.guards`` reports them), None: none.
     """
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
+    report: GuardReport | None = None
     if candidates is None:
         from model.sampling import SamplerConfig, sample_candidates
 
-        candidates = sample_candidates(scene, gripper, sampler_config or SamplerConfig(), roi=roi)
+        config = sampler_config or SamplerConfig()
+        if guards is not None:
+            candidates, _, report = guarded_sample(scene, gripper, config, guards, roi=roi)
+        else:
+            candidates = sample_candidates(scene, gripper, config, roi=roi)
     t1 = time.perf_counter()
     seconds["sample"] = t1 - t0
     scores, crops = score_candidates(model, scene, candidates)
     t2 = time.perf_counter()
     seconds["score"] = t2 - t1
     best = rank(scores, top_k)
-    approach = approach_for(model, scene, candidates, best, gripper, crops=crops)
+    max_tilt = np.radians(guards.max_tilt_deg) if guards is not None and guards.enabled else None
+    approach = approach_for(model, scene, candidates, best, gripper, crops=crops, max_tilt_rad=max_tilt)
     seconds["approach"] = time.perf_counter() - t2
+    if report is not None and approach.tilt_clamped is not None:
+        report.tilt_clamped = int(approach.tilt_clamped.sum())
     return RankedGrasps(
-        scene_id=scene.scene_id, candidates=candidates, scores=scores, approach=approach, seconds=seconds
+        scene_id=scene.scene_id,
+        candidates=candidates,
+        scores=scores,
+        approach=approach,
+        seconds=seconds,
+        guards=report,
     )

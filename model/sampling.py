@@ -655,13 +655,16 @@ def sample_candidates(
     config: SamplerConfig,
     roi: RegionOfInterest | None = None,
     timings: dict[str, float] | None = None,
+    working: np.ndarray | None = None,
 ) -> Candidates:
     """Antipodal grasp candidates of ``scene`` for ``gripper``, best friction margin first.
 
     ``timings``, when given, receives the milliseconds of each stage: ``edges_normals_ms``,
-    ``pairing_ms`` (marching, width and friction tests) and ``suppression_ms``.
+    ``pairing_ms`` (marching, width and friction tests) and ``suppression_ms``. ``working``:
+    (H, W) bool, the only pixels whose depth counts (e.g. :func:`model.guards.working_volume`'s);
+    the others are holes, like depth outside ``[depth_min_m, depth_max_m]``.
     """
-    return sample_with_edges(scene, gripper, config, roi, timings)[0]
+    return sample_with_edges(scene, gripper, config, roi, timings, working)[0]
 
 
 def sample_with_edges(
@@ -670,11 +673,16 @@ def sample_with_edges(
     config: SamplerConfig,
     roi: RegionOfInterest | None = None,
     timings: dict[str, float] | None = None,
+    working: np.ndarray | None = None,
 ) -> tuple[Candidates, EdgeMap]:
     """:func:`sample_candidates` and the :class:`EdgeMap` the candidates were found on."""
     t0 = time.perf_counter()
     roi_mask = roi.mask(scene) if roi is not None else None
     usable = usable_depth(scene, config)
+    if working is not None:
+        if working.shape != usable.shape:
+            raise ValueError(f"working: expected {usable.shape}, got {working.shape}")
+        usable &= working
     background = local_background(scene.depth, usable, config.background_px)
     edge_map = detect_edges(scene, config, roi_mask, usable, background)
     t1 = time.perf_counter()

@@ -59,3 +59,26 @@ def test_an_unreadable_first_scene_is_refused_before_the_database_is_created(tmp
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "broken.tiff" in err and "Traceback" not in err
     assert not db.exists() and not db.parent.exists()
+
+
+def test_serve_samples_behind_the_guards_with_a_region_of_interest(capsys):
+    import tyro
+
+    from annotator.factory import make_sampler
+    from cli.serve import ServeArgs, _warn
+    from model.gripper import Gripper
+    from tests.model.synthetic import boxes_scene
+
+    args = tyro.cli(
+        ServeArgs,
+        args=["--roi-polygon", "90,290 140,290 140,430 90,430", "--guards.min-width-px", "6"],
+    )
+    assert args.guards.min_width_px == 6 and args.guards.enabled
+    gripper = Gripper("test", 0.008, 0.060, 0.012, 0.03, 0.008, 0.09, 0.5, 0.1)
+    part, rim = (100, 300, 130, 420, 0.03), (450, 420, 480, 470, 0.10)
+    scene = boxes_scene([part, rim, (250, 100, 600, 400, 0.10)])
+    everywhere = make_sampler(gripper, guards=args.guards, warn=_warn)(scene)
+    inside = make_sampler(gripper, guards=args.guards, roi=args.roi.region(), warn=_warn)(scene)
+    assert len(inside) > 0 and len(everywhere) >= len(inside)
+    assert (inside.center_uv[:, 0] < 140).all() and (everywhere.center_uv[:, 0] < 140).all()  # not the rim
+    assert "guards: depth" in capsys.readouterr().err
