@@ -248,6 +248,7 @@ def main(argv: list[str]) -> int:
         print(json.dumps(summary(scene, candidates, seconds, timings, guards)))
     else:
         where = f"{scene.source.path}" + (f" [{scene.source.capture}]" if scene.source.capture else "")
-        print(f"{where}: {len(candidates)} candidates in {seconds:.3f} s")
-        print(f"  {guard_line(guards.to_dict())}")
+        print(
+            f"{where}: {len(candidates)} candidates in {seconds:.3f} s; {guard_line(guards.to_dict(), approach=False)}"
+        )
     return 0

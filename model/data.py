@@ -5,8 +5,9 @@ A dataset folder::
     meta.json                    {"crop": CropConfig dict, "gripper": Gripper dict, "parts": [...], "seed": ...}
     stage1/shard-00000.npz       crops float16 (N, 1, S, S), label uint8 (N,) (1 feasible),
                                  scene <U64 (N,) scene id, part <U32 (N,)
-    stage2/shard-00000.npz       crops float16 (N, 1, S, S), target_uv int16 (N, 2) crop pixel (col, row)
-                                 of the approach label, scene, part
+    stage2/shard-00000.npz       crops float16 (N, 1, S, S), target_uv float32 (N, 2) crop pixel (col, row)
+                                 of the approach label, sub-pixel (older datasets: int16, read as
+                                 float32), scene, part
 
 Shards are concatenated in name order. Everything is held in memory (float16: 64x64 crops take
 8 KiB each, 100,000 crops 800 MiB).
@@ -44,7 +45,7 @@ class DatasetMeta:
 @dataclass(frozen=True, eq=False)
 class CropSet:
     """Crops of one stage. crops: (N, 1, S, S) float16; label: (N,) uint8 (stage 1) or None;
-    target_uv: (N, 2) int16 (stage 2) or None; scene, part: (N,) str."""
+    target_uv: (N, 2) float32 sub-pixel (stage 2) or None; scene, part: (N,) str."""
 
     crops: np.ndarray
     scene: np.ndarray
@@ -126,7 +127,7 @@ def load_stage(folder: Path | str, stage: int) -> CropSet:
         scene=merged["scene"].astype(str),
         part=merged["part"].astype(str),
         label=merged["label"].astype(np.uint8) if stage == 1 else None,
-        target_uv=merged["target_uv"].astype(np.int16) if stage == 2 else None,
+        target_uv=merged["target_uv"].astype(np.float32) if stage == 2 else None,
     )
 
 
@@ -147,7 +148,7 @@ def _check_shard(shard: Path, arrays: dict[str, np.ndarray], stage: int) -> None
         s = crops.shape[-1]
         if uv.ndim != 2 or uv.shape[1] != 2:
             raise DatasetError(f"{shard}: target_uv must be (N, 2), got {uv.shape}")
-        if n and (uv.min() < 0 or uv.max() >= s):
+        if n and (uv.min() < -0.5 or uv.max() >= s - 0.5):  # the nearest pixel lies in the crop
             raise DatasetError(f"{shard}: target_uv outside the {s}x{s} crop")
     if not np.isfinite(crops.astype(np.float32)).all():
         raise DatasetError(f"{shard}: crops contain NaN or infinity")
@@ -191,5 +192,6 @@ def resize_crops(data: CropSet, size: int) -> CropSet:
     y = F.interpolate(x, size=(size, size), mode=mode).numpy().astype(np.float16)
     uv = None
     if data.target_uv is not None:
-        uv = np.clip(np.floor((data.target_uv.astype(np.float64) + 0.5) * size / s), 0, size - 1).astype(np.int16)
+        scaled = (data.target_uv.astype(np.float64) + 0.5) * size / s - 0.5  # pixel centres to pixel centres
+        uv = np.clip(scaled, 0, size - 1).astype(np.float32)
     return CropSet(crops=y, scene=data.scene, part=data.part, label=data.label, target_uv=uv)

@@ -13,7 +13,9 @@ are no part of the heap (a calibration plate on the bins, the bins' rims). ``bin
    working volume is what lies from ``below_support_m`` below that plane to ``max_height_m``
    above it (default: the gripper's largest opening); depth outside it is no depth to the
    sampler (no contact and no edge on it). Its depth range is reported.
-2. **Narrow** candidates: contacts less than ``min_width_px`` apart in the image (a pair picked
+2. **On the support**: candidates whose centre lies less than ``min_center_height_m`` above the
+   support plane (the jaws would close on the floor itself: its seams, a wall meeting it).
+   **Narrow** candidates: contacts less than ``min_width_px`` apart in the image (a pair picked
    from depth noise along a viewing ray).
 3. **Stroke tilt**: the closing direction leaves the image plane by more than
    ``max_stroke_tilt_deg`` (the two contacts lie one behind the other along the view).
@@ -21,7 +23,8 @@ are no part of the heap (a calibration plate on the bins, the bins' rims). ``bin
    is turned, on the plane perpendicular to the stroke, towards the view axis until it is
    ``max_tilt_deg`` (never an approach from behind the surface).
 
-Candidates failing 2 or 3 are dropped, counted per reason (:class:`GuardReport`).
+Candidates failing 2 or 3 are dropped, counted per reason (:class:`GuardReport` ``dropped``:
+``on_support``, ``narrow``, ``stroke_tilt``).
 """
 
 from __future__ import annotations
@@ -50,6 +53,9 @@ class GuardConfig:
     (a part the gripper can close on stands at most about that much above what it lies on)."""
     below_support_m: float = 0.015
     """How far below the support plane the working range reaches (m): depth noise, a sloped floor."""
+    min_center_height_m: float = 0.01
+    """Candidates whose centre lies less than this (m) above the support plane are dropped: the jaws
+    would close on the support itself (a floor's seams, a wall meeting it, its shadows)."""
     min_width_px: float = 4.0
     """Candidates whose contacts are closer than this in the image (pixels) are dropped."""
     max_stroke_tilt_deg: float = 45.0
@@ -72,7 +78,7 @@ class GuardConfig:
 
         if not isinstance(self.enabled, bool):
             fail("enabled", "true or false")
-        for name in ("max_height_m", "support_tolerance_m", "min_width_px"):
+        for name in ("max_height_m", "support_tolerance_m", "min_width_px", "min_center_height_m"):
             value = getattr(self, name)
             if value is None and name == "max_height_m":
                 continue
@@ -140,7 +146,7 @@ class GuardReport:
     """Heights (m) above the support plane the working volume spans."""
     note: str | None = None
     candidates_in: int = 0
-    dropped: dict[str, int] = field(default_factory=lambda: {"narrow": 0, "stroke_tilt": 0})
+    dropped: dict[str, int] = field(default_factory=lambda: {"on_support": 0, "narrow": 0, "stroke_tilt": 0})
     tilt_clamped: int = 0
 
     def to_dict(self) -> dict[str, Any]:
@@ -157,17 +163,16 @@ class GuardReport:
         }
 
 
-def guard_line(guards: dict[str, Any]) -> str:
-    """One line of text for a :meth:`GuardReport.to_dict`."""
+def guard_line(guards: dict[str, Any], approach: bool = True) -> str:
+    """A :meth:`GuardReport.to_dict` in a few words on one line (``approach``: with the tilt count)."""
     rng = guards["depth_range_m"]
     if not guards["enabled"]:
-        return "guards: off" + (f" (depth {rng[0]:.3f}-{rng[1]:.3f} m given)" if rng else "")
-    where = f"depth {rng[0]:.3f}-{rng[1]:.3f} m ({guards['range_source']})" if rng else "no depth range"
+        return "guards off" + (f", depth {rng[0]:.3f}-{rng[1]:.3f} m given" if rng else "")
+    where = f"depth {rng[0]:.3f}-{rng[1]:.3f} m {guards['range_source']}" if rng else "no depth range"
     dropped = ", ".join(f"{v} {k}" for k, v in guards["dropped"].items())
-    note = f"; {guards['note']}" if guards.get("note") else ""
-    return (
-        f"guards: {where}; dropped {dropped} of {guards['candidates_in']}; tilt limited {guards['tilt_clamped']}{note}"
-    )
+    tilt = f", tilt limited {guards['tilt_clamped']}" if approach else ""
+    note = f" ({guards['note']})" if guards.get("note") else ""
+    return f"guards: {where}{note}, dropped {dropped} of {guards['candidates_in']}{tilt}"
 
 
 # --- 1: the working depth range -------------------------------------------------------------------
@@ -304,14 +309,20 @@ def stroke_tilt_deg(candidates: Candidates) -> np.ndarray:
 
 
 def filter_candidates(candidates: Candidates, config: GuardConfig, report: GuardReport) -> Candidates:
-    """The candidates that pass guards 2 and 3 (order kept); counts go into ``report``."""
+    """The candidates that pass guards 2 and 3 (order kept); counts go into ``report``.
+
+    ``report`` is :func:`working_volume`'s: with a support plane, candidates whose centre lies less
+    than ``min_center_height_m`` above it are dropped too (``on_support``)."""
     report.candidates_in = len(candidates)
     if not config.enabled or len(candidates) == 0:
         return candidates
-    narrow = candidates.width_px < config.min_width_px
-    tilted = ~narrow & (stroke_tilt_deg(candidates) > config.max_stroke_tilt_deg)
-    report.dropped = {"narrow": int(narrow.sum()), "stroke_tilt": int(tilted.sum())}
-    keep = ~(narrow | tilted)
+    low = np.zeros(len(candidates), bool)
+    if report.support is not None:
+        low = report.support.height(candidates.center_m.astype(np.float64)) < config.min_center_height_m
+    narrow = ~low & (candidates.width_px < config.min_width_px)
+    tilted = ~low & ~narrow & (stroke_tilt_deg(candidates) > config.max_stroke_tilt_deg)
+    report.dropped = {"on_support": int(low.sum()), "narrow": int(narrow.sum()), "stroke_tilt": int(tilted.sum())}
+    keep = ~(low | narrow | tilted)
     return candidates if keep.all() else candidates.subset(np.flatnonzero(keep))
 
 

@@ -48,11 +48,11 @@ def quality_loss(logits: torch.Tensor, labels: torch.Tensor, config: FocalLossCo
 
 
 def one_hot_maps(target_uv: torch.Tensor, size: int) -> torch.Tensor:
-    """(N, 2) integer crop pixels (col, row) -> (N, size, size) float maps with a single 1 each."""
+    """(N, 2) crop pixels (col, row), sub-pixel -> (N, size, size) float maps with a 1 at each nearest pixel."""
     n = target_uv.shape[0]
     maps = torch.zeros(n, size, size, dtype=torch.float32, device=target_uv.device)
-    col = target_uv[:, 0].long().clamp(0, size - 1)
-    row = target_uv[:, 1].long().clamp(0, size - 1)
+    col = torch.round(target_uv[:, 0].double()).long().clamp(0, size - 1)
+    row = torch.round(target_uv[:, 1].double()).long().clamp(0, size - 1)
     maps[torch.arange(n, device=target_uv.device), row, col] = 1.0
     return maps
 

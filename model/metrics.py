@@ -131,7 +131,7 @@ def approach_metrics(
         "count": len(err_px),
     }
     s = heatmaps.shape[-1]
-    centre = np.full_like(peaks, s // 2)  # the trivial prediction: straight back along the view ray
+    centre = np.full(peaks.shape, (s - 1) / 2)  # the trivial prediction, the crop centre (23.5 for 48 px)
     if len(err_px):
         out["centre_baseline_peak_error_px_mean"] = float(np.linalg.norm(centre - np.asarray(target_uv), axis=1).mean())
     if metres_per_px and length_m and len(err_px):

@@ -14,8 +14,8 @@
    gripper's largest opening at that depth), and takes the first edge pixel met as ``c2``.
    Both contacts are moved onto the near side of their depth step and must have usable depth
    (holes are never contacts); their 3D distance must lie in the gripper's opening range
-   (metres); with ``u = (c2 - c1) / |c2 - c1|`` (image plane) both contacts must lie in the
-   friction cone: ``angle(u, n2) <= atan(mu)`` and ``angle(-u, n1) <= atan(mu)``. The second
+   (metres); with ``u = (c2 - c1) / |c2 - c1|`` (the 3D stroke, as the width; the normals are
+   those of the faces seen edge-on, ``(n, 0)``) both contacts must lie in the friction cone: ``angle(u, n2) <= atan(mu)`` and ``angle(-u, n1) <= atan(mu)``. The second
    test is what rejects the empty space between two adjacent objects, whose normals face each
    other. Each contact must stand ``min_height_m`` above the (filled) depth ``step_probe_px``
    outside it, so a finger has room beside it (no grasps on the floor, on depth-quantisation
@@ -551,14 +551,25 @@ def find_pairs(
     )
 
 
-def friction_cone_angles(contacts_uv: np.ndarray, normals: np.ndarray) -> np.ndarray:
+def friction_cone_angles(
+    contacts_uv: np.ndarray, normals: np.ndarray, contacts_m: np.ndarray | None = None
+) -> np.ndarray:
     """(M, 2) angles (radians) between each contact's outward normal and the line to the other.
 
-    contacts_uv: (M, 2, 2); normals: (M, 2, 2) unit outward. Column 0: angle(-u, n1); column 1:
-    angle(u, n2), with u = (c2 - c1) / |c2 - c1|. Both at most atan(mu) = inside the cones.
+    contacts_uv: (M, 2, 2); normals: (M, 2, 2) unit outward, in the image plane. Column 0:
+    angle(-u, n1); column 1: angle(u, n2), with u = (c2 - c1) / |c2 - c1|. Both at most
+    atan(mu) = inside the cones. With ``contacts_m`` (M, 2, 3) (camera frame, metres) the line is
+    the 3D stroke and the normals are those of the faces seen edge-on at the depth edges, ``(n, 0)``:
+    the same space as the width test, so a pair a pixel apart whose contacts lie 40 mm apart in
+    depth (a stroke along the view) is outside the cones, as it is wide enough in 3D. Without it,
+    the image-plane line (pairs at one depth give the same angles either way).
     """
-    d = contacts_uv[:, 1].astype(np.float64) - contacts_uv[:, 0]
+    if contacts_m is None:
+        d = contacts_uv[:, 1].astype(np.float64) - contacts_uv[:, 0]
+    else:
+        d = contacts_m[:, 1].astype(np.float64) - contacts_m[:, 0]
     u = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    u = u[:, :2]  # (n, 0) . u: the stroke's out-of-plane part only shortens its projection
     cos1 = np.sum(-u * normals[:, 0], axis=1)
     cos2 = np.sum(u * normals[:, 1], axis=1)
     return np.arccos(np.clip(np.stack([cos1, cos2], axis=1), -1.0, 1.0))
@@ -582,7 +593,14 @@ def contact_friction_angles(scene: Scene, candidates: Candidates) -> np.ndarray:
     edge_map = detect_edges(scene, config)
     rows, cols = nearest_pixel(candidates.contacts_uv.reshape(-1, 2), scene.depth.shape)
     normals = _unit2(edge_map.gradient_at(np.stack([cols, rows], axis=1))).reshape(-1, 2, 2)
-    return friction_cone_angles(candidates.contacts_uv, normals)
+    # the 3D stroke as the sampler has it: the contact pixels lifted with their depth (the stored
+    # contacts where a contact pixel has no depth)
+    uv = candidates.contacts_uv.astype(np.float64)
+    z = scene.depth[rows, cols].astype(np.float64).reshape(-1, 2)
+    lifted = scene.camera.lift(uv, np.where(z > 0, z, 1.0))
+    ok = scene.valid[rows, cols].reshape(-1, 2)[..., None]
+    contacts_m = np.where(ok, lifted, candidates.contacts_m.astype(np.float64))
+    return friction_cone_angles(candidates.contacts_uv, normals, contacts_m)
 
 
 # --- 4: suppression ------------------------------------------------------------------------------
@@ -691,7 +709,7 @@ def sample_with_edges(
     z = scene.depth[pairs.contacts_uv[..., 1], pairs.contacts_uv[..., 0]].astype(np.float64)
     contacts_m = scene.camera.lift(uv, z)  # (M, 2, 3)
     width_m = np.linalg.norm(contacts_m[:, 1] - contacts_m[:, 0], axis=1)
-    cone = friction_cone_angles(uv, pairs.normals)
+    cone = friction_cone_angles(uv, pairs.normals, contacts_m)
     half_angle = gripper.friction_half_angle_rad
     ok = (width_m >= gripper.opening_min_m) & (width_m <= gripper.opening_max_m) & np.all(cone <= half_angle, axis=1)
     uv, contacts_m, width_m, cone = uv[ok], contacts_m[ok], width_m[ok], cone[ok]

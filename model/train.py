@@ -411,7 +411,7 @@ def train_stage(
         labels = torch.from_numpy(train_set.label.astype(np.float32))
     else:
         assert train_set.target_uv is not None
-        labels = torch.from_numpy(train_set.target_uv.astype(np.int64))
+        labels = torch.from_numpy(train_set.target_uv.astype(np.float32))  # sub-pixel (the loss rounds)
     crops_all = torch.from_numpy(train_set.crops)
     started = time.perf_counter()
     budget_s = None if config.max_minutes is None else config.max_minutes * 60.0

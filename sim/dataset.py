@@ -14,7 +14,7 @@ The dataset folder (read by :mod:`model.data`)::
                            scene <U64 (N,), part <U32 (N,); also reason uint8 (N,) (index into
                            sim.labels.REASONS), feasible_4dof uint8 (N,) (straight down
                            succeeds), reason_4dof uint8 (N,), candidate_id int64 (N,)
-    stage2/shard-00000.npz crops float16 (N, 1, S, S), target_uv int16 (N, 2) crop pixel (col, row)
+    stage2/shard-00000.npz crops float16 (N, 1, S, S), target_uv float32 (N, 2) crop pixel (col, row), sub-pixel
                            of the approach label, scene, part; also approach_v float32 (N, 3)
                            (camera frame, metres), tilt_deg float32 (N,), candidate_id int64 (N,)
 
@@ -121,12 +121,13 @@ def _crop_arrays(scene, candidates, labels, config: DatasetConfig, name: str, pa
         scene.camera,
         crops.image_to_crop[with_v],
     )
-    target = np.rint(dot).astype(np.int64).reshape(-1, 2)
-    inside = np.all((target >= 0) & (target < size), axis=1)
+    target = dot.reshape(-1, 2)  # sub-pixel: rounding would bias the label by up to half a pixel
+    pixel = np.rint(target)  # the positive pixel the trainer marks must lie in the crop
+    inside = np.all((pixel >= 0) & (pixel < size), axis=1)
     keep = with_v[inside]
     stage2 = {
         "crops": stage1["crops"][keep],
-        "target_uv": target[inside].astype(np.int16),
+        "target_uv": target[inside].astype(np.float32),
         "scene": stage1["scene"][keep],
         "part": stage1["part"][keep],
         "approach_v": labels.approach_v[keep].astype(np.float32),

@@ -45,7 +45,9 @@ def test_friction_angles_across_the_box_are_small_and_pushing_from_inside_is_lar
     uv = c.contacts_uv.copy()
     uv[:, 1] = 2 * uv[:, 0] - uv[:, 1]  # contact 2 mirrored to the far side of contact 1: closing points outwards
     outwards = type(c)(**{**c.arrays(), "contacts_uv": uv}, scene_id=c.scene_id)
-    assert np.all(friction_angles(g.scene, outwards)[:, 0] > math.radians(160))
+    # the mirrored contact lies on the floor, 50 mm below the box's top: the 3D stroke the test uses (as
+    # the sampler's width test) leaves the image plane by ~49 deg, so "outwards" is 180 - 49 deg, not ~180
+    assert np.all(friction_angles(g.scene, outwards)[:, 0] > math.radians(120))
 
 
 def test_the_hints_friction_angles_are_the_samplers_own_test():

@@ -85,7 +85,7 @@ def test_top5_in_the_bins_lie_in_the_working_volume_upright_and_mostly_on_parts(
 def test_without_a_region_no_grasp_is_on_a_stereo_outlier_or_tilted_beyond_the_limit():
     result = predict(PredictArgs(path=ENSENSO_ZIP, top=5))
     guards = result["guards"]
-    assert guards["dropped"]["narrow"] > 0 and guards["dropped"]["stroke_tilt"] > 0
+    assert guards["dropped"]["on_support"] > 0  # the floor's edges and seams
     centers = np.array([g["center_m"] for g in result["grasps"]])
     assert len(centers) == 5 and in_working_volume(_report(guards), centers).all()
     assert centers[:, 2].max() < 0.65  # before the guards two of the five lay 2.6-3.7 m away

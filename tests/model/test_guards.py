@@ -122,19 +122,28 @@ def _candidates(contacts_uv: np.ndarray, depth_m: np.ndarray) -> Candidates:
     )
 
 
-def test_narrow_pairs_and_strokes_along_the_view_are_dropped_and_counted():
-    # 0: a 1.4 px pair 40 mm apart in depth (depth noise); 1: 20 px with 60 mm in depth (stroke ~70 deg
-    # out of the image plane); 2: a fine 20 px grasp, level; 3: 20 px, stroke 30 deg out of the plane
-    uv = np.array([[[100, 100], [101, 101]], [[200, 200], [220, 200]], [[300, 300], [320, 300]], [[50, 50], [70, 50]]])
-    w = 20 * 0.6 / 600  # metres across 20 px at 0.6 m
-    depth = np.array([[0.60, 0.64], [0.60, 0.66], [0.60, 0.60], [0.60, 0.60 + w * math.tan(math.radians(30))]])
+def test_narrow_pairs_strokes_along_the_view_and_grasps_on_the_floor_are_dropped_and_counted():
+    # on a floor at 0.6 m, 30 mm above it: 0: a 1.4 px pair 40 mm apart in depth (depth noise);
+    # 1: 20 px with 60 mm in depth (stroke ~70 deg out of the image plane); 2: a fine 20 px grasp, level;
+    # 3: 20 px, stroke 30 deg out of the plane; 4: a fine grasp, but on the floor itself (a seam)
+    uv = np.array(
+        [[[100, 100], [101, 101]], [[200, 200], [220, 200]], [[300, 300], [320, 300]], [[50, 50], [70, 50]],
+         [[400, 300], [420, 300]]]
+    )  # fmt: skip
+    z = 0.57
+    w = 20 * z / 600  # metres across 20 px
+    depth = np.array(
+        [[z - 0.02, z + 0.02], [z - 0.03, z + 0.03], [z, z], [z, z + w * math.tan(math.radians(30))], [0.6, 0.6]]
+    )
     candidates = _candidates(uv, depth)
     _, report = working_volume(boxes_scene([]), GuardConfig(), GRIPPER.opening_max_m)
     kept = filter_candidates(candidates, GuardConfig(), report)
-    assert report.dropped == {"narrow": 1, "stroke_tilt": 1} and report.candidates_in == 4
+    assert report.dropped == {"on_support": 1, "narrow": 1, "stroke_tilt": 1} and report.candidates_in == 5
     assert kept.ids.tolist() == candidates.ids[[2, 3]].tolist()
     stricter = filter_candidates(candidates, GuardConfig(max_stroke_tilt_deg=20), report)
     assert kept.ids[:1].tolist() == stricter.ids.tolist() and report.dropped["stroke_tilt"] == 2
+    lower = filter_candidates(candidates, GuardConfig(min_center_height_m=0.035), report)
+    assert len(lower) == 0 and report.dropped["on_support"] == 5  # 30 mm is now too low as well
 
 
 def _perpendicular(closing: np.ndarray, angle: float) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -88,3 +89,16 @@ def test_angle_error_of_a_known_tilt():
 def test_angle_between():
     a = np.array([[1.0, 0, 0]])
     assert math.isclose(angle_between_deg(a, np.array([[0, 2.0, 0]]))[0], 90.0)
+
+
+def test_the_centre_baseline_is_the_crop_centre_between_the_middle_pixels():
+    s = 48
+    maps = np.zeros((2, s, s), np.float32)
+    maps[:, 0, 0] = 1.0
+    centre = (s - 1) / 2  # 23.5: pixel centres run 0..47
+    m = approach_metrics(maps, np.array([[centre, centre], [centre + 3.0, centre - 4.0]]), 0.0025, 0.1)
+    assert m["centre_baseline_peak_error_px_mean"] == pytest.approx(2.5)  # (0 + 5) / 2
+    assert m["centre_baseline_angle_error_deg_mean"] > 0
+    at_centre = approach_metrics(maps[:1], np.array([[centre, centre]]), 0.0025, 0.1)
+    assert at_centre["centre_baseline_peak_error_px_mean"] == 0.0
+    assert at_centre["centre_baseline_angle_error_deg_mean"] == pytest.approx(0.0, abs=1e-6)

@@ -57,6 +57,21 @@ def test_a_box_on_a_plane_is_grasped_across_its_width():
     assert spread > 0.7 * (v1 - v0)  # along the whole box, not in one place
 
 
+def test_a_pair_along_the_view_fails_the_friction_cone_as_it_is_wide_enough_in_3d():
+    # 1.4 px apart in the image, 40 mm apart in depth (stereo noise): the width test (3D) passes it,
+    # so the cone test must see the same 3D stroke, which runs along the view, far outside the cones
+    cam = camera()
+    uv = np.array([[[300.0, 200.0], [301.4, 200.0]]])
+    m = cam.lift(uv, np.array([[0.60, 0.64]]))
+    normals = np.array([[[-1.0, 0.0], [1.0, 0.0]]])
+    assert np.linalg.norm(m[0, 1] - m[0, 0]) > GRIPPER.opening_min_m
+    assert np.allclose(friction_cone_angles(uv, normals), 0.0)  # the image-plane test alone accepts it
+    angles = friction_cone_angles(uv, normals, m)
+    assert np.all(angles > math.radians(80)) and np.all(angles > math.atan(GRIPPER.mu))
+    level = cam.lift(uv, np.array([[0.60, 0.60]]))  # the same pair at one depth: the same angles as before
+    assert np.allclose(friction_cone_angles(uv, normals, level), friction_cone_angles(uv, normals))
+
+
 def test_no_candidate_spans_the_gap_between_two_adjacent_boxes():
     left, right = (200, 150, 225, 300, 0.03), (235, 150, 260, 300, 0.03)  # a 10 px gap at u 225..234
     scene = boxes_scene([left, right])

@@ -178,3 +178,19 @@ def test_prior_correction_is_recorded():
     cfg = named_config("default", 1, threads=1, epochs=1, batch_size=32, negatives_per_positive=0.5)
     result = train_stage(build_net(NET, seed=0), data, cfg, progress=False)
     assert result.metrics["prior_correction_logit"] < 0
+
+
+def test_sub_pixel_targets_survive_the_dataset_and_mark_their_nearest_pixel(tmp_path):
+    from dataclasses import replace
+
+    from model.loss import one_hot_maps
+
+    uv = np.array([[3.3, 7.7], [0.2, 15.4], [8.5, 9.5], [12.0, 4.0]], np.float32)
+    data = replace(synthetic_crops(n=4, size=16), target_uv=uv)
+    write_dataset(tmp_path, data, crop={"size_px": 16, "extent": 0.09}, gripper={"name": "g"})
+    s2 = load_stage(tmp_path, 2)
+    assert s2.target_uv.dtype == np.float32
+    np.testing.assert_array_equal(s2.target_uv, data.target_uv)  # no rounding on the way
+    maps = one_hot_maps(torch.from_numpy(s2.target_uv), 16).numpy()
+    rows, cols = np.nonzero(maps.reshape(4, 16, 16))[1:]
+    assert cols.tolist() == [3, 0, 8, 12] and rows.tolist() == [8, 15, 10, 4]  # nearest (half to even), not truncated

@@ -77,6 +77,8 @@ def test_synth_then_dataset_commands_make_crops_the_trainer_reads(tmp_path, caps
         assert set(shard["source"].tolist()) <= {"sampler", "ground-truth"}
         assert from_sampler.sum() <= stage1.label.sum(), "stage 2 holds only feasible sampler candidates"
         np.testing.assert_allclose(np.linalg.norm(shard["approach_v"], axis=1), 0.10, rtol=1e-5)
+        uv = shard["target_uv"]
+        assert uv.dtype == np.float32 and (uv != np.rint(uv)).any(), "sub-pixel stage-2 targets, not rounded"
 
 
 def test_dataset_refuses_a_used_folder_and_leaves_nothing_on_a_bad_scene(tmp_path, gripper):
