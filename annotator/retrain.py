@@ -453,7 +453,7 @@ def retrain(
     are no usable labels, labels of one class only, or no training scene after the split;
     :class:`ConfigError` when the parent's crop configuration differs from ``config.crop``.
     """
-    from model.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+    from model.checkpoint import LEGACY_APPROACH, Checkpoint, load_checkpoint, save_checkpoint
     from model.data import CropSet, split_by_scene
     from model.inference import checkpoint_crop
     from model.net import NetConfig, build_net, pick_device
@@ -485,6 +485,7 @@ def retrain(
             "training": loaded.training,
             "data": loaded.data,
             "stages": loaded.stages,
+            "approach": loaded.approach,
         }
 
     labels = training_labels(store, config.labels)
@@ -561,6 +562,7 @@ def retrain(
         net=net,
         crop=crop.to_dict(),
         gripper=gripper,
+        approach=dict(parent_meta.get("approach") or LEGACY_APPROACH),  # the decoder is the parent's
         stages=stages,
         data={**parent_meta["data"], "stage1": {"database": retrain_info["database"], **labels.counts()}},
         training={**parent_meta["training"], "stage1": retrain_info, "retrain": retrain_info},

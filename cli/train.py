@@ -60,6 +60,7 @@ class TrainArgs:
 
 def train(args: TrainArgs) -> dict[str, Any]:
     """Run one stage and write the checkpoint; returns the checkpoint's JSON."""
+    from model.approach import CROP_ORTHOGRAPHIC, ApproachConfig
     from model.checkpoint import Checkpoint, load_checkpoint, read_meta, save_checkpoint
     from model.crops import CropConfig
     from model.data import load_stage
@@ -99,7 +100,12 @@ def train(args: TrainArgs) -> dict[str, Any]:
                 f"{init}: stage 2 needs a checkpoint trained in stage 1 (its stages: {previous.get('stages')})"
             )
         net = load_checkpoint(init, expect_crop=crop, expect_gripper=meta.gripper).net
-    metres_per_px = crop.extent / crop.size_px if crop.scale == "metric" else None
+    approach = ApproachConfig.from_dict(meta.approach)  # what the dataset's stage-2 targets mean
+    if approach.representation == CROP_ORTHOGRAPHIC:
+        assert approach.px_per_m is not None
+        metres_per_px: float | None = 1.0 / approach.px_per_m
+    else:
+        metres_per_px = crop.extent / crop.size_px if crop.scale == "metric" else None
     length = meta.gripper.get("approach_length_m")
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     result = train_stage(
@@ -136,6 +142,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
         net=net,
         crop=crop.to_dict(),
         gripper=meta.gripper,
+        approach=approach.to_dict(),
         stages=[1] if args.stage == 1 else [1, 2],
         data=data_description,
         training=training,

@@ -29,10 +29,15 @@ form is defined).
 
 from __future__ import annotations
 
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
 import numpy as np
 
 from model.crops import apply_affines
 from store.camera import Camera, TelecentricCamera
+from store.errors import ConfigError
 
 #: the 4-DoF approach direction: straight along the camera's view axis (+z, into the scene)
 VIEW_AXIS = np.array([0.0, 0.0, 1.0])
@@ -158,6 +163,170 @@ def approach_from_crop_dot(
 ) -> np.ndarray:
     """Approach vectors (N, 3) from dots in crop pixels (N, 2), e.g. :func:`heatmap_peaks` output."""
     return lift_dot(apply_affines(crop_to_image, dot_crop), center_m, closing, camera, length_m)
+
+
+def clamp_tilt(v: np.ndarray, closing: np.ndarray, max_tilt_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Approach vectors turned towards the view axis until their approach is at most ``max_tilt_rad`` from it.
+
+    v: (N, 3) approach pose vectors (grasp centre -> tip, the approach direction is ``-v/|v|``),
+    perpendicular to the unit ``closing`` (N, 3). Each is turned on the plane perpendicular to its
+    closing direction, keeping its length; an approach from behind (moving towards the camera) ends
+    on the limit too. Where even the least tilted direction on that plane is beyond the limit, the
+    least tilted one is used. Returns ((N, 3) vectors, (N,) bool: changed).
+    """
+    v = np.asarray(v, np.float64).reshape(-1, 3)
+    c = np.asarray(closing, np.float64).reshape(-1, 3)
+    c = c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-12)
+    length = np.linalg.norm(v, axis=1)
+    z = np.array([0.0, 0.0, 1.0])
+    a0 = z - c[:, 2:3] * c  # the view axis on the plane perpendicular to the stroke
+    a0_norm = np.linalg.norm(a0, axis=1)
+    a0 = a0 / np.maximum(a0_norm[:, None], 1e-12)
+    b = np.cross(c, a0)
+    a = -v / np.maximum(length[:, None], 1e-12)
+    t = np.arctan2(np.sum(a * b, axis=1), np.sum(a * a0, axis=1))  # angle from a0 on that plane
+    cos_tilt0 = np.clip(a0[:, 2], 1e-12, 1.0)  # cos(tilt) = cos(t) cos(tilt0)
+    t_max = np.arccos(np.clip(math.cos(max_tilt_rad) / cos_tilt0, -1.0, 1.0))
+    changed = (np.abs(t) > t_max + 1e-12) & (a0_norm > 1e-9)
+    t_new = np.where(changed, np.sign(t) * t_max, t)
+    a_new = np.cos(t_new)[:, None] * a0 + np.sin(t_new)[:, None] * b
+    out = np.where(changed[:, None], -a_new * length[:, None], v)
+    return out, changed
+
+
+# --- the approach representation (versioned, stored with a model) -----------------------------------
+
+#: the dot of checkpoints written before the representation was stored: the tip ``P + v`` projected
+#: through the camera, lifted by :func:`lift_dot` (depends on where the grasp lies in the image)
+PERSPECTIVE = "perspective"
+#: the paper's eqs. (6)-(9): the dot is the orthographic projection of v in the rotated crop frame
+CROP_ORTHOGRAPHIC = "crop-orthographic"
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """What the pose decoder's dot means; stored with every checkpoint (``model.json`` ``approach``).
+
+    representation: :data:`PERSPECTIVE` (version 1, every checkpoint without the field) or
+        :data:`CROP_ORTHOGRAPHIC` (version 2).
+    px_per_m: crop pixels per metre of v's offset in the crop plane (crop-orthographic).
+    max_tilt_deg: the largest tilt a lifted approach may have (crop-orthographic); with
+        :meth:`for_crop` every tilt up to it keeps the dot inside the crop.
+
+    Crop-orthographic: with the crop's axes in the camera frame, ``e1 = (cos ψ, sin ψ, 0)`` (the
+    crop's +x, the closing direction's image angle ψ), ``e2 = (-sin ψ, cos ψ, 0)`` (crop +y) and
+    ``e3 = (0, 0, 1)``, ``v' = Z(ψ)^-1 v = (v.e1, v.e2, v.e3)`` and the dot is
+    ``c0 + px_per_m * (v'_1, v'_2)``, ``c0 = ((S - 1) / 2, (S - 1) / 2)``: no camera, no image
+    position, so the same local geometry gives the same dot anywhere in the image.
+    """
+
+    representation: str = PERSPECTIVE
+    px_per_m: float | None = None
+    max_tilt_deg: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.representation not in (PERSPECTIVE, CROP_ORTHOGRAPHIC):
+            raise ConfigError(
+                f"approach: representation must be {PERSPECTIVE!r} or {CROP_ORTHOGRAPHIC!r}, got {self.representation!r}"
+            )
+        if self.representation == CROP_ORTHOGRAPHIC:
+            for name in ("px_per_m", "max_tilt_deg"):
+                value = getattr(self, name)
+                if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                    raise ConfigError(f"approach: {name} must be a number for {CROP_ORTHOGRAPHIC}, got {value!r}")
+            if self.px_per_m is not None and self.px_per_m <= 0:
+                raise ConfigError(f"approach: px_per_m must be positive, got {self.px_per_m!r}")
+            if self.max_tilt_deg is not None and not 0 < self.max_tilt_deg < 90:
+                raise ConfigError(f"approach: max_tilt_deg must lie in (0, 90), got {self.max_tilt_deg!r}")
+
+    @property
+    def version(self) -> int:
+        return 1 if self.representation == PERSPECTIVE else 2
+
+    @classmethod
+    def for_crop(
+        cls, crop_size: int, length_m: float, max_tilt_deg: float = 60.0, margin_px: float = 1.5
+    ) -> ApproachConfig:
+        """The crop-orthographic dot scaled so an approach tilted ``max_tilt_deg`` lands ``margin_px``
+        inside the crop's edge (its offset is ``L sin(tilt)``)."""
+        half = (crop_size - 1) / 2 - margin_px
+        if half <= 0:
+            raise ConfigError(f"approach: crop of {crop_size} px has no room for the dot")
+        scale = half / (_check_length(length_m) * math.sin(math.radians(max_tilt_deg)))
+        return cls(CROP_ORTHOGRAPHIC, px_per_m=float(scale), max_tilt_deg=float(max_tilt_deg))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"version": self.version, **asdict(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> ApproachConfig:
+        """Inverse of :meth:`to_dict`; None (a checkpoint or dataset from before the field) is version 1."""
+        if data is None:
+            return cls()
+        data = dict(data)
+        version = data.pop("version", None)
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ConfigError(f"approach: unknown field(s) {', '.join(unknown)}")
+        config = cls(**data)
+        if version is not None and version != config.version:
+            raise ConfigError(f"approach: version {version!r} does not match representation {config.representation!r}")
+        return config
+
+
+def _crop_axes(angle_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    psi = np.asarray(angle_rad, dtype=np.float64).reshape(-1)
+    e1 = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
+    e2 = np.stack([-np.sin(psi), np.cos(psi), np.zeros_like(psi)], axis=1)
+    return e1, e2
+
+
+def orthographic_dot(v: np.ndarray, angle_rad: np.ndarray, config: ApproachConfig, crop_size: int) -> np.ndarray:
+    """Crop pixels (N, 2) of approach vectors v (N, 3) (camera frame) for crops at image angles (N,)
+    (crop-orthographic, :class:`ApproachConfig`); sub-pixel."""
+    assert config.px_per_m is not None
+    vv = _rows("v", v, 3)
+    e1, e2 = _crop_axes(angle_rad)
+    c0 = (crop_size - 1) / 2.0
+    return c0 + config.px_per_m * np.stack([np.sum(vv * e1, axis=1), np.sum(vv * e2, axis=1)], axis=1)
+
+
+def lift_orthographic_dot(
+    dot_crop: np.ndarray,
+    angle_rad: np.ndarray,
+    closing: np.ndarray,
+    config: ApproachConfig,
+    crop_size: int,
+    length_m: float,
+) -> np.ndarray:
+    """Approach vectors v (N, 3) (camera frame, length L) from crop-orthographic dots (N, 2).
+
+    Analytic: ``(v'_1, v'_2)`` from the dot's offset, ``v'_3 = -sqrt(L^2 - v'_1^2 - v'_2^2)``
+    (towards the camera; an offset beyond L is shortened to L first), then the component along
+    the stroke ``closing`` (N, 3) removed (length L again), and the tilt limited to
+    ``max_tilt_deg`` (:func:`clamp_tilt`), which also turns an approach from behind the surface
+    (moving towards the camera) back: the approach always moves away from the camera.
+    """
+    assert config.px_per_m is not None and config.max_tilt_deg is not None
+    L = _check_length(length_m)
+    dot = _rows("dot_crop", dot_crop, 2)
+    c = _unit(_rows("closing", closing, 3))
+    c0 = (crop_size - 1) / 2.0
+    planar = (dot - c0) / config.px_per_m
+    norm = np.linalg.norm(planar, axis=1, keepdims=True)
+    planar = planar * np.minimum(1.0, L / np.maximum(norm, 1e-300))
+    e1, e2 = _crop_axes(angle_rad)
+    up = -np.sqrt(np.maximum(L**2 - np.sum(planar**2, axis=1), 0.0))
+    v = planar[:, :1] * e1 + planar[:, 1:] * e2 + up[:, None] * np.array([0.0, 0.0, 1.0])
+    v = v - np.sum(v * c, axis=1, keepdims=True) * c
+    toward_camera = np.array([0.0, 0.0, -1.0])
+    flat = np.linalg.norm(v, axis=1) < 1e-9 * L
+    if np.any(flat):  # along the stroke: the view axis made perpendicular to it
+        fallback = toward_camera - c[flat, 2:3] * c[flat]
+        v[flat] = fallback
+    v = _unit(v) * L
+    v, _ = clamp_tilt(v, c, math.radians(config.max_tilt_deg))  # also turns an approach from behind back
+    return v
 
 
 # --- vector -> pose ------------------------------------------------------------------------------

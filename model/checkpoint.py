@@ -5,6 +5,8 @@
 
     {"format": "binpick-grasp-cnn", "version": 1,
      "net": NetConfig dict, "crop": CropConfig dict, "gripper": Gripper dict,
+     "approach": ApproachConfig dict,        # what the pose decoder's dot means (versioned; absent
+                                             # in older checkpoints = version 1, "perspective")
      "stages": [1, 2],                       # training stages the weights have been through
      "data": {...}, "training": {...},       # data description and resolved training configs
      "metrics": {"stage1": {...}, "stage2": {...}}, "created": ISO time, "binpick": version}
@@ -36,19 +38,29 @@ FORMAT = "binpick-grasp-cnn"
 VERSION = 1
 WEIGHTS = "model.safetensors"
 META = "model.json"
+#: the approach representation of checkpoints without an ``approach`` field (model.approach.PERSPECTIVE)
+LEGACY_APPROACH: dict[str, Any] = {
+    "version": 1,
+    "representation": "perspective",
+    "px_per_m": None,
+    "max_tilt_deg": None,
+}
 
 
 @dataclass
 class Checkpoint:
     """A network with the configuration it was built and trained with.
 
-    crop and gripper are the ``to_dict()`` forms of :class:`model.crops.CropConfig` and
-    :class:`model.gripper.Gripper` (kept as dicts so this module needs neither).
+    crop, gripper and approach are the ``to_dict()`` forms of :class:`model.crops.CropConfig`,
+    :class:`model.gripper.Gripper` and :class:`model.approach.ApproachConfig` (kept as dicts so
+    this module needs none of them); a checkpoint written before ``approach`` was stored reads as
+    :data:`LEGACY_APPROACH`, as it was trained.
     """
 
     net: GraspNet
     crop: dict[str, Any]
     gripper: dict[str, Any]
+    approach: dict[str, Any] = field(default_factory=lambda: dict(LEGACY_APPROACH))
     stages: list[int] = field(default_factory=list)
     data: dict[str, Any] = field(default_factory=dict)
     training: dict[str, Any] = field(default_factory=dict)
@@ -69,6 +81,7 @@ class Checkpoint:
             "net": self.net_config.to_dict(),
             "crop": self.crop,
             "gripper": self.gripper,
+            "approach": self.approach,
             "stages": sorted(set(self.stages)),
             "data": self.data,
             "training": self.training,
@@ -165,6 +178,7 @@ def load_checkpoint(
         net=net,
         crop=meta["crop"],
         gripper=meta["gripper"],
+        approach=dict(meta.get("approach") or LEGACY_APPROACH),
         stages=list(meta.get("stages", [])),
         data=meta.get("data", {}),
         training=meta.get("training", {}),

@@ -40,6 +40,9 @@ class DatasetMeta:
     parts: list[Any]
     seed: Any
     raw: dict[str, Any]
+    approach: dict[str, Any] | None = None
+    """What the stage-2 targets mean (model.approach.ApproachConfig dict); None: written before the
+    field, version 1 ("perspective")."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +96,7 @@ def read_meta(folder: Path | str) -> DatasetMeta:
         parts=list(raw.get("parts", [])),
         seed=raw.get("seed"),
         raw=raw,
+        approach=raw.get("approach"),
     )
 
 

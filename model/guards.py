@@ -21,7 +21,7 @@ are no part of the heap (a calibration plate on the bins, the bins' rims). ``bin
    ``max_stroke_tilt_deg`` (the two contacts lie one behind the other along the view).
 4. **Approach tilt**: a predicted approach more than ``max_tilt_deg`` from the camera's view axis
    is turned, on the plane perpendicular to the stroke, towards the view axis until it is
-   ``max_tilt_deg`` (never an approach from behind the surface).
+   ``max_tilt_deg`` (never an approach from behind the surface; :func:`model.approach.clamp_tilt`).
 
 Candidates failing 2 or 3 are dropped, counted per reason (:class:`GuardReport` ``dropped``:
 ``on_support``, ``narrow``, ``stroke_tilt``).
@@ -327,35 +327,6 @@ def filter_candidates(candidates: Candidates, config: GuardConfig, report: Guard
 
 
 # --- 4: the approach ----------------------------------------------------------------------------------
-
-
-def clamp_tilt(v: np.ndarray, closing: np.ndarray, max_tilt_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """Approach vectors turned towards the view axis until their approach is at most ``max_tilt_rad`` from it.
-
-    v: (N, 3) approach pose vectors (grasp centre -> tip, the approach direction is ``-v/|v|``),
-    perpendicular to the unit ``closing`` (N, 3). Each is turned on the plane perpendicular to its
-    closing direction, keeping its length; an approach from behind (moving towards the camera) ends
-    on the limit too. Where even the least tilted direction on that plane is beyond the limit, the
-    least tilted one is used. Returns ((N, 3) vectors, (N,) bool: changed).
-    """
-    v = np.asarray(v, np.float64).reshape(-1, 3)
-    c = np.asarray(closing, np.float64).reshape(-1, 3)
-    c = c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-12)
-    length = np.linalg.norm(v, axis=1)
-    z = np.array([0.0, 0.0, 1.0])
-    a0 = z - c[:, 2:3] * c  # the view axis on the plane perpendicular to the stroke
-    a0_norm = np.linalg.norm(a0, axis=1)
-    a0 = a0 / np.maximum(a0_norm[:, None], 1e-12)
-    b = np.cross(c, a0)
-    a = -v / np.maximum(length[:, None], 1e-12)
-    t = np.arctan2(np.sum(a * b, axis=1), np.sum(a * a0, axis=1))  # angle from a0 on that plane
-    cos_tilt0 = np.clip(a0[:, 2], 1e-12, 1.0)  # cos(tilt) = cos(t) cos(tilt0)
-    t_max = np.arccos(np.clip(math.cos(max_tilt_rad) / cos_tilt0, -1.0, 1.0))
-    changed = (np.abs(t) > t_max + 1e-12) & (a0_norm > 1e-9)
-    t_new = np.where(changed, np.sign(t) * t_max, t)
-    a_new = np.cos(t_new)[:, None] * a0 + np.sin(t_new)[:, None] * b
-    out = np.where(changed[:, None], -a_new * length[:, None], v)
-    return out, changed
 
 
 def tilt_deg(approach: np.ndarray) -> np.ndarray:

@@ -30,11 +30,19 @@ from typing import Any
 import numpy as np
 import torch
 
-from model.approach import approach_from_crop_dot, gripper_poses, heatmap_peaks
+from model.approach import (
+    CROP_ORTHOGRAPHIC,
+    ApproachConfig,
+    approach_from_crop_dot,
+    clamp_tilt,
+    gripper_poses,
+    heatmap_peaks,
+    lift_orthographic_dot,
+)
 from model.checkpoint import Checkpoint, load_checkpoint
 from model.crops import CropConfig, Crops, apply_affines, extract_crops
 from model.gripper import Gripper
-from model.guards import GuardConfig, GuardReport, clamp_tilt, guarded_sample
+from model.guards import GuardConfig, GuardReport, guarded_sample
 from model.net import GraspNet, fuse_for_inference, pick_device
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
@@ -49,13 +57,16 @@ class GraspModel:
     """A checkpoint ready for inference on ``device``.
 
     checkpoint: what was loaded (network, configs, metrics); crop: the crop configuration the
-    network was trained with (crops must be cut with it); batch_size: crops per forward pass.
+    network was trained with (crops must be cut with it); batch_size: crops per forward pass;
+    approach: what the decoder's dot means (the checkpoint's, version 1 "perspective" for
+    checkpoints from before the field).
     """
 
     checkpoint: Checkpoint
     crop: CropConfig
     device: torch.device
     batch_size: int = 64
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
     _scorer: GraspNet | None = field(default=None, repr=False)
 
     @property
@@ -118,7 +129,11 @@ def load_model(
     crop = checkpoint_crop(checkpoint)
     dev = pick_device(device)
     checkpoint.net.to(dev)
-    return GraspModel(checkpoint=checkpoint, crop=crop, device=dev, batch_size=batch_size)
+    try:
+        approach = ApproachConfig.from_dict(checkpoint.approach)
+    except ConfigError as error:
+        raise ConfigError(f"{folder}: {error}") from None
+    return GraspModel(checkpoint=checkpoint, crop=crop, device=dev, batch_size=batch_size, approach=approach)
 
 
 def checkpoint_crop(checkpoint: Checkpoint) -> CropConfig:
@@ -188,7 +203,12 @@ def approach_for(
     dot_crop = heatmap_peaks(maps)
     center = chosen.center_m.astype(np.float64)
     closing = chosen.closing_m
-    v = approach_from_crop_dot(dot_crop, c2i, center, closing, scene.camera, gripper.approach_length_m)
+    if model.approach.representation == CROP_ORTHOGRAPHIC:
+        v = lift_orthographic_dot(
+            dot_crop, chosen.angle_rad, closing, model.approach, model.crop.size_px, gripper.approach_length_m
+        )
+    else:  # version 1: as the checkpoint was trained
+        v = approach_from_crop_dot(dot_crop, c2i, center, closing, scene.camera, gripper.approach_length_m)
     clamped = np.zeros(len(index), bool)
     if max_tilt_rad is not None:
         v, clamped = clamp_tilt(v, closing, max_tilt_rad)

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from model.approach import approach_dot_in_crop
+from model.approach import CROP_ORTHOGRAPHIC, ApproachConfig, approach_dot_in_crop, orthographic_dot
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
 from model.sampling import RegionOfInterest, SamplerConfig, sample_candidates
@@ -68,6 +68,15 @@ class DatasetConfig:
     labels: LabelConfig
     gt_candidates: int = 300
     gt_in_stage1: bool = False
+    approach: ApproachConfig | None = None
+    """What the stage-2 dot means (stored in meta.json, then with the model trained on it); None:
+    crop-orthographic, scaled to the crop and the gripper's approach length (:meth:`ApproachConfig.for_crop`)."""
+
+    @property
+    def approach_config(self) -> ApproachConfig:
+        if self.approach is not None:
+            return self.approach
+        return ApproachConfig.for_crop(self.crop.size_px, self.gripper.approach_length_m)
 
 
 def bin_roi(gt: GroundTruth) -> RegionOfInterest | None:
@@ -115,12 +124,16 @@ def _crop_arrays(scene, candidates, labels, config: DatasetConfig, name: str, pa
         "source": np.full(n, source, dtype="<U12"),
     }
     with_v = np.flatnonzero(labels.feasible & np.all(np.isfinite(labels.approach_v), axis=1))
-    dot = approach_dot_in_crop(
-        labels.approach_v[with_v],
-        candidates.center_m[with_v].astype(np.float64),
-        scene.camera,
-        crops.image_to_crop[with_v],
-    )
+    representation = config.approach_config
+    if representation.representation == CROP_ORTHOGRAPHIC:
+        dot = orthographic_dot(labels.approach_v[with_v], candidates.angle_rad[with_v], representation, size)
+    else:  # version 1: the tip projected through the camera
+        dot = approach_dot_in_crop(
+            labels.approach_v[with_v],
+            candidates.center_m[with_v].astype(np.float64),
+            scene.camera,
+            crops.image_to_crop[with_v],
+        )
     target = dot.reshape(-1, 2)  # sub-pixel: rounding would bias the label by up to half a pixel
     pixel = np.rint(target)  # the positive pixel the trainer marks must lie in the crop
     inside = np.all((pixel >= 0) & (pixel < size), axis=1)
@@ -285,6 +298,7 @@ def _build(
     meta = {
         "crop": config.crop.to_dict(),
         "gripper": config.gripper.to_dict(),
+        "approach": config.approach_config.to_dict(),
         "parts": parts,
         "seed": config.sampler.seed,
         "sampler": config.sampler.to_dict(),

@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from model.approach import clamp_tilt
 from model.gripper import Gripper
 from model.guards import (
     GuardConfig,
-    clamp_tilt,
     filter_candidates,
     fit_support_plane,
     guarded_sample,

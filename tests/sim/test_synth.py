@@ -68,6 +68,7 @@ def test_synth_then_dataset_commands_make_crops_the_trainer_reads(tmp_path, caps
     preview = cv2.imread(str(data / "previews" / "channel-00000.png"))
     assert preview.shape == (1024, 1280, 3) and (preview[..., 1] > preview[..., 2] + 100).any(), "green = feasible"
     assert meta.parts == ["channel"] and meta.crop["size_px"] == 64
+    assert meta.approach is not None and meta.approach["representation"] == "crop-orthographic"
     stage1, stage2 = load_stage(data, 1), load_stage(data, 2)
     assert len(stage1) == counts["stage1"] > 0 and set(np.unique(stage1.label)) <= {0, 1}
     assert len(stage2) == counts["stage2"] > 0
