@@ -114,8 +114,11 @@ class SceneCatalog:
                 raise BinpickError(f"{entry.name}: no reader for this scene")
             scene = self.reader(entry.path)
         candidates = self.sampler(scene)
-        grasps = build_scene_grasps(scene, candidates, self.scorer, self.gripper)
-        self.book.register(scene, candidates, _predictions(grasps))
+        # candidates stored from an earlier sampling (another sampler or guard) stay, after the new ones
+        earlier = self.book.earlier_candidates(scene, candidates)
+        shown = candidates if earlier is None else candidates.concat(earlier)
+        grasps = build_scene_grasps(scene, shown, self.scorer, self.gripper)
+        self.book.register(scene, candidates, _predictions(grasps), earlier=earlier)
         return grasps
 
 

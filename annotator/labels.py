@@ -92,17 +92,38 @@ class LabelBook:
 
     # scenes ------------------------------------------------------------------------------------
 
-    def register(self, scene: Scene, candidates: Candidates, predictions: dict[str, Any] | None = None) -> LabelState:
-        """Put a scene, its candidates (and a model's scores) in the database; load their labels."""
+    def register(
+        self,
+        scene: Scene,
+        candidates: Candidates,
+        predictions: dict[str, Any] | None = None,
+        earlier: Candidates | None = None,
+    ) -> LabelState:
+        """Put a scene, its newly sampled candidates (and a model's scores) in the database; load
+        the labels of those and of ``earlier`` (candidates already stored for the scene that this
+        sampling did not find again, shown after them; :meth:`earlier_candidates`)."""
         with self._lock:
             self.store.add_scene(scene)
-            self.store.add_candidates(candidates)
+            self.store.add_candidates(candidates)  # re-sampled ones take the current sampler
             if predictions is not None:
                 self.store.add_predictions(**predictions)
-            for cid in candidates.ids.tolist():
+            ids = candidates.ids if earlier is None else np.concatenate([candidates.ids, earlier.ids])
+            for cid in ids.tolist():
                 self._scene_of[cid] = scene.scene_id
-            self._states[scene.scene_id] = LabelState.empty(candidates.ids)
+            self._states[scene.scene_id] = LabelState.empty(ids)
             return self.refresh(scene.scene_id)
+
+    def earlier_candidates(self, scene: Scene, candidates: Candidates) -> Candidates | None:
+        """The candidates stored for ``scene`` that are not among ``candidates`` (sampled before a
+        change of sampler or guards; their labels stay attached), or None when there are none."""
+        from store.db import NotFoundError
+
+        try:
+            stored = self.store.candidates_for_scene(scene.scene_id)
+        except NotFoundError:
+            return None
+        missing = ~np.isin(stored.ids, candidates.ids)
+        return stored.subset(np.flatnonzero(missing)) if missing.any() else None
 
     def state(self, scene_id: str) -> LabelState:
         return self._states[scene_id]

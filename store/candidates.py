@@ -138,6 +138,13 @@ class Candidates:
         arrays = {name: getattr(self, name)[index] for name in self.ARRAY_FIELDS}
         return Candidates(**arrays, scene_id=self.scene_id, sampler=dict(self.sampler))
 
+    def concat(self, other: Candidates) -> Candidates:
+        """These candidates, then ``other``'s (same scene; this one's sampler record)."""
+        if other.scene_id != self.scene_id:
+            raise ValueError(f"concat: scenes differ: {self.scene_id!r} and {other.scene_id!r}")
+        arrays = {name: np.concatenate([getattr(self, name), getattr(other, name)]) for name in self.ARRAY_FIELDS}
+        return Candidates(**arrays, scene_id=self.scene_id, sampler=dict(self.sampler))
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The array fields by name (for persistence and ``np.savez``)."""
         return {name: getattr(self, name) for name in self.ARRAY_FIELDS}

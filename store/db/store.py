@@ -925,7 +925,10 @@ class LabelStore:
         ``agreement`` (``candidates`` with opinions of two or more operators, how many of them
         ``agreeing``, ``fraction``), ``labelled_by_operator`` (current feasible/infeasible labels),
         ``progress`` (``target``, ``labelled``, ``fraction``), ``predictions`` (model version ->
-        count), ``models``, ``picks`` (``total``, ``success``), ``exports``, ``schema_version``.
+        count), ``models``, ``picks`` (``total``, ``success``), ``exports``, ``schema_version``,
+        ``labels_not_sampled``: labelled candidates (a current feasible / infeasible label) that the
+        latest sampling of their scene did not find again (their sampler parameters are not the
+        scene's newest; made before a sampler or guard change: still labels, still shown).
         """
         with self._lock:
             one = lambda sql: self._conn.execute(sql).fetchone()[0]  # noqa: E731
@@ -976,6 +979,11 @@ class LabelStore:
                     "success": one("SELECT coalesce(sum(success), 0) FROM picks"),
                 },
                 "exports": one("SELECT count(*) FROM exports"),
+                "labels_not_sampled": one(
+                    "SELECT count(*) FROM candidate_labels l JOIN candidates c ON c.id = l.candidate_id"
+                    " WHERE l.label != 'skip' AND c.sampler_id <"
+                    " (SELECT max(c2.sampler_id) FROM candidates c2 WHERE c2.scene_id = c.scene_id)"
+                ),
                 "schema_version": one("PRAGMA user_version"),
             }
         return result
