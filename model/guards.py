@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,7 +51,9 @@ class GuardConfig:
     """Run the guards (``--guards.no-enabled`` turns them off: nothing estimated, nothing dropped)."""
     max_height_m: float | None = None
     """How far above the support plane the working range reaches (m); None: the gripper's largest opening
-    (a part the gripper can close on stands at most about that much above what it lies on)."""
+    (a part the gripper can close on stands at most about that much above what it lies on; it keeps the
+    plate lying 100 mm above the real N35 bins' floors out), or for a synthetic heap (a scene with a
+    ground-truth sidecar) :data:`SYNTHETIC_HEAP_HEIGHT_M`, since its parts are stacked far higher."""
     below_support_m: float = 0.015
     """How far below the support plane the working range reaches (m): depth noise, a sloped floor."""
     min_center_height_m: float = 0.01
@@ -337,6 +340,17 @@ def tilt_deg(approach: np.ndarray) -> np.ndarray:
 # --- all together -------------------------------------------------------------------------------------
 
 
+#: working-volume height above the support plane for a synthetic heap (module docstring): up to
+#: 25 parts stacked about 150 mm above the table their bin stands on (the support plane found).
+SYNTHETIC_HEAP_HEIGHT_M = 0.2
+
+
+def is_synthetic_heap(scene: Scene) -> bool:
+    """True for a scene with a ground-truth sidecar (``<stem>.gt.json``, written by ``binpick synth``)."""
+    path = Path(scene.source.path)
+    return path.with_name(path.stem + ".gt.json").is_file()
+
+
 def guarded_sample(
     scene: Scene,
     gripper: Gripper,
@@ -353,6 +367,8 @@ def guarded_sample(
     working range), so a change of guard is a change of sampler parameters.
     """
     roi_mask = roi.mask(scene) if roi is not None else None
+    if guards.max_height_m is None and is_synthetic_heap(scene):
+        guards = replace(guards, max_height_m=SYNTHETIC_HEAP_HEIGHT_M)
     working, report = working_volume(
         scene, guards, gripper.opening_max_m, sampler.depth_min_m, sampler.depth_max_m, roi_mask
     )

@@ -186,3 +186,22 @@ def test_guard_config_names_the_bad_field():
     with pytest.raises(ConfigError, match="unknown"):
         GuardConfig.from_dict({"max_height": 1})
     assert GuardConfig.from_dict(GuardConfig().to_dict()) == GuardConfig()
+
+
+def test_a_synthetic_heap_keeps_its_top_and_its_feasible_grasps_under_the_default_guards():
+    from pathlib import Path
+
+    from model.guards import SYNTHETIC_HEAP_HEIGHT_M, guarded_sample, is_synthetic_heap
+    from model.sampling import SamplerConfig
+    from store.read import read_scene
+
+    samples = Path(__file__).resolve().parents[2] / "sample_scenes"
+    scene = read_scene(samples / "tee-00000.tif")
+    assert is_synthetic_heap(scene)
+    gripper = Gripper.load(samples / "gripper.toml")
+    guarded, _, report = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig())
+    bare, _, _ = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig(enabled=False))
+    assert report.height_range_m[1] == SYNTHETIC_HEAP_HEIGHT_M
+    assert len(guarded) >= 0.9 * len(bare)
+    shallow, _, _ = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig(max_height_m=gripper.opening_max_m))
+    assert len(shallow) < 0.5 * len(bare)  # what the gripper's opening as the height cut away
