@@ -369,8 +369,26 @@ class FailureReport:
             "thresholds": thresholds,
             "count": len(order),
             "share": _ratio(len(order), len(self.score)),
+            "by_cause": self._label_errors_by_cause(order),
             "candidates": [dict(zip(rows, values, strict=True)) for values in zip(*rows.values(), strict=True)],
         }
+
+    def _label_errors_by_cause(self, order: np.ndarray) -> dict[str, Any]:
+        """Cause -> candidates with it, likely label errors among them and their share, ranked by
+        that share (a stratum whose labels the model contradicts most comes first)."""
+        flagged = np.zeros(len(self.score), bool)
+        flagged[order] = True
+        rows = {}
+        for name in CAUSES:  # five causes, not candidates
+            flag = self.flags[name]
+            rows[name] = {
+                "candidates": int(flag.sum()),
+                "label_errors": int((flag & flagged).sum()),
+                "share": _ratio(int((flag & flagged).sum()), int(flag.sum())),
+                "share_without": _ratio(int((~flag & flagged).sum()), int((~flag).sum())),
+            }
+        ranked = sorted(rows, key=lambda k: -(rows[k]["share"] or 0.0))
+        return {name: rows[name] for name in ranked}
 
     def per_scene(self) -> dict[str, Any]:
         """Scene id -> candidates, false positives, false negatives, error rate (worst scenes first)."""

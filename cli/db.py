@@ -1,4 +1,4 @@
-"""``binpick db init|stats|relink|import-labels|export-labels --db FILE``: the label database.
+"""``binpick db init|stats|relink|import-labels|export-labels|label-from-ground-truth --db FILE``: the label database.
 
 - ``init``: create the database (or bring an older one up to date) and print its schema version.
 - ``stats [--json] [--target N]``: scenes, candidates, label events by source and operator,
@@ -8,6 +8,9 @@
   nothing; a bad line is reported as ``FILE:LINE: problem`` and nothing is written.
 - ``export-labels FILE [--operator NAME] [--scene-id ID]``: write the effective label events as
   JSON Lines (``-``: stdout).
+- ``label-from-ground-truth SCENES...``: register synthetic scenes with the app's sampler and
+  gripper and label every candidate from the ground-truth sidecar (source ``synthetic``,
+  operator ``ground-truth``), optionally with planted label errors (:mod:`sim.db_labels`).
 """
 
 from __future__ import annotations
@@ -79,12 +82,35 @@ class ExportLabels:
     """Only labels of candidates of this scene."""
 
 
+@dataclass
+class LabelFromGroundTruth:
+    """Label the candidates of synthetic scenes from their ground truth (source synthetic, operator ground-truth)."""
+
+    scenes: tyro.conf.Positional[list[Path]]
+    """Synthetic scene files (with a <stem>.gt.json sidecar) or folders holding them (searched)."""
+    db: Path
+    """The database file (created when missing)."""
+    gripper: Path | None = None
+    """The gripper file (default: the app's, sample_scenes/gripper.toml)."""
+    flip_rate: float = 0.0
+    """Planted label errors: flip each label of the --flip-where stratum with this probability."""
+    flip_where: str = "any"
+    """Stratum whose labels are flipped: any, a ground-truth reason (feasible, no_touch, not_one_part,
+    contact_off_part, not_antipodal, width, occluded, collision) or a report cause (missing_depth,
+    near_border, touching_neighbours, tilted_surface, width_near_limit)."""
+    seed: int = 0
+    """Seed of the planted errors (the same seed flips the same candidates)."""
+    json: bool = False
+    """Print one JSON object (with the flipped candidate ids) instead of a line per scene."""
+
+
 SUBCOMMANDS = {
     "init": Init,
     "stats": Stats,
     "relink": Relink,
     "import-labels": ImportLabels,
     "export-labels": ExportLabels,
+    "label-from-ground-truth": LabelFromGroundTruth,
 }
 
 
@@ -139,7 +165,65 @@ def run(args: object) -> int:
             record = store.export_labels(args.file, operator=args.operator, scene_id=args.scene_id)
         print(f"{record.path}: exported {record.count} label events (sha256 {record.sha256[:16]}...)")
         return 0
+    if isinstance(args, LabelFromGroundTruth):
+        summary = label_from_ground_truth(args)
+        if args.json:
+            print(json.dumps(summary))
+        else:
+            for scene in summary["scenes"]:
+                print(
+                    f"{scene['path']}: {scene['candidates']} candidates labelled ({scene['feasible']} feasible, "
+                    f"{scene['flipped']} flipped)"
+                )
+            print(
+                f"{summary['database']}: {summary['label_events']} label events by {summary['operator']} "
+                f"(source {summary['source']}), {summary['flipped']} flipped"
+            )
+        return 0
     raise AssertionError(f"unhandled subcommand {args!r}")
+
+
+def synthetic_scene_files(paths: list[Path]) -> list[Path]:
+    """The scene files of ``paths``: files as given, folders searched for scenes with ground truth."""
+    from sim.dataset import find_synthetic_scenes
+    from sim.ground_truth import gt_path_for
+
+    files: list[Path] = []
+    for path in paths:
+        if path.is_dir():
+            files += find_synthetic_scenes(path)
+        elif not path.exists():
+            raise ConfigError(f"{path}: no such file or folder")
+        elif not gt_path_for(path).is_file():
+            raise ConfigError(f"{path}: no ground-truth sidecar {gt_path_for(path).name} (not a synthetic scene)")
+        else:
+            files.append(path)
+    return files
+
+
+def label_from_ground_truth(args: LabelFromGroundTruth) -> dict:
+    """Run ``label-from-ground-truth``: every scene is labelled in memory before the database is opened."""
+    from cli.scene_args import SceneArgs
+    from cli.serve import DEFAULT_GRIPPER, make_reader, make_sampler
+    from model.gripper import Gripper
+    from sim.db_labels import FlipConfig, label_scenes
+    from sim.db_labels import label_from_ground_truth as write
+
+    flips = FlipConfig(rate=args.flip_rate, where=args.flip_where, seed=args.seed)
+    if args.flip_where != "any" and args.flip_rate == 0.0:
+        raise ConfigError(f"--flip-where {args.flip_where}: give --flip-rate R (> 0) as well")
+    if args.db.exists() and not args.db.is_file():
+        raise ConfigError(f"--db {args.db}: not a file")
+    if not args.scenes:
+        raise ConfigError("give the synthetic scenes to label (files or folders)")
+    files = synthetic_scene_files(args.scenes)
+    gripper = Gripper.load(args.gripper or DEFAULT_GRIPPER)
+    reader, sampler = make_reader(SceneArgs().read_options()), make_sampler(gripper)
+    log = None if args.json else (lambda line: print(printable(line), file=sys.stderr))
+    results = label_scenes(files, reader, sampler, gripper, flips, log=log)
+    args.db.parent.mkdir(parents=True, exist_ok=True)
+    with LabelStore.open(args.db) as store:
+        return write(store, results, flips)
 
 
 def main(argv: list[str]) -> int:

@@ -27,7 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate-sim": ("cli.evaluate_sim", "6-DoF against 4-DoF top-1 picking on held-out synthetic heaps."),
     "synth": ("cli.synth", "Generate synthetic Ensenso-like bins with ground truth."),
     "dataset": ("cli.dataset", "Turn synthetic scenes into labelled crops for both training stages."),
-    "db": ("cli.db", "Database: init | stats | relink | import-labels | export-labels."),
+    "db": ("cli.db", "Database: init | stats | relink | import-labels | export-labels | label-from-ground-truth."),
     "retrain": ("cli.retrain", "Retrain stage 1 (extractor + quality head) from the database's labels."),
     "report": ("cli.report", "Failure modes of a model on the labelled candidates."),
     "export": ("cli.export", "Export labelled crops (npz) or feasible grasps (Cornell rectangles)."),

@@ -131,6 +131,12 @@ def text(report: dict[str, Any], show: int = 5) -> str:
             lines.append("      FN" + _ids(fn, show))
     le = report["label_errors"]
     lines += ["", f"likely label errors (confident learning): {le['count']}"]
+    if le["count"]:
+        lines.append(
+            "  share by cause: "
+            + ", ".join(f"{k} {_pct(g['share']).strip()} ({_pct(g['share_without']).strip()} without)"
+                        for k, g in le["by_cause"].items())
+        )  # fmt: skip
     for row in le["candidates"][:show]:
         lines.append(f"  {row['id']}  labelled {row['label']:<10} score {row['score']:.3f}  by {row['operators']}")
     if report["skipped_scenes"]:
