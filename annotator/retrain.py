@@ -59,6 +59,8 @@ from store.scene import Scene, sha256_file
 from store.write import atomic_folder
 
 Disagreements = Literal["exclude", "majority"]
+#: labelled scenes a retrain with validation needs: one held out, one to train on (model.data.split_by_scene)
+MIN_SCENES = 2
 
 
 class RetrainError(BinpickError):
@@ -490,6 +492,7 @@ def retrain(
 
     labels = training_labels(store, config.labels)
     _check_labels(labels, store.path)
+    _check_scenes(labels, config.val_fraction, config.seed, store.path)
     if parent is not None and not config.scratch:
         parent_version = ensure_registered(store, Path(parent))
     cut = labelled_crops(store, labels, crop, say)
@@ -666,8 +669,11 @@ def _register(store: LabelStore, out: Path, checkpoint: Any, parent_version: str
 def _check_out(out: Path) -> None:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise RetrainError(f"{out}: already exists and is not an empty folder; choose a new --out")
-    if not out.parent.exists():
-        raise RetrainError(f"{out.parent}: no such folder for the new checkpoint")
+    for folder in out.parents:  # missing parent folders are created when the checkpoint is written
+        if folder.exists():
+            if not folder.is_dir():
+                raise RetrainError(f"{folder}: not a folder; choose another --out")
+            break
 
 
 def _check_labels(labels: TrainingLabels, db_path: Path | str) -> None:
@@ -682,6 +688,18 @@ def _check_labels(labels: TrainingLabels, db_path: Path | str) -> None:
         raise RetrainError(
             f"{db_path}: labels of one class only ({n_pos} feasible, {len(labels) - n_pos} infeasible); "
             "label some of each before retraining"
+        )
+
+
+def _check_scenes(labels: TrainingLabels, val_fraction: float, seed: int, db_path: Path | str) -> None:
+    """Refuse a split that would hold out no validation scene (a model registered with "AP n/a")."""
+    from model.data import split_by_scene
+
+    if val_fraction > 0 and len(split_by_scene(labels.scene_id, val_fraction, seed)[1]) == 0:
+        raise RetrainError(
+            f"{db_path}: {len(labels.scenes())} labelled scene(s); holding out a validation scene needs at least "
+            f"{MIN_SCENES} labelled scenes (label candidates of another scene, or train without validation: "
+            "--val-fraction 0)"
         )
 
 

@@ -63,6 +63,28 @@ def test_retrain_without_parent_fine_tunes_the_newest_registered_model(trained, 
     assert got["parent_version"] == newest.version
 
 
+def test_retrain_out_creates_its_parent_folders(trained, capsys):
+    folder, db, parent = trained
+    out = folder / "models" / "deeper" / "m4"
+    argv = ["--db", str(db), "--parent", str(parent), "--out", str(out), "--epochs", "1", "--no-score", "--quiet"]
+    got = run_json(cli.retrain, argv, capsys)
+    assert (out / "model.json").is_file() and got["checkpoint"] == str(out)
+
+
+def test_retrain_with_one_labelled_scene_refuses_and_says_how_many_are_needed(tmp_path, trained, capsys):
+    one = labelled_db(tmp_path / "one", scenes=1)
+    one.store.close()
+    out = tmp_path / "new" / "m"
+    argv = ["retrain", "--db", str(one.path), "--parent", str(trained[2]), "--out", str(out), "--epochs", "1"]
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "1 labelled scene(s)" in err and "at least 2 labelled scenes" in err and "\n" not in err
+    assert not out.exists() and not out.parent.exists()
+    with LabelStore.open(one.path, create=False) as store:
+        assert store.models() == []
+
+
 def test_report_json_has_confusion_causes_and_label_errors(trained, retrained, capsys):
     _, db, _ = trained
     got = run_json(cli.report, ["--db", str(db), "--model", retrained["checkpoint"]], capsys)
