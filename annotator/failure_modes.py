@@ -468,6 +468,7 @@ def failure_report(
     fold_epochs: int = 3,
     threads: int | None = None,
     log: Callable[[str], None] | None = None,
+    scenes: list[str] | None = None,
 ) -> FailureReport:
     """Score the labelled candidates in scope with the model at ``model_dir`` and group its errors.
 
@@ -478,6 +479,8 @@ def failure_report(
     (:func:`annotator.retrain.out_of_fold_scores`), so the confusion matrix, the causes and the
     likely label errors cover all labels with out-of-sample scores (Cleanlab's setting). k
     fine-tunes cost k retrains.
+    scenes: judge the labelled candidates of these scene ids instead of the model's own scope
+    (to compare a parent with its child on the child's held-out scenes).
     """
     from model.checkpoint import model_version
     from model.inference import load_model
@@ -493,7 +496,10 @@ def failure_report(
         raise ReportError(f"{model_dir}: the checkpoint names no complete gripper; give one (--gripper FILE)")
     labels = training_labels(store, rule or LabelRule())
     held = held_out_scenes(model.checkpoint.meta())
-    if folds:
+    if scenes is not None and not folds:
+        labels = labels.subset(np.isin(labels.scene_id, scenes))
+        scope_text = f"the labelled candidates of {len(scenes)} given scene(s)"
+    elif folds:
         scope_text = f"all labelled candidates, out-of-fold scores of {folds} fine-tunes (folds by scene)"
     elif scope == "held_out" and held is not None:
         labels = labels.subset(np.isin(labels.scene_id, held))

@@ -18,6 +18,8 @@ from typing import Any, Literal
 
 import tyro
 
+from store.errors import ConfigError
+
 
 @dataclass
 class ReportArgs:
@@ -59,6 +61,8 @@ class ReportArgs:
     """Width near the gripper's limits within this margin."""
     insertion_mm: float = 5.0
     """How far past the contacts the finger pads must reach (surfaces above that level obstruct)."""
+    html: Path | None = None
+    """Also write the report as one self-contained HTML file (plots, crops of the worst cases; opens offline)."""
 
 
 def run(args: ReportArgs) -> dict[str, Any]:
@@ -76,13 +80,16 @@ def run(args: ReportArgs) -> dict[str, Any]:
         insertion_m=args.insertion_mm / 1000,
     )
     gripper = Gripper.load(args.gripper) if args.gripper else None
+    if args.html is not None and (args.html.is_dir() or args.html.suffix.lower() not in (".html", ".htm")):
+        raise ConfigError(f"--html {args.html}: expected a file name ending in .html")
+    rule = LabelRule(sources=tuple(args.source), disagreements=args.disagreements)
     with LabelStore.open(args.db, create=False) as store:
         report = failure_report(
             store,
             args.model,
             scope="all" if args.all else "held_out",
             threshold=args.threshold,
-            rule=LabelRule(sources=tuple(args.source), disagreements=args.disagreements),
+            rule=rule,
             thresholds=thresholds,
             gripper=gripper,
             folds=args.folds,
@@ -90,7 +97,27 @@ def run(args: ReportArgs) -> dict[str, Any]:
             threads=args.threads,
             log=None if args.json else stderr_log,
         )
-        return report.to_dict()
+        out = report.to_dict()
+        if args.html is not None:
+            out["html"] = str(write_report_html(args, store, report, rule, thresholds, gripper))
+        return out
+
+
+def write_report_html(args: ReportArgs, store, report, rule, thresholds, gripper) -> Path:
+    """The HTML page of ``report`` (and of the model's parent on the same candidates, if any)."""
+    from annotator.failure_modes import failure_report
+    from annotator.report_html import parent_checkpoint, write_html
+    from model.inference import load_model
+
+    assert args.html is not None
+    reports = {"model": report}
+    parent = parent_checkpoint(args.model) if not args.folds else None
+    if parent is not None:
+        reports["parent"] = failure_report(
+            store, parent, threshold=args.threshold, rule=rule, thresholds=thresholds, gripper=gripper,
+            scenes=report.labels.scenes(),
+        )  # fmt: skip
+    return write_html(args.html, store, reports, load_model(args.model).crop)
 
 
 def _ids(ids: list[str], show: int) -> str:
@@ -148,4 +175,6 @@ def main(argv: list[str]) -> int:
     args = tyro.cli(ReportArgs, args=argv, prog="binpick report")
     report = run(args)
     print(json.dumps(report, indent=2) if args.json else text(report, args.show))
+    if "html" in report and not args.json:
+        print(f"html: {report['html']}")
     return 0
