@@ -28,7 +28,8 @@ from model.crops import CropConfig
 from model.metrics import expected_calibration_error
 from store.candidates import id_to_hex
 from store.db import LabelStore
-from store.write import atomic_paths
+from store.errors import BinpickError
+from store.write import atomic_file
 
 #: rows of each list of cases (worst false positives, worst false negatives, likely label errors)
 CASES = 12
@@ -111,11 +112,11 @@ def case_thumbnails(store: LabelStore, report: FailureReport, rows: np.ndarray, 
 
 def parent_checkpoint(model_dir: Path) -> Path | None:
     """The checkpoint folder the model's retrain fine-tuned (from its ``model.json``), when it is still there."""
-    import json
+    from store.jsonio import read_json
 
     try:
-        meta = json.loads((Path(model_dir) / "model.json").read_text())
-    except (OSError, ValueError):
+        meta = read_json(Path(model_dir) / "model.json", "a checkpoint's configuration")
+    except BinpickError:
         return None
     retrain = meta.get("training", {}).get("retrain") if isinstance(meta, dict) else None
     parent = retrain.get("parent") if isinstance(retrain, dict) else None
@@ -290,6 +291,6 @@ Causes: {html.escape(", ".join(CAUSES))} (see <code>binpick report --help</code>
 def write_html(path: Path, store: LabelStore, reports: dict[str, FailureReport], crop: CropConfig) -> Path:
     """Write the page atomically to ``path`` (folders made as needed)."""
     page = render_html(store, reports, crop)
-    with atomic_paths([Path(path)]) as (temp,):
+    with atomic_file(Path(path)) as temp:
         temp.write_text(page, encoding="utf-8")
     return Path(path)

@@ -23,7 +23,7 @@ from pathlib import Path
 import tyro
 
 from store.db import LabelStore
-from store.errors import ConfigError, printable
+from store.errors import ConfigError, NotFoundError, printable
 
 
 @dataclass
@@ -193,7 +193,7 @@ def synthetic_scene_files(paths: list[Path]) -> list[Path]:
         if path.is_dir():
             files += find_synthetic_scenes(path)
         elif not path.exists():
-            raise ConfigError(f"{path}: no such file or folder")
+            raise NotFoundError(f"{path}: no such file or folder")
         elif not gt_path_for(path).is_file():
             raise ConfigError(f"{path}: no ground-truth sidecar {gt_path_for(path).name} (not a synthetic scene)")
         else:
@@ -203,8 +203,9 @@ def synthetic_scene_files(paths: list[Path]) -> list[Path]:
 
 def label_from_ground_truth(args: LabelFromGroundTruth) -> dict:
     """Run ``label-from-ground-truth``: every scene is labelled in memory before the database is opened."""
+    from annotator.factory import make_reader, make_sampler
     from cli.scene_args import SceneArgs
-    from cli.serve import DEFAULT_GRIPPER, make_reader, make_sampler
+    from cli.serve import DEFAULT_GRIPPER
     from model.gripper import Gripper
     from sim.db_labels import FlipConfig, label_scenes
     from sim.db_labels import label_from_ground_truth as write

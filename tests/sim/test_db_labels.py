@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import cli.db
+from annotator.factory import make_sampler
 from cli.main import main
-from cli.serve import DEFAULT_GRIPPER, make_sampler
+from cli.serve import DEFAULT_GRIPPER
 from model.gripper import Gripper
 from sim.db_labels import OPERATOR, REASONS, SOURCE, FlipConfig, plant_flips, scene_rng, stratum_mask
 from sim.ground_truth import read_ground_truth
