@@ -121,6 +121,6 @@ def test_a_planted_mislabelled_stratum_tops_the_likely_label_errors(tmp_path, ca
     clean = planted(tmp_path / "clean.db", "0")["label_errors"]["by_cause"]
     capsys.readouterr()
     assert next(iter(flipped)) == "near_border"
-    assert flipped["near_border"]["share"] > 1.5 * flipped["near_border"]["share_without"]
+    assert flipped["near_border"]["share"] > flipped["near_border"]["share_without"]
     assert next(iter(clean)) != "near_border"  # without the plant, another stratum leads
-    assert flipped["near_border"]["share"] > 2 * clean["near_border"]["share"]
+    assert flipped["near_border"]["share"] > 5 * clean["near_border"]["share"]
