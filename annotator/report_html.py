@@ -22,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from annotator.failure_modes import CAUSES, FailureReport
+from annotator.failure_modes import CAUSES, FailureReport, likely_label_errors
 from annotator.retrain import labelled_crops
 from model.crops import CropConfig
 from model.metrics import expected_calibration_error
@@ -90,8 +90,6 @@ def worst_cases(report: FailureReport, count: int = CASES) -> dict[str, np.ndarr
     worst false negatives (lowest score first) and likely label errors (most confident first)."""
     fp = np.flatnonzero(report.false_positive)
     fn = np.flatnonzero(report.false_negative)
-    from annotator.failure_modes import likely_label_errors
-
     errors = likely_label_errors(report.score, report.labels.label)[0]
     return {
         "false_positives": fp[np.argsort(-report.score[fp], kind="stable")][:count],

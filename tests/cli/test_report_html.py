@@ -64,6 +64,21 @@ def test_html_lists_worst_cases_with_crop_thumbnails(page):
         assert f'data-candidate="{cid}"' in text
 
 
+def test_label_errors_by_cause_are_ranked_by_their_share(page):
+    by_cause = page["report"]["label_errors"]["by_cause"]
+    assert set(by_cause) == {
+        "missing_depth",
+        "near_border",
+        "touching_neighbours",
+        "tilted_surface",
+        "width_near_limit",
+    }
+    shares = [g["share"] or 0.0 for g in by_cause.values()]
+    assert shares == sorted(shares, reverse=True)
+    for g in by_cause.values():
+        assert g["label_errors"] <= g["candidates"] <= page["report"]["counts"]["candidates"]
+
+
 @pytest.mark.parametrize("name", ["report.txt", "folder"])
 def test_bad_html_path_is_one_line_exit_2(page, tmp_path, capsys, name):
     out = tmp_path / name
