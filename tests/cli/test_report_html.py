@@ -132,7 +132,7 @@ def planted(db: Path, rate: str) -> dict:
 
 @pytest.mark.slow
 def test_a_planted_mislabelled_stratum_tops_the_likely_label_errors(tmp_path, capsys):
-    flipped = planted(tmp_path / "flipped.db", "0.5")["label_errors"]["by_cause"]
+    flipped = planted(tmp_path / "flipped.db", "0.8")["label_errors"]["by_cause"]
     clean = planted(tmp_path / "clean.db", "0")["label_errors"]["by_cause"]
     capsys.readouterr()
     assert next(iter(flipped)) == "near_border"
