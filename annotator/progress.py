@@ -46,33 +46,6 @@ class Progress:
             return None
         return max(self.target - self.total_labelled, 0) / self.rate_per_hour
 
-    def headline_markdown(self, operator: str, scene: int | None = None) -> str:
-        left = self.hours_left()
-        eta = f" · {left:.1f} h to go at this rate" if left is not None else ""
-        here = ""
-        if scene is not None and self.scenes[scene].candidates is not None:
-            s = self.scenes[scene]
-            here = f" · this scene {s.labelled} / {s.candidates}"
-        return (
-            f"**{self.total_labelled:,} / {self.target:,}** labelled ({100 * self.total_labelled / max(self.target, 1):.1f} %){here}  \n"
-            f"{operator}: {self.session_labels} this session · {self.rate_per_hour:.0f} / h{eta}"
-        )
-
-    def scenes_markdown(self, current: int | None = None) -> str:
-        rows = ["| | scene | labelled |", "|---|---|---|"]
-        for i, s in enumerate(self.scenes):
-            total = "?" if s.candidates is None else f"{s.candidates}"
-            mark = "▶" if i == current else ""
-            rows.append(f"| {mark} | {s.name} | {s.labelled} / {total} |")
-        return "\n".join(rows)
-
-    def operators_markdown(self) -> str:
-        if not self.operators:
-            return "*no labels yet*"
-        rows = ["| operator | labels |", "|---|---|"]
-        rows += [f"| {name} | {n} |" for name, n in sorted(self.operators.items(), key=lambda kv: -kv[1])]
-        return "\n".join(rows)
-
 
 def progress_summary(
     catalog: SceneCatalog, book: LabelBook, target: int, session: LabellingSession | None = None

@@ -13,7 +13,6 @@ the predicted approach is limited to ``--guards.max-tilt-deg``.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import sys
 import time
@@ -28,19 +27,18 @@ from annotator.factory import make_catalog, make_reader, make_sampler, make_scor
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from annotator.queue import ORDERS
-from annotator.session import check_operator
 from cli.sample import RoiArgs
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
 from model.guards import GuardConfig
 from model.sampling import SamplerConfig
 from store.errors import ConfigError, NotFoundError
+from store.operators import check_operator
 from store.read import find_scenes
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_SCENES = ROOT / "sample_scenes"
 DEFAULT_GRIPPER = SAMPLE_SCENES / "gripper.toml"
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
 @dataclass
@@ -56,11 +54,13 @@ class ServeArgs:
     no_model: bool = False
     """Show the sampler's quality instead of a CNN's score (no model is loaded)."""
     operator: str = ""
-    """Operator name given to each browser client at first (default: $USER); each client can change it."""
+    """Operator name given to each browser tab at first (default: none, each tab must enter one)."""
     host: str = "127.0.0.1"
     """Address to bind; anything but localhost lets others on the network label."""
     port: int = 8080
-    """Port to serve on (0: any free port)."""
+    """Port to serve on (0: any free port); a busy port is an error."""
+    allow_origin: list[str] = field(default_factory=list)
+    """More page origins allowed to connect (e.g. http://cell-7:8080 behind a proxy); by default only the printed addresses."""
     gripper: Path = DEFAULT_GRIPPER
     """The gripper file (TOML or JSON)."""
     hotkeys: Path | None = None
@@ -125,7 +125,7 @@ def main(argv: list[str]) -> int:
         raise ConfigError(f"--port {args.port}: expected 0..65535")
     if args.max_points <= 0:
         raise ConfigError(f"--max-points {args.max_points}: must be positive")
-    operator = check_operator(args.operator or os.environ.get("USER") or "operator")
+    operator = check_operator(args.operator) if args.operator.strip() else ""
     hotkeys = Hotkeys.load(args.hotkeys) if args.hotkeys else Hotkeys()
     gripper = Gripper.load(args.gripper)
     entries = scene_entries(args.scenes)
@@ -136,10 +136,9 @@ def main(argv: list[str]) -> int:
     sampler_config = SamplerConfig(depth_min_m=args.depth_min_m, depth_max_m=args.depth_max_m)
     sampler = make_sampler(gripper, sampler_config, guards=args.guards, roi=roi, warn=_warn)
 
-    import viser
-
     from store.db import LabelStore
     from viewer.app import AppConfig, BinpickApp
+    from viewer.server import start_server
 
     reader = make_reader(options)
     first = reader(entries[0].path) if entries[0].path is not None else None  # a bad file fails before the db exists
@@ -150,16 +149,17 @@ def main(argv: list[str]) -> int:
         entries, gripper, book, reader=_first_read_once(reader, first), sampler=sampler, scorer=scorer
     )
     catalog.get(0)  # the first scene is ready before anyone connects
-    server = viser.ViserServer(host=args.host, port=args.port, verbose=False)
+    served = start_server(args.host, args.port, args.allow_origin)
+    server = served.server
     config = AppConfig(
         operator=operator, hotkeys=hotkeys, target=args.target, order=args.order, max_points=args.max_points
     )
     app = BinpickApp(server, catalog, config)
     port = server.get_port()
     model = scorer.version or "none (sampler quality)"
-    print(
-        f"binpick serve: http://{args.host}:{port}  ({len(entries)} scene(s), db {args.db}, model {model})", flush=True
-    )
+    print(f"binpick serve: {served.addresses[0]}  ({len(entries)} scene(s), db {args.db}, model {model})", flush=True)
+    for address in served.addresses[1:]:
+        print(f"binpick serve: also at {address}", flush=True)
     warning = exposure_warning(args.host, port)
     if warning:
         print(warning, file=sys.stderr, flush=True)
@@ -178,6 +178,8 @@ def main(argv: list[str]) -> int:
 
 def exposure_warning(host: str, port: int) -> str | None:
     """The warning printed when the app listens beyond this machine (None for localhost)."""
+    from viewer.server import LOCAL_HOSTS
+
     if host in LOCAL_HOSTS:
         return None
     return (

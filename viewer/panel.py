@@ -13,6 +13,7 @@ import numpy as np
 from annotator.hotkeys import Hotkeys
 from annotator.queue import ANY, LABEL_FILTERS, ORDERS
 from annotator.session import SKIP_LABELLED_BY
+from viewer import markup
 from viewer.candidate_overlay import LABEL_NAMES
 from viewer.state import CLOUD_COLORS, COLOR_BY
 
@@ -132,9 +133,10 @@ class Panel:
         view, s = self.view, self.view.state
         p = view.app.progress(view.session)
         self.progress.value = min(100.0, 100.0 * p.total_labelled / max(p.target, 1))
-        self.summary.content = p.headline_markdown(view.session.operator, s.scene_index)
-        self.scene_table.content = p.scenes_markdown(s.scene_index)
-        self.operators_table.content = p.operators_markdown()
+        prompt = "" if view.session.operator else "⚠ **Enter your name in *Operator* to label.**  \n"
+        self.summary.content = prompt + markup.headline(p, view.session.operator, s.scene_index)
+        self.scene_table.content = markup.scenes_table(p, s.scene_index)
+        self.operators_table.content = markup.operators_table(p)
         ops = (ANY, *view.app.book.operators())
         if tuple(self.operator_filter.options) != ops:
             self.operator_filter.options = ops
@@ -152,7 +154,7 @@ class Panel:
             self.candidate.content = (
                 f"**candidate** `{int(c.ids[index]) & 0xFFFFFFFFFFFFFFFF:016x}` · queue {pos}  \n"
                 f"{kind} **{g.scores[index]:.2f}** · width {c.width_m[index] * 1000:.1f} mm · "
-                f"label **{label}**{f' ({who})' if who else ''}"
+                f"label **{label}**{f' ({markup.text(who)})' if who else ''}"
             )
             hints = g.hints(index, view.app.scorer, s.six_dof)
             self.hints.content = "**physics** " + ("6-DoF" if s.six_dof else "4-DoF") + "  \n" + hints.as_markdown()

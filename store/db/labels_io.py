@@ -4,7 +4,8 @@ Fields of a line (``export-labels`` writes every field; ``import-labels`` needs 
 
 - ``candidate`` (required): the candidate id as 16 hex digits (:func:`store.candidates.id_to_hex`).
 - ``label`` (required): ``feasible``, ``infeasible`` or ``skip``.
-- ``operator`` (required): who gave the label, a non-empty string.
+- ``operator`` (required): who gave the label (:mod:`store.operators`' rule: 1-64 letters,
+  digits, spaces or - _ . @; ``robot`` / ``ground-truth`` only for robot / synthetic events).
 - ``scene_id``: the candidate's ``Scene.scene_id``; when given it must match the database.
 - ``time``: when the label was given, ISO-8601 with a timezone (``2026-12-14T01:17:11.123Z``),
   between 1970 and 2200; stored as UTC with milliseconds. Default: the time of the import.
@@ -33,7 +34,8 @@ from typing import Any
 from store.candidates import hex_to_id, id_to_hex
 from store.db.connection import parse_time, utc_now
 from store.db.errors import ImportFormatError, StoreError
-from store.db.records import LABELS, SOURCES, operator_problem
+from store.db.records import LABELS, SOURCES
+from store.operators import operator_problem
 from store.write import atomic_file
 
 REQUIRED = ("candidate", "label", "operator")
@@ -70,13 +72,13 @@ def parse_record(record: Any, now: str) -> tuple:
     label = record["label"]
     if label not in LABELS:
         raise ValueError(f"label must be one of {', '.join(LABELS)}, got {label!r}")
-    operator = record["operator"]
-    if problem := operator_problem(operator):
-        raise ValueError(f"operator {problem}")
     source = record.get("source")
     source = "import" if source is None else source
     if not isinstance(source, str) or source not in SOURCES:
         raise ValueError(f"source must be one of {', '.join(SOURCES)}, got {source!r}")
+    operator = record["operator"]
+    if problem := operator_problem(operator, source):
+        raise ValueError(f"operator {problem}")
     time = record.get("time")
     if time is None:
         created_at = now

@@ -6,7 +6,6 @@ Times are UTC ISO-8601 strings with milliseconds and a ``Z`` suffix, e.g.
 
 from __future__ import annotations
 
-import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -23,16 +22,6 @@ SOURCES: tuple[str, ...] = ("human", "robot", "import", "synthetic")
 UNDO = "undo"
 #: the overall label of a candidate whose operators disagree.
 DISPUTED = "disputed"
-
-
-def operator_problem(operator: object) -> str | None:
-    """Why ``operator`` is not a usable operator name (None when it is): a non-empty string
-    after stripping spaces, without control characters."""
-    if not isinstance(operator, str) or not operator.strip():
-        return f"expected a non-empty name, got {operator!r}"
-    if any(unicodedata.category(ch) == "Cc" for ch in operator):
-        return f"must not contain control characters, got {operator!r}"
-    return None
 
 
 @dataclass(frozen=True)

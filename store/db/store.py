@@ -39,10 +39,10 @@ from store.db.records import (
     QueueOrder,
     RelinkResult,
     SceneRecord,
-    operator_problem,
 )
 from store.db.schema import check_not_newer, known_migrations, migrate
 from store.jsonio import json_safe
+from store.operators import operator_problem
 from store.scene import Scene, sha256_file
 
 T = TypeVar("T")
@@ -105,9 +105,9 @@ def check_label_fields(label: str, operator: str, source: str) -> str:
         raise LabelError(f"label: expected one of {', '.join(LABELS)}, got {label!r}")
     if source not in SOURCES:
         raise LabelError(f"source: expected one of {', '.join(SOURCES)}, got {source!r}")
-    problem = operator_problem(operator)
+    problem = operator_problem(operator, source)
     if problem:
-        raise LabelError(f"operator: {problem}")
+        raise LabelError(f"operator {problem}")
     return operator.strip()
 
 
@@ -494,6 +494,32 @@ class LabelStore:
             if row is None:
                 return None
             values = (int(row[1]), UNDO, operator, utc_now(), source, None, None, None, int(row[0]))
+            cursor = conn.execute(
+                "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
+                " failure_cause, undoes_event_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                values,
+            )
+            return LabelEvent(int(cursor.lastrowid or 0), *values)
+
+        return self._write(undo)
+
+    def undo_event(self, event_id: int, source: str = "human") -> LabelEvent | None:
+        """Cancel one label event (an undo event under the same operator is appended).
+
+        For undo per browser tab: only the event given is cancelled, never another one of the same
+        operator. Returns the undo event, or None when ``event_id`` is already undone, is itself
+        an undo event, or does not exist.
+        """
+        if source not in SOURCES:
+            raise LabelError(f"source: expected one of {', '.join(SOURCES)}, got {source!r}")
+
+        def undo(conn: sqlite3.Connection) -> LabelEvent | None:
+            row = conn.execute(
+                "SELECT candidate_id, operator FROM effective_label_events WHERE id = ?", (int(event_id),)
+            ).fetchone()
+            if row is None:
+                return None
+            values = (int(row[0]), UNDO, str(row[1]), utc_now(), source, None, None, None, int(event_id))
             cursor = conn.execute(
                 "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
                 " failure_cause, undoes_event_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",

@@ -27,7 +27,7 @@ def test_append_returns_the_stored_event(store, ids):
         ({"label": "good"}, "label"),
         ({"source": "oracle"}, "source"),
         ({"operator": "  "}, "operator"),
-        ({"operator": "a\x00b"}, "control characters"),
+        ({"operator": "a\x00b"}, "letters, digits"),
     ],
 )
 def test_bad_values_are_refused_and_nothing_is_written(store, ids, kwargs, match):

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from store.candidates import id_to_hex
 from store.db import LABELS, SOURCES, LabelStore
-from store.db.records import operator_problem
+from store.operators import operator_problem
 from tests.store.db_helpers import seeded
 
 N_CANDIDATES = 6

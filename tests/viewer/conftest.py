@@ -54,7 +54,12 @@ def serve(
     book = LabelBook(store)
     entries = [SceneEntry(f"box-{i}", scene=box_scene(i)) for i in range(scenes)] + list(extra_entries)
     catalog = make_catalog(
-        entries, GRIPPER, book, reader=read_scene, sampler=sampler, scorer=scorer or make_scorer(GRIPPER, use_model=False)
+        entries,
+        GRIPPER,
+        book,
+        reader=read_scene,
+        sampler=sampler,
+        scorer=scorer or make_scorer(GRIPPER, use_model=False),
     )
     app = BinpickApp(server, catalog, AppConfig(operator="ana", hotkeys=hotkeys or Hotkeys()))
     return Served(server, app, store, db_path)

@@ -82,3 +82,18 @@ def test_serve_samples_behind_the_guards_with_a_region_of_interest(capsys):
     assert len(inside) > 0 and len(everywhere) >= len(inside)
     assert (inside.center_uv[:, 0] < 140).all() and (everywhere.center_uv[:, 0] < 140).all()  # not the rim
     assert "guards: depth" in capsys.readouterr().err
+
+
+def test_a_busy_port_is_an_error_naming_it(tmp_path, capsys):
+    import socket
+
+    scene = tmp_path / "b.tiff"
+    write_point_map_tiff(scene, box_scene(0))
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        args = ["serve", str(scene), "--db", str(tmp_path / "x.db"), "--no-model", "--port", str(port)]
+        assert binpick(args) == 2
+    err = capsys.readouterr().err
+    assert f"--port {port}: already in use" in err and "Traceback" not in err

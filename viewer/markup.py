@@ -1,0 +1,69 @@
+"""Everything the panel shows as markdown is built here, and names in it are always data.
+
+viser renders markdown with raw HTML enabled (script included), so every string that comes from
+outside the code (operator, scene, model names, notes, a guideline file) passes through
+:func:`text` (shown literally) or :func:`markdown_without_html` (markdown kept, HTML shown as
+text) before it reaches a markdown or HTML element. Plain-text elements (dropdown options, text
+fields, notifications, button labels) show their strings as text and need no escaping.
+"""
+
+from __future__ import annotations
+
+from annotator.progress import Progress
+
+_HTML = {"<": "&lt;", ">": "&gt;", "&": "&amp;", '"': "&quot;", "'": "&#39;"}
+_PUNCTUATION = set("!#$%()*+,-./:;=?@[\\]^_`{|}~")
+
+
+def text(value: object) -> str:
+    """``str(value)`` as markdown that renders as exactly that text: HTML characters become
+    entities, markdown punctuation is backslash-escaped, line breaks become spaces."""
+    out = []
+    for ch in str(value):
+        if ch in _HTML:
+            out.append(_HTML[ch])
+        elif ch in _PUNCTUATION:
+            out.append("\\" + ch)
+        elif ch in "\r\n\t":
+            out.append(" ")
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+def markdown_without_html(source: str) -> str:
+    """Markdown kept as markdown, but any raw HTML in it shown as text (a guideline file)."""
+    return source.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def headline(p: Progress, operator: str, scene: int | None = None) -> str:
+    """Progress against the target, this scene, and this session's count and rate."""
+    left = p.hours_left()
+    eta = f" · {left:.1f} h to go at this rate" if left is not None else ""
+    here = ""
+    if scene is not None and p.scenes[scene].candidates is not None:
+        s = p.scenes[scene]
+        here = f" · this scene {s.labelled} / {s.candidates}"
+    who = text(operator) if operator else "*no operator*"
+    share = 100 * p.total_labelled / max(p.target, 1)
+    return (
+        f"**{p.total_labelled:,} / {p.target:,}** labelled ({share:.1f} %){here}  \n"
+        f"{who}: {p.session_labels} this session · {p.rate_per_hour:.0f} / h{eta}"
+    )
+
+
+def scenes_table(p: Progress, current: int | None = None) -> str:
+    rows = ["| | scene | labelled |", "|---|---|---|"]
+    for i, s in enumerate(p.scenes):
+        total = "?" if s.candidates is None else f"{s.candidates}"
+        mark = "▶" if i == current else ""
+        rows.append(f"| {mark} | {text(s.name)} | {s.labelled} / {total} |")
+    return "\n".join(rows)
+
+
+def operators_table(p: Progress) -> str:
+    if not p.operators:
+        return "*no labels yet*"
+    rows = ["| operator | labels |", "|---|---|"]
+    rows += [f"| {text(name)} | {n} |" for name, n in sorted(p.operators.items(), key=lambda kv: -kv[1])]
+    return "\n".join(rows)
