@@ -125,6 +125,10 @@ class LabelBook:
         missing = ~np.isin(stored.ids, candidates.ids)
         return stored.subset(np.flatnonzero(missing)) if missing.any() else None
 
+    def scene_of(self, candidate_id: int) -> str | None:
+        """The scene id of a candidate of a registered scene (None for any other)."""
+        return self._scene_of.get(int(candidate_id))
+
     def state(self, scene_id: str) -> LabelState:
         return self._states[scene_id]
 
@@ -187,7 +191,16 @@ class LabelBook:
     def undo(self, operator: str) -> Written | None:
         """Undo the operator's last label (an undo event is appended); None when nothing to undo."""
         with self._lock:
-            event = self.store.undo_last(operator, source=self.source)
+            return self._undone(self.store.undo_last(operator, source=self.source))
+
+    def undo_event(self, event_id: int) -> Written | None:
+        """Undo one event (a browser tab undoes only its own); None when it is already undone."""
+        with self._lock:
+            return self._undone(self.store.undo_event(event_id, source=self.source))
+
+    def _undone(self, event: LabelEvent | None) -> Written | None:
+        """Update the in-memory state after an undo event was committed."""
+        with self._lock:
             if event is None:
                 return None
             written = _written(event)

@@ -14,15 +14,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from annotator.grasps import SceneGrasps, Scorer
-from annotator.labels import LabelBook, LabelState
+from annotator.labels import LabelBook, LabelState, Written
 from annotator.queue import LABEL_FILTERS, NONE, CandidateFilter, queue_indices
 from store.errors import ConfigError
+from store.operators import check_operator
 
 RECENT = 10
 #: "anyone": the queue moves past candidates somebody labelled (operators split the work);
 #: "me": only past my own labels (several operators label the same grasps, for agreement)
 SKIP_LABELLED_BY = ("anyone", "me")
 ACTIONS = ("feasible", "infeasible", "skip")
+
+
+class NoOperatorError(ConfigError):
+    """Labelling was asked for with no operator name entered."""
+
+
+class NothingToUndo(ConfigError):
+    """This session has no label of its own left to undo."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +64,7 @@ class LabellingSession:
         self.book = book
         self.skip_labelled_by = skip_labelled_by
         self.scorer = scorer
-        self.operator = check_operator(operator)
+        self.operator = check_operator(operator) if operator.strip() else ""
         self.order = order
         self.filter = candidate_filter or CandidateFilter()
         self.seed = seed
@@ -66,6 +75,8 @@ class LabellingSession:
         self.recent: deque[Decision] = deque(maxlen=RECENT)
         self.label_times: deque[float] = deque(maxlen=50)
         self.labels_given = 0
+        #: ids of the label events this session wrote, oldest first (undo walks them back)
+        self.written: list[int] = []
 
     # scene and queue -----------------------------------------------------------------------------
 
@@ -116,7 +127,15 @@ class LabellingSession:
         return self._select_position(0)
 
     def set_operator(self, operator: str) -> None:
-        self.operator = check_operator(operator)
+        """Label as ``operator`` from now on; an empty name blocks labelling until one is given."""
+        self.operator = check_operator(operator) if operator.strip() else ""
+
+    def require_operator(self) -> str:
+        if not self.operator:
+            raise NoOperatorError(
+                "enter your name in the Operator field (Label tab) first: every label is written under it"
+            )
+        return self.operator
 
     def visible_mask(self) -> np.ndarray:
         """(N,) bool: candidates that pass this session's filter."""
@@ -187,8 +206,10 @@ class LabellingSession:
         index = self.selected if index is None else index
         if index is None:
             raise ConfigError("nothing selected to label")
+        operator = self.require_operator()
         candidate_id = int(self.grasps.candidates.ids[index])
-        written = self.book.label(candidate_id, label, self.operator, model_version=self.grasps.model_version)
+        written = self.book.label(candidate_id, label, operator, model_version=self.grasps.model_version)
+        self.written.append(written.event_id)
         flag = self.grasps.hints(index, self.scorer).contradiction(label)
         decision = Decision(
             written.event_id, candidate_id, self.grasps.scene_id, index, label, written.created_at, time.time(), flag
@@ -212,11 +233,19 @@ class LabellingSession:
         self.select(old.index)
         return decision
 
-    def undo(self) -> Decision | None:
-        """Undo this operator's last label and go back to its candidate; None when nothing to undo."""
-        written = self.book.undo(self.operator)
+    def undo(self) -> Written:
+        """Undo this session's last label still in effect and go back to its candidate.
+
+        Only events this session (browser tab) wrote are undone, never another tab's, even one
+        labelling under the same name. Returns the undo event (``undoes_event_id`` is the undone
+        label); raises :class:`NothingToUndo` when this session has nothing left to undo.
+        """
+        self.require_operator()
+        written = None
+        while self.written and written is None:
+            written = self.book.undo_event(self.written.pop())
         if written is None:
-            return None
+            raise NothingToUndo("this tab has no label of its own left to undo")
         undone = next((d for d in self.recent if d.event_id == written.undoes_event_id), None)
         if undone is not None:
             self.recent.remove(undone)
@@ -224,7 +253,7 @@ class LabellingSession:
             index = self.grasps.index_of(written.candidate_id)
             if index is not None:
                 self.select(index)
-        return undone
+        return written
 
     def _remember(self, decision: Decision) -> None:
         self.recent.appendleft(decision)
@@ -235,10 +264,3 @@ class LabellingSession:
             return 0.0
         span = self.label_times[-1] - self.label_times[0]
         return 3600.0 * (len(self.label_times) - 1) / span if span > 0 else 0.0
-
-
-def check_operator(name: str) -> str:
-    name = name.strip()
-    if not name or len(name) > 64 or any(not (ch.isalnum() or ch in "-_.@ ") for ch in name):
-        raise ConfigError(f"operator {name!r}: use 1-64 letters, digits, spaces or - _ . @")
-    return name

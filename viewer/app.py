@@ -7,6 +7,7 @@ are one line calling the plain methods below, which tests call without a browser
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 import traceback
@@ -23,7 +24,7 @@ from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from annotator.progress import Progress, progress_summary
 from annotator.queue import CandidateFilter
-from annotator.session import LabellingSession
+from annotator.session import LabellingSession, NoOperatorError, NothingToUndo
 from model.approach import VIEW_AXIS
 from store.errors import BinpickError
 from viewer.candidate_overlay import CandidateOverlay, legend_markdown
@@ -34,6 +35,8 @@ from viewer.panel import Panel
 from viewer.prediction_overlay import PredictionOverlay
 from viewer.scene_view import DEFAULT_MAX_POINTS, SceneView, scene_centre, scene_viewpoint
 from viewer.state import GuiState
+
+log = logging.getLogger("binpick.app")
 
 #: how far (metres) from a click's ray a candidate's centre may lie to be picked
 CLICK_RADIUS_M = 0.02
@@ -49,7 +52,7 @@ VIEW_DISTANCE_M = 0.30
 class AppConfig:
     """What ``binpick serve`` decides for every client."""
 
-    operator: str = "operator"
+    operator: str = ""
     hotkeys: Hotkeys = field(default_factory=Hotkeys)
     target: int = 24_000
     order: str = "uncertain"
@@ -221,7 +224,11 @@ class ClientView:
         with self._lock:
             if self.grasps is None or self.session.selected is None:
                 return
-            decision = self.session.label(label)
+            try:
+                decision = self.session.label(label)
+            except BinpickError as error:
+                self.write_failed("Label not saved", error)
+                return
             self.state.operator = self.session.operator
             if decision.flag:
                 self.notify("Label contradicts physics", decision.flag, error=True)
@@ -232,16 +239,22 @@ class ClientView:
         self.app.labels_changed(decision.scene_id, self)
 
     def undo(self) -> None:
-        """Undo this operator's last label and go back to its candidate."""
+        """Undo this tab's last label still in effect and go back to its candidate."""
         with self._lock:
-            undone = self.session.undo()
-            if undone is None:
-                self.notify("Nothing to undo", f"{self.session.operator} has no label left to undo")
+            try:
+                written = self.session.undo()
+            except NothingToUndo as error:
+                self.notify("Nothing to undo", str(error))
                 return
-            if self.grasps is not None and undone.scene_id == self.grasps.scene_id:
+            except BinpickError as error:
+                self.write_failed("Cannot undo", error)
+                return
+            if self.grasps is not None and self.app.book.scene_of(written.candidate_id) == self.grasps.scene_id:
                 self.redraw_candidates()
                 self.show_selection()
-        self.app.labels_changed(undone.scene_id, self)
+        scene_id = self.app.book.scene_of(written.candidate_id)
+        if scene_id is not None:
+            self.app.labels_changed(scene_id, self)
 
     def relabel(self, row: int, label: str) -> None:
         """Change the label of recent decision ``row`` (0 = newest)."""
@@ -254,7 +267,7 @@ class ClientView:
             try:
                 self.session.relabel(recent[row].event_id, label)
             except BinpickError as error:
-                self.notify("Cannot change that label", str(error), error=True)
+                self.write_failed("Cannot change that label", error)
                 return
             self.redraw_candidates()
             self.show_selection()
@@ -312,13 +325,16 @@ class ClientView:
     # view options -------------------------------------------------------------------------------
 
     def set_operator(self, name: str) -> None:
-        """Label as ``name`` from now on (the text field; an empty field keeps the last name)."""
-        if name.strip() in ("", self.session.operator):
+        """Label as ``name`` from now on (the text field); an empty field blocks labelling."""
+        if name.strip() == self.session.operator:
             return
         try:
             self.session.set_operator(name)
         except BinpickError as error:
-            self.notify("Operator name", f"{error}; still labelling as {self.session.operator!r}", error=True)
+            still = (
+                f"still labelling as {self.session.operator!r}" if self.session.operator else "enter a name to label"
+            )
+            self.notify("Operator name", f"{error}; {still}", error=True)
             return
         self.state.operator = self.session.operator
         self.gui.operator.value = self.session.operator
@@ -485,6 +501,15 @@ class ClientView:
             return
         if np.linalg.norm(np.asarray(self.client.camera.look_at) - target) > 1e-3:
             self.turn_view_to(np.asarray(target))
+
+    def write_failed(self, title: str, error: BinpickError) -> None:
+        """A label, undo or edit was not written: tell the operator, log it; the selection stays."""
+        if not isinstance(error, NoOperatorError):
+            log.error(
+                "client %s (%s): %s: %s", self.client.client_id, self.session.operator or "no operator", title, error
+            )
+        self.notify(title, str(error), error=True)
+        self.gui.update_panel()
 
     def notify(self, title: str, body: str, error: bool = False) -> None:
         self.state.status = f"{title}: {body}"

@@ -8,9 +8,10 @@ from annotator.grasps import SamplerQualityScorer
 from annotator.labels import LabelBook
 from annotator.progress import progress_summary
 from annotator.queue import DISPUTED, FEASIBLE, INFEASIBLE, NONE, CandidateFilter
-from annotator.session import LabellingSession, check_operator
+from annotator.session import LabellingSession
 from store.db import LabelStore
 from store.errors import BinpickError, ConfigError
+from store.operators import check_operator
 from tests.annotator.synthetic import GRIPPER, box_candidates, box_scene
 
 
@@ -36,7 +37,7 @@ def test_label_advances_and_undo_goes_back(catalog):
     d = s.label("feasible")
     assert s.selected == q[1] and s.labels.codes[q[0]] == FEASIBLE
     assert catalog.book.store.current_labels() == {d.candidate_id: "feasible"}
-    assert s.undo() == d
+    assert s.undo().undoes_event_id == d.event_id
     assert s.selected == q[0] and s.labels.codes[q[0]] == NONE and not s.recent
 
 
@@ -92,7 +93,7 @@ def test_rate_and_progress(catalog):
     p = progress_summary(catalog, catalog.book, 100, s)
     assert p.total_labelled == 3 and p.operators == {"ana": 3}
     assert p.scenes[0].labelled == 3 and p.scenes[0].candidates == 12 and p.scenes[1].candidates is None
-    assert p.hours_left() is not None and "3 / 100" in p.headline_markdown("ana")
+    assert p.hours_left() is not None and p.session_labels == 3
 
 
 def test_progress_survives_the_cache_dropping_a_scene(catalog):

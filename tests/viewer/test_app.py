@@ -217,9 +217,10 @@ def test_a_disputed_candidate_can_be_selected_and_shows_as_disputed(served):
 
 def test_operator_names_per_client(served):
     view = served.connect("ana")
-    view.set_operator("")
     view.set_operator("bad;name")
     assert view.state.operator == "ana" and view.state.status.startswith("Operator name")
+    view.set_operator("robot")
+    assert view.state.operator == "ana" and "reserved" in view.state.status
     view.set_operator("carla")
     view.label("skip")
     assert served.store.events()[0].operator == "carla"
