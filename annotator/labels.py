@@ -89,6 +89,8 @@ class LabelBook:
         self._lock = threading.RLock()
         self._states: dict[str, LabelState] = {}
         self._scene_of: dict[int, str] = {}
+        self._data_version = store.data_version()
+        self._last_event_id = store.last_event_id()
 
     # scenes ------------------------------------------------------------------------------------
 
@@ -215,6 +217,40 @@ class LabelBook:
                     state.codes[i] = overall_code(np.array([c[i] for c in state.by_operator.values()]))
                     self._set_latest(state, i, written.candidate_id)
             return written
+
+    # leases (the shared "anyone" queue) ----------------------------------------------------------
+
+    def claim(self, candidate_ids: np.ndarray, holder: str) -> int | None:
+        """Lease the first of ``candidate_ids`` nobody labelled or holds (see ``LabelStore.claim``)."""
+        return self.store.claim(np.asarray(candidate_ids, np.int64).tolist(), holder)
+
+    def renew(self, holders: list[str]) -> int:
+        return self.store.renew(holders)
+
+    def release(self, holder: str) -> None:
+        self.store.release(holder)
+
+    # changes by other processes ---------------------------------------------------------------
+
+    def changed_elsewhere(self) -> bool:
+        """True once after another connection (a second server, an import) appended label events."""
+        version = self.store.data_version()
+        if version == self._data_version:
+            return False
+        self._data_version = version
+        last = self.store.last_event_id()
+        if last == self._last_event_id:
+            return False
+        self._last_event_id = last
+        return True
+
+    def refresh_all(self) -> list[str]:
+        """Re-read the labels of every registered scene; returns their ids."""
+        with self._lock:
+            scene_ids = list(self._states)
+            for scene_id in scene_ids:
+                self.refresh(scene_id)
+        return scene_ids
 
     # reads --------------------------------------------------------------------------------------
 

@@ -60,8 +60,12 @@ class LabellingSession:
         candidate_filter: CandidateFilter | None = None,
         seed: int = 0,
         skip_labelled_by: str = "anyone",
+        lease_holder: str | None = None,
     ) -> None:
         self.book = book
+        #: with a holder, "anyone" mode leases each served candidate in the database (several tabs
+        #: and server processes never get the same one); None: no leases (one tab alone)
+        self.lease_holder = lease_holder
         self.skip_labelled_by = skip_labelled_by
         self.scorer = scorer
         self.operator = check_operator(operator) if operator.strip() else ""
@@ -92,7 +96,20 @@ class LabellingSession:
         self.rebuild_queue()
         self.position = -1
         first = self.next()
+        if first is None and self.leasing:
+            self.selected = None  # the rest is labelled or leased to other tabs
+            return None
         return first if first is not None else self._select_position(0)
+
+    def _first(self) -> int | None:
+        """Select the head of a rebuilt queue (with leases: the first candidate free for this tab)."""
+        if not self.leasing:
+            return self._select_position(0)
+        self.position = -1
+        first = self.next()
+        if first is None:
+            self.selected = None
+        return first
 
     def rebuild_queue(self, keep_selection: bool = True) -> None:
         """Recompute the queue after a change of order or filter."""
@@ -117,14 +134,14 @@ class LabellingSession:
     def set_order(self, order: str) -> int | None:
         self.order = order
         self.rebuild_queue(keep_selection=False)
-        return self._select_position(0)
+        return self._first()
 
     def set_filter(self, candidate_filter: CandidateFilter) -> int | None:
         self.filter = candidate_filter
         self.rebuild_queue()
         if self.selected is not None and np.any(self.queue == self.selected):
             return self.selected
-        return self._select_position(0)
+        return self._first()
 
     def set_operator(self, operator: str) -> None:
         """Label as ``operator`` from now on; an empty name blocks labelling until one is given."""
@@ -162,8 +179,21 @@ class LabellingSession:
             # skip what others labelled meanwhile; wrap round to ones passed over with N
             order = np.roll(np.arange(len(self.queue)), -start)
             free = order[self.pending_codes()[self.queue[order]] == NONE]
+            if self.leasing:  # the candidate shown is leased: never one another tab is on
+                assert self.grasps is not None and self.lease_holder is not None
+                ids = self.grasps.candidates.ids[self.queue[free]]
+                got = self.book.claim(ids, self.lease_holder) if free.size else None
+                if got is None:
+                    self.selected = None
+                    return None
+                return self._select_position(int(free[int(np.flatnonzero(ids == got)[0])]))
             return self._select_position(int(free[0])) if free.size else None
         return self._select_position(min(start, len(self.queue) - 1))
+
+    @property
+    def leasing(self) -> bool:
+        """True when this session's served candidates are leased (the shared "anyone" queue)."""
+        return self.lease_holder is not None and self.skip_labelled_by == "anyone"
 
     def previous(self) -> int | None:
         return self._select_position(self.position - 1)
@@ -174,6 +204,9 @@ class LabellingSession:
         if not 0 <= index < len(self.grasps):
             raise ValueError(f"index: {index} outside 0..{len(self.grasps) - 1}")
         self.selected = int(index)
+        if self.leasing and self.pending_codes()[index] == NONE:
+            assert self.lease_holder is not None  # hold it if free; else another tab is on it
+            self.book.claim(self.grasps.candidates.ids[index : index + 1], self.lease_holder)
         hits = np.flatnonzero(self.queue == index)
         if hits.size:
             self.position = int(hits[0])
@@ -194,7 +227,13 @@ class LabellingSession:
     def set_skip_labelled_by(self, who: str) -> None:
         if who not in SKIP_LABELLED_BY:
             raise ConfigError(f"skip labelled by {who!r}: choose one of {', '.join(SKIP_LABELLED_BY)}")
+        if who == self.skip_labelled_by:
+            return
         self.skip_labelled_by = who
+        if who != "anyone" and self.lease_holder is not None:
+            self.book.release(self.lease_holder)
+        if self.grasps is not None:
+            self._first()  # the head of the queue as the new rule sees it
 
     # labelling ----------------------------------------------------------------------------------
 

@@ -11,6 +11,7 @@ import logging
 import threading
 import time
 import traceback
+import uuid
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -38,6 +39,10 @@ from viewer.state import GuiState
 
 log = logging.getLogger("binpick.app")
 
+#: how often the database is checked for labels written by other processes, seconds
+WATCH_S = 0.25
+#: how often the open tabs' leases are renewed, seconds (well inside store.db.store.LEASE_S)
+RENEW_S = 10.0
 #: how far (metres) from a click's ray a candidate's centre may lie to be picked
 CLICK_RADIUS_M = 0.02
 #: where a browser keeps its operator name between visits
@@ -71,16 +76,45 @@ class BinpickApp:
         self.clients: dict[int, ClientView] = {}
         self._lock = threading.Lock()
         self._refresh_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="refresh")
+        #: this server process among others on the same database (lease holders are "instance:client")
+        self.instance = uuid.uuid4().hex[:12]
+        self._stop = threading.Event()
+        self._watcher = threading.Thread(target=self._watch, name="db-watch", daemon=True)
         server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
         if catalog.is_loaded(0):  # "reset view" and the first view of a new tab: the first scene
             self.set_initial_camera(catalog.get(0))
         server.on_client_connect(self.connect)
         server.on_client_disconnect(lambda client: self.disconnect(client.client_id))
+        self._watcher.start()
 
     def close(self) -> None:
-        """Finish the background recolouring (call before stopping the server)."""
+        """Stop watching the database, finish the background recolouring (call before stopping the server)."""
+        self._stop.set()
+        self._watcher.join(timeout=5.0)
         self._refresh_pool.shutdown(wait=True)
+
+    def _watch(self) -> None:
+        """Every WATCH_S: labels written by other processes (a second server, an import) are read
+        and redrawn; every RENEW_S the open tabs' leases are renewed. Errors are logged, never fatal."""
+        last_renew = time.monotonic()
+        while not self._stop.wait(WATCH_S):
+            if self.book.store.closed:  # the server is shutting down
+                return
+            try:
+                if self.book.changed_elsewhere():
+                    self.book.refresh_all()
+                    with self._lock:
+                        views = list(self.clients.values())
+                    for view in views:
+                        self._refresh_pool.submit(view.refresh_labels)
+                if time.monotonic() - last_renew >= RENEW_S:
+                    last_renew = time.monotonic()
+                    with self._lock:
+                        holders = [v.holder for v in self.clients.values()]
+                    self.book.renew(holders)
+            except Exception:  # a locked or full database: the next round tries again
+                log.exception("watching the database")
 
     def set_initial_camera(self, grasps: SceneGrasps) -> None:
         """Set viser's initial camera (sent to tabs before anything else) from a scene's viewpoint."""
@@ -104,7 +138,12 @@ class BinpickApp:
 
     def disconnect(self, client_id: int) -> None:
         with self._lock:
-            self.clients.pop(client_id, None)
+            view = self.clients.pop(client_id, None)
+        if view is not None:
+            try:
+                self.book.release(view.holder)
+            except BinpickError as error:  # it expires by itself
+                log.warning("releasing the lease of client %s: %s", client_id, error)
 
     def client(self, client_id: int) -> ClientView:
         return self.clients[client_id]
@@ -133,7 +172,10 @@ class ClientView:
         self.client = client
         cfg = app.config
         self.state = GuiState(operator=cfg.operator, order=cfg.order)
-        self.session = LabellingSession(app.book, app.scorer, cfg.operator, order=cfg.order, seed=client.client_id)
+        self.holder = f"{app.instance}:{client.client_id}"
+        self.session = LabellingSession(
+            app.book, app.scorer, cfg.operator, order=cfg.order, seed=client.client_id, lease_holder=self.holder
+        )
         self.grasps: SceneGrasps | None = None
         self.scene_view = SceneView(client)
         self.candidates = CandidateOverlay(client)
@@ -362,6 +404,7 @@ class ClientView:
                 return
             self.state.skip_labelled_by = who
             self.gui.skip_labelled_by.value = who
+            self.show_selection()
 
     def set_filter(
         self,

@@ -209,6 +209,27 @@ def m002_current_labels_index(db: Database) -> None:
     db.execute("PRAGMA user_version = 2")
 
 
+_M003 = """
+-- "Anyone" mode: the candidate a browser tab shows is leased to it for a short while, so two
+-- operators (in one server process or several) are never served the same candidate. A lease
+-- whose time has passed is free again (its tab closed or its server died). expires_at: Unix
+-- time, seconds; holder: one browser tab of one server process.
+CREATE TABLE leases (
+    candidate_id INTEGER PRIMARY KEY REFERENCES candidates (id),
+    holder TEXT NOT NULL,
+    expires_at REAL NOT NULL
+);
+CREATE INDEX leases_holder ON leases (holder);
+"""
+
+
+@migrations(name="m003_leases")
+def m003_leases(db: Database) -> None:
+    """Short leases on the candidates browser tabs show (the shared "anyone" queue)."""
+    db.executescript(_M003)
+    db.execute("PRAGMA user_version = 3")
+
+
 def known_migrations() -> list[str]:
     """Names of the migrations this version of binpick knows, in order."""
     return [m.name for m in migrations.pending(Database(memory=True))]

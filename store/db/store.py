@@ -47,6 +47,11 @@ from store.scene import Scene, sha256_file
 
 T = TypeVar("T")
 
+#: how long a browser tab's lease on the candidate it shows lasts unless renewed, seconds
+LEASE_S = 30.0
+#: candidates looked at per query when claiming one
+CLAIM_CHUNK = 64
+
 #: candidate geometry columns, in the order :func:`_geometry_matrix` fills them.
 GEOMETRY_COLUMNS: tuple[str, ...] = (
     "c1_u", "c1_v", "c2_u", "c2_v",
@@ -183,6 +188,10 @@ class LabelStore:
         """
         with self._lock:
             self._conn.close()
+            self.closed = True
+
+    #: True once :meth:`close` ran (background threads watching the store stop then)
+    closed = False
 
     def __enter__(self) -> LabelStore:
         return self
@@ -528,6 +537,73 @@ class LabelStore:
             return LabelEvent(int(cursor.lastrowid or 0), *values)
 
         return self._write(undo)
+
+    # ----------------------------------------------------------------------------- leases
+
+    def claim(self, candidate_ids: Sequence[int], holder: str, ttl_s: float = LEASE_S) -> int | None:
+        """Lease to ``holder`` the first of ``candidate_ids`` (in the order given) that nobody has
+        labelled and no other holder's live lease holds; returns it, or None when there is none.
+
+        One write transaction, so two holders (in one process or several) never get the same
+        candidate while both leases live. On success the holder's other leases are released
+        (a tab shows one candidate); expired leases of anyone are dropped.
+        """
+        ids = [int(i) for i in candidate_ids]
+        if not holder:
+            raise LabelError("lease holder: expected a non-empty name")
+
+        def take(conn: sqlite3.Connection) -> int | None:
+            now = time.time()
+            conn.execute("DELETE FROM leases WHERE expires_at <= ?", (now,))
+            for start in range(0, len(ids), CLAIM_CHUNK):
+                row = conn.execute(
+                    "SELECT j.value FROM json_each(?) j WHERE NOT EXISTS (SELECT 1 FROM leases l"
+                    " WHERE l.candidate_id = j.value AND l.holder != ?) AND NOT EXISTS (SELECT 1 FROM"
+                    " effective_label_events e WHERE e.candidate_id = j.value) ORDER BY j.key LIMIT 1",
+                    (json.dumps(ids[start : start + CLAIM_CHUNK]), holder),
+                ).fetchone()
+                if row is not None:
+                    conn.execute("DELETE FROM leases WHERE holder = ?", (holder,))
+                    conn.execute(
+                        "INSERT INTO leases (candidate_id, holder, expires_at) VALUES (?, ?, ?)",
+                        (int(row[0]), holder, now + ttl_s),
+                    )
+                    return int(row[0])
+            return None
+
+        return self._write(take)
+
+    def renew(self, holders: Sequence[str], ttl_s: float = LEASE_S) -> int:
+        """Extend the leases of ``holders`` (tabs still open) by ``ttl_s`` from now; returns how many."""
+        if not holders:
+            return 0
+
+        def extend(conn: sqlite3.Connection) -> int:
+            return conn.execute(
+                "UPDATE leases SET expires_at = ? WHERE holder IN (SELECT value FROM json_each(?))",
+                (time.time() + ttl_s, json.dumps(list(holders))),
+            ).rowcount
+
+        return self._write(extend)
+
+    def release(self, holder: str) -> None:
+        """Give back ``holder``'s leases (a tab closed or left the shared queue)."""
+        self._write(lambda conn: conn.execute("DELETE FROM leases WHERE holder = ?", (holder,)))
+
+    def leases(self) -> dict[int, str]:
+        """Live leases: candidate id -> holder."""
+        return dict(self._read("SELECT candidate_id, holder FROM leases WHERE expires_at > ?", (time.time(),)))
+
+    # ----------------------------------------------------------------------------- changes
+
+    def data_version(self) -> int:
+        """SQLite's ``data_version``: changes whenever another connection (process) commits."""
+        with self._lock:
+            return int(self._conn.execute("PRAGMA data_version").fetchone()[0])
+
+    def last_event_id(self) -> int:
+        """The id of the newest label event (0 for none): a change means labels changed."""
+        return int(self._read("SELECT coalesce(max(id), 0) FROM label_events")[0][0])
 
     def event(self, event_id: int) -> LabelEvent:
         """The label event ``event_id``; raises :class:`NotFoundError`."""

@@ -94,17 +94,19 @@ def test_filters_change_what_is_shown_and_queued(served):
 def test_two_clients_keep_their_own_place_and_operator(served):
     a = served.connect("ana")
     b = served.connect("ben")
-    assert a.state.selected == b.state.selected  # both start at the head of the queue
+    q = a.session.queue
+    assert (a.state.selected, b.state.selected) == (q[0], q[1])  # "anyone": the work is split
     a.label("feasible")
-    head = int(a.session.queue[0])
-    assert b.session.labels.codes[head] == FEASIBLE  # b sees a's label at once
-    b.label("infeasible")  # b labels its own selection: still the head, now disputed
+    assert b.session.labels.codes[q[0]] == FEASIBLE  # b sees a's label at once
+    b.label("infeasible")
     b.label("feasible")
     rows = [(e.operator, e.label) for e in served.store.events()]
     assert rows == [("ana", "feasible"), ("ben", "infeasible"), ("ben", "feasible")]
-    assert a.state.selected == a.session.queue[1]
-    assert b.state.selected not in (head, a.session.queue[1])  # ana's work is skipped by ben's queue
+    assert len({e.candidate_id for e in served.store.events()}) == 3  # nobody labelled twice
+    assert a.state.selected not in (q[0], q[1]) and a.state.selected != b.state.selected
     assert a.state.operator == "ana" and b.state.operator == "ben"
+    b.select(int(q[0]))  # on purpose, for agreement: a disagreement is kept
+    b.label("infeasible")
     assert served.store.disagreements()[0].labels == {"ana": "feasible", "ben": "infeasible"}
 
 
@@ -178,6 +180,8 @@ def test_colour_by_score_and_cloud_options(served):
 
 def test_next_scene_with_work_and_other_clients_recoloured(served):
     a, b = served.connect("ana"), served.connect("ben")
+    b.set_skip_labelled_by("me")  # ben gives back his lease: ana labels the whole scene
+    a.select(int(a.session.queue[0]))
     for _ in range(len(a.session.queue)):
         a.label("feasible")
     assert a.session.finished and a.state.status.startswith("Scene done")

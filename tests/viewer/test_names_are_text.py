@@ -30,7 +30,7 @@ def test_html_in_scene_and_operator_names_is_sent_as_text(make_served):
         (OPERATOR,),
     )
     served.store._conn.commit()
-    served.app.book.refresh(view.grasps.scene_id)
+    served.app.book.refresh_all()
     view.open_scene(2)  # the scene with the HTML name: its row is marked in the Scenes table
     view.refresh_labels()
     _wait_for(lambda: any("&lt;img" in s for s in markup_strings(browser.snapshot())))

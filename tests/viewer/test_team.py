@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from annotator.queue import NONE
+import json
+import time
+
+from annotator.queue import FEASIBLE, NONE
+from store.candidates import id_to_hex
+from store.db import LabelStore
+from viewer.candidate_overlay import LABEL_COLORS
 
 
 def test_an_empty_operator_field_blocks_labelling_with_a_prompt(served):
@@ -54,3 +60,49 @@ def test_undo_never_reaches_another_persons_event(served):
     b.label("feasible")
     a.undo()
     assert a.state.status.startswith("Nothing to undo") and len(served.store.events()) == 1
+
+
+def _wait_for(predicate, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_an_import_while_serving_is_seen_by_the_app(served, tmp_path):
+    view = served.connect("ana")
+    target = int(view.session.queue[3])
+    line = {"candidate": id_to_hex(int(view.grasps.candidates.ids[target])), "label": "feasible", "operator": "dora"}
+    path = tmp_path / "import.jsonl"
+    path.write_text(json.dumps(line) + "\n")
+    with LabelStore.open(served.db_path) as other:  # as `binpick db import-labels` in another process
+        other.import_labels(path)
+    assert _wait_for(lambda: view.session.labels.codes[target] == FEASIBLE)
+    jaws = view.client.scene.get_handle_by_name("/bin/candidates/jaws")
+    assert _wait_for(
+        lambda: (
+            tuple(view.client.scene.get_handle_by_name("/bin/candidates/jaws").colors[2 * target, 0])
+            == LABEL_COLORS[FEASIBLE]
+        )
+    )
+    assert jaws is not None and "dora" in view.gui.operators_table.content
+
+
+def test_a_second_server_process_never_gets_the_candidate_a_tab_shows(served):
+    view = served.connect("ana")
+    shown = int(view.grasps.candidates.ids[view.state.selected])
+    with LabelStore.open(served.db_path) as other:
+        ids = view.grasps.candidates.ids[view.session.queue]
+        got = other.claim(ids.tolist(), "other-server:0")
+        assert got is not None and got != shown
+        view.label("feasible")  # ana's next one is neither hers before nor the other server's
+        assert int(view.grasps.candidates.ids[view.state.selected]) not in (shown, got)
+
+
+def test_a_closed_tab_gives_its_lease_back(served):
+    view = served.connect("ana")
+    assert served.store.leases() == {int(view.grasps.candidates.ids[view.state.selected]): view.holder}
+    served.browsers.pop().close()
+    assert _wait_for(lambda: served.store.leases() == {})
