@@ -7,6 +7,7 @@ once without stepping on each other.
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -16,8 +17,10 @@ import numpy as np
 from annotator.grasps import SceneGrasps, Scorer
 from annotator.labels import LabelBook, LabelState, Written
 from annotator.queue import LABEL_FILTERS, NONE, CandidateFilter, queue_indices
-from store.errors import ConfigError
+from store.errors import BinpickError, ConfigError
 from store.operators import check_operator
+
+log = logging.getLogger("binpick.session")
 
 RECENT = 10
 #: "anyone": the queue moves past candidates somebody labelled (operators split the work);
@@ -182,7 +185,11 @@ class LabellingSession:
             if self.leasing:  # the candidate shown is leased: never one another tab is on
                 assert self.grasps is not None and self.lease_holder is not None
                 ids = self.grasps.candidates.ids[self.queue[free]]
-                got = self.book.claim(ids, self.lease_holder) if free.size else None
+                try:
+                    got = self.book.claim(ids, self.lease_holder) if free.size else None
+                except BinpickError as error:  # a full or locked database: serve it unleased
+                    log.warning("lease for %s not taken: %s", self.lease_holder, error)
+                    got = int(ids[0]) if free.size else None
                 if got is None:
                     self.selected = None
                     return None
@@ -206,7 +213,10 @@ class LabellingSession:
         self.selected = int(index)
         if self.leasing and self.pending_codes()[index] == NONE:
             assert self.lease_holder is not None  # hold it if free; else another tab is on it
-            self.book.claim(self.grasps.candidates.ids[index : index + 1], self.lease_holder)
+            try:
+                self.book.claim(self.grasps.candidates.ids[index : index + 1], self.lease_holder)
+            except BinpickError as error:
+                log.warning("lease for %s not taken: %s", self.lease_holder, error)
         hits = np.flatnonzero(self.queue == index)
         if hits.size:
             self.position = int(hits[0])

@@ -32,6 +32,7 @@ from store.db.errors import (
     SchemaVersionError,
     StoreBusyError,
     StoreError,
+    StoreFullError,
 )
 from store.db.records import (
     DISPUTED,
@@ -75,4 +76,5 @@ __all__ = [
     "Source",
     "StoreBusyError",
     "StoreError",
+    "StoreFullError",
 ]

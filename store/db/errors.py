@@ -28,3 +28,7 @@ class ImportFormatError(LabelError):
 
 class StoreBusyError(StoreError):
     """Another process held the write lock for longer than the retry budget allows."""
+
+
+class StoreFullError(StoreError):
+    """The disk (or the database's ``max_page_count``) is full: the write was rolled back."""

@@ -24,7 +24,7 @@ from sqlite_utils import Database
 from store.candidates import Candidates, id_to_hex
 from store.db import labels_io, queue_sql
 from store.db.connection import connect, is_full, utc_now, write
-from store.db.errors import LabelError, NotFoundError, StoreError
+from store.db.errors import LabelError, NotFoundError, StoreError, StoreFullError
 from store.db.records import (
     DISPUTED,
     LABELS,
@@ -1142,7 +1142,7 @@ class _Guard:
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, _tb: object) -> None:
         self._lock.release()
         if isinstance(error, sqlite3.DatabaseError) and is_full(error):
-            raise StoreError(
+            raise StoreFullError(
                 f"{self._path}: the disk is full (or the database reached its page limit); nothing of this"
                 " write was stored: free space and retry"
             ) from None
