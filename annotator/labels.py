@@ -49,10 +49,6 @@ class LabelState:
     def counts(self) -> dict[str, int]:
         return {name: int((self.codes == code).sum()) for name, code in LABEL_CODES.items()}
 
-    @property
-    def labelled(self) -> int:
-        return int((self.codes != NONE).sum())
-
     def index(self, candidate_id: int) -> int | None:
         hits = np.flatnonzero(self.ids == candidate_id)
         return int(hits[0]) if hits.size else None

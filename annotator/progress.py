@@ -1,4 +1,15 @@
-"""Labelling progress against the target (24,000 by default), per scene and per operator, and the rate."""
+"""Labelling progress against the target (24,000 by default), per scene and per operator, and the rate.
+
+The counts have one definition each, shared with ``binpick db stats`` (``LabelStore.stats``) and
+documented in the README (*Counts*); ``tests/viewer/test_counts.py`` checks that both agree:
+
+- a **labelled candidate** has at least one current ``feasible`` or ``infeasible`` label (a
+  disputed one counts; a skip is "seen, no opinion" and does not); progress is labelled
+  candidates against the target;
+- an operator's **labels** are the candidates on which their current label is ``feasible`` or
+  ``infeasible``; their **skips** the candidates on which it is ``skip`` (undone labels never count);
+- a candidate is **done** for the queue once anyone has a current label on it, skips included.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +18,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from annotator.queue import DISPUTED, FEASIBLE, INFEASIBLE, NONE, SKIP
 
 if TYPE_CHECKING:
     from annotator.catalog import SceneCatalog
@@ -18,20 +31,23 @@ DEFAULT_TARGET = 24_000
 
 @dataclass(frozen=True)
 class SceneProgress:
-    """name; labelled: candidates with a current label; candidates: None until the scene is loaded."""
+    """name; labelled: labelled candidates (above); candidates: None until the scene is loaded;
+    done: candidates anyone has a current label on, skips included."""
 
     name: str
     labelled: int
     candidates: int | None
+    done: int = 0
 
 
 @dataclass(frozen=True)
 class Progress:
-    """Progress over the served scenes. operators: operator -> candidates whose current label is theirs."""
+    """Progress over the served scenes. operators: operator -> their labels; skips: operator -> their skips."""
 
     target: int
     scenes: list[SceneProgress]
     operators: dict[str, int]
+    skips: dict[str, int] = field(default_factory=dict)
     session_labels: int = 0
     rate_per_hour: float = 0.0
     extra: dict[str, int] = field(default_factory=dict)
@@ -47,12 +63,18 @@ class Progress:
         return max(self.target - self.total_labelled, 0) / self.rate_per_hour
 
 
+def labelled_count(codes: np.ndarray) -> int:
+    """Labelled candidates among overall label codes (N,): feasible, infeasible or disputed."""
+    return int(np.isin(codes, (FEASIBLE, INFEASIBLE, DISPUTED)).sum())
+
+
 def progress_summary(
     catalog: SceneCatalog, book: LabelBook, target: int, session: LabellingSession | None = None
 ) -> Progress:
     """Progress of every scene in the catalog (loaded scenes counted from their current labels)."""
     scenes = []
     operators: Counter[str] = Counter()
+    skips: Counter[str] = Counter()
     for i, name in enumerate(catalog.names()):
         scene_id = catalog.scene_ids.get(i)
         try:
@@ -62,13 +84,17 @@ def progress_summary(
         if state is None:
             scenes.append(SceneProgress(name, 0, catalog.sizes.get(i)))
             continue
-        scenes.append(SceneProgress(name, state.labelled, len(state.ids)))
-        names, counts = np.unique(state.operators[state.codes != 0].astype(str), return_counts=True)
-        operators.update(dict(zip(names.tolist(), counts.tolist(), strict=True)))
+        scenes.append(
+            SceneProgress(name, labelled_count(state.codes), len(state.ids), int((state.codes != NONE).sum()))
+        )
+        for operator, codes in state.by_operator.items():
+            operators[operator] += int(np.isin(codes, (FEASIBLE, INFEASIBLE)).sum())
+            skips[operator] += int((codes == SKIP).sum())
     return Progress(
         target=target,
         scenes=scenes,
-        operators=dict(operators),
+        operators={k: v for k, v in operators.items() if v},
+        skips={k: v for k, v in skips.items() if v},
         session_labels=session.labels_given if session else 0,
         rate_per_hour=session.rate_per_hour() if session else 0.0,
     )

@@ -247,7 +247,7 @@ class ClientView:
         for step in range(1, n):
             i = (self.state.scene_index + step) % n
             total = scenes[i].candidates
-            if total is None or scenes[i].labelled < total:
+            if total is None or scenes[i].done < total:
                 return i
         return None
 

@@ -62,8 +62,9 @@ def scenes_table(p: Progress, current: int | None = None) -> str:
 
 
 def operators_table(p: Progress) -> str:
-    if not p.operators:
+    if not p.operators and not p.skips:
         return "*no labels yet*"
-    rows = ["| operator | labels |", "|---|---|"]
-    rows += [f"| {text(name)} | {n} |" for name, n in sorted(p.operators.items(), key=lambda kv: -kv[1])]
+    rows = ["| operator | labels | skips |", "|---|---|---|"]
+    names = sorted(set(p.operators) | set(p.skips), key=lambda name: (-p.operators.get(name, 0), name))
+    rows += [f"| {text(name)} | {p.operators.get(name, 0)} | {p.skips.get(name, 0)} |" for name in names]
     return "\n".join(rows)

@@ -1026,6 +1026,7 @@ class LabelStore:
         feasible/infeasible label), ``labels`` (overall label -> candidates), ``disagreements``,
         ``agreement`` (``candidates`` with opinions of two or more operators, how many of them
         ``agreeing``, ``fraction``), ``labelled_by_operator`` (current feasible/infeasible labels),
+        ``skipped_by_operator`` (current skips): the definitions of :mod:`annotator.progress` (README, *Counts*),
         ``progress`` (``target``, ``labelled``, ``fraction``), ``predictions`` (model version ->
         count), ``models``, ``picks`` (``total``, ``success``), ``exports``, ``schema_version``,
         ``labels_not_sampled``: labelled candidates (a current feasible / infeasible label) that the
@@ -1065,6 +1066,10 @@ class LabelStore:
                 },
                 "labelled_by_operator": by(
                     "SELECT operator, count(*) FROM operator_labels WHERE label != 'skip' GROUP BY operator"
+                    " ORDER BY operator"
+                ),
+                "skipped_by_operator": by(
+                    "SELECT operator, count(*) FROM operator_labels WHERE label = 'skip' GROUP BY operator"
                     " ORDER BY operator"
                 ),
                 "progress": {
