@@ -19,7 +19,8 @@ from model.gripper import Gripper
 from store.errors import BinpickError
 from store.scene import Scene
 
-SceneReader = Callable[[Path], Scene]
+#: reads a scene file; called as ``reader(path)``, or ``reader(path, capture)`` for an entry naming a capture
+SceneReader = Callable[..., Scene]
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,9 @@ class SceneEntry:
     name: str
     path: Path | None = None
     scene: Scene | None = None
+    #: the capture inside a multi-capture file camera (its base name), read with the catalog's
+    #: ``capture_reader``; None: the reader's own choice
+    capture: str | None = None
 
 
 class SceneCatalog:
@@ -112,7 +116,7 @@ class SceneCatalog:
         if scene is None:
             if self.reader is None or entry.path is None:
                 raise BinpickError(f"{entry.name}: no reader for this scene")
-            scene = self.reader(entry.path)
+            scene = self.reader(entry.path) if entry.capture is None else self.reader(entry.path, entry.capture)
         candidates = self.sampler(scene)
         # candidates stored from an earlier sampling (another sampler or guard) stay, after the new ones
         earlier = self.book.earlier_candidates(scene, candidates)

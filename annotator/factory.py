@@ -6,6 +6,7 @@ wiring (which sampler, which model, what to do when there is none) is written on
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,10 +21,14 @@ from store.scene import Scene
 
 
 def make_reader(options: ReadOptions | None = None) -> SceneReader:
-    """Scene files read with ``options`` (the scene-reading flags of ``binpick inspect``)."""
-    if options is None:
-        return read_scene
-    return lambda path: read_scene(path, options)
+    """Scene files read with ``options`` (the scene-reading flags of ``binpick inspect``):
+    ``reader(path)``, or ``reader(path, capture)`` for one capture of a multi-capture file camera."""
+    base = options or ReadOptions()
+
+    def reader(path: Path, capture: str | None = None) -> Scene:
+        return read_scene(path, base if capture is None else dataclasses.replace(base, capture=capture))
+
+    return reader
 
 
 def make_sampler(

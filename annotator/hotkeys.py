@@ -37,6 +37,7 @@ class Hotkeys:
     undo: str = "Z"
     next: str = "N"
     previous: str = "P"
+    help: str = "H"
 
     def __post_init__(self) -> None:
         seen: dict[str, str] = {}

@@ -168,11 +168,13 @@ class LabelBook:
 
     # writes -------------------------------------------------------------------------------------
 
-    def label(self, candidate_id: int, label: str, operator: str, model_version: str | None = None) -> Written:
+    def label(
+        self, candidate_id: int, label: str, operator: str, model_version: str | None = None, note: str | None = None
+    ) -> Written:
         """Append a label event; returns once it is committed, after updating the in-memory state."""
         with self._lock:
             event = self.store.append_label(
-                int(candidate_id), label, operator, source=self.source, model_version=model_version
+                int(candidate_id), label, operator, source=self.source, model_version=model_version, note=note
             )
             scene_id = self._scene_of.get(int(candidate_id))
             if scene_id is not None:

@@ -79,9 +79,9 @@ class PhysicsHints:
         if self.closing_points == 0:
             out.append("nothing between the jaws")
         if self.finger_points >= COLLISION_POINTS:
-            out.append(f"a finger collides ({self.finger_points} points, reach {self.finger_reach_m * 1000:.0f} mm)")
+            out.append(f"a finger collides ({points(self.finger_points)}; {reach_text(self.finger_reach_m)})")
         if self.approach_points >= COLLISION_POINTS:
-            out.append(f"approach path blocked ({self.approach_points} points)")
+            out.append(f"approach path blocked ({points(self.approach_points)})")
         return out
 
     def contradiction(self, label: str) -> str | None:
@@ -99,13 +99,26 @@ class PhysicsHints:
             f"(stroke {self.opening_min_m * 1000:.0f}–{self.opening_max_m * 1000:.0f})",
             f"{ok if self.in_friction_cone else bad} friction {a1:.0f}° / {a2:.0f}° "
             f"(cone {math.degrees(self.friction_limit_rad):.0f}°)",
-            f"{ok if self.closing_points else bad} {self.closing_points} points between the jaws",
-            f"{ok if self.finger_points < COLLISION_POINTS else bad} fingers reach {self.finger_reach_m * 1000:.0f} mm "
-            f"past the contacts ({self.finger_points} points in the way)",
-            f"{ok if self.approach_points < COLLISION_POINTS else bad} {self.approach_points} points on the approach,"
+            f"{ok if self.closing_points else bad} {points(self.closing_points)} between the jaws",
+            f"{ok if self.finger_points < COLLISION_POINTS else bad} {reach_text(self.finger_reach_m)} "
+            f"({points(self.finger_points)} in the way)",
+            f"{ok if self.approach_points < COLLISION_POINTS else bad} {points(self.approach_points)} on the approach,"
             f" clearance {self.clearance_m * 1000:.1f} mm",
         ]
         return "  \n".join(lines)
+
+
+def points(n: int) -> str:
+    """``"1 point"``, ``"3 points"``."""
+    return f"{n} point" if n == 1 else f"{n} points"
+
+
+def reach_text(reach_m: float) -> str:
+    """How far the fingertips get: past the grasp centre, or short of it (negative reach)."""
+    mm = round(reach_m * 1000)
+    if mm < 0:
+        return f"fingers stop {-mm} mm short of the grasp centre"
+    return f"fingers reach {mm} mm past the grasp centre"
 
 
 def pre_grasp_opening(width_m: float, gripper: Gripper) -> float:

@@ -38,6 +38,7 @@ class SceneProgress:
     labelled: int
     candidates: int | None
     done: int = 0
+    error: str | None = None
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,7 @@ def progress_summary(
         except KeyError:
             state = None
         if state is None:
-            scenes.append(SceneProgress(name, 0, catalog.sizes.get(i)))
+            scenes.append(SceneProgress(name, 0, catalog.sizes.get(i), error=catalog.errors.get(i)))
             continue
         scenes.append(
             SceneProgress(name, labelled_count(state.codes), len(state.ids), int((state.codes != NONE).sum()))

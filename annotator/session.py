@@ -247,7 +247,7 @@ class LabellingSession:
 
     # labelling ----------------------------------------------------------------------------------
 
-    def label(self, label: str, index: int | None = None, advance: bool = True) -> Decision:
+    def label(self, label: str, index: int | None = None, advance: bool = True, note: str | None = None) -> Decision:
         """Label the selected candidate (or ``index``); then move to the next one."""
         if label not in ACTIONS:
             raise ConfigError(f"label {label!r}: choose one of {', '.join(ACTIONS)}")
@@ -257,7 +257,7 @@ class LabellingSession:
             raise ConfigError("nothing selected to label")
         operator = self.require_operator()
         candidate_id = int(self.grasps.candidates.ids[index])
-        written = self.book.label(candidate_id, label, operator, model_version=self.grasps.model_version)
+        written = self.book.label(candidate_id, label, operator, model_version=self.grasps.model_version, note=note)
         self.written.append(written.event_id)
         flag = self.grasps.hints(index, self.scorer).contradiction(label)
         decision = Decision(

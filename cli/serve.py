@@ -34,7 +34,7 @@ from model.guards import GuardConfig
 from model.sampling import SamplerConfig
 from store.errors import ConfigError, NotFoundError
 from store.operators import check_operator
-from store.read import find_scenes
+from store.read import capture_names, find_scenes
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_SCENES = ROOT / "sample_scenes"
@@ -59,6 +59,8 @@ class ServeArgs:
     """Address to bind; anything but localhost lets others on the network label."""
     port: int = 8080
     """Port to serve on (0: any free port); a busy port is an error."""
+    guide: Path | None = None
+    """A markdown file with the labelling rules (what counts as feasible), shown in a Guide tab."""
     allow_origin: list[str] = field(default_factory=list)
     """More page origins allowed to connect (e.g. http://cell-7:8080 behind a proxy); by default only the printed addresses."""
     gripper: Path = DEFAULT_GRIPPER
@@ -81,14 +83,20 @@ class ServeArgs:
     """Real-depth guards (model.guards): the working volume, narrow and tilted candidates, approach tilt."""
 
 
-def scene_entries(paths: list[Path]) -> list[SceneEntry]:
-    """One list entry per scene file (folders are searched), in the order given."""
+def scene_entries(paths: list[Path], capture: str | int | None = None) -> list[SceneEntry]:
+    """One list entry per scene (folders are searched; each capture of a multi-capture file camera
+    is one, unless ``--capture`` picks one), in the order given."""
     entries: list[SceneEntry] = []
     for path in paths or [SAMPLE_SCENES]:
         if not path.exists():
             raise NotFoundError(f"{path}: no such file or folder")
         files = find_scenes(path) if path.is_dir() and not _is_file_camera(path) else [path]
-        entries += [SceneEntry(name=_short_name(f, path), path=f) for f in files]
+        for f in files:  # every capture of a multi-capture file camera is a scene of its own
+            captures = capture_names(f) if capture is None else []
+            if captures:
+                entries += [SceneEntry(f"{_short_name(f, path)} [{c}]", path=f, capture=c) for c in captures]
+            else:
+                entries.append(SceneEntry(name=_short_name(f, path), path=f))
     if not entries:
         raise ConfigError(f"no scenes found in {', '.join(map(str, paths or [SAMPLE_SCENES]))}")
     return entries
@@ -127,9 +135,10 @@ def main(argv: list[str]) -> int:
         raise ConfigError(f"--max-points {args.max_points}: must be positive")
     operator = check_operator(args.operator) if args.operator.strip() else ""
     hotkeys = Hotkeys.load(args.hotkeys) if args.hotkeys else Hotkeys()
+    guide = read_guide(args.guide) if args.guide else None
     gripper = Gripper.load(args.gripper)
-    entries = scene_entries(args.scenes)
     options = args.scene.read_options()
+    entries = scene_entries(args.scenes, options.capture)
     roi = args.roi.region()  # a bad flag fails before anything is read
     max_tilt = math.radians(args.guards.max_tilt_deg) if args.guards.enabled else None
     scorer = make_scorer(gripper, args.model, use_model=not args.no_model, warn=_warn, max_tilt_rad=max_tilt)
@@ -152,7 +161,12 @@ def main(argv: list[str]) -> int:
     served = start_server(args.host, args.port, args.allow_origin)
     server = served.server
     config = AppConfig(
-        operator=operator, hotkeys=hotkeys, target=args.target, order=args.order, max_points=args.max_points
+        operator=operator,
+        hotkeys=hotkeys,
+        target=args.target,
+        order=args.order,
+        max_points=args.max_points,
+        guide=guide,
     )
     app = BinpickApp(server, catalog, config)
     port = server.get_port()
@@ -174,6 +188,16 @@ def main(argv: list[str]) -> int:
         server.stop()
         store.close()
     return 0
+
+
+def read_guide(path: Path) -> str:
+    """The guideline file's text (UTF-8 markdown)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"--guide {path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"--guide {path}: cannot read it as UTF-8 text ({error})") from None
 
 
 def exposure_warning(host: str, port: int) -> str | None:

@@ -71,6 +71,22 @@ def read_scene(path: Path | str, options: ReadOptions | None = None) -> Scene:
     return read_scenes(path, options)[0]
 
 
+def capture_names(path: Path | str) -> list[str]:
+    """The capture names of an Ensenso file camera with several captures (cheap: names only,
+    nothing is reconstructed); ``[]`` for any other source (one scene, or unreadable: reported
+    when read)."""
+    path = Path(path)
+    if path.is_dir() and not ensenso.is_file_camera_folder(path):
+        return []
+    if not path.is_dir() and path.suffix.lower() not in (".zip", ".enscam"):
+        return []
+    try:
+        names = ensenso.capture_names(path)
+    except SceneFormatError:
+        return []
+    return names if len(names) > 1 else []
+
+
 def find_scenes(directory: Path | str) -> list[Path]:
     """Every scene under ``directory``, recursively, in sorted path order.
 

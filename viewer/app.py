@@ -8,6 +8,7 @@ are one line calling the plain methods below, which tests call without a browser
 from __future__ import annotations
 
 import logging
+import re
 import threading
 import time
 import traceback
@@ -27,6 +28,7 @@ from annotator.progress import Progress, progress_summary
 from annotator.queue import CandidateFilter
 from annotator.session import LabellingSession, NoOperatorError, NothingToUndo
 from model.approach import VIEW_AXIS
+from store.candidates import hex_to_id
 from store.errors import BinpickError
 from viewer.candidate_overlay import CandidateOverlay, legend_markdown
 from viewer.crop_view import render_crop
@@ -62,6 +64,8 @@ class AppConfig:
     target: int = 24_000
     order: str = "uncertain"
     max_points: int = DEFAULT_MAX_POINTS
+    #: the labelling guideline (markdown; raw HTML in it is shown as text), a tab when given
+    guide: str | None = None
 
 
 class BinpickApp:
@@ -208,14 +212,16 @@ class ClientView:
 
     # scenes -------------------------------------------------------------------------------------
 
-    def open_scene(self, index: int) -> None:
-        """Show scene ``index`` with its candidates; select the first of this client's queue."""
+    def open_scene(self, index: int) -> bool:
+        """Show scene ``index`` with its candidates; select the first of this client's queue.
+        False (and a notification) when the scene cannot be loaded."""
         with self._lock:
             try:
                 grasps = self.app.catalog.get(index)
             except BinpickError as error:
                 self.notify("Cannot open scene", str(error), error=True)
-                return
+                self.gui.update_panel()
+                return False
             self.state.scene_index = index
             self.grasps = grasps
             self.gui.scene.value = self.gui.scene_options()[index]
@@ -226,6 +232,7 @@ class ClientView:
             self.redraw_candidates()
             self.show_selection()
             self.app.catalog.prefetch(index + 1)
+            return True
 
     def draw_cloud(self) -> None:
         assert self.grasps is not None
@@ -241,11 +248,14 @@ class ClientView:
         cam.look_at = look_at
 
     def next_scene_with_work(self) -> int | None:
-        """The next scene in the list (after this one) that still has unlabelled candidates."""
+        """The next scene in the list (after this one) that still has unlabelled candidates and
+        did not fail to load."""
         n = len(self.app.catalog)
         scenes = self.app.progress().scenes
         for step in range(1, n):
             i = (self.state.scene_index + step) % n
+            if i in self.app.catalog.errors:
+                continue
             total = scenes[i].candidates
             if total is None or scenes[i].done < total:
                 return i
@@ -253,11 +263,12 @@ class ClientView:
 
     def open_next_scene(self) -> None:
         """Open the next scene with work left (the "Next scene" button)."""
-        index = self.next_scene_with_work()
-        if index is None:
-            self.notify("All done", "every scene's candidates are labelled")
-            return
-        self.open_scene(index)
+        while (index := self.next_scene_with_work()) is not None:
+            if self.open_scene(index):
+                return
+        broken = [self.app.catalog.entries[i].name for i in sorted(self.app.catalog.errors)]
+        skipped = f"; {len(broken)} scene(s) could not be loaded: {', '.join(broken)}" if broken else ""
+        self.notify("All done", f"every scene's candidates are labelled{skipped}", error=bool(broken))
 
     # labelling ----------------------------------------------------------------------------------
 
@@ -267,11 +278,12 @@ class ClientView:
             if self.grasps is None or self.session.selected is None:
                 return
             try:
-                decision = self.session.label(label)
+                decision = self.session.label(label, note=self.gui.note.value.strip() or None)
             except BinpickError as error:
                 self.write_failed("Label not saved", error)
                 return
             self.state.operator = self.session.operator
+            self.gui.note.value = ""
             if decision.flag:
                 self.notify("Label contradicts physics", decision.flag, error=True)
             self.redraw_candidates()  # cheap: one message of line segments
@@ -327,6 +339,54 @@ class ClientView:
                 return
             self.open_scene(index)
         self.select(d.index)
+
+    def go_to(self, text: str) -> int | None:
+        """Select a candidate by its id (16 hex digits, as the panel and ``binpick report`` show it),
+        opening its scene first when it is another one; returns its index, None when not found."""
+        text = text.strip().lower()
+        if not text:
+            return None
+        if not re.fullmatch(r"[0-9a-f]{16}", text):
+            self.notify("Go to", f"{text!r} is not a candidate id (16 hex digits)", error=True)
+            return None
+        candidate_id = hex_to_id(text)
+        index = self.grasps.index_of(candidate_id) if self.grasps is not None else None
+        if index is None:
+            scene = self._scene_index_of(candidate_id)
+            if scene is None:
+                self.notify("Go to", f"candidate {text} is in none of the served scenes", error=True)
+                return None
+            self.open_scene(scene)
+            index = self.grasps.index_of(candidate_id) if self.grasps is not None else None
+            if index is None:
+                self.notify("Go to", f"candidate {text} is not sampled in that scene any more", error=True)
+                return None
+        self.select(index)
+        self.gui.go_to.value = ""
+        return index
+
+    def _scene_index_of(self, candidate_id: int) -> int | None:
+        """The catalog index of the scene holding ``candidate_id`` (from the database)."""
+        store = self.app.book.store
+        try:
+            scene_id = store.candidate_scene(candidate_id)
+            path = store.scene(scene_id).path
+        except BinpickError:
+            return None
+        for i, sid in self.app.catalog.scene_ids.items():
+            if sid == scene_id:
+                return i
+        for i, entry in enumerate(self.app.catalog.entries):
+            if entry.path is not None and entry.path.resolve() == path.resolve():
+                return i
+        return None
+
+    def show_help(self) -> None:
+        """The hotkeys in an overlay (key H, or the Keys button)."""
+        with self.client.gui.add_modal("Keys") as modal:
+            self.client.gui.add_markdown(self.gui.help_markdown())
+            self.client.gui.add_button("Close").on_click(lambda _e: modal.close())
+        self.help_modal = modal
 
     def next(self) -> None:
         with self._lock:

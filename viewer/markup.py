@@ -57,7 +57,8 @@ def scenes_table(p: Progress, current: int | None = None) -> str:
     for i, s in enumerate(p.scenes):
         total = "?" if s.candidates is None else f"{s.candidates}"
         mark = "▶" if i == current else ""
-        rows.append(f"| {mark} | {text(s.name)} | {s.labelled} / {total} |")
+        done = "⚠ cannot load" if s.error is not None else f"{s.labelled} / {total}"
+        rows.append(f"| {mark} | {text(s.name)} | {done} |")
     return "\n".join(rows)
 
 

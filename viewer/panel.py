@@ -43,7 +43,12 @@ class Panel:
             buttons.on_click(lambda e: view.label(e.target.value.split()[1]))
             nav = gui.add_button_group("Move", [f"{keys.previous} prev", f"{keys.next} next", f"{keys.undo} undo"])
             nav.on_click(lambda e: self.navigate(e.target.value.split()[1]))
-            gui.add_button("Next scene with work").on_click(lambda _e: view.open_next_scene())
+            self.note = gui.add_text("Note", initial_value="", hint="saved with your next label, then cleared")
+            with gui.add_folder("More", expand_by_default=False):
+                gui.add_button("Next scene with work").on_click(lambda _e: view.open_next_scene())
+                self.go_to = gui.add_text("Go to candidate", initial_value="", hint="16 hex digits, as report prints")
+                self.go_to.on_update(lambda e: view.go_to(e.target.value))
+                gui.add_button(f"Keys ({keys.help})").on_click(lambda _e: view.show_help())
             self.crop = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="CNN crop (dot: predicted approach)")
             self.candidate = gui.add_markdown("")
             self.hints = gui.add_markdown("")
@@ -56,6 +61,9 @@ class Panel:
             self.scene.on_update(lambda e: self.choose_scene(e.target.value))
             self.scene_table = gui.add_markdown("")
             self.operators_table = gui.add_markdown("")
+        if view.app.config.guide:
+            with tabs.add_tab("Guide"):
+                gui.add_markdown(markup.markdown_without_html(view.app.config.guide))
         with tabs.add_tab("View"):
             self.color_by = gui.add_dropdown("Colour grasps by", COLOR_BY, initial_value=view.state.color_by)
             self.color_by.on_update(lambda e: view.set_color_by(e.target.value))
@@ -94,12 +102,28 @@ class Panel:
             "undo": self.view.undo,
             "next": self.view.next,
             "previous": self.view.previous,
+            "help": self.view.show_help,
         }
         self.commands = {}
         for action, key in keys.actions().items():
             handle = self.gui.add_command(action.capitalize(), hotkey=key, description=f"hotkey {key}")  # type: ignore[arg-type]
             handle.on_trigger(lambda _e, run=actions[action]: run())
             self.commands[action] = handle
+
+    def help_markdown(self) -> str:
+        keys = self.view.app.config.hotkeys
+        what = {
+            "feasible": "feasible, then the next candidate",
+            "infeasible": "infeasible, then the next",
+            "skip": "skip (seen, no opinion), then the next",
+            "undo": "undo this tab's last label and go back to it",
+            "next": "next candidate in the queue",
+            "previous": "previous candidate",
+            "help": "this list",
+        }
+        rows = ["| key | action |", "|---|---|"]
+        rows += [f"| **{markup.text(key)}** | {what[action]} |" for action, key in keys.actions().items()]
+        return "\n".join(rows)
 
     def navigate(self, what: str) -> None:
         {"prev": self.view.previous, "next": self.view.next, "undo": self.view.undo}[what]()

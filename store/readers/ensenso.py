@@ -107,6 +107,16 @@ def is_file_camera_folder(path: Path) -> bool:
         return False
 
 
+def capture_names(path: Path) -> list[str]:
+    """Base names of the stereo captures of a file camera, in the order :func:`read` returns them."""
+    members = _Members(path)
+    try:
+        return [c.base for c in captures_in(members.names)]
+    finally:
+        if members.archive is not None:
+            members.archive.close()
+
+
 def read(path: Path, options: ReadOptions) -> list[Scene]:
     """Every selected capture of a file camera, reconstructed (see the module docstring)."""
     members = _Members(path)

@@ -14,6 +14,7 @@ def test_defaults_are_the_documented_keys():
         "undo": "Z",
         "next": "N",
         "previous": "P",
+        "help": "H",
     }
 
 

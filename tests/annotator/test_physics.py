@@ -84,3 +84,11 @@ def test_fingers_that_can_reach_past_the_contacts_do_not_collide_but_a_wall_besi
     assert h2.finger_points >= COLLISION_POINTS and h2.finger_reach_m < 0.005
     assert "finger collides" in (h2.contradiction("feasible") or "")
     assert h2.clearance_m == 0.0
+
+
+def test_hint_wording():
+    from annotator.physics import points, reach_text
+
+    assert points(1) == "1 point" and points(0) == "0 points" and points(7) == "7 points"
+    assert reach_text(-0.012) == "fingers stop 12 mm short of the grasp centre"
+    assert reach_text(0.03) == "fingers reach 30 mm past the grasp centre"

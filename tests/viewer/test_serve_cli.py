@@ -97,3 +97,16 @@ def test_a_busy_port_is_an_error_naming_it(tmp_path, capsys):
         assert binpick(args) == 2
     err = capsys.readouterr().err
     assert f"--port {port}: already in use" in err and "Traceback" not in err
+
+
+def test_every_capture_of_a_multi_capture_archive_is_a_scene(tmp_path):
+    import zipfile
+
+    path = tmp_path / "cell.zip"
+    with zipfile.ZipFile(path, "w") as archive:  # names are enough to list the captures
+        for base in ("0001_a", "0002_b"):
+            for part in ("left.png", "right.png", "calib.json"):
+                archive.writestr(f"{base}_{part}", b"")
+    entries = scene_entries([path])
+    assert [(e.name, e.capture) for e in entries] == [("cell.zip [0001_a]", "0001_a"), ("cell.zip [0002_b]", "0002_b")]
+    assert [e.capture for e in scene_entries([path], capture="0002_b")] == [None]  # --capture: that one only
