@@ -118,7 +118,7 @@ def _short_name(file: Path, given: Path) -> str:
 def _first_read_once(reader, first):
     """``reader``, except that its first call returns ``first`` (a scene already read) instead."""
     pending = [first] if first is not None else []
-    return lambda path: pending.pop() if pending else reader(path)
+    return lambda path, *capture: pending.pop() if pending else reader(path, *capture)
 
 
 def _warn(message: str) -> None:
@@ -150,7 +150,8 @@ def main(argv: list[str]) -> int:
     from viewer.server import start_server
 
     reader = make_reader(options)
-    first = reader(entries[0].path) if entries[0].path is not None else None  # a bad file fails before the db exists
+    head = entries[0]  # a bad first file fails before the database exists
+    first = None if head.path is None else reader(head.path, head.capture)
     args.db.parent.mkdir(parents=True, exist_ok=True)
     store = LabelStore.open(args.db)
     book = LabelBook(store)
