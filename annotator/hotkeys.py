@@ -38,6 +38,7 @@ class Hotkeys:
     next: str = "N"
     previous: str = "P"
     help: str = "H"
+    centre: str = "C"
 
     def __post_init__(self) -> None:
         seen: dict[str, str] = {}

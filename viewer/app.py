@@ -51,6 +51,8 @@ CLICK_RADIUS_M = 0.02
 OPERATOR_KEY = "binpick.operator"
 #: for this long after connecting, the view is turned to the selection again if the browser moved it
 CAMERA_SETTLE_S = 3.0
+#: a selection inside this fraction of the view's half-width and half-height does not move the camera
+IN_VIEW_MARGIN = 0.8
 #: the view is pulled in to at most this distance from the selected candidate, metres
 VIEW_DISTANCE_M = 0.30
 
@@ -189,6 +191,8 @@ class ClientView:
         self._lock = threading.RLock()
         self.gui = Panel(self)
         self._settle_until = 0.0
+        #: the next show_selection turns the view even if the selection is in view (a new scene, key C)
+        self._centre_next = True
         client.camera.on_update(lambda _camera: self.on_camera_update())
 
     @property
@@ -227,6 +231,7 @@ class ClientView:
             self.gui.scene.value = self.gui.scene_options()[index]
             self.draw_cloud()
             self.look_at_scene()
+            self._centre_next = True
             self.candidates.set_candidates(grasps.candidates, self.app.catalog.gripper.finger_width_m)
             self.session.open_scene(grasps)
             self.redraw_candidates()
@@ -274,7 +279,7 @@ class ClientView:
 
     def label(self, label: str) -> None:
         """Label the selected candidate (F / X / S) and move on to the next one."""
-        with self._lock:
+        with self._lock, self.client.atomic():  # one batch: the page applies it in one go
             if self.grasps is None or self.session.selected is None:
                 return
             try:
@@ -294,7 +299,7 @@ class ClientView:
 
     def undo(self) -> None:
         """Undo this tab's last label still in effect and go back to its candidate."""
-        with self._lock:
+        with self._lock, self.client.atomic():
             try:
                 written = self.session.undo()
             except NothingToUndo as error:
@@ -389,19 +394,19 @@ class ClientView:
         self.help_modal = modal
 
     def next(self) -> None:
-        with self._lock:
+        with self._lock, self.client.atomic():
             if self.session.next() is None and self.session.finished:
                 self.notify("Queue done", "nothing left to label in this scene with these filters")
             self.show_selection()
 
     def previous(self) -> None:
-        with self._lock:
+        with self._lock, self.client.atomic():
             self.session.previous()
             self.show_selection()
 
     def select(self, index: int) -> None:
         """Select candidate ``index`` of the open scene (a click in 3D, a go-to)."""
-        with self._lock:
+        with self._lock, self.client.atomic():
             self.session.select(index)
             self.show_selection()
 
@@ -552,6 +557,8 @@ class ClientView:
             return
         c = g.candidates
         scorer = self.app.scorer
+        self.gui.update_panel()  # the panel first: what the operator reads next
+        self.gui.show_crop(self._crop_image(index))
         detail = g.detail(index, scorer)
         T = g.pose(index, scorer, self.state.six_dof)
         self.candidates.select(index)
@@ -561,9 +568,12 @@ class ClientView:
         v6 = detail.v[0] if np.all(np.isfinite(detail.v[0])) else None
         shown_v = v6 if (self.state.six_dof and v6 is not None) else v4
         self.prediction.show_approach(c.center_m[index], shown_v, v4 if self.state.six_dof else v6)
-        self.gui.show_crop(self._crop_image(index))
-        self.gui.update_panel()
-        self.turn_view_to(transform(self.scene_view.T_world_camera, c.center_m[index].astype(np.float64)))
+        point = transform(self.scene_view.T_world_camera, c.center_m[index].astype(np.float64))
+        if self._centre_next:  # a new scene, key C: turn to it and pull in
+            self._centre_next = False
+            self.turn_view_to(point)
+        elif not self.in_view(point):  # a calm view: it moves only when the selection leaves it
+            self.pan_view_to(point)
 
     def _crop_image(self, index: int) -> np.ndarray:
         """The selected candidate's crop with its jaws and (with a model) the predicted dot."""
@@ -581,6 +591,34 @@ class ClientView:
         peak = None if detail.peak_crop is None else detail.peak_crop[0]
         return render_crop(detail.crops[0], contacts, jaw, peak)
 
+    def in_view(self, point_world: np.ndarray, margin: float = IN_VIEW_MARGIN) -> bool:
+        """True when ``point_world`` lies in the inner part of this client's view (``margin``: the
+        fraction of the half-width and half-height that counts), in front of the camera."""
+        cam = self.client.camera
+        position = np.asarray(cam.position, np.float64)
+        forward = np.asarray(cam.look_at, np.float64) - position
+        if np.linalg.norm(forward) < 1e-9:
+            return False
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, np.asarray(cam.up_direction, np.float64))
+        if np.linalg.norm(right) < 1e-9:
+            return False
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        rel = np.asarray(point_world, np.float64) - position
+        depth = float(rel @ forward)
+        if depth <= 1e-6:
+            return False
+        half_h = np.tan(float(cam.fov) / 2) * margin
+        half_w = half_h * max(float(cam.aspect), 1e-3)
+        return abs(float(rel @ right)) / depth <= half_w and abs(float(rel @ up)) / depth <= half_h
+
+    def centre(self) -> None:
+        """Key C: turn the view to the selected candidate and pull in to it."""
+        with self._lock:
+            self._centre_next = True
+            self.show_selection()
+
     def turn_view_to(self, point_world: np.ndarray) -> None:
         """Turn this client's camera to ``point_world`` (pulled in to VIEW_DISTANCE_M at most).
 
@@ -594,6 +632,15 @@ class ClientView:
         dist = float(np.linalg.norm(offset))
         if dist > VIEW_DISTANCE_M:
             cam.position = point_world + offset * (VIEW_DISTANCE_M / dist)
+        cam.look_at = point_world
+
+    def pan_view_to(self, point_world: np.ndarray) -> None:
+        """Shift this client's camera so it looks at ``point_world`` from the same distance and angle."""
+        x, y, z = (float(a) for a in point_world)
+        self.state.camera_look_at = (x, y, z)
+        cam = self.client.camera
+        shift = np.asarray(point_world, np.float64) - np.asarray(cam.look_at, np.float64)
+        cam.position = np.asarray(cam.position, np.float64) + shift
         cam.look_at = point_world
 
     def on_camera_update(self) -> None:

@@ -103,6 +103,7 @@ class Panel:
             "next": self.view.next,
             "previous": self.view.previous,
             "help": self.view.show_help,
+            "centre": self.view.centre,
         }
         self.commands = {}
         for action, key in keys.actions().items():
@@ -120,6 +121,7 @@ class Panel:
             "next": "next candidate in the queue",
             "previous": "previous candidate",
             "help": "this list",
+            "centre": "turn the view to the selected candidate (it moves by itself only when the selection leaves the view)",
         }
         rows = ["| key | action |", "|---|---|"]
         rows += [f"| **{markup.text(key)}** | {what[action]} |" for action, key in keys.actions().items()]

@@ -15,6 +15,7 @@ def test_defaults_are_the_documented_keys():
         "next": "N",
         "previous": "P",
         "help": "H",
+        "centre": "C",
     }
 
 

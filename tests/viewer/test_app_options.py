@@ -51,3 +51,27 @@ def test_a_scene_without_candidates_and_a_broken_scene_keep_the_app_running(make
     assert served.store.events() == []
     view.open_scene(len(catalog.entries) - 1)
     assert view.state.status.startswith("Cannot open scene") and view.state.scene_index == 0
+
+
+def test_the_view_moves_only_when_the_selection_leaves_it_or_on_c(served):
+    import numpy as np
+
+    from viewer.frames import transform
+
+    view = served.connect("ana")
+    cam = view.client.camera
+    far = np.asarray(cam.look_at) + np.array([0.0, 0.0, 1.5])  # step back: an overview
+    cam.position = far
+    view.next()
+    assert np.allclose(cam.position, far, atol=1e-6)  # still in view: the camera stays put
+    centre = transform(view.scene_view.T_world_camera, view.grasps.candidates.center_m[view.state.selected])
+    assert view.in_view(centre)
+    cam.look_at = centre + np.array([5.0, 0.0, 0.0])  # look far away: the next one is out of view
+    view.next()
+    new = transform(view.scene_view.T_world_camera, view.grasps.candidates.center_m[view.state.selected])
+    assert np.allclose(cam.look_at, new, atol=1e-6)
+    assert np.isclose(
+        np.linalg.norm(np.asarray(cam.position) - new), np.linalg.norm(far - centre - [5, 0, 0]), atol=1e-6
+    )
+    view.centre()
+    assert np.linalg.norm(np.asarray(cam.position) - new) <= 0.30 + 1e-6
