@@ -51,3 +51,34 @@ def test_press_f_in_the_browser_labels_in_the_database(tmp_path):
         while not label_events(db) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert label_events(db) == [("feasible", "browser-op")]
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_two_operators_label_40_candidates_each_and_none_twice(tmp_path):
+    from collections import Counter
+
+    from viewer.browser_check import CHROMIUM_ARGS
+    from viewer.browser_latency import key_to_next
+
+    assert CHROMIUM.exists(), f"{CHROMIUM} missing: apt-get install -y chromium"
+    db = tmp_path / "labels.db"
+    scene = a_sample_scene(tmp_path)
+    from playwright.sync_api import sync_playwright
+
+    with serve_subprocess([str(scene), "--db", str(db), "--no-model"]) as served, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            run = key_to_next(browser, served.url, ["ana", "ben"], presses=40)
+        finally:
+            browser.close()
+    events = label_events(db)
+    assert Counter(op for _, op in events) == {"ana": 40, "ben": 40}
+    with sqlite3.connect(db) as conn:
+        twice = conn.execute(
+            "SELECT count(*) FROM (SELECT candidate_id FROM label_events GROUP BY candidate_id HAVING count(*) > 1)"
+        ).fetchone()[0]
+    assert twice == 0
+    assert not set(run.ids["ana"]) & set(run.ids["ben"])  # never shown the same candidate
+    assert len(run.latencies_ms) >= 70  # measured (reported by binpick bench, not asserted)
+    print(f"key -> next candidate: median {run.median_ms} ms, p90 {run.p90_ms} ms (two operators)")

@@ -1,0 +1,92 @@
+"""Latency in the browser: a key press -> the panel's candidate id changing, one or more operators at once.
+
+Each operator is a page of its own browser context (its own localStorage, so its own operator
+name) on one ``binpick serve``. A ``keydown`` listener and a ``MutationObserver`` in the page time
+the interval from the key press to the moment the panel shows another candidate id, with the
+page's own clock (``performance.now()``), so the figure is what the operator sees.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass, field
+
+#: installed in each page: times key press -> candidate id change in window.__lat, the ids in window.__ids
+OBSERVE = """
+() => {
+  window.__lat = []; window.__ids = []; window.__t0 = null;
+  const idNow = () => {
+    const m = document.body.innerText.match(/candidate\\s+([0-9a-f]{16})/);
+    return m ? m[1] : null;
+  };
+  window.__id = idNow();
+  if (window.__id) window.__ids.push(window.__id);
+  document.addEventListener('keydown', () => { window.__t0 = performance.now(); }, true);
+  new MutationObserver(() => {
+    const id = idNow();
+    if (id && id !== window.__id) {
+      window.__id = id;
+      window.__ids.push(id);
+      if (window.__t0 !== null) { window.__lat.push(performance.now() - window.__t0); window.__t0 = null; }
+    }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+}
+"""
+HAS_CANDIDATE = "() => /candidate\\s+[0-9a-f]{16}/.test(document.body.innerText)"
+
+
+@dataclass
+class LatencyRun:
+    """latencies_ms: every key press -> id change, all operators; ids: per operator, the ids shown in order."""
+
+    operators: list[str]
+    latencies_ms: list[float]
+    ids: dict[str, list[str]] = field(default_factory=dict)
+    first_panel_s: float = 0.0
+
+    @property
+    def median_ms(self) -> float | None:
+        return round(statistics.median(self.latencies_ms), 1) if self.latencies_ms else None
+
+    @property
+    def p90_ms(self) -> float | None:
+        if not self.latencies_ms:
+            return None
+        ordered = sorted(self.latencies_ms)
+        return round(ordered[int(0.9 * (len(ordered) - 1))], 1)
+
+
+def key_to_next(browser, url: str, operators: list[str], presses: int, key: str = "f") -> LatencyRun:
+    """Open one page per operator (named through its localStorage), then press ``key`` ``presses``
+    times on every page, the pages' presses at the same moment; returns what the pages measured."""
+    pages = []
+    t0 = time.monotonic()
+    for name in operators:
+        context = browser.new_context(viewport={"width": 1280, "height": 800})
+        context.add_init_script(f"localStorage.setItem('viser-user:binpick.operator', {name!r});")
+        page = context.new_page()
+        page.goto(url)
+        pages.append(page)
+    for page, name in zip(pages, operators, strict=True):
+        page.wait_for_function(HAS_CANDIDATE, timeout=180_000)
+        page.wait_for_function(f"() => document.body.innerText.includes({name + ':'!r})", timeout=60_000)
+    first_panel_s = time.monotonic() - t0
+    pages[0].wait_for_timeout(1500)  # the cloud finishes streaming in
+    for page in pages:
+        page.evaluate(OBSERVE)
+    for _ in range(presses):
+        counts = [page.evaluate("() => window.__lat.length") for page in pages]
+        for page in pages:
+            page.keyboard.press(key)
+        for page, n in zip(pages, counts, strict=True):
+            try:
+                page.wait_for_function(f"() => window.__lat.length > {n}", timeout=20_000)
+            except Exception:  # the queue ran dry, or a press got lost: it has no latency
+                pass
+    run = LatencyRun(list(operators), [], {}, first_panel_s)
+    for page, name in zip(pages, operators, strict=True):
+        run.latencies_ms += [float(x) for x in page.evaluate("() => window.__lat")]
+        run.ids[name] = list(page.evaluate("() => window.__ids"))
+        page.context.close()
+    return run
