@@ -23,6 +23,19 @@ if TYPE_CHECKING:
 SOURCES = (ANY, "human", "robot", "import", "synthetic")
 
 
+def crop_caption(scorer: object) -> str:
+    """What the crop shows: its size, what bright and black mean, the jaws and the dot."""
+    crop = getattr(getattr(scorer, "model", None), "crop", None)
+    if crop is None:
+        return "*the CNN's view of the grasp; green: the jaws*"
+    span = f"{crop.extent * 1000:.0f} mm" if crop.scale == "metric" else f"{crop.extent:.0f} px"
+    return (
+        f"*{span} across, grey stretched per crop: bright = nearest the camera (above the grasp centre), "
+        f"black = farthest (down to {crop.depth_range_m * 1000:.0f} mm below it) or no depth · "
+        "green: the jaws · red dot: predicted approach*"
+    )
+
+
 class Panel:
     """The controls of one client; each callback is one line calling a ClientView method."""
 
@@ -49,9 +62,11 @@ class Panel:
                 self.go_to = gui.add_text("Go to candidate", initial_value="", hint="16 hex digits, as report prints")
                 self.go_to.on_update(lambda e: view.go_to(e.target.value))
                 gui.add_button(f"Keys ({keys.help})").on_click(lambda _e: view.show_help())
-            self.crop = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="CNN crop (dot: predicted approach)")
             self.candidate = gui.add_markdown("")
             self.hints = gui.add_markdown("")
+            with gui.add_folder("CNN crop"):  # collapsible: the hints above stay in sight at 1024x600
+                self.crop = gui.add_image(np.zeros((8, 8, 3), np.uint8), label=None)
+                gui.add_markdown(crop_caption(view.app.scorer))
             with gui.add_folder("Last ten decisions"):
                 self.recent = [gui.add_button_group("-", ["F", "X", "S", "go"], visible=False) for _ in range(10)]
                 for row, handle in enumerate(self.recent):
