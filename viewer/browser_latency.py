@@ -90,3 +90,35 @@ def key_to_next(browser, url: str, operators: list[str], presses: int, key: str 
         run.ids[name] = list(page.evaluate("() => window.__ids"))
         page.context.close()
     return run
+
+
+def first_render_breakdown(page, url: str, timeout_s: float = 180.0, min_variance: float = 60.0) -> dict[str, float]:
+    """Where the first render's time goes, seconds from the navigation start: the page's own load
+    (``load_s``: HTML, JavaScript, CSS), the websocket connected (``connected_s``), the panel
+    showing the first candidate (``panel_s``: the scene's GUI messages applied) and a canvas that is
+    no longer blank (``first_render_s``: points uploaded, shaders compiled, a frame drawn)."""
+    from viewer.browser_check import canvas_variance
+
+    console: list[tuple[float, str]] = []
+    t0 = time.monotonic()
+    page.on("console", lambda msg: console.append((time.monotonic() - t0, msg.text)))
+    page.goto(url, wait_until="load")
+    load_s = time.monotonic() - t0
+    deadline = t0 + timeout_s
+    while not any("Connected" in text for _, text in console):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no websocket connection within {timeout_s} s")
+        page.wait_for_timeout(50)
+    connected_s = next(t for t, text in console if "Connected" in text)
+    page.wait_for_function(HAS_CANDIDATE, timeout=timeout_s * 1000)
+    panel_s = time.monotonic() - t0
+    while canvas_variance(page.screenshot()) < min_variance:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"canvas still blank after {timeout_s} s")
+        page.wait_for_timeout(200)
+    return {
+        "load_s": round(load_s, 2),
+        "connected_s": round(connected_s, 2),
+        "panel_s": round(panel_s, 2),
+        "first_render_s": round(time.monotonic() - t0, 2),
+    }
