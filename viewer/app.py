@@ -509,13 +509,21 @@ class ClientView:
         self._set_view_option("color_by", color_by, self.redraw_candidates)
 
     def set_cloud_color(self, cloud_color: str) -> None:
-        self._set_view_option("cloud_color", cloud_color, self.draw_cloud)
+        self._set_view_option("cloud_color", cloud_color, self._redraw_all)
+
+    def _redraw_all(self) -> None:
+        self.draw_cloud()
+        self.redraw_candidates()  # the candidates' colours follow the cloud's
 
     def set_full_resolution(self, full: bool) -> None:
         self._set_view_option("full_resolution", full, self.draw_cloud)
 
     def set_six_dof(self, six_dof: bool) -> None:
         self._set_view_option("six_dof", six_dof, self.show_selection)
+
+    def set_show_gripper(self, show: bool) -> None:
+        """Show or hide the gripper at the selected pose (the approach arrow stays)."""
+        self._set_view_option("show_gripper", show, self.show_selection)
 
     def _set_view_option(self, name: str, value: str | bool, redraw: Callable[[], None]) -> None:
         """Set ``GuiState.<name>`` and its panel control of the same name; redraw what it changes."""
@@ -533,10 +541,10 @@ class ClientView:
             return
         shown = np.flatnonzero(self.session.visible_mask())
         labels = self.session.labels
-        colors = self.candidates.colors(labels.codes, self.grasps.scores, self.state.color_by)
+        colors = self.candidates.colors(labels.codes, self.grasps.scores, self.state.color_by, self.state.cloud_color)
         self.candidates.draw(shown, colors)
         self.state.shown = len(shown)
-        self.gui.legend.content = legend_markdown(self.state.color_by, labels.counts())
+        self.gui.legend.content = legend_markdown(self.state.color_by, labels.counts(), self.state.cloud_color)
 
     def refresh_labels(self) -> None:
         """Labels changed elsewhere: recolour, and update the panel (called from other clients)."""
@@ -562,7 +570,10 @@ class ClientView:
         detail = g.detail(index, scorer)
         T = g.pose(index, scorer, self.state.six_dof)
         self.candidates.select(index)
-        self.gripper.show(T, float(c.width_m[index]))
+        if self.state.show_gripper:
+            self.gripper.show(T, float(c.width_m[index]))
+        else:
+            self.gripper.hide()
         L = g.gripper.approach_length_m
         v4 = -L * VIEW_AXIS
         v6 = detail.v[0] if np.all(np.isfinite(detail.v[0])) else None

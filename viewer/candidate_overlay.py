@@ -18,6 +18,10 @@ LABEL_COLORS: dict[int, tuple[int, int, int]] = {
 }
 #: LABEL_COLORS as a lookup table indexed by label code
 LABEL_COLOR_TABLE = np.array([LABEL_COLORS[k] for k in sorted(LABEL_COLORS)], np.uint8)
+#: the same on the grey intensity cloud: unlabelled in cyan
+UNLABELLED_ON_GREY = (0, 200, 255)
+LABEL_COLOR_TABLE_ON_GREY = LABEL_COLOR_TABLE.copy()
+LABEL_COLOR_TABLE_ON_GREY[NONE] = UNLABELLED_ON_GREY
 LABEL_NAMES = {NONE: "unlabelled", FEASIBLE: "feasible", INFEASIBLE: "infeasible", SKIP: "skip", DISPUTED: "disputed"}
 HIGHLIGHT = (255, 0, 255)
 
@@ -63,11 +67,13 @@ class CandidateOverlay:
         self._thickness = max(jaw_m / 10, 5e-4)
         self._drawn = None  # the next draw sends the new scene's geometry
 
-    def colors(self, codes: np.ndarray, scores: np.ndarray, color_by: str) -> np.ndarray:
-        """(N, 3) uint8 colour per candidate: by current label code or by score."""
+    def colors(self, codes: np.ndarray, scores: np.ndarray, color_by: str, cloud_color: str = "depth") -> np.ndarray:
+        """(N, 3) uint8 colour per candidate: by current label code or by score. On the grey
+        intensity cloud unlabelled candidates are cyan (white would vanish there)."""
         if color_by == "score":
             return score_colors(scores)
-        return LABEL_COLOR_TABLE[np.clip(codes, 0, len(LABEL_COLOR_TABLE) - 1)]
+        table = LABEL_COLOR_TABLE if cloud_color != "intensity" else LABEL_COLOR_TABLE_ON_GREY
+        return table[np.clip(codes, 0, len(table) - 1)]
 
     def draw(self, shown: np.ndarray, colors: np.ndarray) -> None:
         """Draw the candidates ``shown`` (K,) int64 indices with ``colors`` (N, 3) uint8.
@@ -120,7 +126,7 @@ class CandidateOverlay:
         self.select(None)
 
 
-def legend_markdown(color_by: str, counts: dict[str, int] | None = None) -> str:
+def legend_markdown(color_by: str, counts: dict[str, int] | None = None, cloud_color: str = "depth") -> str:
     """The legend for the current colouring, as markdown with coloured squares."""
     if color_by == "score":
         stops = [(0.0, "0"), (0.25, ""), (0.5, "0.5"), (0.75, ""), (1.0, "1")]
@@ -133,6 +139,7 @@ def legend_markdown(color_by: str, counts: dict[str, int] | None = None) -> str:
     for code, name in LABEL_NAMES.items():
         n = counts.get(name)
         suffix = f" {n}" if n is not None else ""
-        parts.append(f'<span style="color:{hex_color(LABEL_COLORS[code])}">■</span> {name}{suffix}')
+        color = UNLABELLED_ON_GREY if (code == NONE and cloud_color == "intensity") else LABEL_COLORS[code]
+        parts.append(f'<span style="color:{hex_color(color)}">■</span> {name}{suffix}')
     parts.append(f'<span style="color:{hex_color(HIGHLIGHT)}">■</span> selected')
     return " · ".join(parts)

@@ -89,6 +89,8 @@ class Panel:
             self.full_resolution.on_update(lambda e: view.set_full_resolution(e.target.value))
             self.six_dof = gui.add_checkbox("6-DoF pose (off: 4-DoF)", initial_value=True)
             self.six_dof.on_update(lambda e: view.set_six_dof(e.target.value))
+            self.show_gripper = gui.add_checkbox("Gripper (see-through)", initial_value=True)
+            self.show_gripper.on_update(lambda e: view.set_show_gripper(e.target.value))
         with tabs.add_tab("Queue"):
             self.order = gui.add_dropdown("Order", ORDERS, initial_value=view.state.order)
             self.order.on_update(lambda e: view.set_order(e.target.value))

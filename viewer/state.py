@@ -28,6 +28,7 @@ class GuiState:
     cloud_color: str = "depth"
     full_resolution: bool = False
     six_dof: bool = True
+    show_gripper: bool = True
     selected: int | None = None
     shown: int = 0
     camera_look_at: tuple[float, float, float] | None = None

@@ -75,3 +75,27 @@ def test_the_view_moves_only_when_the_selection_leaves_it_or_on_c(served):
     )
     view.centre()
     assert np.linalg.norm(np.asarray(cam.position) - new) <= 0.30 + 1e-6
+
+
+def test_the_gripper_can_be_hidden(served):
+    view = served.connect("ana")
+    assert view.gripper.frame.visible
+    view.set_show_gripper(False)
+    view.next()
+    assert not view.gripper.frame.visible and view.gui.show_gripper.value is False
+    view.set_show_gripper(True)
+    assert view.gripper.frame.visible
+
+
+def test_unlabelled_candidates_stay_visible_on_the_grey_intensity_cloud(served):
+    from annotator.queue import NONE
+    from viewer.candidate_overlay import LABEL_COLORS, UNLABELLED_ON_GREY
+
+    view = served.connect("ana")
+    free = int(np.flatnonzero(view.session.labels.codes == NONE)[0])
+    jaws = lambda: view.client.scene.get_handle_by_name("/bin/candidates/jaws")  # noqa: E731
+    k = int(np.flatnonzero(view.candidates.shown == free)[0])
+    assert tuple(jaws().colors[2 * k, 0]) == LABEL_COLORS[NONE]
+    view.set_cloud_color("intensity")
+    assert tuple(jaws().colors[2 * k, 0]) == UNLABELLED_ON_GREY
+    assert "#00c8ff" in view.gui.legend.content.lower()
