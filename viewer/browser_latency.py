@@ -122,3 +122,38 @@ def first_render_breakdown(page, url: str, timeout_s: float = 180.0, min_varianc
         "panel_s": round(panel_s, 2),
         "first_render_s": round(time.monotonic() - t0, 2),
     }
+
+
+def browser_benchmark(scene_args: list[str], presses: int = 20) -> dict[str, object] | None:
+    """``binpick bench``'s browser figures on a fresh ``binpick serve SCENE_ARGS`` (its own database):
+    ``browser_key_to_next_ms`` (median and p90, one operator and two at once) and the first
+    render's breakdown. None when Chromium or playwright is missing."""
+    import tempfile
+    from pathlib import Path
+
+    from viewer.browser_check import CHROMIUM, CHROMIUM_ARGS, serve_subprocess
+
+    if not CHROMIUM.exists():
+        return None
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        return None
+    out: dict[str, object] = {}
+    with tempfile.TemporaryDirectory() as tmp, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            latency: dict[str, dict[str, float | None]] = {}
+            for name, operators in (("one", ["ana"]), ("two", ["ana", "ben"])):
+                db = Path(tmp) / f"{name}.db"
+                with serve_subprocess([*scene_args, "--db", str(db)]) as served:
+                    if name == "one":
+                        page = browser.new_page(viewport={"width": 1280, "height": 800})
+                        out["browser_first_render"] = first_render_breakdown(page, served.url)
+                        page.close()
+                    run = key_to_next(browser, served.url, operators, presses)
+                latency[name] = {"median": run.median_ms, "p90": run.p90_ms, "presses": len(run.latencies_ms)}
+            out["browser_key_to_next_ms"] = latency
+        finally:
+            browser.close()
+    return out
