@@ -58,8 +58,8 @@ def test_press_f_in_the_browser_labels_in_the_database(tmp_path):
 def test_two_operators_label_40_candidates_each_and_none_twice(tmp_path):
     from collections import Counter
 
-    from viewer.browser_check import CHROMIUM_ARGS
-    from viewer.browser_latency import key_to_next
+    from bench.browser import CHROMIUM_ARGS
+    from bench.browser_latency import key_to_next
 
     assert CHROMIUM.exists(), f"{CHROMIUM} missing: apt-get install -y chromium"
     db = tmp_path / "labels.db"

@@ -6,7 +6,8 @@ import threading
 
 import msgspec
 import zstandard
-from viewer.fake_browser import FakeBrowser
+
+from bench.fake_browser import FakeBrowser
 
 
 class RecordingBrowser(FakeBrowser):

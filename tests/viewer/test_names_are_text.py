@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from annotator.catalog import SceneEntry
+from bench.fake_browser import wait_for_views
 from tests.annotator.synthetic import box_scene
 from tests.viewer.recording_browser import RecordingBrowser, markup_strings, text_strings
 
@@ -22,7 +23,7 @@ def test_html_in_scene_and_operator_names_is_sent_as_text(make_served):
     served = make_served(extra_entries=(SceneEntry(SCENE, scene=box_scene(5)),))
     browser = RecordingBrowser(served.server.get_port())
     served.browsers.append(browser)
-    (view,) = served.app.wait_for_clients(1)
+    (view,) = wait_for_views(served.app, 1)
     # an operator name an older binpick (or a hand-edited database) let in, bypassing today's rule
     served.store._conn.execute(
         "INSERT INTO label_events (candidate_id, label, operator, created_at, source)"

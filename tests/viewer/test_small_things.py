@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from annotator.catalog import SceneEntry
+from bench.fake_browser import wait_for_views
 from store.candidates import id_to_hex
 from tests.annotator.synthetic import box_scene
 from tests.viewer.recording_browser import RecordingBrowser, markup_strings
@@ -43,7 +44,7 @@ def test_a_guide_is_a_tab_with_its_html_shown_as_text(served):
     served.app.config = dataclasses.replace(served.app.config, guide="# Rules\n\n**feasible**: <b onclick=x>both</b>")
     browser = RecordingBrowser(served.server.get_port())
     served.browsers.append(browser)
-    served.app.wait_for_clients(1)
+    wait_for_views(served.app, 1)
     guide = [s for s in markup_strings(browser.snapshot()) if "# Rules" in s]
     assert guide and "<b" not in guide[0] and "&lt;b onclick=x&gt;" in guide[0] and "**feasible**" in guide[0]
 

@@ -97,7 +97,7 @@ def first_render_breakdown(page, url: str, timeout_s: float = 180.0, min_varianc
     (``load_s``: HTML, JavaScript, CSS), the websocket connected (``connected_s``), the panel
     showing the first candidate (``panel_s``: the scene's GUI messages applied) and a canvas that is
     no longer blank (``first_render_s``: points uploaded, shaders compiled, a frame drawn)."""
-    from viewer.browser_check import canvas_variance
+    from bench.browser import canvas_variance
 
     console: list[tuple[float, str]] = []
     t0 = time.monotonic()
@@ -131,7 +131,7 @@ def browser_benchmark(scene_args: list[str], presses: int = 20) -> dict[str, obj
     import tempfile
     from pathlib import Path
 
-    from viewer.browser_check import CHROMIUM, CHROMIUM_ARGS, serve_subprocess
+    from bench.browser import CHROMIUM, CHROMIUM_ARGS, serve_subprocess
 
     if not CHROMIUM.exists():
         return None
