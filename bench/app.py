@@ -8,6 +8,10 @@
   Target <= 1.5 s. ``scene_switch_warm_ms``: the same for a scene already loaded.
 - ``browser_first_render_s``: headless Chromium (software WebGL), from loading the page to a
   3D view that is not blank; None when Chromium is not installed.
+- ``browser_key_to_next_ms``: ``{"one": {"median", "p90"}, "two": {...}}``, key press (F) to the
+  panel showing the next candidate's id, measured in the page, one operator and two at once
+  (``bench/browser_latency.py``); ``browser_first_render``: the first visit's breakdown (page
+  loaded, websocket connected, first panel, first non-blank canvas, seconds from navigation).
 
 Scenes: the sample scenes when there are 1280 x 1024 ones, else synthetic bins of boxes written
 as point-map TIFFs. Scores: the default model when there is one, else the sampler's quality.
@@ -146,6 +150,7 @@ def _run(quick: bool) -> dict[str, Any]:
                 "scenes": "sample_scenes" if not str(paths[0]).startswith(tmp) else "synthetic 1280x1024 bins",
             }
             app_result["browser_first_render_s"] = _browser_first_render(server.get_port())
+            app_result.update(_browser_latency([str(paths[0])], presses=10 if quick else 20))
         finally:
             browser.close()
             server.stop()
@@ -157,6 +162,18 @@ def _wait_loaded(catalog: SceneCatalog, index: int, timeout_s: float = 60.0) -> 
     deadline = time.monotonic() + timeout_s
     while index < len(catalog) and not catalog.is_loaded(index) and time.monotonic() < deadline:
         time.sleep(0.05)
+
+
+def _browser_latency(scene_args: list[str], presses: int) -> dict[str, Any]:
+    """``browser_key_to_next_ms`` (one and two operators) and ``browser_first_render`` (where the
+    first render's time goes), on a ``binpick serve`` of its own; empty without Chromium."""
+    try:
+        from bench.browser_latency import browser_benchmark
+
+        return browser_benchmark(scene_args, presses) or {}
+    except Exception as error:  # a browser that did not start is a missing figure, not a failed bench
+        print(f"bench app: browser latency not measured ({error})", file=sys.stderr)
+        return {}
 
 
 def _browser_first_render(port: int) -> float | None:
