@@ -502,13 +502,7 @@ class LabelStore:
                 ).fetchone()
             if row is None:
                 return None
-            values = (int(row[1]), UNDO, operator, utc_now(), source, None, None, None, int(row[0]))
-            cursor = conn.execute(
-                "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
-                " failure_cause, undoes_event_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                values,
-            )
-            return LabelEvent(int(cursor.lastrowid or 0), *values)
+            return _append_undo(conn, int(row[1]), operator, source, int(row[0]))
 
         return self._write(undo)
 
@@ -528,13 +522,7 @@ class LabelStore:
             ).fetchone()
             if row is None:
                 return None
-            values = (int(row[0]), UNDO, str(row[1]), utc_now(), source, None, None, None, int(event_id))
-            cursor = conn.execute(
-                "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
-                " failure_cause, undoes_event_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                values,
-            )
-            return LabelEvent(int(cursor.lastrowid or 0), *values)
+            return _append_undo(conn, int(row[0]), str(row[1]), source, int(event_id))
 
         return self._write(undo)
 
@@ -1117,6 +1105,17 @@ def _where(*terms: tuple[str, Any]) -> tuple[str, tuple[Any, ...]]:
     if not used:
         return "", ()
     return "WHERE " + " AND ".join(f"{column} = ?" for column, _ in used), tuple(v for _, v in used)
+
+
+def _append_undo(conn: sqlite3.Connection, candidate_id: int, operator: str, source: str, event_id: int) -> LabelEvent:
+    """Append (inside the caller's write) the undo event that cancels event ``event_id``."""
+    values = (candidate_id, UNDO, operator, utc_now(), source, None, None, None, event_id)
+    cursor = conn.execute(
+        "INSERT INTO label_events (candidate_id, label, operator, created_at, source, model_version, note,"
+        " failure_cause, undoes_event_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        values,
+    )
+    return LabelEvent(int(cursor.lastrowid or 0), *values)
 
 
 def _stays_empty(path: Path, patience_s: float = 1.0) -> bool:
