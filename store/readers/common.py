@@ -27,7 +27,7 @@ MAX_PIXELS = 64 * 1024 * 1024
 MAX_FILE_BYTES = 512 * 1024 * 1024
 
 
-def check_regular_file(path: Path) -> int:
+def check_regular_file(path: Path, limit: int = MAX_FILE_BYTES) -> int:
     """Size in bytes of the regular file at ``path`` (symlinks followed), checked before anything is read.
 
     Refuses FIFOs, devices and sockets (reading them would block or never end) and files over
@@ -44,10 +44,8 @@ def check_regular_file(path: Path) -> int:
     if not stat.S_ISREG(info.st_mode):
         kind = "FIFO" if stat.S_ISFIFO(info.st_mode) else "socket" if stat.S_ISSOCK(info.st_mode) else "device"
         raise SceneFormatError(f"{path}: is a {kind}, not a regular file (binpick reads only files)")
-    if info.st_size > MAX_FILE_BYTES:
-        raise SceneFormatError(
-            f"{path}: {info.st_size:,} bytes, more than the {MAX_FILE_BYTES:,} a scene file may have"
-        )
+    if info.st_size > limit:
+        raise SceneFormatError(f"{path}: {info.st_size:,} bytes, more than the {limit:,} binpick reads from one file")
     return info.st_size
 
 
@@ -110,9 +108,9 @@ def sha256_bytes(*blobs: bytes) -> str:
     return digest.hexdigest()
 
 
-def read_bytes(path: Path) -> bytes:
+def read_bytes(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
     """The whole file at ``path`` (a regular file within :data:`MAX_FILE_BYTES`), or a one-line error."""
-    check_regular_file(path)
+    check_regular_file(path, limit)
     try:
         return path.read_bytes()
     except FileNotFoundError:

@@ -172,9 +172,7 @@ class _Members:
     def read(self, name: str, limit: int = MAX_MEMBER_BYTES) -> bytes:
         """The bytes of member ``name``, refused (before reading) above ``limit`` bytes."""
         if self.archive is None:
-            if (self.path / name).stat().st_size > limit:
-                raise SceneFormatError(f"{self.path / name}: {(self.path / name).stat().st_size:,} bytes, too large")
-            return common.read_bytes(self.path / name)
+            return common.read_bytes(self.path / name, limit)
         if self.sizes[name] > limit:
             raise SceneFormatError(f"{self.path}: member {name} claims {self.sizes[name]:,} bytes, too large")
         self.read_total += self.sizes[name]

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import sqlite3
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
+from playwright.sync_api import sync_playwright
 
-from bench.browser import CHROMIUM, canvas_variance, chromium_page, open_and_render, serve_subprocess
+from bench.browser import CHROMIUM, CHROMIUM_ARGS, canvas_variance, chromium_page, open_and_render, serve_subprocess
+from bench.browser_latency import key_to_next
 from store.read import find_scenes
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -56,16 +59,9 @@ def test_press_f_in_the_browser_labels_in_the_database(tmp_path):
 @pytest.mark.browser
 @pytest.mark.slow
 def test_two_operators_label_40_candidates_each_and_none_twice(tmp_path):
-    from collections import Counter
-
-    from bench.browser import CHROMIUM_ARGS
-    from bench.browser_latency import key_to_next
-
     assert CHROMIUM.exists(), f"{CHROMIUM} missing: apt-get install -y chromium"
     db = tmp_path / "labels.db"
     scene = a_sample_scene(tmp_path)
-    from playwright.sync_api import sync_playwright
-
     with serve_subprocess([str(scene), "--db", str(db), "--no-model"]) as served, sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:
