@@ -1,6 +1,6 @@
 """The one JSON reader and the one JSON normaliser of the project.
 
-- :func:`read_json`: a JSON file's parsed content; a missing file is a :class:`NotFoundError`, an
+- :func:`read_json` / :func:`parse_json`: a JSON file's (or bytes') parsed content; a missing file is a :class:`NotFoundError`, an
   unreadable one (permissions, not UTF-8, not JSON) the caller's error class, each one line
   naming the file.
 - :func:`json_safe`: any value made of dicts, lists, tuples, numpy arrays and scalars, paths and
@@ -30,11 +30,23 @@ def read_json(
     """
     path = Path(path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise NotFoundError(missing or f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as reason:
+    except OSError as reason:
         raise error(f"{path}: cannot read{' ' + what if what else ''} ({reason})") from None
+    return parse_json(raw, f"{path}: cannot read{' ' + what if what else ''}", error)
+
+
+def parse_json(raw: bytes, label: str, error: type[BinpickError] = BinpickError) -> Any:
+    """The parsed content of the JSON bytes ``raw`` (a file's or an archive member's): not UTF-8,
+    not JSON or nested too deeply to parse is one ``error``, ``"LABEL (reason)"``."""
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as reason:
+        raise error(f"{label} ({reason})") from None
+    except RecursionError:
+        raise error(f"{label} (JSON nested too deeply)") from None
 
 
 def json_safe(value: Any, finite: bool = True) -> Any:

@@ -6,13 +6,13 @@ usual row-major matrix. Lengths in the file are millimetres; what leaves this mo
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from store import jsonio
 from store.errors import SceneFormatError
 
 #: the largest JSON file (camera node, sidecar) parsed: a real Ensenso camera JSON is ~10 kB.
@@ -23,12 +23,7 @@ def parse_json(raw: bytes, where: Path | str) -> dict[str, Any]:
     """Parse JSON bytes into a dict, or raise :class:`SceneFormatError` naming ``where``."""
     if len(raw) > MAX_JSON_BYTES:
         raise SceneFormatError(f"{where}: {len(raw):,} bytes of JSON, more than the {MAX_JSON_BYTES:,} binpick parses")
-    try:
-        data = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise SceneFormatError(f"{where}: not valid JSON ({error})") from None
-    except RecursionError:
-        raise SceneFormatError(f"{where}: JSON nested too deeply to read") from None
+    data = jsonio.parse_json(raw, f"{where}: not valid JSON", SceneFormatError)
     if not isinstance(data, dict):
         raise SceneFormatError(f"{where}: expected a JSON object at the top level")
     return data

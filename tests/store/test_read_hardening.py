@@ -337,3 +337,13 @@ def test_an_encrypted_archive_member_is_one_line(tmp_path, capsys):
     path.write_bytes(bytes(raw))
     line = inspect_line(capsys, path)
     assert "locked.zip: member" in line and "encrypted" in line
+
+
+def test_every_json_file_nested_too_deeply_is_one_error_not_a_recursion_error(tmp_path):
+    from store.errors import ConfigError
+    from store.jsonio import read_json
+
+    path = tmp_path / "deep.gt.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ConfigError, match=r"deep\.gt\.json: cannot read ground truth \(JSON nested too deeply\)"):
+        read_json(path, "ground truth", ConfigError)
