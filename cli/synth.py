@@ -62,6 +62,9 @@ class SynthArgs:
     """Print a JSON summary instead of a line per part."""
     quiet: bool = False
     """No progress bar."""
+    resume: bool = False
+    """Skip scenes already written (their ground-truth sidecar, written last, exists): a stopped run
+    given the same arguments goes on where it stopped, with the same scenes."""
 
 
 def build_jobs(args: SynthArgs) -> list:
@@ -116,6 +119,13 @@ def build_jobs(args: SynthArgs) -> list:
     return jobs
 
 
+def pending_jobs(jobs: list) -> list:
+    """The jobs whose scene is not written yet (no ground-truth sidecar beside its file)."""
+    from sim.ground_truth import gt_path_for
+
+    return [job for job in jobs if not gt_path_for(job.path).is_file()]
+
+
 def prepare_out(out: Path) -> None:
     """Create ``out`` (and its parents) or raise a one-line :class:`ConfigError` saying why not."""
     if out.exists() and not out.is_dir():
@@ -134,6 +144,8 @@ def main(argv: list[str]) -> int:
 
     jobs = build_jobs(args)
     prepare_out(args.out)
+    if args.resume:
+        jobs = pending_jobs(jobs)
     try:
         results = run_jobs(jobs, args.workers, progress=not args.quiet)
     except OSError as error:
