@@ -474,7 +474,7 @@ def retrain(
         assert config.crop is not None and config.gripper is not None
         crop, gripper = config.crop, config.gripper.to_dict()
         widths = config.widths or NetConfig().widths
-        net = build_net(NetConfig(crop_size=crop.size_px, widths=widths), seed=config.seed)
+        net = build_net(NetConfig(crop_size=crop.size_px, widths=widths, in_channels=crop.channels), seed=config.seed)
     else:
         if parent is None:
             raise ConfigError("retrain: give a parent checkpoint to fine-tune, or train from scratch")

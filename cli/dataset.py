@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import tyro
 
@@ -36,6 +37,12 @@ class DatasetArgs:
     approach dots tilted by up to about 30 degrees fall inside the crop)."""
     depth_range_m: float = 0.05
     """Height above / below the grasp centre that maps to +1 / -1 in a crop."""
+    encoding: Literal["height", "height+validity"] = "height+validity"
+    """Crop channels: the height alone (version 1) or the height and the valid share of depth (model.crops)."""
+    antialias: bool = True
+    """Average depth over the image pixels each crop pixel covers before sampling (area filter)."""
+    hole_value: float | None = None
+    """Height value of pixels without depth (default: 0 with the validity channel, -1 without)."""
     max_candidates: int = 2000
     """At most this many candidates per scene."""
     seed: int = 0
@@ -58,6 +65,9 @@ class DatasetArgs:
     """Print meta.json's counts as JSON."""
     quiet: bool = False
     """No progress bar."""
+    resume: bool = False
+    """Work in a hidden partial folder beside --out, saved every 32 scenes; a stopped run started again
+    with the same arguments goes on where it stopped."""
 
 
 def main(argv: list[str]) -> int:
@@ -82,7 +92,17 @@ def main(argv: list[str]) -> int:
     gripper = Gripper.load(args.gripper)
     extent = args.crop_extent_m if args.crop_extent_m is not None else 2.0 * gripper.opening_max_m
     config = DatasetConfig(
-        crop=CropConfig(size_px=args.crop_size, extent=extent, scale="metric", depth_range_m=args.depth_range_m),
+        crop=CropConfig(
+            size_px=args.crop_size,
+            extent=extent,
+            scale="metric",
+            depth_range_m=args.depth_range_m,
+            invalid_value=args.hole_value
+            if args.hole_value is not None
+            else (-1.0 if args.encoding == "height" else 0.0),
+            encoding=args.encoding,
+            antialias=args.antialias,
+        ),
         gripper=gripper,
         sampler=SamplerConfig(max_candidates=args.max_candidates, seed=args.seed),
         labels=LabelConfig(approach_samples=args.approach_samples, max_tilt_deg=args.max_tilt_deg),
@@ -94,7 +114,13 @@ def main(argv: list[str]) -> int:
         paths = paths[: args.limit]
     try:
         meta = build_dataset(
-            paths, args.out, config, workers=args.workers, progress=not args.quiet, previews=args.previews
+            paths,
+            args.out,
+            config,
+            workers=args.workers,
+            progress=not args.quiet,
+            previews=args.previews,
+            resume=args.resume,
         )
     except OSError as error:
         raise ConfigError(f"--out: cannot write {args.out} ({error.strerror or error})") from None

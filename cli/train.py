@@ -46,6 +46,9 @@ class TrainArgs:
     """Override the recipe's learning rate."""
     max_minutes: float | None = None
     """Stop (resumably) after this many minutes of training."""
+    patience: int | None = None
+    """Early stopping: stop when this many epochs in a row bring no better validation score
+    (stage 1 AP, stage 2 mean approach error); the best epoch's weights are kept (default: the recipe's)."""
     seed: int | None = None
     """Seed for weights, shuffling, augmentation and the split by scene (default 0)."""
     val_fraction: float | None = None
@@ -79,6 +82,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
         batch_size=args.batch_size,
         lr=args.lr,
         max_minutes=args.max_minutes,
+        patience=args.patience,
         seed=args.seed,
         val_fraction=args.val_fraction,
         threads=args.threads,
@@ -86,10 +90,14 @@ def train(args: TrainArgs) -> dict[str, Any]:
     data = load_stage(args.data, args.stage)
     if data.crop_size != crop.size_px:
         raise ConfigError(f"{args.data}: crops are {data.crop_size} px but meta.json says crop.size_px {crop.size_px}")
+    if data.channels != crop.channels:
+        raise ConfigError(
+            f"{args.data}: crops have {data.channels} channel(s) but meta.json's crop encoding "
+            f"{crop.encoding!r} has {crop.channels}"
+        )
     if args.stage == 1:
-        net_config = NetConfig(crop_size=crop.size_px)
-        if args.widths:
-            net_config = NetConfig(crop_size=crop.size_px, widths=args.widths)
+        widths = args.widths or NetConfig().widths
+        net_config = NetConfig(crop_size=crop.size_px, widths=widths, in_channels=crop.channels)
         net = build_net(net_config, seed=config.seed)
         previous: dict[str, Any] = {"metrics": {}, "training": {}, "data": {}}
     else:

@@ -127,15 +127,26 @@ def read_meta(folder: Path | str) -> dict[str, Any]:
     return meta
 
 
-def _check_crop(crop: dict[str, Any], where: Path) -> None:
+def _check_crop(crop: dict[str, Any], where: Path) -> dict[str, Any]:
+    """The stored crop configuration, complete: fields stored before they existed take their
+    version-1 defaults (one-channel height, no area filter), so an old checkpoint reads as trained."""
     from model.crops import CropConfig
 
     try:
-        CropConfig.from_dict(crop)
+        return CropConfig.from_dict(crop).to_dict()
     except ConfigError as error:
         raise ConfigError(f"{where}: {error}") from None
     except TypeError as error:  # a field CropConfig does not take
         raise ConfigError(f"{where}: crop: {error}") from None
+
+
+def _check_channels(net: NetConfig, crop: dict[str, Any], where: Path) -> None:
+    channels = 2 if crop.get("encoding") == "height+validity" else 1
+    if net.in_channels != channels:
+        raise ConfigError(
+            f"{where}: net.in_channels is {net.in_channels} but crop encoding {crop.get('encoding')!r} gives "
+            f"{channels} channel(s)"
+        )
 
 
 def load_checkpoint(
@@ -154,12 +165,16 @@ def load_checkpoint(
     folder = _folder(folder)
     meta = read_meta(folder)
     net_config = NetConfig.from_dict(meta["net"], origin=f"{folder / META}: net")
-    _check_crop(meta["crop"], folder / META)  # before the network is built: every size is checked first
+    meta["crop"] = _check_crop(meta["crop"], folder / META)  # before the network is built: sizes checked first
+    _check_channels(net_config, meta["crop"], folder / META)
     differences = []
     if expect_net is not None:
         differences += _differences("net", net_config.to_dict(), expect_net.to_dict())
     if expect_crop is not None:
-        differences += _differences("crop", meta["crop"], _plain(expect_crop))
+        expected_crop = _plain(expect_crop)
+        if isinstance(expected_crop, dict):
+            expected_crop = _check_crop(expected_crop, Path("expected configuration"))
+        differences += _differences("crop", meta["crop"], expected_crop)
     if expect_gripper is not None:
         differences += _differences("gripper", meta["gripper"], _plain(expect_gripper))
     if differences:

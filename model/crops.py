@@ -22,6 +22,22 @@ so 0 is the grasp centre's depth, +1 is ``depth_range_m`` (or more) nearer the c
 neighbour lying on top), -1 is that much (or more) farther (the bin floor). Depth is resampled
 bilinearly; a crop pixel whose interpolation touches a hole (or lies outside the image) gets
 ``invalid_value``: holes are never smeared into made-up depth. ``CropConfig.to_dict`` is stored with every model checkpoint.
+
+Two encodings (``CropConfig.encoding``):
+
+- ``"height"`` (version 1, every checkpoint written before the field): one channel, holes at
+  ``invalid_value`` (-1 then: a stereo shadow reads "as far down as the bin floor").
+- ``"height+validity"`` (version 2): channel 0 the height as above (holes at ``invalid_value``,
+  0 for the models trained on it: "no information", not "far below"), channel 1 the share of valid
+  depth under the crop pixel, in [0, 1] (0 outside the image), so the network tells a hole from
+  free space.
+
+Area filtering (``CropConfig.antialias``): a crop pixel covers ``s`` x ``s`` image pixels (``s``
+about 4-5 for a 48 px crop of 0.12 m at 0.55 m on the N35); bilinear sampling alone reads one
+2 x 2 neighbourhood of them (aliasing stereo noise into the crop). With ``antialias`` the depth is
+first averaged over valid pixels in a ``round(s)`` box (the validity channel is the box's valid
+share), then sampled bilinearly; candidates are grouped by their box size, so one box filter of
+the image serves a group.
 """
 
 from __future__ import annotations
@@ -37,6 +53,8 @@ from store.errors import ConfigError, check_fields
 from store.scene import Scene
 
 Scale = Literal["metric", "pixel"]
+Encoding = Literal["height", "height+validity"]
+ENCODINGS: tuple[str, ...] = ("height", "height+validity")
 Method = Literal["remap", "grid_sample", "warp_affine"]
 _CV_MAX_ROWS = 32767
 
@@ -50,8 +68,14 @@ class CropConfig:
         or image pixels (``scale="pixel"``).
     scale: ``"metric"`` or ``"pixel"`` (see the module docstring).
     depth_range_m: the height above / below the grasp centre that maps to +1 / -1.
-    invalid_value: the value of pixels without valid depth (holes, outside the image); the
-        default -1 reads "nothing measured here, as far as the bin floor".
+    invalid_value: the height value of pixels without valid depth (holes, outside the image); -1
+        (version 1) reads "nothing measured here, as far as the bin floor".
+    encoding: ``"height"`` (one channel) or ``"height+validity"`` (a second channel: the valid
+        share of depth under each crop pixel); see the module docstring.
+    antialias: average depth over the image pixels a crop pixel covers before sampling.
+
+    The defaults of ``encoding`` and ``antialias`` are version 1's, so a checkpoint stored without
+    them reads as it was trained; :meth:`version2` is what new datasets and models use.
     """
 
     size_px: int
@@ -59,6 +83,8 @@ class CropConfig:
     scale: Scale = "metric"
     depth_range_m: float = 0.05
     invalid_value: float = -1.0
+    encoding: Encoding = "height"
+    antialias: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.size_px, bool) or not isinstance(self.size_px, int) or not 8 <= self.size_px <= 1024:
@@ -69,6 +95,26 @@ class CropConfig:
         _positive("depth_range_m", self.depth_range_m)
         if not isinstance(self.invalid_value, int | float) or not np.isfinite(self.invalid_value):
             raise ConfigError(f"crop: invalid_value must be a finite number, got {self.invalid_value!r}")
+        if self.encoding not in ENCODINGS:
+            raise ConfigError(f"crop: encoding must be one of {', '.join(ENCODINGS)}, got {self.encoding!r}")
+        if not isinstance(self.antialias, bool):
+            raise ConfigError(f"crop: antialias must be true or false, got {self.antialias!r}")
+
+    @property
+    def channels(self) -> int:
+        """Input channels of the crops: 1 (height) or 2 (height, validity)."""
+        return 2 if self.encoding == "height+validity" else 1
+
+    @classmethod
+    def version2(cls, size_px: int, extent: float, **kwargs: Any) -> CropConfig:
+        """A metric crop of the second encoding: height with holes at 0, a validity channel, area filtered."""
+        values: dict[str, Any] = {
+            "scale": "metric",
+            "invalid_value": 0.0,
+            "encoding": "height+validity",
+            "antialias": True,
+        }
+        return cls(size_px=size_px, extent=float(extent), **{**values, **kwargs})
 
     @classmethod
     def for_gripper(cls, opening_max_m: float, size_px: int = 64, margin: float = 1.5, **kwargs: Any) -> CropConfig:
@@ -175,7 +221,8 @@ def invert_affines(affines: np.ndarray) -> np.ndarray:
 class Crops:
     """A batch of grasp images and the maps between their pixels and the scene's image pixels.
 
-    images: (N, 1, S, S) float32 normalised depth (see the module docstring).
+    images: (N, C, S, S) float32: C = ``config.channels``, normalised height (and validity), see
+        the module docstring.
     image_to_crop: (N, 2, 3) float64; crop_to_image: (N, 2, 3) float64.
     center_depth_m: (N,) float64 depth of each grasp centre (the normalisation's zero).
     config: the :class:`CropConfig` used.
@@ -202,7 +249,7 @@ class Crops:
 def extract_crops(scene: Scene, grasps: GraspLike, config: CropConfig, method: Method = "warp_affine") -> Crops:
     """Grasp images of ``grasps`` (``Candidates`` or ``GraspRectangles``) on ``scene``.
 
-    Returns :class:`Crops` with images (N, 1, S, S) float32. ``method`` picks the resampler:
+    Returns :class:`Crops` with images (N, C, S, S) float32. ``method`` picks the resampler:
     "warp_affine" (one small S x S cv2.warpAffine per candidate; the fastest measured here, see
     ``binpick bench``), "remap" (one cv2.remap on stacked per-candidate maps) or "grid_sample"
     (torch); they agree to float32 rounding of the sampling positions.
@@ -226,22 +273,58 @@ def sample_crops(
     """Resample and normalise crops.
 
     depth: (H, W) metres; valid: (H, W) bool; crop_to_image: (N, 2, 3); center_depth_m: (N,).
-    Returns (N, 1, S, S) float32.
+    Returns (N, C, S, S) float32, C = ``config.channels``.
     """
     S = config.size_px
     n = len(crop_to_image)
     if n == 0:
-        return np.zeros((0, 1, S, S), np.float32)
+        return np.zeros((0, config.channels, S, S), np.float32)
     if method not in ("remap", "grid_sample", "warp_affine"):
         raise ValueError(f"method: expected 'remap', 'grid_sample' or 'warp_affine', got {method!r}")
-    # NaN at holes and outside: bilinear interpolation then marks every crop pixel that touches one
-    depth_nan = np.where(valid, depth, np.float32(np.nan)).astype(np.float32, copy=False)
-    # crops in image-row order read the source image with far fewer cache misses
-    order = np.argsort(crop_to_image[:, 1, 2], kind="stable")
     sample = {"remap": _sample_remap, "grid_sample": _sample_grid_sample, "warp_affine": _sample_warp_affine}[method]
     z = np.empty((n, S, S), np.float32)
-    z[order] = sample(depth_nan, crop_to_image[order], S)
-    return _normalise(z, np.asarray(center_depth_m, dtype=np.float32), config)[:, None]
+    share = np.empty((n, S, S), np.float32) if config.channels == 2 else None
+    for box, group in _box_groups(crop_to_image, config.antialias):  # a few groups per scene
+        depth_nan, valid_share = _source_images(depth, valid, box)
+        # crops in image-row order read the source image with far fewer cache misses
+        index = group[np.argsort(crop_to_image[group, 1, 2], kind="stable")]
+        z[index] = sample(depth_nan, crop_to_image[index], S)
+        if share is not None:
+            share[index] = np.nan_to_num(sample(valid_share, crop_to_image[index], S), nan=0.0)
+    height = _normalise(z, np.asarray(center_depth_m, dtype=np.float32), config)
+    if share is None:
+        return height[:, None]
+    return np.stack([height, np.clip(share, 0.0, 1.0)], axis=1)
+
+
+def crop_pixel_scale(crop_to_image: np.ndarray) -> np.ndarray:
+    """(N, 2, 3) -> (N,) image pixels per crop pixel (the length of a crop pixel's x step)."""
+    return np.hypot(crop_to_image[:, 0, 0], crop_to_image[:, 1, 0])
+
+
+def _box_groups(crop_to_image: np.ndarray, antialias: bool) -> list[tuple[int, np.ndarray]]:
+    """[(box size in image pixels, indices of the crops using it)]: 1 (no filter) for all without
+    ``antialias``, else ``round(s)`` per crop."""
+    if not antialias:
+        return [(1, np.arange(len(crop_to_image)))]
+    box = np.maximum(1, np.rint(crop_pixel_scale(crop_to_image))).astype(np.int64)
+    return [(int(k), np.flatnonzero(box == k)) for k in np.unique(box)]
+
+
+def _source_images(depth: np.ndarray, valid: np.ndarray, box: int) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) depth and validity -> (depth float32 with NaN where nothing is valid, valid share
+    float32 in [0, 1]), both averaged over a ``box`` x ``box`` window when ``box`` > 1 (depth over
+    its valid pixels only)."""
+    share = valid.astype(np.float32)
+    if box <= 1:
+        return np.where(valid, depth, np.float32(np.nan)).astype(np.float32, copy=False), share
+    filled = np.where(valid, depth, 0.0).astype(np.float32)
+    share = cv2.boxFilter(share, -1, (box, box), normalize=True, borderType=cv2.BORDER_REFLECT)
+    total = cv2.boxFilter(filled, -1, (box, box), normalize=True, borderType=cv2.BORDER_REFLECT)
+    seen = share > 1e-4
+    mean = np.full(depth.shape, np.nan, np.float32)
+    np.divide(total, share, out=mean, where=seen)
+    return mean, np.where(seen, share, np.float32(0.0))
 
 
 def _normalise(z: np.ndarray, center_depth_m: np.ndarray, config: CropConfig) -> np.ndarray:

@@ -3,9 +3,9 @@
 A dataset folder::
 
     meta.json                    {"crop": CropConfig dict, "gripper": Gripper dict, "parts": [...], "seed": ...}
-    stage1/shard-00000.npz       crops float16 (N, 1, S, S), label uint8 (N,) (1 feasible),
+    stage1/shard-00000.npz       crops float16 (N, C, S, S) (C = crop.channels: 1 height, 2 height + validity), label uint8 (N,) (1 feasible),
                                  scene <U64 (N,) scene id, part <U32 (N,)
-    stage2/shard-00000.npz       crops float16 (N, 1, S, S), target_uv float32 (N, 2) crop pixel (col, row)
+    stage2/shard-00000.npz       crops float16 (N, C, S, S) (C = crop.channels: 1 height, 2 height + validity), target_uv float32 (N, 2) crop pixel (col, row)
                                  of the approach label, sub-pixel (older datasets: int16, read as
                                  float32), scene, part
 
@@ -47,7 +47,7 @@ class DatasetMeta:
 
 @dataclass(frozen=True, eq=False)
 class CropSet:
-    """Crops of one stage. crops: (N, 1, S, S) float16; label: (N,) uint8 (stage 1) or None;
+    """Crops of one stage. crops: (N, C, S, S) float16 (C: 1 height, 2 height and validity); label: (N,) uint8 (stage 1) or None;
     target_uv: (N, 2) float32 sub-pixel (stage 2) or None; scene, part: (N,) str."""
 
     crops: np.ndarray
@@ -62,6 +62,10 @@ class CropSet:
     @property
     def crop_size(self) -> int:
         return int(self.crops.shape[-1])
+
+    @property
+    def channels(self) -> int:
+        return int(self.crops.shape[1])
 
     def subset(self, index: np.ndarray) -> CropSet:
         return CropSet(
@@ -123,9 +127,9 @@ def load_stage(folder: Path | str, stage: int) -> CropSet:
         for k, a in arrays.items():
             columns[k].append(a)
     merged = {k: np.concatenate(v) for k, v in columns.items()}
-    sizes = {a.shape[-1] for a in columns["crops"]}
+    sizes = {a.shape[1:] for a in columns["crops"]}
     if len(sizes) != 1:
-        raise DatasetError(f"{folder}: shards of stage {stage} have different crop sizes {sorted(sizes)}")
+        raise DatasetError(f"{folder}: shards of stage {stage} have different crop shapes {sorted(sizes)}")
     return CropSet(
         crops=merged["crops"].astype(np.float16, copy=False),
         scene=merged["scene"].astype(str),
@@ -137,8 +141,8 @@ def load_stage(folder: Path | str, stage: int) -> CropSet:
 
 def _check_shard(shard: Path, arrays: dict[str, np.ndarray], stage: int) -> None:
     crops = arrays["crops"]
-    if crops.ndim != 4 or crops.shape[1] != 1 or crops.shape[2] != crops.shape[3]:
-        raise DatasetError(f"{shard}: crops must be (N, 1, S, S), got {crops.shape}")
+    if crops.ndim != 4 or crops.shape[1] not in (1, 2) or crops.shape[2] != crops.shape[3]:
+        raise DatasetError(f"{shard}: crops must be (N, 1 or 2, S, S), got {crops.shape}")
     n = len(crops)
     for k, a in arrays.items():
         if len(a) != n:

@@ -92,10 +92,10 @@ class GraspModel:
         return self._scorer
 
     def _batches(self, images: np.ndarray):
-        s = self.crop.size_px
+        s, c = self.crop.size_px, self.crop.channels
         x = np.asarray(images, dtype=np.float32)
-        if x.ndim != 4 or x.shape[1:] != (1, s, s):
-            raise ValueError(f"images: expected (N, 1, {s}, {s}), got {x.shape}")
+        if x.ndim != 4 or x.shape[1:] != (c, s, s):
+            raise ValueError(f"images: expected (N, {c}, {s}, {s}), got {x.shape}")
         for start in range(0, len(x), self.batch_size):
             batch = torch.from_numpy(np.ascontiguousarray(x[start : start + self.batch_size])).to(self.device)
             if self.device.type == "cpu":
@@ -104,13 +104,13 @@ class GraspModel:
 
     @torch.inference_mode()
     def score_crops(self, images: np.ndarray) -> np.ndarray:
-        """(N, 1, S, S) crops -> (N,) float32 feasibility probabilities (quality head only)."""
+        """(N, C, S, S) crops -> (N,) float32 feasibility probabilities (quality head only)."""
         out = [torch.sigmoid(self.scorer.quality(b)).float().cpu().numpy() for b in self._batches(images)]
         return np.concatenate(out) if out else np.zeros(0, np.float32)
 
     @torch.inference_mode()
     def heatmaps(self, images: np.ndarray) -> np.ndarray:
-        """(N, 1, S, S) crops -> (N, S, S) float32 approach-dot probabilities (pose decoder)."""
+        """(N, C, S, S) crops -> (N, S, S) float32 approach-dot probabilities (pose decoder)."""
         out = [torch.sigmoid(self.scorer.heatmap(b)).float().cpu().numpy() for b in self._batches(images)]
         s = self.crop.size_px
         return np.concatenate(out) if out else np.zeros((0, s, s), np.float32)
@@ -203,12 +203,7 @@ def approach_for(
     dot_crop = heatmap_peaks(maps)
     center = chosen.center_m.astype(np.float64)
     closing = chosen.closing_m
-    if model.approach.representation == CROP_ORTHOGRAPHIC:
-        v = lift_orthographic_dot(
-            dot_crop, chosen.angle_rad, closing, model.approach, model.crop.size_px, gripper.approach_length_m
-        )
-    else:  # version 1: as the checkpoint was trained
-        v = approach_from_crop_dot(dot_crop, c2i, center, closing, scene.camera, gripper.approach_length_m)
+    v = lift_crop_dots(model, scene, chosen, dot_crop, c2i, gripper)
     clamped = np.zeros(len(index), bool)
     if max_tilt_rad is not None:
         v, clamped = clamp_tilt(v, closing, max_tilt_rad)
@@ -223,6 +218,27 @@ def approach_for(
         approach=T[:, :3, 2].copy(),
         T_camera_gripper=T,
         tilt_clamped=clamped,
+    )
+
+
+def lift_crop_dots(
+    model: GraspModel,
+    scene: Scene,
+    chosen: Candidates,
+    dot_crop: np.ndarray,
+    crop_to_image: np.ndarray,
+    gripper: Gripper,
+) -> np.ndarray:
+    """(K, 2) crop pixels of approach dots of the K ``chosen`` candidates -> (K, 3) approach vectors v
+    (camera frame, length L), in the model's representation (:mod:`model.approach`)."""
+    center = chosen.center_m.astype(np.float64)
+    if model.approach.representation == CROP_ORTHOGRAPHIC:
+        return lift_orthographic_dot(
+            dot_crop, chosen.angle_rad, chosen.closing_m, model.approach, model.crop.size_px, gripper.approach_length_m
+        )
+    # version 1: as the checkpoint was trained
+    return approach_from_crop_dot(
+        dot_crop, crop_to_image, center, chosen.closing_m, scene.camera, gripper.approach_length_m
     )
 
 

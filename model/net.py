@@ -1,7 +1,7 @@
 """The grasp CNN: one feature extractor, a grasp-quality head and a grasp-pose (approach) decoder.
 
-Input: crops (N, 1, S, S) float32, the normalised depth of :mod:`model.crops`, the grasp
-rectangle centred and horizontal. Outputs are *logits*; apply a sigmoid for probabilities.
+Input: crops (N, C, S, S) float32, the normalised depth (C = 1) or depth and validity (C = 2) of
+:mod:`model.crops`, the grasp rectangle centred and horizontal. Outputs are *logits*; apply a sigmoid for probabilities.
 
 - feature extractor: a stem convolution, then 4 stages x 2 residual blocks, strides 1, 2, 2, 2
   (resolutions S, S/2, S/4, S/8), widths ``NetConfig.widths``.
@@ -52,11 +52,14 @@ class NetConfig:
         (three stride-2 stages and three x2 up-samplings must come back to S).
     widths: channels of the 4 extractor stages (the decoder mirrors stages 3, 2, 1).
     dense: units of the quality head's two dense layers (the paper: 512, 256).
+    in_channels: input channels, the crop encoding's (:attr:`model.crops.CropConfig.channels`);
+        1 for every checkpoint stored without the field.
     """
 
     crop_size: int = 48
     widths: tuple[int, int, int, int] = (8, 16, 32, 64)
     dense: tuple[int, int] = (512, 256)
+    in_channels: int = 1
 
     def __post_init__(self) -> None:
         if not _integer_in(self.crop_size, 16, MAX_CROP_SIZE) or self.crop_size % 8:
@@ -69,6 +72,8 @@ class NetConfig:
         dense = tuple(self.dense)
         if len(dense) != 2 or not all(_integer_in(d, 1, MAX_DENSE) for d in dense):
             raise ConfigError(f"NetConfig.dense must be 2 integers in 1..{MAX_DENSE}, got {self.dense!r}")
+        if not _integer_in(self.in_channels, 1, 8):
+            raise ConfigError(f"NetConfig.in_channels must be an integer in 1..8, got {self.in_channels!r}")
         object.__setattr__(self, "widths", widths)
         object.__setattr__(self, "dense", dense)
 
@@ -93,12 +98,12 @@ class NetConfig:
             raise ConfigError(f"{origin}: {error}") from None
 
 
-
 def pick_device(device: str | torch.device | None = None) -> torch.device:
     """``device`` if given, else CUDA when available, else the CPU."""
     if device:
         return torch.device(device)
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
 
 class ResidualBlock(nn.Module):
     """conv3x3-BN-ReLU-conv3x3-BN plus a shortcut (1x1 conv + BN when the shape changes), then ReLU.
@@ -128,12 +133,13 @@ def _stage(c_in: int, c_out: int, stride: int) -> nn.Sequential:
 
 
 class FeatureExtractor(nn.Module):
-    """(N, 1, S, S) -> the 4 stage outputs [(N, w1, S, S), (N, w2, S/2, S/2), (N, w3, S/4, S/4), (N, w4, S/8, S/8)]."""
+    """(N, C, S, S) -> the 4 stage outputs [(N, w1, S, S), (N, w2, S/2, S/2), (N, w3, S/4, S/4), (N, w4, S/8, S/8)]."""
 
-    def __init__(self, widths: tuple[int, int, int, int]) -> None:
+    def __init__(self, widths: tuple[int, int, int, int], in_channels: int = 1) -> None:
         super().__init__()
         w1, w2, w3, w4 = widths
-        self.stem = nn.Sequential(nn.Conv2d(1, w1, 3, padding=1, bias=False), nn.BatchNorm2d(w1), nn.ReLU(inplace=True))
+        stem = nn.Conv2d(in_channels, w1, 3, padding=1, bias=False)
+        self.stem = nn.Sequential(stem, nn.BatchNorm2d(w1), nn.ReLU(inplace=True))
         self.stages = nn.ModuleList([_stage(w1, w1, 1), _stage(w1, w2, 2), _stage(w2, w3, 2), _stage(w3, w4, 2)])
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
@@ -204,26 +210,26 @@ class GraspNet(nn.Module):
     def __init__(self, config: NetConfig) -> None:
         super().__init__()
         self.config = config
-        self.extractor = FeatureExtractor(config.widths)
+        self.extractor = FeatureExtractor(config.widths, config.in_channels)
         self.quality_head = QualityHead(config.widths[3], config.dense)
         self.pose_decoder = PoseDecoder(config.widths)
         self.pose_decoder.init_prior(config.crop_size**2)
 
     def check_input(self, crops: torch.Tensor) -> None:
-        s = self.config.crop_size
-        if crops.ndim != 4 or crops.shape[1:] != (1, s, s):
-            raise ValueError(f"crops: expected (N, 1, {s}, {s}), got {tuple(crops.shape)}")
+        s, c = self.config.crop_size, self.config.in_channels
+        if crops.ndim != 4 or crops.shape[1:] != (c, s, s):
+            raise ValueError(f"crops: expected (N, {c}, {s}, {s}), got {tuple(crops.shape)}")
 
     def quality(self, crops: torch.Tensor) -> torch.Tensor:
-        """(N, 1, S, S) -> (N,) feasibility logits (the extractor and the quality head only)."""
+        """(N, C, S, S) -> (N,) feasibility logits (the extractor and the quality head only)."""
         return self.quality_head(self.extractor(crops)[3])
 
     def heatmap(self, crops: torch.Tensor) -> torch.Tensor:
-        """(N, 1, S, S) -> (N, S, S) approach-dot logits."""
+        """(N, C, S, S) -> (N, S, S) approach-dot logits."""
         return self.pose_decoder(self.extractor(crops))
 
     def forward(self, crops: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, 1, S, S) -> (quality logits (N,), heatmap logits (N, S, S))."""
+        """(N, C, S, S) -> (quality logits (N,), heatmap logits (N, S, S))."""
         features = self.extractor(crops)
         return self.quality_head(features[3]), self.pose_decoder(features)
 

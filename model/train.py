@@ -71,6 +71,9 @@ class TrainConfig:
         (:func:`model.loss.heatmap_loss`); 0 = the paper's plain focal loss.
     val_fraction: share of scenes held out; seed: weights, shuffling, augmentation, split.
     max_minutes: stop (resumably) after this much training time; None for no limit.
+    patience: early stopping: stop once this many epochs in a row have not improved the validation
+        score (stage 1: average precision; stage 2: mean approach-angle error, else mean peak
+        error); the best epoch's weights are kept either way. None: run every epoch.
     threads: torch CPU threads; None: every core this process may use.
     """
 
@@ -90,6 +93,7 @@ class TrainConfig:
     val_fraction: float = 0.15
     seed: int = 0
     max_minutes: float | None = None
+    patience: int | None = None
     threads: int | None = None
 
     def __post_init__(self) -> None:
@@ -117,6 +121,8 @@ class TrainConfig:
             )
         if self.target_sigma_px < 0:
             raise ConfigError(f"train config {self.name!r}: target_sigma_px must be >= 0, got {self.target_sigma_px!r}")
+        if self.patience is not None and (isinstance(self.patience, bool) or self.patience < 1):
+            raise ConfigError(f"train config {self.name!r}: patience must be >= 1, got {self.patience!r}")
         if self.threads is not None and self.threads < 1:
             raise ConfigError(f"train config {self.name!r}: threads must be >= 1, got {self.threads!r}")
 
@@ -156,6 +162,7 @@ def named_config(name: str, stage: int, **overrides: Any) -> TrainConfig:
             augment_flips=True,
             negatives_per_positive=4.0 if stage == 1 else None,
             target_sigma_px=2.0 if stage == 2 else 0.0,
+            patience=4 if stage == 1 else 5,
         )
     else:
         raise ConfigError(f"unknown training configuration {name!r}; choose 'paper' or 'default'")
@@ -183,6 +190,7 @@ class StageResult:
     epochs_done: int
     finished: bool
     seconds: float
+    stopped_early: bool = False
 
 
 def flip_batch(
@@ -337,9 +345,12 @@ def recalibrate_batchnorm(
 
 
 def _score(stage: int, metrics: dict[str, Any]) -> float:
-    """Higher is better: AP for stage 1, minus the mean peak error for stage 2."""
+    """Higher is better: AP for stage 1; stage 2 minus the mean approach-angle error (minus the mean
+    peak error when the angle cannot be computed)."""
     if stage == 1:
         value = metrics.get("average_precision", float("nan"))
+    elif "angle_error_deg_mean" in metrics:
+        value = -metrics["angle_error_deg_mean"]
     else:
         value = -metrics.get("peak_error_px_mean", float("nan"))
     return -math.inf if value is None or math.isnan(value) else float(value)
@@ -366,6 +377,8 @@ def train_stage(
     stage = config.stage
     if data.crop_size != net.config.crop_size:
         raise ConfigError(f"data crops are {data.crop_size} px, the network's crop_size is {net.config.crop_size}")
+    if data.channels != net.config.in_channels:
+        raise ConfigError(f"data crops have {data.channels} channel(s), the network takes {net.config.in_channels}")
     if (stage == 1 and data.label is None) or (stage == 2 and data.target_uv is None):
         raise ConfigError(f"data has no labels for stage {stage}")
     device = device or pick_device()
@@ -416,8 +429,9 @@ def train_stage(
     started = time.perf_counter()
     budget_s = None if config.max_minutes is None else config.max_minutes * 60.0
     finished = True
+    stopped_early = bool(history) and stalled_epochs(history) >= (config.patience or config.epochs + 1)
     epoch = start_epoch
-    for epoch in range(start_epoch, config.epochs):
+    for epoch in range(start_epoch, start_epoch if stopped_early else config.epochs):
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
         order = _epoch_order(config, labels, generator)
         _set_modes(net, stage)
@@ -458,15 +472,24 @@ def train_stage(
         row = {"epoch": epoch + 1, "train_loss": total / max(seen, 1), "crops": seen, **_flat(metrics)}
         history.append(row)
         score = _score(stage, metrics)
-        if score > best_score or best_state is None:
+        improved = score > best_score or best_state is None
+        if improved:
             best_score = score
             best_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+        row["best"] = float(improved)
         if state_path is not None and not out_of_time:
             _save_state(state_path, net, optimizer, config, epoch + 1, history, best_score, best_state)
         if log:
             log(_describe_row(stage, row))
         if out_of_time:
             finished = False
+            break
+        if stalled_epochs(history) >= (config.patience or config.epochs + 1) and len(val_set):
+            stopped_early = True
+            if log:
+                log(
+                    f"stage {stage}: early stop after epoch {epoch + 1} ({config.patience} epochs without a better score)"
+                )
             break
     if best_state is not None and len(val_set):
         net.load_state_dict(best_state)
@@ -484,9 +507,18 @@ def train_stage(
         history=history,
         split=split,
         epochs_done=done,
-        finished=finished and done >= config.epochs,
+        finished=finished and (done >= config.epochs or stopped_early),
+        stopped_early=stopped_early,
         seconds=time.perf_counter() - started,
     )
+
+
+def stalled_epochs(history: list[dict[str, Any]]) -> int:
+    """Epochs since the last one that improved the validation score (``best`` in the history rows)."""
+    for back, row in enumerate(reversed(history)):
+        if row.get("best", True):
+            return back
+    return len(history)
 
 
 def _flat(metrics: dict[str, Any]) -> dict[str, float]:

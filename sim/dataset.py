@@ -10,11 +10,11 @@ The dataset folder (read by :mod:`model.data`)::
     meta.json              {"crop": CropConfig dict, "gripper": Gripper dict, "parts": [names],
                             "seed": sampler seed, "sampler": ..., "labels": LabelConfig dict,
                             "scenes": [...], "counts": {...}}
-    stage1/shard-00000.npz crops float16 (N, 1, S, S), label uint8 (N,) (1 = feasible),
+    stage1/shard-00000.npz crops float16 (N, C, S, S) (C = crop.channels: 1 height, 2 height + validity), label uint8 (N,) (1 = feasible),
                            scene <U64 (N,), part <U32 (N,); also reason uint8 (N,) (index into
                            sim.labels.REASONS), feasible_4dof uint8 (N,) (straight down
                            succeeds), reason_4dof uint8 (N,), candidate_id int64 (N,)
-    stage2/shard-00000.npz crops float16 (N, 1, S, S), target_uv float32 (N, 2) crop pixel (col, row), sub-pixel
+    stage2/shard-00000.npz crops float16 (N, C, S, S) (C = crop.channels: 1 height, 2 height + validity), target_uv float32 (N, 2) crop pixel (col, row), sub-pixel
                            of the approach label, scene, part; also approach_v float32 (N, 3)
                            (camera frame, metres), tilt_deg float32 (N,), candidate_id int64 (N,)
 
@@ -256,29 +256,108 @@ def iter_labelled(
     return map_in_processes(_label_scene_job, jobs, workers)
 
 
+PROGRESS = "progress.json"
+CHECKPOINT_SCENES = 32
+"""With ``resume``, the partial folder's state is saved after every this many scenes."""
+
+
+def partial_folder(out: Path) -> Path:
+    """Where a resumable build works until it is complete (a hidden sibling of ``out``)."""
+    return out.with_name(f".{out.name}.partial")
+
+
 def build_dataset(
-    paths: list[Path], out: Path, config: DatasetConfig, workers: int = 1, progress: bool = True, previews: int = 0
+    paths: list[Path],
+    out: Path,
+    config: DatasetConfig,
+    workers: int = 1,
+    progress: bool = True,
+    previews: int = 0,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Write the dataset folder ``out`` from synthetic scene files; returns meta.json's content.
 
-    Nothing is left behind on an error: the folder appears only when complete.
+    The folder appears only when complete. Without ``resume`` nothing is left behind on an error;
+    with it, the work goes on in :func:`partial_folder` (``progress.json`` there says which scenes
+    are written, saved every :data:`CHECKPOINT_SCENES` scenes), and a build stopped for any reason
+    and started again with the same scenes and configuration goes on from there.
     """
     if out.exists() and any(out.iterdir()):
         raise BinpickError(f"--out: {out} exists and is not empty; choose a new folder")
-    with atomic_folder(out) as work:  # a hidden sibling, renamed into place when complete
-        return _build(paths, work, config, workers, progress, previews)
+    if not resume:
+        with atomic_folder(out) as work:  # a hidden sibling, renamed into place when complete
+            return _build(paths, work, config, workers, progress, previews, None)
+    work = partial_folder(out)
+    work.mkdir(parents=True, exist_ok=True)
+    meta = _build(paths, work, config, workers, progress, previews, work / PROGRESS)
+    (work / PROGRESS).unlink(missing_ok=True)
+    if out.exists():
+        out.rmdir()  # empty, checked above
+    work.rename(out)
+    return meta
+
+
+def _config_record(config: DatasetConfig) -> dict[str, Any]:
+    return json.loads(json.dumps({"crop": config.crop.to_dict(), "gripper": config.gripper.to_dict(),
+                                  "approach": config.approach_config.to_dict(), "sampler": config.sampler.to_dict(),
+                                  "labels": config.labels.to_dict(), "gt_candidates": config.gt_candidates,
+                                  "gt_in_stage1": config.gt_in_stage1}))  # fmt: skip
+
+
+def _restore(state_path: Path, paths: list[Path], config: DatasetConfig, writers: dict[int, ShardWriter]) -> dict:
+    """The saved progress of a resumable build (empty at the start); shards written after the last
+    save are removed, the writers continue the numbering."""
+    saved: dict[str, Any] = {"config": _config_record(config), "scenes": [], "parts": [], "seconds": 0.0}
+    if state_path.is_file():
+        saved = read_json(state_path, "dataset progress")
+        if saved.get("config") != _config_record(config):
+            raise BinpickError(
+                f"{state_path}: the partial dataset was made with another configuration; "
+                f"remove {state_path.parent} or give the same options"
+            )
+        done = [scene["path"] for scene in saved["scenes"]]
+        if [str(p) for p in paths[: len(done)]] != done:
+            raise BinpickError(
+                f"{state_path}: the partial dataset was made from other scenes; remove {state_path.parent}"
+            )
+    for stage, writer in writers.items():
+        record = saved.get("writers", {}).get(str(stage), {"written": 0, "total": 0, "positives": 0})
+        writer.written, writer.total, writer.positives = record["written"], record["total"], record["positives"]
+        for shard in writer.folder.glob("shard-*.npz"):
+            if int(shard.stem.split("-")[1]) >= writer.written:
+                shard.unlink()
+    return saved
+
+
+def _save_progress(state_path: Path, saved: dict[str, Any], writers: dict[int, ShardWriter]) -> None:
+    for writer in writers.values():
+        writer.close()  # everything so far is in whole shards
+    saved["writers"] = {str(k): {"written": w.written, "total": w.total, "positives": w.positives}
+                        for k, w in writers.items()}  # fmt: skip
+    with atomic_file(state_path) as tmp:
+        tmp.write_text(json.dumps(saved))
 
 
 def _build(
-    paths: list[Path], out: Path, config: DatasetConfig, workers: int, progress: bool, previews: int
+    paths: list[Path],
+    out: Path,
+    config: DatasetConfig,
+    workers: int,
+    progress: bool,
+    previews: int,
+    state_path: Path | None,
 ) -> dict[str, Any]:
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     writers = {1: ShardWriter(out / "stage1"), 2: ShardWriter(out / "stage2")}
-    scenes, parts = [], []
-    bar = tqdm(total=len(paths), desc="dataset", unit="scene", disable=not progress)
-    for result in iter_labelled(paths, config, workers, previews):
+    saved: dict[str, Any] = {"scenes": [], "parts": [], "seconds": 0.0}
+    if state_path is not None:
+        saved = _restore(state_path, paths, config, writers)
+    scenes, parts = saved["scenes"], saved["parts"]
+    todo = paths[len(scenes) :]
+    bar = tqdm(total=len(paths), initial=len(scenes), desc="dataset", unit="scene", disable=not progress)
+    for result in iter_labelled(todo, config, workers, max(0, previews - len(scenes))):
         if "preview_png" in result:
             (out / "previews").mkdir(exist_ok=True)
             (out / "previews" / f"{Path(result['stats']['path']).stem}.png").write_bytes(result["preview_png"])
@@ -289,10 +368,14 @@ def _build(
             parts.append(result["stats"]["part"])
         bar.update(1)
         bar.set_postfix(crops=writers[1].total, stage2=writers[2].total)
+        if state_path is not None and len(scenes) % CHECKPOINT_SCENES == 0:
+            saved["seconds"] = saved.get("seconds", 0.0) + time.perf_counter() - t0
+            t0 = time.perf_counter()
+            _save_progress(state_path, saved, writers)
     bar.close()
     for w in writers.values():
         w.close()
-    seconds = time.perf_counter() - t0
+    seconds = time.perf_counter() - t0 + saved.get("seconds", 0.0)
     stage1, stage2 = writers[1].total, writers[2].total
     positives = writers[1].positives
     meta = {

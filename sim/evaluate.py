@@ -26,6 +26,12 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    approach (``ceiling_six_dof``) / straight down (``ceiling_four_dof``); and the counts behind
    ``vertical_fails_share`` (of the candidates feasible by the perpendicular route, the share
    whose straight-down approach fails: how often the paper's mechanism is present).
+5. **Approach errors** (with ceilings, per state): for every candidate with a labelled approach
+   (the most upward successful one perpendicular to the stroke), the angle between it and the
+   model's predicted approach, the analytic direction (:func:`analytic_approach`) and the lift of
+   the crop-centre dot in the model's representation (for version 2, crop-orthographic, that is
+   the analytic direction itself; for version 1 the viewing ray's); also where the analytic
+   direction collides by the ground truth (``approach_error_deg`` in :func:`summarise`).
 
 Rows (:func:`evaluate_heap`): one ``state`` row per heap state, one ``attempt`` row per attempt,
 one ``heap`` row when the heap ends; with ``rows_path`` they are appended as JSON lines as each
@@ -191,6 +197,8 @@ class HeapRun:
                 feasible_6dof=int(labels.feasible_6dof.sum()),
                 vertical_fails=int((labels.feasible_6dof & ~labels.feasible_4dof).sum()),
             )
+            if crops is not None:
+                row["approach_errors"] = self._approach_errors(labeller, candidates, labels, crops)
             self.timings["ceiling_s"] += time.perf_counter() - t1
         if self.scene_dir is not None:
             from sim.synth import write_synth_scene
@@ -199,6 +207,35 @@ class HeapRun:
             write_synth_scene(self.scene_dir / name, self.synth)
             row["scene_file"] = name
         return {"row": row, "labeller": labeller, "candidates": candidates, "scores": scores, "crops": crops}
+
+    def _approach_errors(self, labeller: Any, candidates: Any, labels: Any, crops: Any) -> dict[str, list[float]]:
+        """Angles (degrees, 0.01) between the labelled approach (the most upward successful one
+        perpendicular to the stroke) of every candidate that has one and the model's, the analytic
+        direction's and the crop-centre dot's; ``analytic_collides``: 1 where the analytic direction
+        hits something on the way in (by the ground truth), else 0."""
+        from model.inference import approach_for, lift_crop_dots
+        from model.metrics import angle_between_deg
+        from sim.labels import REASONS
+
+        index = np.flatnonzero(labels.feasible_6dof & np.isfinite(labels.approach_v).all(axis=1))
+        if len(index) == 0:
+            return {"model": [], "analytic": [], "center_dot": [], "analytic_collides": []}
+        L = self.gripper.approach_length_m
+        chosen = candidates.subset(index)
+        truth = labels.approach_v[index]
+        predicted = approach_for(self.model, self.synth.scene, candidates, index, self.gripper, crops=crops).vector_m
+        analytic = analytic_approach(chosen, L)
+        S = self.model.crop.size_px
+        centre = np.full((len(index), 2), (S - 1) / 2.0)
+        centre_v = lift_crop_dots(
+            self.model, self.synth.scene, chosen, centre, crops.crop_to_image[index], self.gripper
+        )
+        verdict = labeller.judge(chosen, analytic)
+        collides = np.asarray(verdict["reason"]) == REASONS.index("collision")
+        return {
+            name: np.round(angle_between_deg(v, truth), 2).tolist()
+            for name, v in (("model", predicted), ("analytic", analytic), ("center_dot", centre_v))
+        } | {"analytic_collides": collides.astype(int).tolist()}
 
     def _judge(self, labeller: Any, candidates: Any, index: int, v: np.ndarray) -> tuple[bool, str, int]:
         from sim.labels import REASONS
@@ -397,6 +434,26 @@ def _judged(attempts: list[dict[str, Any]], arm: str) -> list[dict[str, Any]]:
     return out
 
 
+def approach_error_summary(per_state: list[dict[str, list[float]]]) -> dict[str, Any] | None:
+    """``{model, analytic, center_dot: {mean, p90}, count, where_analytic_collides: {... , count}}``
+    of the approach errors (degrees) of every state's candidates with a labelled approach."""
+    if not per_state:
+        return None
+    arrays = {k: np.concatenate([np.asarray(s[k], dtype=np.float64) for s in per_state]) for k in per_state[0]}
+    collides = arrays.pop("analytic_collides").astype(bool)
+
+    def stats(mask: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {"count": int(mask.sum())}
+        for name, angles in arrays.items():
+            chosen = angles[mask]
+            out[name] = ({"mean": round(float(chosen.mean()), 2), "p90": round(float(np.percentile(chosen, 90)), 2)}
+                         if len(chosen) else None)  # fmt: skip
+        return out
+
+    everything = np.ones(len(collides), bool)
+    return {**stats(everything), "where_analytic_collides": stats(collides)}
+
+
 def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int = 2000) -> dict[str, Any]:
     """Per-part table from the rows of :func:`evaluate_heap` (see :func:`evaluate`)."""
     per_part: dict[str, Any] = {}
@@ -441,6 +498,9 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
             out["vertical_fails_share"] = _rate(
                 sum(r["feasible_6dof"] for r in judged), sum(r["vertical_fails"] for r in judged)
             )
+        errors = approach_error_summary([r["approach_errors"] for r in states if "approach_errors" in r])
+        if errors is not None:
+            out["approach_error_deg"] = errors
         for arm in ("six_dof", "four_dof"):
             counts: dict[str, int] = {}
             for r in attempts:

@@ -140,3 +140,48 @@ def test_config_round_trips_and_names_bad_fields():
     ]:
         with pytest.raises(ConfigError, match=field):
             CropConfig.from_dict(bad)
+
+
+def test_validity_channel_tells_holes_from_free_space():
+    cam = camera()
+    depth = np.full((cam.height, cam.width), 0.6)
+    valid = np.ones(depth.shape, bool)
+    valid[:, :300] = False  # a stereo shadow left of u = 300
+    depth[:, 340:] = 0.65  # free space 5 cm below right of u = 340
+    scene = scene_from_depth(depth, cam, valid)
+    config = CropConfig(size_px=81, extent=81.0, scale="pixel", depth_range_m=0.05, invalid_value=0.0,
+                        encoding="height+validity")  # fmt: skip
+    crops = extract_crops(scene, _grasps(scene, (320.0, 100.0), 0.0, 0.6), config)
+    height, share = crops.images[0]
+    assert crops.images.shape == (1, 2, 81, 81) and config.channels == 2
+    assert np.all(share[:, :19] == 0.0) and np.all(height[:, :19] == 0.0), "the hole: no depth, height 0"
+    assert np.allclose(share[:, 22:], 1.0) and np.allclose(height[:, 62:], -1.0), "free space: valid, far below"
+    top = extract_crops(scene, _grasps(scene, (320.0, 0.0), 0.0, 0.6), config).images[0]
+    assert np.all(top[1, :35] == 0.0), "outside the image is no depth either"
+
+
+def test_area_filter_averages_noise_that_point_sampling_aliases():
+    rng = np.random.default_rng(3)
+    cam = camera()
+    depth = 0.6 + rng.normal(0.0, 0.004, (cam.height, cam.width))  # 4 mm of stereo noise per pixel
+    valid = rng.random(depth.shape) > 0.3
+    scene = scene_from_depth(depth, cam, valid)
+    rects = _grasps(scene, (320.0, 240.0), 0.4, 0.6)
+    plain = CropConfig(size_px=16, extent=96.0, scale="pixel", depth_range_m=0.02, invalid_value=0.0,
+                       encoding="height+validity")  # fmt: skip
+    filtered = CropConfig(**{**plain.to_dict(), "antialias": True})
+    a = extract_crops(scene, rects, plain).images[0]
+    b = extract_crops(scene, rects, filtered).images[0]
+    assert np.std(b[0]) < 0.4 * np.std(a[0][a[1] == 1.0]), "a 6 x 6 box averages the noise down"
+    assert abs(float(b[1].mean()) - 0.7) < 0.05 and np.all(b[1] > 0.3), "validity is the valid share of the box"
+    assert abs(float(b[0].mean())) < 0.05, "the average height is the surface's"
+
+
+def test_version2_config_round_trips_and_old_dicts_read_as_version1():
+    config = CropConfig.version2(48, 0.12)
+    assert CropConfig.from_dict(config.to_dict()) == config and config.channels == 2 and config.antialias
+    old = {"size_px": 48, "extent": 0.12, "scale": "metric", "depth_range_m": 0.05, "invalid_value": -1.0}
+    legacy = CropConfig.from_dict(old)
+    assert legacy.encoding == "height" and not legacy.antialias and legacy.channels == 1
+    with pytest.raises(ConfigError, match="encoding"):
+        CropConfig(size_px=48, extent=0.1, encoding="rgb")  # type: ignore[arg-type]

@@ -194,3 +194,33 @@ def test_sub_pixel_targets_survive_the_dataset_and_mark_their_nearest_pixel(tmp_
     maps = one_hot_maps(torch.from_numpy(s2.target_uv), 16).numpy()
     rows, cols = np.nonzero(maps.reshape(4, 16, 16))[1:]
     assert cols.tolist() == [3, 0, 8, 12] and rows.tolist() == [8, 15, 10, 4]  # nearest (half to even), not truncated
+
+
+def test_early_stopping_stops_on_a_stalled_validation_score_and_keeps_the_best_epoch(tmp_path, monkeypatch):
+    import model.train as train_module
+
+    scores = iter([0.5, 0.7, 0.6, 0.65, 0.69, 0.9, 0.9])  # best at epoch 2, then 3 epochs without a better one
+    monkeypatch.setattr(train_module, "_score", lambda stage, metrics: next(scores))
+    data = synthetic_crops(n=64, size=16)
+    cfg = named_config("default", 1, threads=1, epochs=7, batch_size=32, patience=3)
+    state = tmp_path / "train-stage1.pt"
+    lines: list[str] = []
+    result = train_stage(build_net(NET, seed=0), data, cfg, state_path=state, progress=False, log=lines.append)
+    assert result.epochs_done == 5 and result.stopped_early and result.finished
+    assert [row["best"] for row in result.history] == [1.0, 1.0, 0.0, 0.0, 0.0]
+    assert any("early stop after epoch 5" in line for line in lines)
+    again = train_stage(build_net(NET, seed=0), data, cfg, state_path=state, resume=True, progress=False)
+    assert again.epochs_done == 5 and again.stopped_early, "a resumed run that had stopped early trains no more"
+    with pytest.raises(ConfigError, match="patience"):
+        named_config("default", 1, patience=0)
+
+
+def test_two_channel_crops_train():
+    data = synthetic_crops(n=64, size=16)
+    two = type(data)(crops=np.concatenate([data.crops, np.ones_like(data.crops)], axis=1), scene=data.scene,
+                     part=data.part, label=data.label)  # fmt: skip
+    net = build_net(NetConfig(crop_size=16, widths=(4, 8, 8, 16), dense=(32, 16), in_channels=2), seed=0)
+    result = train_stage(net, two, named_config("default", 1, threads=1, epochs=1, batch_size=32), progress=False)
+    assert result.epochs_done == 1 and two.channels == 2
+    with pytest.raises(ConfigError, match="channel"):
+        train_stage(build_net(NET, seed=0), two, named_config("default", 1, threads=1, epochs=1), progress=False)

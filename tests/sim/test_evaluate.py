@@ -150,6 +150,9 @@ def test_a_small_heap_is_emptied_and_its_pick_log_validates_and_the_run_resumes(
     result = evaluate(config, gripper, progress=False, rows_path=rows_path, pick_log=log)
     row = result["per_part"]["bracket"]
     assert 1 <= row["attempts"] <= 4 and row["heaps"] == 1 and "ceiling_six_dof" in row
+    errors = row["approach_error_deg"]
+    assert errors["count"] > 0 and set(errors) >= {"model", "analytic", "center_dot", "where_analytic_collides"}
+    assert 0 <= errors["model"]["mean"] <= errors["model"]["p90"] <= 180
     records = read_pick_log(log)
     assert len(records) == 2 * row["attempts"]
     assert all(r.scene_path(log).is_file() for r in records)
@@ -166,3 +169,19 @@ def test_a_baseline_that_succeeded_on_a_state_is_not_judged_again_there():
     rows = [row(0, 0, False), row(0, 1, True), row(0, 2, None), row(0, 3, False), row(1, 4, False)]
     random = summarise(rows, {"tee": False})["tee"]["baselines"]["random"]
     assert random["attempts"] == 3 and random["successes"] == 1  # attempts 2 and 3 came after its success
+
+
+def test_approach_error_summary_gives_mean_and_p90_overall_and_where_the_analytic_direction_collides():
+    from sim.evaluate import approach_error_summary
+
+    states = [
+        {"model": [1.0, 2.0, 3.0], "analytic": [0.0, 10.0, 20.0], "center_dot": [5.0, 5.0, 5.0], "analytic_collides": [0, 1, 1]},
+        {"model": [4.0], "analytic": [30.0], "center_dot": [5.0], "analytic_collides": [1]},
+        {"model": [], "analytic": [], "center_dot": [], "analytic_collides": []},
+    ]  # fmt: skip
+    out = approach_error_summary(states)
+    assert out is not None and out["count"] == 4
+    assert out["model"] == {"mean": 2.5, "p90": pytest.approx(3.7)} and out["analytic"]["mean"] == 15.0
+    collided = out["where_analytic_collides"]
+    assert collided["count"] == 3 and collided["model"]["mean"] == 3.0 and collided["analytic"]["mean"] == 20.0
+    assert approach_error_summary([]) is None

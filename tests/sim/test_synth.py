@@ -14,7 +14,7 @@ from sim.ground_truth import gt_path_for, read_ground_truth
 from sim.parts import make_tee
 from sim.synth import ViewConfig, make_scene, write_synth_scene
 from store.read import find_scenes, read_scene
-from tests.sim.conftest import SMALL_HEAP
+from tests.sim.conftest import ROOT, SMALL_HEAP
 
 
 def test_same_seed_gives_the_same_scene(tee_scene):
@@ -100,3 +100,57 @@ def test_dataset_refuses_a_used_folder_and_leaves_nothing_on_a_bad_scene(tmp_pat
     with pytest.raises(BinpickError, match=r"broken\.tif"):
         build_dataset([broken], tmp_path / "new", config, progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.tif", "used"]
+
+
+def test_dataset_resume_goes_on_after_a_failure_and_matches_a_build_in_one_go(tmp_path, gripper, monkeypatch):
+    import sim.dataset as dataset_module
+    from model.crops import CropConfig
+    from model.data import load_stage
+    from model.sampling import SamplerConfig
+    from sim.dataset import DatasetConfig, build_dataset, find_synthetic_scenes, partial_folder
+    from sim.labels import LabelConfig
+    from store.errors import BinpickError
+
+    config = DatasetConfig(CropConfig.version2(32, 0.12), gripper, SamplerConfig(max_candidates=150), LabelConfig(),
+                           gt_candidates=20)  # fmt: skip
+    scenes = [
+        p for p in find_synthetic_scenes(ROOT / "sample_scenes") if p.stem.split("-")[0] in ("tee", "flange", "bracket")
+    ]
+    assert len(scenes) == 3
+    monkeypatch.setattr(dataset_module, "CHECKPOINT_SCENES", 1)
+    broken = tmp_path / "broken.tif"
+    broken.write_bytes(b"not a tiff")
+    out = tmp_path / "resumed"
+    with pytest.raises(BinpickError, match=r"broken\.tif"):
+        build_dataset([*scenes[:2], broken], out, config, progress=False, resume=True)
+    assert not out.exists() and (partial_folder(out) / "progress.json").is_file(), "two scenes kept, not the third"
+    labelled: list = []
+    real_label = dataset_module.label_scene
+    monkeypatch.setattr(dataset_module, "label_scene", lambda p, *a: labelled.append(p) or real_label(p, *a))
+    meta = build_dataset(scenes, out, config, progress=False, resume=True)
+    assert labelled == scenes[2:], "the scenes already written are not labelled again"
+    assert not partial_folder(out).exists() and not (out / "progress.json").exists()
+    whole = build_dataset(scenes, tmp_path / "whole", config, progress=False)
+    assert meta["counts"]["stage1"] == whole["counts"]["stage1"] and meta["counts"]["scenes"] == 3
+    for stage in (1, 2):
+        a, b = load_stage(out, stage), load_stage(tmp_path / "whole", stage)
+        np.testing.assert_array_equal(a.crops, b.crops)
+        np.testing.assert_array_equal(a.scene, b.scene)
+    other = DatasetConfig(CropConfig.version2(48, 0.12), gripper, SamplerConfig(max_candidates=150), LabelConfig())
+    with pytest.raises(BinpickError, match=r"broken\.tif"):
+        build_dataset([*scenes[:2], broken], tmp_path / "again", config, progress=False, resume=True)
+    with pytest.raises(BinpickError, match="another configuration"):
+        build_dataset(scenes, tmp_path / "again", other, progress=False, resume=True)
+
+
+def test_synth_resume_makes_only_the_missing_scenes(tmp_path):
+    from cli import synth
+
+    args = ["--out", str(tmp_path), "--part", "tee", "--scenes", "2", "--seed", "3", "--count-min", "6",
+            "--count-max", "6", "--quiet", "--resume", "--json"]  # fmt: skip
+    assert synth.main([*args[:5], "1", *args[6:]]) == 0  # the first scene only
+    first = (tmp_path / "tee-00000.tif").stat().st_mtime_ns
+    jobs = synth.pending_jobs(synth.build_jobs(synth.tyro.cli(synth.SynthArgs, args=args)))
+    assert [job.path.name for job in jobs] == ["tee-00001.tif"]
+    assert synth.main(args) == 0
+    assert (tmp_path / "tee-00000.tif").stat().st_mtime_ns == first and (tmp_path / "tee-00001.gt.json").is_file()
