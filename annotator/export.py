@@ -10,11 +10,12 @@ Crops (:func:`export_crops`), a folder that ``binpick train --stage 1 --data OUT
     meta.json                crop configuration, gripper (the dataset layout of model.data)
     manifest.json            provenance: database, label rule, model, scenes (path, content hash),
                              files with sha256 and row counts, the arrays below
-    stage1/shard-00000.npz   crops float16 (N, 1, S, S): depth around each grasp at a FIXED METRIC
+    stage1/shard-00000.npz   crops float16 (N, C, S, S): depth around each grasp at a FIXED METRIC
                              scale (CropConfig.extent metres across at the grasp centre's depth),
                              rotated so the closing (jaw) axis is the crop's +x, normalised as in
                              model.crops (height above the grasp centre / depth_range_m, in [-1, 1],
-                             holes = invalid_value)
+                             holes = invalid_value); with crop.encoding "height+validity" (C = 2)
+                             channel 1 is the share of valid depth under each crop pixel, in [0, 1]
                              label uint8 (N,) 1 = feasible; candidate_id int64 (N,);
                              candidate <U16 (N,) the id as 16 hex digits; scene <U (N,) scene id;
                              scene_hash <U64 (N,) sha256 of the scene's file; part <U (N,);
@@ -63,7 +64,10 @@ from store.write import atomic_folder
 
 FORMAT_CROPS = "binpick-labelled-crops"
 FORMAT_CORNELL = "binpick-cornell-rectangles"
-VERSION = 1
+CROPS_VERSION = 2
+"""2: crops are (N, C, S, S), C = the crop configuration's channels (1 height, or 2 height and
+validity; ``manifest.crop.encoding`` says which); 1: always (N, 1, S, S), the height alone."""
+CORNELL_VERSION = 1
 
 
 class ExportError(BinpickError):
@@ -168,7 +172,7 @@ def export_crops(
         files.insert(0, {"path": "meta.json", "sha256": sha256_file(tmp / "meta.json"), "count": None})
         manifest = {
             "format": FORMAT_CROPS,
-            "version": VERSION,
+            "version": CROPS_VERSION,
             **_provenance(store, labels, scene_id),
             "crop": crop.to_dict(),
             "crop_scale": f"{crop.extent} m across {crop.size_px} px at the grasp centre's depth, jaw axis = +x",
@@ -219,7 +223,7 @@ def export_cornell(
             scenes.append(entry)
         manifest = {
             "format": FORMAT_CORNELL,
-            "version": VERSION,
+            "version": CORNELL_VERSION,
             **_provenance(store, labels, scene_id),
             "convention": (
                 "4 lines 'x y' per rectangle, x = column, y = row (image pixels); vertex 0 -> 1 is the closing "
@@ -238,7 +242,8 @@ def export_cornell(
 # --- helpers ------------------------------------------------------------------------------------
 
 _ARRAYS = {
-    "crops": "float16 (N, 1, S, S) normalised depth, metric scale, jaw axis = +x",
+    "crops": "float16 (N, C, S, S) normalised height (channel 0) and, for crop.encoding height+validity, the valid "
+    "share of depth (channel 1); metric scale, jaw axis = +x",
     "label": "uint8 (N,) 1 = feasible, 0 = infeasible",
     "candidate_id": "int64 (N,) stable candidate id",
     "candidate": "<U16 (N,) the id as 16 hex digits",

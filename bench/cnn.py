@@ -13,7 +13,9 @@ Keys:
 - ``train_crops_per_s``: stage-1 training steps (default recipe: batch 64, AdamW), crops per second.
 
 The network is the committed default model when there is one, else a fresh network of the
-default :class:`model.net.NetConfig`; ``cnn_model`` says which.
+default :class:`model.net.NetConfig`; ``cnn_model`` says which. ``cnn_compare`` holds the same keys
+for the earlier default models kept beside it (``model/v1/``: the one-channel model the default
+replaced), measured in the same run, so old and new are compared on the same machine and load.
 """
 
 from __future__ import annotations
@@ -47,6 +49,10 @@ def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
     b = torch.randn(n, n)
     seconds = median_time(lambda: a @ b, repeats)
     return 2.0 * n**3 / seconds / 1e9
+
+
+#: earlier default models kept for comparison: (name, folder)
+EARLIER_MODELS = (("v1", ROOT / "model" / "v1"),)
 
 
 def _model():
@@ -97,7 +103,7 @@ def _train_crops_per_s(config: NetConfig, steps: int) -> float:
     net = build_net(config, seed=0).train()
     opt = torch.optim.AdamW(list(net.extractor.parameters()) + list(net.quality_head.parameters()), lr=1e-3)
     s = config.crop_size
-    x = torch.randn(64, 1, s, s)
+    x = torch.randn(64, config.in_channels, s, s)
     y = (torch.rand(64) > 0.5).float()
     focal = FocalLossConfig()
 
@@ -111,31 +117,42 @@ def _train_crops_per_s(config: NetConfig, steps: int) -> float:
     return 64.0 / seconds
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    from model.train import set_threads
-
-    threads = set_threads(None)
+def measure(model, quick: bool) -> dict[str, Any]:
+    """The speed keys of one loaded model (see the module docstring)."""
     repeats = 3 if quick else 10
-    model, which = _model()
     config = model.net.config
     s = config.crop_size
-    crops = np.random.default_rng(0).uniform(-1, 1, size=(256 if quick else 1024, 1, s, s)).astype(np.float32)
+    shape = (256 if quick else 1024, config.in_channels, s, s)
+    crops = np.random.default_rng(0).uniform(-1, 1, size=shape).astype(np.float32)
     score_s = median_time(lambda: model.score_crops(crops), repeats)
     heat_s = median_time(lambda: model.heatmaps(crops[:256]), max(2, repeats // 2))
     score_rate = len(crops) / score_s
-    gflops = matmul_gflops(repeats=3 if quick else 7)
-    flops = count_flops(config, "quality")
     pipeline_ms, pipeline_what = _pipeline_ms(model, 3 if quick else 7)
     return {
-        "cnn_model": which,
         "cnn_net": config.to_dict(),
-        "cnn_threads": threads,
+        "cnn_crop": model.crop.to_dict(),
         "score_crops_per_s": round(score_rate, 1),
         "heatmap_crops_per_s": round(256 / heat_s, 1),
-        "score_mflop_per_crop": round(flops / 1e6, 2),
-        "matmul_gflops": round(gflops, 1),
-        "flop_fraction": round(flops * score_rate / (gflops * 1e9), 4),
+        "score_mflop_per_crop": round(count_flops(config, "quality") / 1e6, 2),
         "pipeline_200_ms": None if pipeline_ms is None else round(pipeline_ms, 1),
         "pipeline_200_scene": pipeline_what,
         "train_crops_per_s": round(_train_crops_per_s(config, 3 if quick else 10), 1),
     }
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    from model.inference import load_model
+    from model.train import set_threads
+
+    threads = set_threads(None)
+    model, which = _model()
+    out = {"cnn_model": which, "cnn_threads": threads, **measure(model, quick)}
+    gflops = matmul_gflops(repeats=3 if quick else 7)
+    out["matmul_gflops"] = round(gflops, 1)
+    out["flop_fraction"] = round(out["score_mflop_per_crop"] * 1e6 * out["score_crops_per_s"] / (gflops * 1e9), 4)
+    out["cnn_compare"] = {
+        name: measure(load_model(folder, device="cpu"), quick)
+        for name, folder in EARLIER_MODELS
+        if (folder / "model.json").is_file()
+    }
+    return out

@@ -70,7 +70,7 @@ def run(args: ExportArgs) -> dict[str, Any]:
         if args.crop_size is not None and args.crop_extent_m is not None:
             if args.model is not None:
                 raise ConfigError("give either --model or --crop-size/--crop-extent-m, not both")
-            crop = CropConfig(size_px=args.crop_size, extent=args.crop_extent_m, scale="metric")
+            crop = CropConfig.version2(args.crop_size, args.crop_extent_m)
         else:
             folder = args.model or latest_parent(store)
             if folder is None:
