@@ -1,12 +1,16 @@
-"""A small measured sweep of the network's speed against its accuracy (crop size x channel widths).
+"""A small measured sweep of the network's speed against its accuracy: crop size x channel widths,
+and crop extent x encoding over several datasets made from the same scenes.
 
-``python -m bench.sweep --data DATASET [--epochs E] [--max-minutes M] [--out sweep.json]``
+``python -m bench.sweep --data DATASET [DATASET ...] [--epochs E] [--max-minutes M] [--out sweep.json] [--only I ...]``
 
 Every configuration trains stage 1 with the default recipe for the same number of epochs (and at
-most ``--max-minutes``) on the dataset's crops resampled to its crop size
+most ``--max-minutes``) on a dataset's crops resampled to its crop size
 (:func:`model.data.resize_crops`), the same split by scene for all; then its validation AP /
 ROC-AUC and its scoring speed (the fused inference copy, batches of 64, this machine) are
-recorded. Prints a Markdown table.
+recorded. With one dataset the rows are :data:`CONFIGS` (sizes x widths); with several (e.g. the
+same scenes cut at other extents or encodings by ``binpick dataset --crop-extent-m / --encoding``)
+each dataset is trained at its own size with the default widths, and its crop configuration
+(extent, encoding, area filter) is in its row. Prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -35,57 +39,92 @@ CONFIGS: list[tuple[int, tuple[int, int, int, int]]] = [
 SPEED_ONLY: list[tuple[int, tuple[int, int, int, int]]] = [(64, (8, 16, 32, 64)), (64, (16, 32, 64, 128))]
 
 
-def scoring_speed(net, crop_size: int, repeats: int = 5) -> float:
+def scoring_speed(net, crop_size: int, repeats: int = 5, crop: CropConfig | None = None) -> float:
     """Crops per second of the inference path (median of ``repeats`` passes over 512 crops)."""
     import torch
 
-    crop = CropConfig(size_px=crop_size, extent=0.12)
+    crop = crop or CropConfig(size_px=crop_size, extent=0.12)
     model = GraspModel(
         checkpoint=Checkpoint(net=net, crop=crop.to_dict(), gripper={}), crop=crop, device=torch.device("cpu")
     )
-    crops = np.random.default_rng(0).uniform(-1, 1, (512, 1, crop_size, crop_size)).astype(np.float32)
+    shape = (512, crop.channels, crop_size, crop_size)
+    crops = np.random.default_rng(0).uniform(-1, 1, shape).astype(np.float32)
     return 512 / median_time(lambda: model.score_crops(crops), repeats)
 
 
-def _speed_row(config: NetConfig, net) -> dict:
+def _speed_row(config: NetConfig, net, crop: CropConfig | None = None) -> dict:
     """The columns every configuration has: its size, FLOPs, parameters and scoring speed."""
-    return {
+    row = {
         "crop_size": config.crop_size,
         "widths": list(config.widths),
         "mflop_per_crop": round(count_flops(config) / 1e6, 1),
         "params_k": round(sum(p.numel() for p in net.parameters()) / 1e3, 1),
-        "score_crops_per_s": round(scoring_speed(net, config.crop_size), 1),
+        "score_crops_per_s": round(scoring_speed(net, config.crop_size, crop=crop), 1),
     }
+    if crop is not None:
+        row.update(extent=crop.extent, encoding=crop.encoding, antialias=crop.antialias)
+    return row
+
+
+def _trained_row(net, config: NetConfig, crop: CropConfig | None, data, epochs: int, max_minutes) -> dict:
+    """Train stage 1 on ``data`` and return its speed and validation columns."""
+    result = train_stage(
+        net, data, named_config("default", 1, epochs=epochs, max_minutes=max_minutes, patience=None), progress=False
+    )
+    net.eval()
+    return {
+        **_speed_row(config, net, crop),
+        "train_s": round(result.seconds, 1),
+        "epochs": result.epochs_done,
+        "val_ap": round(result.metrics["average_precision"], 4),
+        "val_roc_auc": round(result.metrics["roc_auc"], 4),
+        "val_accuracy": round(result.metrics["accuracy_at_0_5"], 4),
+    }
+
+
+def sweep_datasets(folders: list[Path], epochs: int, max_minutes: float | None) -> list[dict]:
+    """One row per dataset: the default widths at the dataset's own crop configuration."""
+    from model.data import read_meta
+
+    rows = []
+    for folder in folders:
+        crop = CropConfig.from_dict(read_meta(folder).crop)
+        data = load_stage(folder, 1)
+        config = NetConfig(crop_size=crop.size_px, in_channels=crop.channels)
+        row = {"data": str(folder), **_trained_row(build_net(config, seed=0), config, crop, data, epochs, max_minutes)}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--data", type=Path, nargs="+", required=True)
     parser.add_argument("--epochs", type=int, default=4)
     parser.add_argument("--max-minutes", type=float, default=None)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--only", type=int, nargs="*", default=None, help="indices into CONFIGS to train")
     args = parser.parse_args()
     set_threads(None)
-    base = load_stage(args.data, 1)
+    if len(args.data) > 1:
+        rows = sweep_datasets(args.data, args.epochs, args.max_minutes)
+        print("| data | crop | extent (m) | encoding | area filter | score crops/s | train s | val AP | val ROC-AUC |")
+        print("|" + "---|" * 9)
+        for r in rows:
+            print(
+                f"| {Path(r['data']).name} | {r['crop_size']} | {r['extent']} | {r['encoding']} | {r['antialias']} | "
+                f"{r['score_crops_per_s']} | {r['train_s']} | {r['val_ap']} | {r['val_roc_auc']} |"
+            )
+        if args.out:
+            args.out.write_text(json.dumps(rows, indent=2))
+        return
+    base = load_stage(args.data[0], 1)
     rows = []
     chosen = [CONFIGS[i] for i in args.only] if args.only is not None else CONFIGS
     for size, widths in chosen:
         data = resize_crops(base, size)
-        config = NetConfig(crop_size=size, widths=widths)
-        net = build_net(config, seed=0)
-        result = train_stage(
-            net, data, named_config("default", 1, epochs=args.epochs, max_minutes=args.max_minutes), progress=False
-        )
-        net.eval()
-        row = {
-            **_speed_row(config, net),
-            "train_s": round(result.seconds, 1),
-            "epochs": result.epochs_done,
-            "val_ap": round(result.metrics["average_precision"], 4),
-            "val_roc_auc": round(result.metrics["roc_auc"], 4),
-            "val_accuracy": round(result.metrics["accuracy_at_0_5"], 4),
-        }
+        config = NetConfig(crop_size=size, widths=widths, in_channels=base.channels)
+        row = _trained_row(build_net(config, seed=0), config, None, data, args.epochs, args.max_minutes)
         rows.append(row)
         print(json.dumps(row), flush=True)
     for size, widths in SPEED_ONLY:

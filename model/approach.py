@@ -30,14 +30,14 @@ form is defined).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from model.crops import apply_affines
 from store.camera import Camera, TelecentricCamera
-from store.errors import ConfigError
+from store.errors import ConfigError, check_fields
 
 #: the 4-DoF approach direction: straight along the camera's view axis (+z, into the scene)
 VIEW_AXIS = np.array([0.0, 0.0, 1.0])
@@ -265,9 +265,7 @@ class ApproachConfig:
             return cls()
         data = dict(data)
         version = data.pop("version", None)
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ConfigError(f"approach: unknown field(s) {', '.join(unknown)}")
+        check_fields(data, cls, "approach")
         config = cls(**data)
         if version is not None and version != config.version:
             raise ConfigError(f"approach: version {version!r} does not match representation {config.representation!r}")

@@ -30,7 +30,7 @@ Candidates failing 2 or 3 are dropped, counted per reason (:class:`GuardReport` 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ import numpy as np
 from model.gripper import Gripper
 from model.sampling import EdgeMap, RegionOfInterest, SamplerConfig, sample_with_edges
 from store.candidates import Candidates
-from store.errors import ConfigError
+from store.errors import ConfigError, check_fields
 from store.scene import Scene
 
 
@@ -104,9 +104,7 @@ class GuardConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GuardConfig:
-        unknown = sorted(set(data) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ConfigError(f"guards: unknown field(s) {', '.join(unknown)}")
+        check_fields(data, cls, "guards")
         return cls(**data)
 
 
