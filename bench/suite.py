@@ -8,12 +8,11 @@ into one object (flat keys such as ``load_ensenso_ms`` and nested sections such 
 from __future__ import annotations
 
 import importlib
-import os
-import platform
 import sys
 from typing import Any
 
 from store.errors import ConfigError
+from store.machine import machine_info
 
 #: section name -> module with ``run(quick: bool) -> dict``; order is the order they run in.
 SECTIONS: dict[str, str] = {
@@ -26,41 +25,6 @@ SECTIONS: dict[str, str] = {
     "retrain": "bench.retrain",
     "app": "bench.app",
 }
-
-
-def machine_info() -> dict[str, Any]:
-    """CPU model, core counts, memory, Python and torch versions of this machine."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    mem_gib = None
-    try:
-        mem_gib = round(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30, 1)
-    except (ValueError, OSError):
-        pass
-    info: dict[str, Any] = {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "cores_available": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "memory_gib": mem_gib,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-    }
-    try:
-        import torch
-
-        info["torch"] = torch.__version__
-        info["torch_threads"] = torch.get_num_threads()
-        info["cuda"] = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    except ImportError:
-        pass
-    return info
 
 
 def run_benchmarks(sections: list[str], quick: bool) -> dict[str, Any]:

@@ -70,6 +70,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
     from model.data import read_meta as read_dataset_meta
     from model.net import NetConfig, build_net, pick_device
     from model.train import named_config, train_stage
+    from store.machine import machine_info
 
     if args.stage not in (1, 2):
         raise ConfigError(f"--stage must be 1 or 2, got {args.stage}")
@@ -116,13 +117,14 @@ def train(args: TrainArgs) -> dict[str, Any]:
         metres_per_px = crop.extent / crop.size_px if crop.scale == "metric" else None
     length = meta.gripper.get("approach_length_m")
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    device = pick_device(args.device)  # CUDA when there is a GPU, else the CPU: the same code
     result = train_stage(
         net,
         data,
         config,
         state_path=args.out / f"train-stage{args.stage}.pt",
         resume=args.resume,
-        device=pick_device(args.device),
+        device=device,
         progress=not args.quiet,
         metres_per_px=metres_per_px,
         length_m=length,
@@ -138,6 +140,12 @@ def train(args: TrainArgs) -> dict[str, Any]:
             "epochs_done": result.epochs_done,
             "finished": result.finished,
             "seconds": round(result.seconds, 1),
+            "minutes": round(result.seconds / 60.0, 1),
+            "stopped_early": result.stopped_early,
+            "train_crops": result.split["train"]["crops"],
+            "validation_crops": result.split["validation"]["crops"],
+            "device": str(device),
+            "machine": machine_info(),
             "history": result.history,
             "command": "binpick train " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train"] else sys.argv[1:]),
         },

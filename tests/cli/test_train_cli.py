@@ -1,0 +1,61 @@
+"""``binpick train``: both stages from a dataset folder, the training record, early stopping, and
+a dataset whose crops contradict its meta.json refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cli import train
+from model.checkpoint import load_checkpoint
+from model.crops import CropConfig
+from model.data import CropSet
+from store.errors import ConfigError
+from tests.model.synthetic_crops import synthetic_crops, write_dataset
+
+GRIPPER = {"name": "test-jaw", "opening_max_m": 0.06, "approach_length_m": 0.1}
+
+
+def _two_channel(data: CropSet) -> CropSet:
+    share = np.ones_like(data.crops)
+    return CropSet(np.concatenate([data.crops, share], axis=1), data.scene, data.part, data.label, data.target_uv)
+
+
+def test_both_stages_write_a_checkpoint_with_its_training_record(tmp_path, capsys):
+    crop = CropConfig.version2(16, 0.12)
+    write_dataset(tmp_path / "data", _two_channel(synthetic_crops(n=96, size=16)), crop.to_dict(), GRIPPER)
+    out = tmp_path / "model"
+    common = [
+        "--data",
+        str(tmp_path / "data"),
+        "--out",
+        str(out),
+        "--quiet",
+        "--threads",
+        "1",
+        "--widths",
+        "4",
+        "8",
+        "8",
+        "16",
+    ]
+    assert train.main(["--stage", "1", *common, "--epochs", "2", "--patience", "1"]) == 0
+    stage2 = [a for a in common if a not in ("--widths", "4", "8", "16")]
+    assert train.main(["--stage", "2", *stage2, "--epochs", "1"]) == 0
+    assert '"stage": 2' in capsys.readouterr().out
+    checkpoint = load_checkpoint(out, expect_crop=crop)
+    assert checkpoint.net.config.in_channels == 2 and checkpoint.stages == [1, 2]
+    record = checkpoint.training["stage1"]
+    assert record["train_crops"] + record["validation_crops"] == 96 and record["minutes"] >= 0
+    assert record["machine"]["cores"] >= 1 and record["device"] == "cpu" and record["config"]["patience"] == 1
+    assert 1 <= record["epochs_done"] <= 2 and record["finished"]
+    assert record["stopped_early"] == (record["epochs_done"] == 1)
+    assert checkpoint.training["stage2"]["epochs_done"] == 1
+
+
+def test_crops_whose_channels_contradict_meta_json_are_refused(tmp_path):
+    write_dataset(tmp_path / "data", synthetic_crops(n=48, size=16), CropConfig.version2(16, 0.12).to_dict(), GRIPPER)
+    with pytest.raises(
+        ConfigError, match=r"crops have 1 channel\(s\) but meta.json's crop encoding 'height\+validity' has 2"
+    ):
+        train.main(["--stage", "1", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "m"), "--quiet"])
