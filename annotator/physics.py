@@ -188,3 +188,24 @@ def physics_hints(
         approach_points=int(approach.sum()),
         clearance_m=clearance,
     )
+
+
+def swept_volume_mask(
+    points_camera: np.ndarray, T_camera_gripper: np.ndarray, width_m: float, gripper: Gripper
+) -> np.ndarray:
+    """(M,) bool: the points inside the open fingers' swept volume along the approach, the points
+    :func:`physics_hints` counts as ``finger_points`` and ``approach_points`` together.
+
+    The volume is each finger's footprint (across the closing direction from the pre-grasp
+    opening to the finger's outer face, ``finger_width_m`` along the jaw) from the start of the
+    approach (``finger_depth_m + approach_length_m`` behind the grasp centre) down to
+    ``MIN_FINGER_REACH_M`` past it; the part between the jaws is outside it by construction.
+    points_camera: (M, 3) camera frame, metres; T_camera_gripper: (4, 4) (module docstring).
+    """
+    R, t = T_camera_gripper[:3, :3], T_camera_gripper[:3, 3]
+    p = (np.asarray(points_camera, dtype=np.float64).reshape(-1, 3) - t) @ R  # gripper frame
+    x, y, z = np.abs(p[:, 0]), np.abs(p[:, 1]), p[:, 2]
+    inner = pre_grasp_opening(width_m, gripper) / 2
+    footprint = (y <= gripper.finger_width_m / 2) & (x >= inner) & (x <= inner + gripper.finger_thickness_m)
+    start = -gripper.finger_depth_m - gripper.approach_length_m
+    return footprint & (z >= start) & (z <= MIN_FINGER_REACH_M)

@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "retrain": ("cli.retrain", "Retrain stage 1 (extractor + quality head) from the database's labels."),
     "report": ("cli.report", "Failure modes of a model on the labelled candidates."),
     "export": ("cli.export", "Export labelled crops (npz) or feasible grasps (Cornell rectangles)."),
+    "picks": ("cli.picks", "Robot pick logs: import | stats."),
     "serve": ("cli.serve", "Run the labelling and inspection app in the browser."),
     "bench": ("cli.bench", "Run the benchmarks and print the machine they ran on."),
 }

@@ -68,6 +68,19 @@ SIM_REASON_CAUSES: dict[str, tuple[str, str]] = {
     "no_candidate": ("missed", "the sampler found no grasp at all"),
 }
 
+#: failure causes that say the grasp itself was infeasible (a robot label event ``infeasible``);
+#: other causes (``double_pick``, ``dropped``, free text) say nothing about the grasp: no label
+INFEASIBLE_CAUSES = ("missed", "slipped", "collision")
+
+
+def robot_label(success: bool, failure_cause: str | None) -> str | None:
+    """The label an attempt gives its grasp: ``feasible`` on success, ``infeasible`` for a cause in
+    :data:`INFEASIBLE_CAUSES`, else None (no label)."""
+    if success:
+        return "feasible"
+    return "infeasible" if failure_cause in INFEASIBLE_CAUSES else None
+
+
 _HEX16 = re.compile(r"[0-9a-fA-F]{16}")
 _HASH = re.compile(r"sha256:[0-9a-f]{64}")
 

@@ -19,6 +19,7 @@ def _labelled(c: str, overlap: bool) -> str:
     return (
         f"EXISTS (SELECT 1 FROM label_events e WHERE e.candidate_id = {c}{who}"
         " AND +e.undoes_event_id IS NULL"  # unary +: look up by (candidate, operator), not by the NULLs
+        " AND e.approach IS NOT '4dof'"  # a robot's 4-DoF outcome is no label of the grasp
         " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id))"
     )
 

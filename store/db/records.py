@@ -139,3 +139,68 @@ class ImportResult:
     source: str
     imported: int
     duplicates: int
+
+
+@dataclass(frozen=True)
+class PickAttempt:
+    """One imported pick-log line as stored in ``picks`` (see :mod:`store.db.picks`).
+
+    candidate_id: the executed candidate (int64); T_camera_gripper: (4, 4) float64 the logged
+    pose, camera frame, metres (None when the line named a candidate: the app draws its pose);
+    width_m: the logged opening at the contacts (None: the candidate's); approach: ``6dof`` /
+    ``4dof``; matched: the logged pose was matched to a stored candidate (False: a candidate of
+    source ``pick`` was made for it; None for rows not imported from a log); record: the log
+    line as read (unknown keys kept); label_event_id: the robot's label event for it (None when
+    the outcome gives no label); notes: the operator's note; cause_set_by: who set or corrected
+    ``failure_cause`` in the app (None: as logged).
+    """
+
+    id: int
+    candidate_id: int
+    scene_id: str | None
+    success: bool
+    failure_cause: str | None
+    created_at: str
+    model_version: str | None
+    approach: str
+    T_camera_gripper: Any
+    width_m: float | None
+    width_at_close_m: float | None
+    attempt: str | None
+    cycle: str | None
+    matched: bool | None
+    record: dict[str, Any]
+    log_path: str | None
+    log_line: int | None
+    label_event_id: int | None
+    notes: str | None
+    cause_set_by: str | None
+
+
+@dataclass(frozen=True)
+class NewPick:
+    """A pick-log line ready to be stored (:meth:`store.db.LabelStore.import_picks`).
+
+    key: the import key (a re-import of the same line adds nothing); robot_label: the label event
+    it gives (``feasible`` / ``infeasible``) or None; the rest as :class:`PickAttempt`, with
+    ``T_camera_gripper`` as a list of 16 floats (rows) or None.
+    """
+
+    key: str
+    scene_id: str
+    candidate_id: int
+    success: bool
+    failure_cause: str | None
+    created_at: str
+    model_version: str | None
+    approach: str
+    T_camera_gripper: list[float] | None
+    width_m: float | None
+    width_at_close_m: float | None
+    attempt: str | None
+    cycle: str | None
+    matched: bool
+    record: str
+    log_path: str
+    log_line: int
+    robot_label: str | None

@@ -230,6 +230,55 @@ def m003_leases(db: Database) -> None:
     db.execute("PRAGMA user_version = 3")
 
 
+_M004 = """
+-- Robot pick logs (binpick picks import). A pick row is one logged attempt: which candidate it
+-- executed (matched to a sampled one, or a candidate made from the logged pose: source 'pick'),
+-- the pose the gripper took (T_camera_gripper, JSON of 16 numbers, rows), its outcome and cause,
+-- and the whole log line as read (record: unknown keys kept). import_key makes a re-import add
+-- nothing: scene + time + approach + attempt + cycle when the line has a time, else its content.
+ALTER TABLE picks ADD COLUMN scene_id TEXT REFERENCES scenes (scene_id);
+ALTER TABLE picks ADD COLUMN approach TEXT NOT NULL DEFAULT '6dof' CHECK (approach IN ('6dof', '4dof'));
+ALTER TABLE picks ADD COLUMN T_camera_gripper TEXT CHECK (T_camera_gripper IS NULL OR json_valid(T_camera_gripper));
+ALTER TABLE picks ADD COLUMN width_m REAL;
+ALTER TABLE picks ADD COLUMN width_at_close_m REAL;
+ALTER TABLE picks ADD COLUMN attempt TEXT;
+ALTER TABLE picks ADD COLUMN cycle TEXT;
+ALTER TABLE picks ADD COLUMN matched INTEGER CHECK (matched IS NULL OR matched IN (0, 1));
+ALTER TABLE picks ADD COLUMN record TEXT CHECK (record IS NULL OR json_valid(record));
+ALTER TABLE picks ADD COLUMN log_path TEXT;
+ALTER TABLE picks ADD COLUMN log_line INTEGER;
+ALTER TABLE picks ADD COLUMN import_key TEXT;
+ALTER TABLE picks ADD COLUMN label_event_id INTEGER REFERENCES label_events (id);
+ALTER TABLE picks ADD COLUMN cause_set_by TEXT;
+CREATE UNIQUE INDEX picks_import_key ON picks (import_key) WHERE import_key IS NOT NULL;
+CREATE INDEX picks_scene ON picks (scene_id, id);
+
+-- where a candidate came from: the sampler, or a robot's logged pose that matched none
+ALTER TABLE candidates ADD COLUMN source TEXT NOT NULL DEFAULT 'sampler' CHECK (source IN ('sampler', 'pick'));
+
+-- the approach a label event judges: NULL (a person's label of the grasp as shown), '6dof' or
+-- '4dof' (a robot outcome). A 4-DoF outcome labels the 4-DoF grasp: it is kept in label_events
+-- but is no label of the candidate's (6-DoF) grasp, so the current-label views leave it out.
+ALTER TABLE label_events ADD COLUMN approach TEXT CHECK (approach IS NULL OR approach IN ('6dof', '4dof'));
+DROP INDEX label_events_current;
+CREATE INDEX label_events_current ON label_events
+    (candidate_id, operator, created_at, undoes_event_id, label, approach);
+DROP VIEW effective_label_events;
+CREATE VIEW effective_label_events AS
+SELECT e.* FROM label_events e
+WHERE +e.undoes_event_id IS NULL  -- unary +: never scan the undo index for the NULLs
+  AND e.approach IS NOT '4dof'
+  AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id);
+"""
+
+
+@migrations(name="m004_pick_logs")
+def m004_pick_logs(db: Database) -> None:
+    """Pick-log columns of ``picks``, candidate sources, the approach a label event judges."""
+    db.executescript(_M004)
+    db.execute("PRAGMA user_version = 4")
+
+
 def known_migrations() -> list[str]:
     """Names of the migrations this version of binpick knows, in order."""
     return [m.name for m in migrations.pending(Database(memory=True))]

@@ -23,6 +23,7 @@ from sqlite_utils import Database
 
 from store.candidates import Candidates, id_to_hex
 from store.db import labels_io, queue_sql
+from store.db import picks as picks_sql
 from store.db.connection import connect, is_full, utc_now, write
 from store.db.errors import LabelError, NotFoundError, StoreError, StoreFullError
 from store.db.records import (
@@ -35,6 +36,8 @@ from store.db.records import (
     ImportResult,
     LabelEvent,
     ModelRecord,
+    NewPick,
+    PickAttempt,
     PickRecord,
     QueueOrder,
     RelinkResult,
@@ -97,7 +100,7 @@ def _latest_in_scene(columns: str, operator: str | None, group_by: str) -> str:
     return (
         f"SELECT {columns}, max(e.created_at || printf('%020d', e.id))"
         " FROM candidates c CROSS JOIN label_events e ON e.candidate_id = c.id"
-        " WHERE c.scene_id = :scene AND +e.undoes_event_id IS NULL"
+        " WHERE c.scene_id = :scene AND +e.undoes_event_id IS NULL AND e.approach IS NOT '4dof'"
         + (" AND e.operator = :operator" if operator is not None else "")
         + " AND NOT EXISTS (SELECT 1 FROM label_events u WHERE u.undoes_event_id = e.id)"
         f" GROUP BY {group_by}"
@@ -243,31 +246,8 @@ class LabelStore:
 
         Returns ``scene.scene_id``.
         """
-        source = scene.source
-        path = Path(source.path).absolute()  # found again from any working directory
-        size = path.stat().st_size if path.is_file() else None
-        row = (
-            scene.scene_id,
-            str(path),
-            source.format,
-            source.content_hash,
-            source.capture,
-            _dumps(scene.camera.to_dict()),
-            scene.width,
-            scene.height,
-            size,
-            utc_now(),
-        )
-
-        def upsert(conn: sqlite3.Connection) -> None:
-            conn.execute(
-                "INSERT INTO scenes (scene_id, path, format, content_hash, capture, camera, width, height,"
-                " size_bytes, added_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
-                " ON CONFLICT (scene_id) DO UPDATE SET path = excluded.path, size_bytes = excluded.size_bytes",
-                row,
-            )
-
-        self._write(upsert)
+        row = _scene_row(scene)
+        self._write(lambda conn: _upsert_scene(conn, row))
         return scene.scene_id
 
     def scene(self, scene_id: str) -> SceneRecord:
@@ -311,53 +291,20 @@ class LabelStore:
 
     # ----------------------------------------------------------------------------- candidates
 
-    def add_candidates(self, candidates: Candidates) -> int:
+    def add_candidates(self, candidates: Candidates, source: str = "sampler") -> int:
         """Upsert ``candidates`` by id (idempotent) into their scene, which must be known.
 
         Geometry of an existing id is replaced by the new values; its labels stay attached.
+        ``source``: ``sampler``, or ``pick`` for a candidate made from a robot's logged pose (no
+        sampler parameters; a sampled candidate of the same id later takes it over).
         Returns the number of candidates that were new. Raises :class:`NotFoundError` for an
         unknown scene and :class:`StoreError` for an id already used by another scene.
         """
         self.scene(candidates.scene_id)
         if len(candidates) == 0:
             return 0
-        geometry = _geometry_matrix(candidates)
-        if not np.isfinite(geometry).all():
-            bad = int(np.flatnonzero(~np.isfinite(geometry).all(axis=1))[0])
-            raise StoreError(f"candidates of {candidates.scene_id!r}: row {bad} has a non-finite value")
-        try:
-            params = _dumps(candidates.sampler)
-        except (TypeError, ValueError) as error:
-            raise StoreError(
-                f"candidates of {candidates.scene_id!r}: sampler parameters are not JSON ({error})"
-            ) from None
-        params_hash = hashlib.sha256(params.encode()).hexdigest()
-        ids = candidates.ids.astype(np.int64)
-        scene_id = candidates.scene_id
-        columns = ", ".join(GEOMETRY_COLUMNS)
-        updates = ", ".join(f"{c} = excluded.{c}" for c in (*GEOMETRY_COLUMNS, "sampler_id"))
-        sql = (
-            f"INSERT INTO candidates (id, scene_id, sampler_id, {columns})"
-            f" VALUES (?, ?, ?, {', '.join('?' * len(GEOMETRY_COLUMNS))})"
-            f" ON CONFLICT (id) DO UPDATE SET {updates} WHERE candidates.scene_id = excluded.scene_id"
-        )
-
-        def upsert(conn: sqlite3.Connection) -> int:
-            conn.execute("INSERT OR IGNORE INTO sampler_params (sha256, params) VALUES (?, ?)", (params_hash, params))
-            sampler_id = conn.execute("SELECT id FROM sampler_params WHERE sha256 = ?", (params_hash,)).fetchone()[0]
-            before = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
-            conn.executemany(sql, _rows(ids.tolist(), scene_id, sampler_id, *geometry.T.tolist()))
-            after = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
-            foreign = conn.execute(
-                "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?)) AND scene_id != ?",
-                (json.dumps(ids.tolist()), scene_id),
-            ).fetchone()[0]
-            if foreign:
-                raise StoreError(f"candidates of {scene_id!r}: {foreign} id(s) already belong to another scene")
-            _bump_epoch(conn, "candidates")
-            return int(after - before)
-
-        return self._write(upsert)
+        insert = _candidate_upsert(candidates, source)
+        return self._write(insert)
 
     def candidates_for_scene(self, scene_id: str) -> Candidates:
         """All candidates of ``scene_id`` ordered by id, with the latest sampler parameters used.
@@ -924,6 +871,87 @@ class LabelStore:
         )
         return [PickRecord(r[0], r[1], r[2], bool(r[3]), r[4], r[5], r[6]) for r in rows]
 
+    def import_picks(
+        self,
+        scenes: Sequence[Scene],
+        candidates: Sequence[Candidates],
+        pick_candidates: Sequence[Candidates],
+        picks: Sequence[NewPick],
+    ) -> tuple[int, int, int]:
+        """Store a pick log in one transaction: the ``scenes`` not yet known with their sampled
+        ``candidates``, the ``pick_candidates`` made from logged poses (source ``pick``), the
+        ``picks`` and their robot label events (:mod:`store.db.picks`). All or nothing; returns
+        (attempts inserted, duplicates: attempts stored already, inserted ones on a stored candidate)."""
+        rows = [_scene_row(s) for s in scenes]
+        writes = [_candidate_upsert(c) for c in candidates if len(c)]
+        writes += [_candidate_upsert(c, "pick") for c in pick_candidates if len(c)]
+
+        def insert(conn: sqlite3.Connection) -> tuple[int, int, int]:
+            for row in rows:
+                _upsert_scene(conn, row)
+            for upsert in writes:
+                upsert(conn)
+            known = conn.execute(
+                "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?))",
+                (json.dumps(sorted({p.candidate_id for p in picks})),),
+            ).fetchone()[0]
+            if known != len({p.candidate_id for p in picks}):
+                raise NotFoundError(f"import_picks: an attempt's candidate is not in {self.path}")
+            return picks_sql.insert_picks(conn, picks)
+
+        return self._write(insert)
+
+    def pick_attempts(
+        self,
+        *,
+        outcome: str | None = None,
+        cause: str | None = None,
+        model_version: str | None = None,
+        scene_id: str | None = None,
+    ) -> list[PickAttempt]:
+        """Imported (and recorded) pick attempts, oldest first, filtered (:func:`store.db.picks.select_attempts`)."""
+        with self._lock:
+            return picks_sql.select_attempts(
+                self._conn, outcome=outcome, cause=cause, model_version=model_version, scene_id=scene_id
+            )
+
+    def pick_attempt(self, pick_id: int) -> PickAttempt:
+        """The attempt ``pick_id``; raises :class:`NotFoundError`."""
+        with self._lock:
+            found = picks_sql.select_attempts(self._conn, pick_id=int(pick_id))
+        if not found:
+            raise NotFoundError(f"pick {pick_id} is not in {self.path}")
+        return found[0]
+
+    def set_pick_cause(self, pick_id: int, cause: str | None, operator: str) -> PickAttempt:
+        """Set or correct the failure cause of attempt ``pick_id`` (by ``operator``); the robot's
+        label of its grasp follows (undone and appended anew when it changes). A success has no cause."""
+        problem = operator_problem(operator, "human")
+        if problem:
+            raise LabelError(f"operator {problem}")
+        cause = cause.strip() if cause and cause.strip() else None
+        attempt = self.pick_attempt(pick_id)
+        if attempt.success and cause is not None:
+            raise LabelError(f"pick {pick_id}: a successful pick has no failure cause")
+        return self._write(lambda conn: picks_sql.set_cause(conn, int(pick_id), cause, operator.strip(), utc_now()))
+
+    def set_pick_note(self, pick_id: int, note: str | None) -> PickAttempt:
+        """Replace the note of attempt ``pick_id`` (None or blank: no note)."""
+        self.pick_attempt(pick_id)
+        note = note.strip() if note and note.strip() else None
+        self._write(lambda conn: conn.execute("UPDATE picks SET notes = ? WHERE id = ?", (note, int(pick_id))))
+        return self.pick_attempt(pick_id)
+
+    def pick_stats(self) -> dict[str, Any]:
+        """Success rates of the attempts (:func:`store.db.picks.stats`)."""
+        with self._lock:
+            return picks_sql.stats(self._conn)
+
+    def robot_agreement(self) -> dict[str, Any]:
+        """Operators against the robot on the same candidates (:func:`store.db.picks.robot_agreement`)."""
+        with self._lock:
+            return picks_sql.robot_agreement(self._conn)
+
     def record_export(self, what: str, path: Path | str, count: int) -> ExportRecord:
         """Record that ``count`` items of kind ``what`` were written to the file ``path`` (hashed now)."""
         path = Path(path).absolute()
@@ -1013,7 +1041,8 @@ class LabelStore:
         ``by_operator``), ``labelled_candidates`` (candidates with at least one current
         feasible/infeasible label), ``labels`` (overall label -> candidates), ``disagreements``,
         ``agreement`` (``candidates`` with opinions of two or more operators, how many of them
-        ``agreeing``, ``fraction``), ``labelled_by_operator`` (current feasible/infeasible labels),
+        ``agreeing``, ``fraction``), ``robot_agreement`` (operators against the robot's pick
+        outcomes on the same candidates: :func:`store.db.picks.robot_agreement`), ``labelled_by_operator`` (current feasible/infeasible labels),
         ``skipped_by_operator`` (current skips): the definitions of :mod:`annotator.progress` (README, *Counts*),
         ``progress`` (``target``, ``labelled``, ``fraction``), ``predictions`` (model version ->
         count), ``models``, ``picks`` (``total``, ``success``), ``exports``, ``schema_version``,
@@ -1073,6 +1102,7 @@ class LabelStore:
                     "total": one("SELECT count(*) FROM picks"),
                     "success": one("SELECT coalesce(sum(success), 0) FROM picks"),
                 },
+                "robot_agreement": picks_sql.robot_agreement(self._conn),
                 "exports": one("SELECT count(*) FROM exports"),
                 "labels_not_sampled": one(
                     "SELECT count(*) FROM candidate_labels l JOIN candidates c ON c.id = l.candidate_id"
@@ -1086,6 +1116,81 @@ class LabelStore:
 
 _SCENE_COLUMNS = "scene_id, path, format, content_hash, capture, camera, width, height, size_bytes, added_at"
 _MODEL_COLUMNS = "version, checkpoint_path, sha256, config, metrics, parent_version, created_at"
+
+
+def _scene_row(scene: Scene) -> tuple:
+    """The ``scenes`` row of ``scene`` (its path made absolute: found again from any working directory)."""
+    source = scene.source
+    path = Path(source.path).absolute()
+    size = path.stat().st_size if path.is_file() else None
+    return (
+        scene.scene_id,
+        str(path),
+        source.format,
+        source.content_hash,
+        source.capture,
+        _dumps(scene.camera.to_dict()),
+        scene.width,
+        scene.height,
+        size,
+        utc_now(),
+    )
+
+
+def _upsert_scene(conn: sqlite3.Connection, row: tuple) -> None:
+    """Insert a :func:`_scene_row` (inside the caller's write); a known scene takes the new path."""
+    conn.execute(
+        "INSERT INTO scenes (scene_id, path, format, content_hash, capture, camera, width, height,"
+        " size_bytes, added_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+        " ON CONFLICT (scene_id) DO UPDATE SET path = excluded.path, size_bytes = excluded.size_bytes",
+        row,
+    )
+
+
+def _candidate_upsert(candidates: Candidates, source: str = "sampler") -> Callable[[sqlite3.Connection], int]:
+    """The write that upserts ``candidates`` (checked here, before any transaction): returns how
+    many were new. ``source`` ``pick``: no sampler parameters, and an id already stored keeps its row."""
+    if source not in ("sampler", "pick"):
+        raise StoreError(f"candidate source: expected sampler or pick, got {source!r}")
+    geometry = _geometry_matrix(candidates)
+    if not np.isfinite(geometry).all():
+        bad = int(np.flatnonzero(~np.isfinite(geometry).all(axis=1))[0])
+        raise StoreError(f"candidates of {candidates.scene_id!r}: row {bad} has a non-finite value")
+    try:
+        params = _dumps(candidates.sampler)
+    except (TypeError, ValueError) as error:
+        raise StoreError(f"candidates of {candidates.scene_id!r}: sampler parameters are not JSON ({error})") from None
+    params_hash = hashlib.sha256(params.encode()).hexdigest()
+    ids = candidates.ids.astype(np.int64)
+    scene_id = candidates.scene_id
+    columns = ", ".join(GEOMETRY_COLUMNS)
+    updates = ", ".join(f"{c} = excluded.{c}" for c in (*GEOMETRY_COLUMNS, "sampler_id", "source"))
+    conflict = (
+        "DO NOTHING" if source == "pick" else f"DO UPDATE SET {updates} WHERE candidates.scene_id = excluded.scene_id"
+    )
+    sql = (
+        f"INSERT INTO candidates (id, scene_id, sampler_id, source, {columns})"
+        f" VALUES (?, ?, ?, ?, {', '.join('?' * len(GEOMETRY_COLUMNS))}) ON CONFLICT (id) {conflict}"
+    )
+
+    def upsert(conn: sqlite3.Connection) -> int:
+        sampler_id = None
+        if source == "sampler":
+            conn.execute("INSERT OR IGNORE INTO sampler_params (sha256, params) VALUES (?, ?)", (params_hash, params))
+            sampler_id = conn.execute("SELECT id FROM sampler_params WHERE sha256 = ?", (params_hash,)).fetchone()[0]
+        before = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
+        conn.executemany(sql, _rows(ids.tolist(), scene_id, sampler_id, source, *geometry.T.tolist()))
+        after = conn.execute("SELECT count(*) FROM candidates WHERE scene_id = ?", (scene_id,)).fetchone()[0]
+        foreign = conn.execute(
+            "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?)) AND scene_id != ?",
+            (json.dumps(ids.tolist()), scene_id),
+        ).fetchone()[0]
+        if foreign:
+            raise StoreError(f"candidates of {scene_id!r}: {foreign} id(s) already belong to another scene")
+        _bump_epoch(conn, "candidates")
+        return int(after - before)
+
+    return upsert
 
 
 def _scene_record(row: Sequence[Any]) -> SceneRecord:

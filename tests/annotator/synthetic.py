@@ -96,3 +96,21 @@ def _box_centre_x(scene: Scene) -> float:
     cols = np.flatnonzero((scene.depth < (BOX_TOP_M + FLOOR_M) / 2).any(axis=0) & scene.valid.all(axis=0))
     u = (cols.min() + cols.max()) / 2
     return float(cam.lift(np.array([u, cam.cy]), np.asarray(BOX_TOP_M))[0])
+
+
+#: the neighbour of :func:`two_box_scene`: its near face this far beyond the box's +x face, metres
+NEIGHBOUR_GAP_M = 0.004
+
+
+def two_box_scene(width: int = W, height: int = H) -> Scene:
+    """The box of :func:`box_scene` (seed 0) with a neighbouring part of the same height
+    ``NEIGHBOUR_GAP_M`` beyond its +x face (30 mm wide): a grasp across the box's x extent puts
+    a finger into the neighbour; one across its y extent has free space around the fingers."""
+    scene = box_scene(0, width, height)
+    on_top = scene.camera.lift(pixel_grid(width, height), np.asarray(BOX_TOP_M))
+    x, y = on_top[..., 0], on_top[..., 1]
+    near = BOX_HALF_M[0] + NEIGHBOUR_GAP_M
+    neighbour = (x >= near) & (x <= near + 0.030) & (np.abs(y) <= BOX_HALF_M[1])
+    depth = np.where(neighbour & scene.valid, BOX_TOP_M, scene.depth).astype(np.float32)
+    source = SceneSource(path=Path("memory-two-boxes"), format="synthetic", content_hash=sha256_arrays(depth))
+    return Scene(depth=depth, valid=scene.valid, camera=scene.camera, source=source, intensity=scene.intensity)
