@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from annotator.physics import PhysicsHints, hint_region_corners, physics_hints
+from annotator.physics import PhysicsHints, hint_region_corners, physics_hints, swept_volume_mask
 from model.approach import four_dof_poses, six_dof_poses
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
@@ -125,6 +125,13 @@ class SceneGrasps:
             return np.zeros((0, 3), np.float32)
         window = self.point_map[r0:r1, c0:c1].reshape(-1, 3)
         return window[np.isfinite(window[:, 2])]
+
+    def swept_points(self, T_camera_gripper: np.ndarray, width_m: float) -> np.ndarray:
+        """(M, 3) float32 camera-frame points inside the open fingers' swept volume along the
+        approach of a gripper at ``T_camera_gripper`` (4, 4) opened for ``width_m``
+        (:func:`annotator.physics.swept_volume_mask`): what the gripper hits on its way in."""
+        near = self.points_in_view_of(hint_region_corners(T_camera_gripper, width_m, self.gripper))
+        return near[swept_volume_mask(near, T_camera_gripper, width_m, self.gripper)]
 
     def index_of(self, candidate_id: int) -> int | None:
         hits = np.flatnonzero(self.candidates.ids == candidate_id)

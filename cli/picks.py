@@ -89,7 +89,8 @@ def _stats_table(stats: dict, agreement: dict) -> list[str]:
         ("by_approach", "approach"),
     ):
         for name, v in stats[key].items():
-            lines.append(printable(f"  {title} {name}: {v['successes']}/{v['attempts']} ({pct(v['rate'])})"))
+            shown = Path(name).name if key == "by_scene" else name
+            lines.append(printable(f"  {title} {shown}: {v['successes']}/{v['attempts']} ({pct(v['rate'])})"))
     lines.append(
         f"operators vs robot: {agreement['agreeing']} of {agreement['candidates']} candidates agree"
         f" ({pct(agreement['fraction'])})"

@@ -157,8 +157,8 @@ def _rates(rows: Sequence[Sequence[Any]]) -> dict[str, dict[str, Any]]:
 
 
 def stats(conn: sqlite3.Connection) -> dict[str, Any]:
-    """Success rate overall and by failure cause, scene, part (the log's ``part`` key, when
-    given), model version and approach mode. ``by_cause``: the failures per cause (``none``:
+    """Success rate overall and by failure cause, scene (its file, and capture), part (the log's
+    ``part`` key, when given), model version and approach mode. ``by_cause``: the failures per cause (``none``:
     without one), with their share of all attempts."""
     n, ok = conn.execute("SELECT count(*), coalesce(sum(success), 0) FROM picks").fetchone()
 
@@ -176,7 +176,9 @@ def stats(conn: sqlite3.Connection) -> dict[str, Any]:
         "successes": int(ok),
         "rate": round(ok / n, 4) if n else None,
         "by_cause": {c: {"failures": int(k), "share": round(k / n, 4)} for c, k in causes},
-        "by_scene": by("scene_id"),
+        "by_scene": by(
+            "(SELECT s.path || coalesce(' [' || s.capture || ']', '') FROM scenes s WHERE s.scene_id = picks.scene_id)"
+        ),
         "by_part": by("json_extract(record, '$.part')"),
         "by_model_version": by("coalesce(model_version, 'none')"),
         "by_approach": by("approach"),
