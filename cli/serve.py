@@ -81,6 +81,9 @@ class ServeArgs:
     roi: Annotated[RoiArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=RoiArgs)
     guards: GuardConfig = field(default_factory=GuardConfig)
     """Real-depth guards (model.guards): the working volume, narrow and tilted candidates, approach tilt."""
+    picks: Path | None = None
+    """A robot pick log (JSON Lines) to import first (all or nothing, as 'binpick picks import'); its
+    scenes are served (after SCENES, or alone when none are given) and the Picks tab comes first."""
 
 
 def scene_entries(paths: list[Path], capture: str | int | None = None) -> list[SceneEntry]:
@@ -150,6 +153,8 @@ def main(argv: list[str]) -> int:
     from viewer.server import start_server
 
     reader = make_reader(options)
+    if args.picks is not None:
+        entries = import_picks(args, entries if args.scenes else [], reader, sampler, gripper)
     head = entries[0]  # a bad first file fails before the database exists
     first = None if head.path is None else reader(head.path, head.capture)
     args.db.parent.mkdir(parents=True, exist_ok=True)
@@ -168,6 +173,7 @@ def main(argv: list[str]) -> int:
         order=args.order,
         max_points=args.max_points,
         guide=guide,
+        picks_first=args.picks is not None,
     )
     app = BinpickApp(server, catalog, config)
     port = server.get_port()
@@ -189,6 +195,36 @@ def main(argv: list[str]) -> int:
         server.stop()
         store.close()
     return 0
+
+
+def import_picks(args: ServeArgs, entries: list[SceneEntry], reader, sampler, gripper: Gripper) -> list[SceneEntry]:
+    """Import ``--picks`` into ``--db`` (all or nothing: a bad line is exit status 2, nothing
+    written) with the reader and sampler the app uses; returns ``entries`` followed by the scenes
+    of the database's attempts that are not among them."""
+    from annotator.pick_match import MatchConfig
+    from annotator.picks import PickLogImporter
+    from store.db import LabelStore
+
+    assert args.picks is not None
+    args.db.parent.mkdir(parents=True, exist_ok=True)
+    with LabelStore.open(args.db) as store:
+        result = PickLogImporter(store, reader, sampler, gripper, MatchConfig()).run(args.picks)
+        records = {a.scene_id: store.scene(a.scene_id) for a in store.pick_attempts() if a.scene_id}
+    print(
+        f"binpick serve: {args.picks}: imported {result.imported} attempts ({result.duplicates} already present)",
+        file=sys.stderr,
+    )
+    served = {(e.path.resolve(), e.capture) for e in entries if e.path is not None}
+    out = list(entries)
+    for record in records.values():
+        key = (record.path.resolve(), record.capture)
+        if key not in served and record.path.exists():
+            served.add(key)
+            name = record.path.name + (f" [{record.capture}]" if record.capture else "")
+            out.append(SceneEntry(name, path=record.path, capture=record.capture))
+    if not out:
+        raise ConfigError(f"--picks {args.picks}: no attempt's scene file is found")
+    return out
 
 
 def read_guide(path: Path) -> str:

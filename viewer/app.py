@@ -35,6 +35,7 @@ from viewer.crop_view import render_crop
 from viewer.frames import display_pose, transform
 from viewer.gripper_preview import GripperPreview
 from viewer.panel import Panel
+from viewer.pick_overlay import PickOverlay
 from viewer.prediction_overlay import PredictionOverlay
 from viewer.scene_view import DEFAULT_MAX_POINTS, SceneView, scene_centre, scene_viewpoint
 from viewer.state import GuiState
@@ -68,6 +69,8 @@ class AppConfig:
     max_points: int = DEFAULT_MAX_POINTS
     #: the labelling guideline (markdown; raw HTML in it is shown as text), a tab when given
     guide: str | None = None
+    #: the Picks tab comes first and each new tab opens the first failed attempt (``serve --picks``)
+    picks_first: bool = False
 
 
 class BinpickApp:
@@ -187,6 +190,7 @@ class ClientView:
         self.candidates = CandidateOverlay(client)
         self.prediction = PredictionOverlay(client)
         self.gripper = GripperPreview(client, app.catalog.gripper)
+        self.pick_overlay = PickOverlay(client)
         self.ready = False
         self._lock = threading.RLock()
         self.gui = Panel(self)
@@ -199,8 +203,17 @@ class ClientView:
     def scene_id(self) -> str | None:
         return None if self.grasps is None else self.grasps.scene_id
 
+    @property
+    def lock(self) -> threading.RLock:
+        """This client's lock (the Picks tab takes it around opening an attempt)."""
+        return self._lock
+
     def start(self) -> None:
         self.open_scene(self.state.scene_index)
+        if self.app.config.picks_first:
+            failed = self.app.book.store.pick_attempts(outcome="failure")
+            if failed:
+                self.gui.picks.open_pick(failed[0].id)
         self._settle_until = time.monotonic() + CAMERA_SETTLE_S
         self.ready = True
         threading.Thread(target=self.restore_operator, name="operator-name", daemon=True).start()
@@ -351,13 +364,19 @@ class ClientView:
         text = text.strip().lower()
         if not text:
             return None
+        pick = re.fullmatch(r"(?:pick\s*:?\s*|#)?([0-9]{1,15})", text)
+        if pick:  # a robot attempt by its id (as the Picks tab lists it: #12)
+            opened = self.gui.picks.open_pick(int(pick.group(1)))
+            if opened:
+                self.gui.go_to.value = ""
+            return self.state.selected if opened else None
         if not re.fullmatch(r"[0-9a-f]{16}", text):
-            self.notify("Go to", f"{text!r} is not a candidate id (16 hex digits)", error=True)
+            self.notify("Go to", f"{text!r} is neither a candidate id (16 hex digits) nor a pick (#12)", error=True)
             return None
         candidate_id = hex_to_id(text)
         index = self.grasps.index_of(candidate_id) if self.grasps is not None else None
         if index is None:
-            scene = self._scene_index_of(candidate_id)
+            scene = self.scene_index_of_candidate(candidate_id)
             if scene is None:
                 self.notify("Go to", f"candidate {text} is in none of the served scenes", error=True)
                 return None
@@ -370,21 +389,49 @@ class ClientView:
         self.gui.go_to.value = ""
         return index
 
-    def _scene_index_of(self, candidate_id: int) -> int | None:
+    def scene_index_of_candidate(self, candidate_id: int) -> int | None:
         """The catalog index of the scene holding ``candidate_id`` (from the database)."""
-        store = self.app.book.store
         try:
-            scene_id = store.candidate_scene(candidate_id)
-            path = store.scene(scene_id).path
+            scene_id = self.app.book.store.candidate_scene(candidate_id)
         except BinpickError:
             return None
+        return self.scene_index_of_scene(scene_id)
+
+    def scene_index_of_scene(self, scene_id: str) -> int | None:
+        """The catalog index of scene ``scene_id`` (loaded, or found by its recorded path)."""
         for i, sid in self.app.catalog.scene_ids.items():
             if sid == scene_id:
                 return i
+        try:
+            record = self.app.book.store.scene(scene_id)
+        except BinpickError:
+            return None
+        path = record.path.resolve()
         for i, entry in enumerate(self.app.catalog.entries):
-            if entry.path is not None and entry.path.resolve() == path.resolve():
+            if entry.path is not None and entry.path.resolve() == path and entry.capture == record.capture:
+                return i
+        for i, entry in enumerate(self.app.catalog.entries):  # a reader's own choice of capture
+            if entry.path is not None and entry.path.resolve() == path and entry.capture is None:
                 return i
         return None
+
+    def who(self) -> str:
+        """The operator name edits are recorded under (empty: none entered yet)."""
+        return self.session.operator
+
+    def labels_written(self, scene_id: str | None) -> None:
+        """Labels of ``scene_id`` were written outside the session (a pick's cause changed the
+        robot's label): re-read them, recolour here and in every other client showing the scene."""
+        if scene_id is None:
+            return
+        try:
+            self.app.book.refresh(scene_id)
+        except KeyError:  # the scene is not registered in this app: nothing shown to recolour
+            return
+        with self._lock:
+            self.redraw_candidates()
+            self.gui.update_panel()
+        self.app.labels_changed(scene_id, self)
 
     def show_help(self) -> None:
         """The hotkeys in an overlay (key H, or the Keys button)."""
@@ -561,6 +608,7 @@ class ClientView:
             self.candidates.select(None)
             self.gripper.hide()
             self.prediction.hide()
+            self.gui.picks.draw(None)
             self.gui.update_panel()
             return
         c = g.candidates
@@ -568,12 +616,16 @@ class ClientView:
         self.gui.update_panel()  # the panel first: what the operator reads next
         self.gui.show_crop(self._crop_image(index))
         detail = g.detail(index, scorer)
-        T = g.pose(index, scorer, self.state.six_dof)
+        executed = self.gui.picks.pose(index)  # the open robot attempt's pose, when this is its candidate
+        T, width = (
+            executed if executed is not None else (g.pose(index, scorer, self.state.six_dof), float(c.width_m[index]))
+        )
         self.candidates.select(index)
         if self.state.show_gripper:
-            self.gripper.show(T, float(c.width_m[index]))
+            self.gripper.show(T, width)
         else:
             self.gripper.hide()
+        self.gui.picks.draw(index)
         L = g.gripper.approach_length_m
         v4 = -L * VIEW_AXIS
         v6 = detail.v[0] if np.all(np.isfinite(detail.v[0])) else None
@@ -585,6 +637,10 @@ class ClientView:
             self.turn_view_to(point)
         elif not self.in_view(point):  # a calm view: it moves only when the selection leaves it
             self.pan_view_to(point)
+
+    def crop_image(self, index: int) -> np.ndarray:
+        """The crop the CNN sees for candidate ``index`` (see :meth:`_crop_image`)."""
+        return self._crop_image(index)
 
     def _crop_image(self, index: int) -> np.ndarray:
         """The selected candidate's crop with its jaws and (with a model) the predicted dot."""

@@ -1,4 +1,4 @@
-"""The GUI panel of one client (tabs Label, Scenes, View, Queue) and its hotkeys.
+"""The GUI panel of one client (tabs Label, Scenes, View, Queue, Picks) and its hotkeys.
 
 Every callback is one line calling a :class:`viewer.app.ClientView` method; the panel itself only
 shows what the view's state and session hold (:meth:`Panel.update_panel`).
@@ -45,6 +45,8 @@ class Panel:
         self.gui = gui
         self._register_hotkeys(keys)
         tabs = gui.add_tab_group()
+        if view.app.config.picks_first:  # serve --picks: the first tab is the one shown
+            self._add_picks_tab(tabs)
         with tabs.add_tab("Label"):
             self.operator = gui.add_text("Operator", initial_value=view.state.operator)
             self.operator.on_update(lambda e: view.set_operator(e.target.value))
@@ -59,7 +61,9 @@ class Panel:
             self.note = gui.add_text("Note", initial_value="", hint="saved with your next label, then cleared")
             with gui.add_folder("More", expand_by_default=False):
                 gui.add_button("Next scene with work").on_click(lambda _e: view.open_next_scene())
-                self.go_to = gui.add_text("Go to candidate", initial_value="", hint="16 hex digits, as report prints")
+                self.go_to = gui.add_text(
+                    "Go to candidate", initial_value="", hint="16 hex digits, as report prints; or a pick: #12"
+                )
                 self.go_to.on_update(lambda e: view.go_to(e.target.value))
                 gui.add_button(f"Keys ({keys.help})").on_click(lambda _e: view.show_help())
             self.candidate = gui.add_markdown("")
@@ -109,7 +113,15 @@ class Panel:
             self.source.on_update(lambda e: view.set_filter(source=e.target.value))
             self.operator_filter = gui.add_dropdown("Labelled by", (ANY,), initial_value=ANY)
             self.operator_filter.on_update(lambda e: view.set_filter(operator=e.target.value))
+        if not view.app.config.picks_first:
+            self._add_picks_tab(tabs)
         view.client.scene.on_click()(lambda e: view.select_by_ray(np.array(e.ray_origin), np.array(e.ray_direction)))
+
+    def _add_picks_tab(self, tabs) -> None:
+        from viewer.picks_view import PicksView
+
+        with tabs.add_tab("Picks"):
+            self.picks = PicksView(self.view, self.gui)
 
     def _register_hotkeys(self, keys: Hotkeys) -> None:
         actions = {

@@ -26,17 +26,22 @@ def test_a_full_disk_during_a_label_is_shown_and_loses_nothing(served, caplog):
         pages = served.store._conn.execute("PRAGMA page_count").fetchone()[0]
     _limit_pages(served.store, pages)  # SQLite's stand-in for a full disk
     caplog.set_level(logging.ERROR, logger="binpick.app")
-    for _ in range(2000):  # fill the last free space on the pages the file has
+    for _ in range(2000):  # fill the last free space on the pages the file has, also where b's rows go
         view.select(a)
         view.label("infeasible")
-        if view.state.status.startswith("Label not saved"):
+        full_a = view.state.status.startswith("Label not saved")
+        view.select(b)
+        view.label("feasible")
+        if full_a and view.state.status.startswith("Label not saved"):
             break
     assert "disk is full" in view.state.status
     written = len(served.store.events())
+    before = int(view.session.labels.codes[b])  # unlabelled, unless a fill label of b got in
+    view.state.status = ""
     view.select(b)
-    view.label("feasible")
+    view.label("feasible")  # the very write that failed last: it fails again
     assert view.state.status.startswith("Label not saved") and "disk is full" in view.state.status
-    assert view.state.selected == b and view.session.labels.codes[b] == NONE
+    assert view.state.selected == b and view.session.labels.codes[b] == before
     assert "disk is full" in caplog.text
     assert len(served.store.events()) == written >= kept  # nothing lost, nothing half-written
     assert served.store.integrity_check() == "ok"
