@@ -451,10 +451,12 @@ class ClientView:
             self.session.previous()
             self.show_selection()
 
-    def select(self, index: int) -> None:
-        """Select candidate ``index`` of the open scene (a click in 3D, a go-to)."""
+    def select(self, index: int, centre: bool = False) -> None:
+        """Select candidate ``index`` of the open scene (a click in 3D, a go-to); ``centre``: turn
+        the view to it and pull in, as key C does (a robot attempt opened)."""
         with self._lock, self.client.atomic():
             self.session.select(index)
+            self._centre_next = self._centre_next or centre
             self.show_selection()
 
     def select_by_ray(self, origin_world: np.ndarray, direction_world: np.ndarray) -> int | None:

@@ -48,6 +48,7 @@ class PicksView:
         self.filters = {"outcome": ANY, "cause": ANY, "model": ANY, "scene": ANY}
         self.open: PickAttempt | None = None
         self.show_alternatives = False
+        self.show_swept = True
         self.summary = gui.add_markdown("")
         self.outcome = gui.add_dropdown("Outcome", (ANY, "success", "failure"), initial_value=ANY)
         self.outcome.on_update(lambda e: self.set_filter(outcome=e.target.value))
@@ -62,6 +63,8 @@ class PicksView:
         self.detail = gui.add_markdown("*no attempt open*")
         self.alternatives = gui.add_checkbox(f"CNN's top {ALTERNATIVES} alternatives", initial_value=False)
         self.alternatives.on_update(lambda e: self.set_show_alternatives(e.target.value))
+        self.swept = gui.add_checkbox("Swept points (red)", initial_value=True)
+        self.swept.on_update(lambda e: self.set_show_swept(e.target.value))
         self.cause = gui.add_dropdown("Set cause", (NO_CAUSE, *CAUSES), initial_value=NO_CAUSE, disabled=True)
         self.cause.on_update(lambda e: self.set_cause(e.target.value))
         self.note = gui.add_text("Pick note", initial_value="", hint="kept with the attempt")
@@ -180,7 +183,7 @@ class PicksView:
                 return False
             if view.scene_view.sample is not None and view.grasps.scene.intensity is not None:
                 view.set_cloud_color("intensity")  # a grey cloud: the red points stand out
-            view.select(found)
+            view.select(found, centre=True)
         self.cause.disabled = attempt.success
         self.cause.options = self._cause_options(attempt)
         self.cause.value = attempt.failure_cause or NO_CAUSE
@@ -226,7 +229,7 @@ class PicksView:
         assert g is not None and self.open is not None
         T, width = executed
         swept = g.swept_points(T, width)
-        overlay.show(T, width, g.gripper, swept)
+        overlay.show(T, width, g.gripper, swept if self.show_swept else swept[:0])
         overlay.show_alternatives(self._alternative_jaws(index) if self.show_alternatives else None)
         self.detail.content = self._detail_markdown(index, len(swept))
         self.crop.image = view.crop_image(index)
@@ -268,6 +271,13 @@ class PicksView:
     def set_show_alternatives(self, show: bool) -> None:
         self.show_alternatives = bool(show)
         self.alternatives.value = self.show_alternatives
+        if self.view.state.selected is not None:
+            self.draw(self.view.state.selected)
+
+    def set_show_swept(self, show: bool) -> None:
+        """Show or hide the red points inside the gripper's swept volume."""
+        self.show_swept = bool(show)
+        self.swept.value = self.show_swept
         if self.view.state.selected is not None:
             self.draw(self.view.state.selected)
 

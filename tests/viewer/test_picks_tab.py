@@ -80,6 +80,8 @@ def test_a_new_tab_opens_the_first_failed_attempt_with_its_collision_points(app)
     assert np.all(np.asarray(swept.points)[:, 0] > BOX_HALF_M[0])  # on the neighbouring part
     assert "pick #1" in picks.detail.content and "cloud points in the gripper's swept volume" in picks.detail.content
     assert view.state.cloud_color == "intensity"
+    picks.set_show_swept(False)
+    assert scene.get_handle_by_name("/bin/pick/swept") is None
 
 
 def test_a_grasp_in_free_space_shows_no_red_points_and_alternatives_toggle(app):
