@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +35,9 @@ from store.db.connection import utc_now
 from store.errors import BinpickError
 from store.picklog import PickLogError, PickRecord, check_lines, robot_label
 from store.scene import Scene
+
+#: threads reading and sampling the log's scenes
+WORKERS = min(4, os.cpu_count() or 1)
 
 SceneReader = Callable[..., Scene]
 Sampler = Callable[[Scene], Candidates]
@@ -117,12 +122,16 @@ class PickLogImporter:
         log = Path(log)
         name = str(log)
         good, bad = check_lines(_read_log(log), name)
-        scenes: dict[str, _SceneWork | str] = {}
+        first: dict[str, PickRecord] = {}
+        for _, record in good:
+            first.setdefault(self._scene_key(record, log), record)
+        # scenes are read and sampled in parallel (OpenCV and numpy release the GIL)
+        with ThreadPoolExecutor(max_workers=min(WORKERS, max(len(first), 1))) as pool:
+            resolved = pool.map(lambda r: self._resolve_scene(r, log), first.values())
+            scenes: dict[str, _SceneWork | str] = dict(zip(first, resolved, strict=True))
         by_scene: dict[str, list[tuple[int, PickRecord]]] = {}
         for number, record in good:
             key = self._scene_key(record, log)
-            if key not in scenes:
-                scenes[key] = self._resolve_scene(record, log)
             work = scenes[key]
             if isinstance(work, str):
                 bad.append(PickLogError(name, number, "scene", work))

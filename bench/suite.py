@@ -24,6 +24,7 @@ SECTIONS: dict[str, str] = {
     "sim": "bench.sim",
     "retrain": "bench.retrain",
     "app": "bench.app",
+    "picks": "bench.picks",
 }
 
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import json
 import re
-import unicodedata
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,6 +81,8 @@ def robot_label(success: bool, failure_cause: str | None) -> str | None:
 
 
 _HEX16 = re.compile(r"[0-9a-fA-F]{16}")
+#: the control characters (Unicode category Cc: C0, DEL and C1)
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
 _HASH = re.compile(r"sha256:[0-9a-f]{64}")
 
 
@@ -159,7 +160,7 @@ def _text(value: Any, key: str, *, empty_ok: bool = False) -> str:
         raise _Bad(key, f"expected a string, got {value!r}")
     if not empty_ok and not value.strip():
         raise _Bad(key, "must not be empty")
-    if any(unicodedata.category(ch) == "Cc" for ch in value):
+    if _CONTROL.search(value):  # Unicode category Cc
         raise _Bad(key, f"must not contain control characters, got {value!r}")
     return value
 
@@ -174,6 +175,10 @@ def _number(value: Any, key: str, lo: float, hi: float, lo_open: bool = False) -
     return x
 
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+
+
 def _pose(value: Any, key: str) -> np.ndarray:
     ok = isinstance(value, list) and len(value) == 4
     ok = ok and all(isinstance(row, list) and len(row) == 4 for row in value)
@@ -181,12 +186,13 @@ def _pose(value: Any, key: str) -> np.ndarray:
     if not ok:
         raise _Bad(key, "expected a 4x4 matrix as 4 rows of 4 numbers")
     T = np.array(value, dtype=np.float64)
-    if not np.all(np.isfinite(T)):
+    if not np.isfinite(T).all():
         raise _Bad(key, "has a non-finite entry")
-    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+    if np.abs(T[3] - _LAST_ROW).max() > 1e-9:
         raise _Bad(key, f"last row must be 0 0 0 1, got {T[3].tolist()}")
     R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) <= 0:
+    # orthonormal, and right-handed: the third column is the cross product of the first two
+    if np.abs(R.T @ R - _EYE3).max() > 1e-4 or float(np.cross(R[:, 0], R[:, 1]) @ R[:, 2]) <= 0:
         raise _Bad(key, "the rotation part is not a rotation (orthonormal, determinant +1)")
     if np.abs(T[:3, 3]).max() > 100.0:
         raise _Bad(key, f"translation {T[:3, 3].tolist()} is over 100 m (millimetres instead of metres?)")

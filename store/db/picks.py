@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from store.db.records import NewPick, PickAttempt
-from store.picklog import robot_label
 
 ROBOT = "robot"
 
@@ -120,6 +119,8 @@ def select_attempts(
 def set_cause(conn: sqlite3.Connection, pick_id: int, cause: str | None, operator: str, now: str) -> PickAttempt:
     """Set (or correct) a failed attempt's cause; the robot's label of it follows the new cause:
     its label event is undone and a new one appended when the label changes."""
+    from store.picklog import robot_label  # store.picklog imports store.db
+
     (attempt,) = select_attempts(conn, pick_id=pick_id)
     old = robot_label(attempt.success, attempt.failure_cause)
     new = robot_label(attempt.success, cause)
