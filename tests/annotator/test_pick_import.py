@@ -216,3 +216,23 @@ def test_correcting_a_cause_moves_the_robot_label(tmp_path, scene_file, store):
     assert store.current_labels() == {} and changed.cause_set_by == "ana" and changed.failure_cause == "double_pick"
     assert store.set_pick_note(pick.id, " jaw hit the wall ").notes == "jaw hit the wall"
     assert store.pick_attempts(outcome="failure", cause="double_pick")[0].id == pick.id
+
+
+def test_retrain_and_report_take_the_robots_labels_with_source_robot(tmp_path, scene_file, store):
+    from annotator.retrain import LabelRule, training_labels
+
+    c = sampled(scene_file)
+    ids = [int(i) for i in c.ids[:3]]
+    log = write_log(
+        tmp_path / "p.jsonl",
+        [
+            candidate_line(ids[0], i=1),
+            candidate_line(ids[1], "failure", i=2, failure_cause="collision"),
+            candidate_line(ids[2], "success", i=3, approach="4dof"),  # the 4-DoF grasp: not a training label
+        ],
+    )
+    importer(store).run(log)
+    assert len(training_labels(store)) == 0  # people's labels only, by default
+    robot = training_labels(store, LabelRule(sources=("robot",)))
+    assert dict(zip(robot.ids.tolist(), robot.label.tolist(), strict=True)) == {ids[0]: 1, ids[1]: 0}
+    assert set(robot.operators.tolist()) == {"robot"}
