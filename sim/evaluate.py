@@ -300,7 +300,8 @@ class HeapRun:
                     "kind": "attempt", "part": self.part_name, "heap": self.heap_index, "state": state,
                     "attempt": attempt, "candidate": id_to_hex(int(cands.ids[k])), "score": float(scores[k]),
                     "width_m": float(cands.width_m[k]), "approach_v": np.round(v6[0], 6).tolist(),
-                    "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6,
+                    "center_m": np.round(cands.center_m[k].astype(np.float64), 7).tolist(),
+                    "closing": np.round(cands.closing_m[k], 7).tolist(), "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6,
                     "reason_four": reason4,
                 }  # fmt: skip
                 for name in BASELINES:
@@ -534,7 +535,13 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
 
 def pick_records(rows: list[dict[str, Any]], scene_folder: str, model_version: str) -> list[Any]:
     """Pick-log records (:mod:`store.picklog`) of attempt rows: the 6-DoF and the 4-DoF judgement
-    of each attempt (two lines sharing ``attempt``), each pointing at its state's scene file."""
+    of each attempt (two lines sharing ``attempt``), each pointing at its state's scene file.
+
+    The executed grasp is logged as its pose (``T_camera_gripper``: the predicted approach for
+    6-DoF, straight down for 4-DoF; the simulation's candidate id kept as ``sim_candidate_id``),
+    so a pick import matches it to whatever the app's sampler finds there; rows written before
+    they held the grasp's centre name the candidate instead."""
+    from model.approach import four_dof_poses, six_dof_poses
     from store.picklog import PickRecord, cause_for_reason, parse_record
 
     scenes = {(r["part"], r["heap"], r["state"]): r.get("scene_file") for r in rows if r.get("kind") == "state"}
@@ -546,14 +553,23 @@ def pick_records(rows: list[dict[str, Any]], scene_folder: str, model_version: s
         scene = scenes.get((r["part"], r["heap"], r["state"]))
         if scene is None:
             continue
+        poses: dict[str, Any] = {"six_dof": None, "four_dof": None}
+        if r.get("center_m") is not None and r.get("closing") is not None and r["width_m"]:
+            centre, closing = np.array([r["center_m"]]), np.array([r["closing"]])
+            poses = {"six_dof": six_dof_poses(centre, closing, np.array([r["approach_v"]]))[0],
+                     "four_dof": four_dof_poses(centre, closing)[0]}  # fmt: skip
         for arm, approach, reason in (("six_dof", "6dof", r["reason_six"]), ("four_dof", "4dof", r["reason_four"])):
+            grasp: dict[str, Any] = (
+                {"candidate_id": r["candidate"]} if poses[arm] is None else {"T_camera_gripper": poses[arm]}
+            )
             record = PickRecord(
                 scene=f"{scene_folder}/{scene}", outcome="success" if r[arm] else "failure",
-                candidate_id=r["candidate"], width_m=r["width_m"] or None,
+                **grasp, width_m=r["width_m"] or None,
                 failure_cause=None if r[arm] else cause_for_reason(reason), time=now, model_version=model_version,
                 approach=approach, attempt=f"{r['part']}-h{r['heap']:03d}-a{r['attempt']:03d}",
                 cycle=f"{r['part']}-h{r['heap']:03d}",
                 extra={"part": r["part"], "heap": r["heap"], "state": r["state"], "sim_reason": reason,
+                       "sim_candidate_id": r["candidate"],
                        "score": round(r["score"], 6), "approach_v_m": r["approach_v"] if arm == "six_dof" else None},
             )  # fmt: skip
             records.append(parse_record(record.to_json()))  # validated: a line the reader accepts
