@@ -30,6 +30,8 @@ NO_ATTEMPT = "(choose an attempt)"
 NO_CAUSE = "none"
 #: how many of the CNN's best other grasps the alternatives toggle shows
 ALTERNATIVES = 5
+#: the most attempts the list holds (the newest passing the filters; the filters narrow it)
+LIST_MAX = 300
 
 
 def attempt_option(a: PickAttempt) -> str:
@@ -114,7 +116,7 @@ class PicksView:
         self._set_options(self.model, (ANY, *sorted({a.model_version for a in every if a.model_version})))
         self._set_options(self.scene, (ANY, *sorted({self.scene_name(a.scene_id) for a in every if a.scene_id})))
         listed = self.listed()
-        options = (NO_ATTEMPT, *[attempt_option(a) for a in listed])
+        options = (NO_ATTEMPT, *[attempt_option(a) for a in listed[-LIST_MAX:]])
         self._set_options(self.attempts, options)
         if self.open is not None and attempt_option(self.open) in options:
             self.attempts.value = attempt_option(self.open)
@@ -125,13 +127,16 @@ class PicksView:
             if agreement["candidates"]
             else "no candidate labelled by both yet"
         )
+        if not n:
+            self.summary.content = (
+                "*no robot attempts in this database: `binpick picks import --db DB LOG.jsonl`"
+                " or `binpick serve --picks LOG.jsonl`*"
+            )
+            return
+        shown = f" (the newest {LIST_MAX} listed)" if len(listed) > LIST_MAX else ""
         self.summary.content = (
-            f"**{n} attempts**, {ok} succeeded"
-            + (f" ({100 * ok / n:.0f} %)" if n else "")
-            + f" · {len(listed)} listed  \n"
+            f"**{n} attempts**, {ok} succeeded ({100 * ok / n:.0f} %) · {len(listed)} pass the filters{shown}  \n"
             f"operators agree with the robot on {agree}"
-            if n
-            else "*no robot attempts in this database: `binpick picks import --db DB LOG.jsonl` or `serve --picks LOG.jsonl`*"
         )
 
     @staticmethod
