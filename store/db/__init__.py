@@ -23,6 +23,8 @@ and bounded retries (:mod:`store.db.connection`); a ``LabelStore`` is safe to sh
 threads, and several processes may use one file at once.
 
 JSON Lines fields of ``import_labels`` / ``export_labels``: see :mod:`store.db.labels_io`.
+Robot pick attempts (``import_picks``, ``pick_attempts``, ``set_pick_cause``, ``pick_stats``,
+``robot_agreement``): see :mod:`store.db.picks`; the log format is :mod:`store.picklog`.
 """
 
 from store.db.errors import (
