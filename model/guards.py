@@ -179,6 +179,10 @@ def guard_line(guards: dict[str, Any], approach: bool = True) -> str:
 # --- 1: the working depth range -------------------------------------------------------------------
 
 
+#: points the support-plane fit uses at most (a regular subsample of larger clouds)
+SUPPORT_FIT_POINTS = 100_000
+
+
 def fit_support_plane(points: np.ndarray, config: GuardConfig) -> SupportPlane | None:
     """The support plane of points (N, 3) (camera frame, metres), or None when there is none.
 
@@ -187,10 +191,14 @@ def fit_support_plane(points: np.ndarray, config: GuardConfig) -> SupportPlane |
     and never hold that many; a plate on top of the heap is nearer than the floor); a plane is
     fitted to the points around it by least squares, a few rounds on its inliers, its slope kept
     within ``support_max_slope_deg`` (else the level plane at their median depth), and refused when
-    more than ``support_max_behind`` of the points lie farther than it. Deterministic.
+    more than ``support_max_behind`` of the points lie farther than it. Deterministic: above
+    :data:`SUPPORT_FIT_POINTS` points, every k-th one is used (the fit's shares and depths are
+    statistics of the cloud; a regular subsample keeps them and saves most of the time).
     """
     p = np.asarray(points, np.float64).reshape(-1, 3)
     p = p[np.isfinite(p).all(axis=1) & (p[:, 2] > 0)]
+    if len(p) > SUPPORT_FIT_POINTS:
+        p = p[:: math.ceil(len(p) / SUPPORT_FIT_POINTS)]
     if len(p) < 3:
         return None
     tol = config.support_tolerance_m
