@@ -26,6 +26,7 @@ from model.inference import DEFAULT_MODEL, load_model
 from store.errors import ConfigError
 from tests.model.synthetic import camera
 
+V1_MODEL = DEFAULT_MODEL.parent / "v1"
 S = 48
 L = 0.1
 CONFIG = ApproachConfig.for_crop(S, L, max_tilt_deg=60.0)
@@ -119,12 +120,12 @@ def test_the_lift_never_returns_an_approach_from_behind_the_surface(du, dv, psi,
 
 
 def test_checkpoints_without_the_field_read_as_the_perspective_dot_they_were_trained_with(tmp_path):
-    meta = json.loads((DEFAULT_MODEL / "model.json").read_text())
-    assert "approach" not in meta  # the committed default predates the field
-    model = load_model()
+    meta = json.loads((V1_MODEL / "model.json").read_text())
+    assert "approach" not in meta  # the earlier default, kept in model/v1/, predates the field
+    model = load_model(V1_MODEL)
     assert model.approach == ApproachConfig() and model.approach.representation == PERSPECTIVE
     folder = tmp_path / "ortho"
-    shutil.copytree(DEFAULT_MODEL, folder)
+    shutil.copytree(V1_MODEL, folder)
     meta["approach"] = CONFIG.to_dict()
     (folder / "model.json").write_text(json.dumps(meta))
     assert load_model(folder).approach == CONFIG
