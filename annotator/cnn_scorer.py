@@ -8,7 +8,7 @@ import numpy as np
 
 from annotator.grasps import GraspDetails
 from model.checkpoint import model_version
-from model.crops import extract_crops
+from model.crops import display_height, extract_crops
 from model.gripper import Gripper
 from model.inference import GraspModel, approach_for, load_model, score_candidates
 from store.candidates import Candidates
@@ -54,7 +54,7 @@ class CnnScorer:
         )
         return GraspDetails(
             v=np.asarray(approach.vector_m, dtype=np.float64),
-            crops=crops.images[:, 0],
+            crops=display_height(crops.images),
             peak_crop=np.asarray(approach.dot_crop, dtype=np.float64),
             image_to_crop=crops.image_to_crop,
         )

@@ -14,7 +14,7 @@ import numpy as np
 
 from annotator.physics import PhysicsHints, hint_region_corners, physics_hints, swept_volume_mask
 from model.approach import four_dof_poses, six_dof_poses
-from model.crops import CropConfig, extract_crops
+from model.crops import CropConfig, display_height, extract_crops
 from model.gripper import Gripper
 from model.sampling import contact_friction_angles
 from store.candidates import Candidates
@@ -72,7 +72,9 @@ class SamplerQualityScorer:
     def details(self, scene: Scene, candidates: Candidates) -> GraspDetails:
         crops = extract_crops(scene, candidates, self.crop)
         return GraspDetails(
-            v=np.full((len(candidates), 3), np.nan), crops=crops.images[:, 0], image_to_crop=crops.image_to_crop
+            v=np.full((len(candidates), 3), np.nan),
+            crops=display_height(crops.images),
+            image_to_crop=crops.image_to_crop,
         )
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from annotator.failure_modes import CAUSES, FailureReport, likely_label_errors
 from annotator.retrain import labelled_crops
-from model.crops import CropConfig
+from model.crops import CropConfig, display_height
 from model.metrics import expected_calibration_error
 from store.candidates import id_to_hex
 from store.db import LabelStore
@@ -71,9 +71,11 @@ class Curves:
 
 
 def thumbnail(crop: np.ndarray, size: int = THUMB_PX) -> str:
-    """A crop (1, S, S) or (S, S) in [-1, 1] (model.crops) as a PNG data URI: height above the
-    grasp centre in grey (holes black), the closing axis in orange through the centre."""
-    image = np.asarray(crop, np.float32).reshape(crop.shape[-2], crop.shape[-1])
+    """A crop (C, S, S) or (S, S) in [-1, 1] (model.crops) as a PNG data URI: height above the
+    grasp centre in grey (holes black, from the validity channel when there is one), the closing
+    axis in orange through the centre."""
+    array = np.asarray(crop, np.float32)
+    image = display_height(array.reshape(1, -1, array.shape[-2], array.shape[-1]))[0]
     grey = np.clip((image + 1.0) * 127.5, 0, 255).astype(np.uint8)
     big = cv2.resize(grey, (size, size), interpolation=cv2.INTER_NEAREST)
     rgb = cv2.cvtColor(big, cv2.COLOR_GRAY2BGR)

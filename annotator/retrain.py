@@ -281,7 +281,7 @@ def scene_labelled_candidates(
 class LabelledCrops:
     """Crops of labelled candidates, rows in ``labels`` order.
 
-    crops: (N, 1, S, S) float16 (model.crops normalisation); crop_to_image: (N, 2, 3) float64;
+    crops: (N, C, S, S) float16 (model.crops normalisation and channels); crop_to_image: (N, 2, 3) float64;
     candidates: per scene, the candidates the rows came from; records: the scenes' rows.
     """
 
@@ -311,7 +311,7 @@ def labelled_crops(
     s = crop.size_px
     return LabelledCrops(
         labels=labels,
-        crops=np.concatenate(crops) if crops else np.zeros((0, 1, s, s), np.float16),
+        crops=np.concatenate(crops) if crops else np.zeros((0, crop.channels, s, s), np.float16),
         crop_to_image=np.concatenate(affines) if affines else np.zeros((0, 2, 3)),
         candidates=candidates,
         records=records,
@@ -745,7 +745,7 @@ def out_of_fold_scores(
 ) -> np.ndarray:
     """Scores of every row from a fine-tune of ``parent`` that never saw the row's scene.
 
-    crops: (N, 1, S, S) cut with the parent's crop configuration; labels: (N,) 0/1;
+    crops: (N, C, S, S) cut with the parent's crop configuration; labels: (N,) 0/1;
     scene_id: (N,). For each of the k folds (whole scenes, :func:`scene_folds`) the parent is
     fine-tuned on the other folds and scores this one: what confident learning needs to find
     label errors among all labels, not only a held-out split. NaN where a fold's training part

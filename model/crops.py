@@ -297,6 +297,16 @@ def sample_crops(
     return np.stack([height, np.clip(share, 0.0, 1.0)], axis=1)
 
 
+def display_height(images: np.ndarray) -> np.ndarray:
+    """(N, C, S, S) crops -> (N, S, S) float32 heights for showing them: channel 0, with pixels the
+    validity channel (when there is one) marks as mostly unmeasured at -1, as version-1 crops draw holes."""
+    x = np.asarray(images, dtype=np.float32)
+    height = x[:, 0].copy()
+    if x.shape[1] > 1:
+        height[x[:, 1] < 0.5] = -1.0
+    return height
+
+
 def crop_pixel_scale(crop_to_image: np.ndarray) -> np.ndarray:
     """(N, 2, 3) -> (N,) image pixels per crop pixel (the length of a crop pixel's x step)."""
     return np.hypot(crop_to_image[:, 0, 0], crop_to_image[:, 1, 0])

@@ -269,7 +269,7 @@ def count_flops(config: NetConfig, part: str = "quality") -> int:
     ]
     net.eval()
     with torch.no_grad():
-        x = torch.zeros(1, 1, config.crop_size, config.crop_size)
+        x = torch.zeros(1, config.in_channels, config.crop_size, config.crop_size)
         if part == "quality":
             net.quality(x)
         elif part == "heatmap":

@@ -198,7 +198,7 @@ def flip_batch(
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Random grasp-preserving flips per crop: mirror u, mirror v (both together = 180° rotation).
 
-    crops: (B, 1, S, S); target_uv: (B, 2) (col, row) or None -> flipped copies.
+    crops: (B, C, S, S); target_uv: (B, 2) (col, row) or None -> flipped copies.
     """
     b, s = crops.shape[0], crops.shape[-1]
     flip_u = torch.rand(b, generator=generator) < 0.5
@@ -290,7 +290,7 @@ def _batch_loss(
 def predict_batched(
     net: GraspNet, crops: np.ndarray, stage: int, device: torch.device, batch_size: int = 256
 ) -> np.ndarray:
-    """(N, 1, S, S) crops -> stage 1: (N,) probabilities; stage 2: (N, S, S) heatmap logits."""
+    """(N, C, S, S) crops -> stage 1: (N,) probabilities; stage 2: (N, S, S) heatmap logits."""
     net.eval()
     outputs = []
     for start in range(0, len(crops), batch_size):

@@ -147,7 +147,7 @@ def test_approach_config_round_trips_and_names_bad_fields():
         ApproachConfig.from_dict({"representation": PERSPECTIVE, "scale": 2})
 
 
-def test_the_default_model_still_lifts_its_dots_through_the_camera_as_it_was_trained():
+def test_each_committed_model_lifts_its_dots_as_it_was_trained():
     from model.approach import approach_from_crop_dot, heatmap_peaks
     from model.crops import extract_crops
     from model.inference import approach_for
@@ -156,7 +156,7 @@ def test_the_default_model_still_lifts_its_dots_through_the_camera_as_it_was_tra
     from tests.conftest import ROOT
 
     scene = read_scene(ROOT / "sample_scenes" / "tee-00000.tif")
-    model = load_model()
+    model = load_model(V1_MODEL)  # version 1: through the camera
     gripper = model.gripper
     assert gripper is not None
     candidates = sample_candidates(scene, gripper, SamplerConfig(max_candidates=8))
@@ -169,3 +169,10 @@ def test_the_default_model_still_lifts_its_dots_through_the_camera_as_it_was_tra
     np.testing.assert_array_equal(approach.vector_m, v1)
     ortho = lift_orthographic_dot(dots, candidates.angle_rad, candidates.closing_m, CONFIG, S, 0.1)
     assert not np.allclose(ortho, v1, atol=1e-3)  # the representations differ: the dispatch matters
+    default = load_model()  # version 2: crop-orthographic
+    assert default.approach.representation == CROP_ORTHOGRAPHIC
+    ours = approach_for(default, scene, candidates, np.arange(len(candidates)), gripper)
+    crops2 = extract_crops(scene, candidates, default.crop)
+    dots2 = heatmap_peaks(default.heatmaps(crops2.images))
+    expected = lift_orthographic_dot(dots2, candidates.angle_rad, candidates.closing_m, default.approach, S, 0.1)
+    np.testing.assert_allclose(ours.vector_m, expected)

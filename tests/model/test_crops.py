@@ -185,3 +185,16 @@ def test_version2_config_round_trips_and_old_dicts_read_as_version1():
     assert legacy.encoding == "height" and not legacy.antialias and legacy.channels == 1
     with pytest.raises(ConfigError, match="encoding"):
         CropConfig(size_px=48, extent=0.1, encoding="rgb")  # type: ignore[arg-type]
+
+
+def test_display_height_draws_unmeasured_pixels_as_holes():
+    from model.crops import display_height
+
+    crops = np.zeros((2, 2, 4, 4), np.float32)
+    crops[:, 0] = 0.3
+    crops[:, 1] = 1.0
+    crops[0, 1, :2] = 0.2  # mostly no depth in the top half of the first crop
+    shown = display_height(crops)
+    assert shown.shape == (2, 4, 4) and np.all(shown[0, :2] == -1.0) and np.allclose(shown[0, 2:], 0.3)
+    assert np.allclose(shown[1], 0.3)
+    np.testing.assert_array_equal(display_height(crops[:, :1]), crops[:, 0])
