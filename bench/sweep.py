@@ -108,15 +108,9 @@ def main() -> None:
     set_threads(None)
     if len(args.data) > 1:
         rows = sweep_datasets(args.data, args.epochs, args.max_minutes)
-        print("| data | crop | extent (m) | encoding | area filter | score crops/s | train s | val AP | val ROC-AUC |")
-        print("|" + "---|" * 9)
         for r in rows:
-            print(
-                f"| {Path(r['data']).name} | {r['crop_size']} | {r['extent']} | {r['encoding']} | {r['antialias']} | "
-                f"{r['score_crops_per_s']} | {r['train_s']} | {r['val_ap']} | {r['val_roc_auc']} |"
-            )
-        if args.out:
-            args.out.write_text(json.dumps(rows, indent=2))
+            r["data_name"] = Path(r["data"]).name
+        _finish(rows, DATASET_COLUMNS, args.out)
         return
     base = load_stage(args.data[0], 1)
     rows = []
@@ -141,16 +135,26 @@ def main() -> None:
             }
         )
         print(json.dumps(rows[-1]), flush=True)
-    header = "| crop | widths | MFLOP/crop | params (k) | score crops/s | train s | epochs | val AP | val ROC-AUC |"
-    print(header)
-    print("|" + "---|" * 9)
+    _finish(rows, CONFIG_COLUMNS, args.out)
+
+
+#: (header, row key) of the printed tables
+CONFIG_COLUMNS = [("crop", "crop_size"), ("widths", "widths"), ("MFLOP/crop", "mflop_per_crop"),
+                  ("params (k)", "params_k"), ("score crops/s", "score_crops_per_s"), ("train s", "train_s"),
+                  ("epochs", "epochs"), ("val AP", "val_ap"), ("val ROC-AUC", "val_roc_auc")]  # fmt: skip
+DATASET_COLUMNS = [("data", "data_name"), ("crop", "crop_size"), ("extent (m)", "extent"), ("encoding", "encoding"),
+                   ("area filter", "antialias"), ("score crops/s", "score_crops_per_s"), ("train s", "train_s"),
+                   ("val AP", "val_ap"), ("val ROC-AUC", "val_roc_auc")]  # fmt: skip
+
+
+def _finish(rows: list[dict], columns: list[tuple[str, str]], out: Path | None) -> None:
+    """Print ``rows`` as a Markdown table of ``columns`` and write them to ``out`` as JSON."""
+    print("| " + " | ".join(h for h, _ in columns) + " |")
+    print("|" + "---|" * len(columns))
     for r in rows:
-        print(
-            f"| {r['crop_size']} | {r['widths']} | {r['mflop_per_crop']} | {r['params_k']} | {r['score_crops_per_s']} | "
-            f"{r['train_s']} | {r['epochs']} | {r['val_ap']} | {r['val_roc_auc']} |"
-        )
-    if args.out:
-        args.out.write_text(json.dumps(rows, indent=2))
+        print("| " + " | ".join(str(r.get(k)) for _, k in columns) + " |")
+    if out:
+        out.write_text(json.dumps(rows, indent=2))
 
 
 if __name__ == "__main__":
