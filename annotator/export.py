@@ -1,6 +1,6 @@
 """Export labelled grasps for training elsewhere: crops (.npz shards) or Cornell rectangles (text).
 
-Both exports take the current labels under a :class:`annotator.retrain.LabelRule` (default:
+Both exports take the current labels under a :class:`annotator.labelled_data.LabelRule` (default:
 human labels, disputed candidates left out), write into a temporary folder that is renamed to
 ``out`` only when complete, and are recorded in the database's ``exports`` table with the sha256
 of their ``manifest.json`` (which holds the sha256 of every other file).
@@ -46,10 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from annotator.retrain import (
+from annotator.labelled_data import (
     LabelRule,
     TrainingLabels,
-    json_safe,
     labelled_scenes,
     scene_labelled_candidates,
     training_labels,
@@ -59,6 +58,7 @@ from model.rectangles import rectangles_from_candidates, rectangles_to_cornell, 
 from store.candidates import id_to_hex
 from store.db import LabelStore
 from store.errors import BinpickError, ConfigError
+from store.jsonio import json_safe
 from store.scene import sha256_file
 from store.write import atomic_folder
 

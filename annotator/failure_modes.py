@@ -44,8 +44,8 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from annotator.labelled_data import LabelRule, TrainingLabels, labelled_scenes, training_labels
 from annotator.physics import CLEARANCE_SEARCH_M, PRE_GRASP_MARGIN_M
-from annotator.retrain import LabelRule, TrainingLabels, json_safe, labelled_scenes, training_labels
 from model.crops import extract_crops
 from model.gripper import Gripper
 from model.metrics import quality_metrics
@@ -53,6 +53,7 @@ from store.camera import TelecentricCamera
 from store.candidates import Candidates, id_to_hex
 from store.db import LabelStore
 from store.errors import BinpickError, ConfigError
+from store.jsonio import json_safe
 from store.scene import Scene
 
 CAUSES: tuple[str, ...] = (
@@ -476,7 +477,7 @@ def failure_report(
     files are missing are skipped and listed (``skip_missing``), or raise.
     folds: with k >= 2, cross-validation by scene instead: every labelled candidate is scored by
     a fine-tune of the model (``fold_epochs`` epochs) on the other k - 1 folds of scenes
-    (:func:`annotator.retrain.out_of_fold_scores`), so the confusion matrix, the causes and the
+    (:func:`annotator.cross_validation.out_of_fold_scores`), so the confusion matrix, the causes and the
     likely label errors cover all labels with out-of-sample scores (Cleanlab's setting). k
     fine-tunes cost k retrains.
     scenes: judge the labelled candidates of these scene ids instead of the model's own scope
@@ -538,7 +539,7 @@ def failure_report(
     values_all = {k: np.concatenate(a) for k, a in values.items()}
     flags_all = {k: np.concatenate(a) for k, a in flags.items()}
     if folds:
-        from annotator.retrain import out_of_fold_scores
+        from annotator.cross_validation import out_of_fold_scores
 
         score = out_of_fold_scores(
             model_dir, np.concatenate(images), evaluated.label, evaluated.scene_id, folds, fold_epochs,

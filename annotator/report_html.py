@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from annotator.failure_modes import CAUSES, FailureReport, likely_label_errors
-from annotator.retrain import labelled_crops
+from annotator.labelled_data import labelled_crops
 from model.crops import CropConfig, display_height
 from model.metrics import expected_calibration_error
 from store.candidates import id_to_hex

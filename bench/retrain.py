@@ -69,7 +69,7 @@ def _parent(folder: Path) -> Path:
 def run(quick: bool = False) -> dict[str, Any]:
     from annotator.export import export_cornell, export_crops
     from annotator.failure_modes import failure_report
-    from annotator.retrain import RetrainConfig, retrain
+    from annotator.retrain import RetrainConfig, retrain, retrain_recipe
     from model.checkpoint import read_meta
     from model.crops import CropConfig
 
@@ -81,7 +81,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         parent = _parent(folder)
         labelled = min(labels, candidates)
         per_k = 1000.0 / labelled
-        result = retrain(store, folder / "m1", parent, RetrainConfig(epochs=epochs, batch_size=64))
+        result = retrain(store, folder / "m1", parent, RetrainConfig(train=retrain_recipe(epochs=epochs, batch_size=64)))
         train_share = result.split["train"]["crops"] / labelled
         t0 = time.perf_counter()
         report = failure_report(store, folder / "m1", scope="all")

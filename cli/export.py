@@ -54,7 +54,8 @@ class ExportArgs:
 
 def run(args: ExportArgs) -> dict[str, Any]:
     from annotator.export import export_cornell, export_crops
-    from annotator.retrain import LabelRule, latest_parent
+    from annotator.labelled_data import LabelRule
+    from annotator.lineage import latest_parent
     from model.checkpoint import read_meta
     from model.crops import CropConfig
     from store.db import LabelStore

@@ -67,7 +67,8 @@ class ReportArgs:
 
 def run(args: ReportArgs) -> dict[str, Any]:
     from annotator.failure_modes import CauseThresholds, failure_report
-    from annotator.retrain import LabelRule, stderr_log
+    from annotator.labelled_data import LabelRule
+    from annotator.retrain import stderr_log
     from model.gripper import Gripper
     from store.db import LabelStore
 

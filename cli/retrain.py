@@ -63,6 +63,10 @@ class RetrainArgs:
     """Torch CPU threads (default: every core this process may use)."""
     device: str | None = None
     """Torch device (default: cuda when available, else cpu)."""
+    nproc: int = 1
+    """Training processes on this machine (PyTorch DistributedDataParallel: gloo on CPU, NCCL with
+    one GPU per process); the split, seed and steps are those of one process. Several machines:
+    run 'torchrun ... -m cli.main retrain ...' (docs in the README)."""
     no_score: bool = False
     """Do not store the new model's scores of every candidate."""
     json: bool = False
@@ -72,7 +76,9 @@ class RetrainArgs:
 
 
 def run(args: RetrainArgs) -> dict:
-    from annotator.retrain import LabelRule, RetrainConfig, latest_parent, retrain, stderr_log
+    from annotator.labelled_data import LabelRule
+    from annotator.lineage import latest_parent
+    from annotator.retrain import RetrainConfig, retrain, retrain_recipe, stderr_log
     from model.crops import CropConfig
     from model.gripper import Gripper
     from store.db import LabelStore
@@ -86,7 +92,8 @@ def run(args: RetrainArgs) -> dict:
         gripper = Gripper.load(args.gripper)
         extent = args.crop_extent_m or 2.0 * gripper.opening_max_m
         crop = CropConfig(size_px=args.crop_size, extent=float(extent), scale="metric")
-    config = RetrainConfig(
+    recipe = retrain_recipe(
+        args.scratch,
         epochs=args.epochs,
         batch_size=args.batch_size,
         lr=args.lr,
@@ -95,7 +102,11 @@ def run(args: RetrainArgs) -> dict:
         seed=args.seed,
         max_minutes=args.max_minutes,
         threads=args.threads,
+    )
+    config = RetrainConfig(
+        train=recipe,
         device=args.device,
+        nproc=args.nproc,
         labels=LabelRule(sources=tuple(args.source), disagreements=args.disagreements),
         scratch=args.scratch,
         crop=crop,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from annotator.export import ExportError, export_cornell, export_crops
-from annotator.retrain import LabelRule
+from annotator.labelled_data import LabelRule
 from model.crops import CropConfig, extract_crops
 from model.data import load_stage, read_meta
 from model.rectangles import read_cornell, rectangles_from_cornell

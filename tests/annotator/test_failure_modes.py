@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from annotator.failure_modes import CAUSES, ReportError, failure_report, grasp_causes, likely_label_errors
-from annotator.retrain import RetrainConfig, retrain
+from annotator.retrain import RetrainConfig, retrain, retrain_recipe
 from model.rectangles import GraspRectangles, candidates_from_rectangles
 from store.candidates import hex_to_id
 from tests.annotator.labelled_db import labelled_db, tiny_checkpoint
@@ -122,7 +122,7 @@ def test_confident_learning_flags_confident_contradictions_most_confident_first(
 def report_db(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report")
     db = labelled_db(folder / "db", scenes=5)
-    result = retrain(db.store, folder / "m1", tiny_checkpoint(folder / "p"), RetrainConfig(epochs=1, threads=1))
+    result = retrain(db.store, folder / "m1", tiny_checkpoint(folder / "p"), RetrainConfig(train=retrain_recipe(epochs=1, threads=1)))
     return db, result
 
 

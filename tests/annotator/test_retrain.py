@@ -9,24 +9,17 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 
+from annotator.cross_validation import out_of_fold_scores, scene_folds
 from annotator.failure_modes import held_out_scenes
-from annotator.retrain import (
-    LabelRule,
-    RetrainConfig,
-    RetrainError,
-    labelled_crops,
-    out_of_fold_scores,
-    retrain,
-    scene_folds,
-    training_labels,
-)
+from annotator.labelled_data import LabelRule, labelled_crops, training_labels
+from annotator.retrain import RetrainConfig, RetrainError, retrain, retrain_recipe
 from model.checkpoint import model_version, read_meta
 from model.crops import CropConfig
 from store.errors import ConfigError, SceneFormatError
 from tests.annotator.labelled_db import TINY_CROP, add_box_scene, labelled_db, tiny_checkpoint
 from tests.annotator.synthetic import GRIPPER
 
-FAST = RetrainConfig(epochs=1, batch_size=16, threads=1)
+FAST = RetrainConfig(train=retrain_recipe(epochs=1, batch_size=16, threads=1))
 
 
 @pytest.fixture(scope="module")
@@ -142,8 +135,8 @@ def test_from_scratch_needs_crop_and_gripper_and_trains_stage_1_only(tmp_path):
         RetrainConfig(scratch=True)
     db = labelled_db(tmp_path / "db", scenes=3)
     crop = CropConfig.for_gripper(GRIPPER.opening_max_m, size_px=16)
-    config = RetrainConfig(epochs=1, batch_size=16, threads=1, scratch=True, crop=crop, gripper=GRIPPER,
-                           widths=(2, 2, 4, 4), score_all=False)  # fmt: skip
+    config = RetrainConfig(train=retrain_recipe(True, epochs=1, batch_size=16, threads=1), scratch=True, crop=crop,
+                           gripper=GRIPPER, widths=(2, 2, 4, 4), score_all=False)  # fmt: skip
     result = retrain(db.store, tmp_path / "fresh", None, config)
     assert result.parent_version is None and result.predictions == 0
     assert read_meta(result.checkpoint)["stages"] == [1]
@@ -249,7 +242,7 @@ def test_a_chain_of_retrains_keeps_its_validation_scenes_unseen(tmp_path):
 def test_scenes_an_ancestor_trained_on_are_never_held_out(tmp_path):
     db = labelled_db(tmp_path / "db", scenes=5)
     first = retrain(db.store, tmp_path / "m1", tiny_checkpoint(tmp_path / "p"), FAST)
-    other_seed = RetrainConfig(epochs=1, batch_size=16, threads=1, seed=7, score_all=False)
+    other_seed = RetrainConfig(train=retrain_recipe(epochs=1, batch_size=16, threads=1, seed=7), score_all=False)
     second = retrain(db.store, tmp_path / "m2", first.checkpoint, other_seed)
     meta = read_meta(second.checkpoint)
     info = meta["training"]["retrain"]
