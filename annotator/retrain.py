@@ -431,7 +431,9 @@ def _record(
     )
 
 
-def _checkpoint(start: _Start, config: RetrainConfig, labels: TrainingLabels, record: RetrainRecord, result: Any) -> Any:
+def _checkpoint(
+    start: _Start, config: RetrainConfig, labels: TrainingLabels, record: RetrainRecord, result: Any
+) -> Any:
     from model.checkpoint import LEGACY_APPROACH, Checkpoint
 
     meta = start.meta
@@ -548,5 +550,3 @@ def check_trainable(labels: TrainingLabels, val_fraction: float, seed: int, db_p
 
 def stderr_log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
-
-

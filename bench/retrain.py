@@ -81,7 +81,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         parent = _parent(folder)
         labelled = min(labels, candidates)
         per_k = 1000.0 / labelled
-        result = retrain(store, folder / "m1", parent, RetrainConfig(train=retrain_recipe(epochs=epochs, batch_size=64)))
+        result = retrain(
+            store, folder / "m1", parent, RetrainConfig(train=retrain_recipe(epochs=epochs, batch_size=64))
+        )
         train_share = result.split["train"]["crops"] / labelled
         t0 = time.perf_counter()
         report = failure_report(store, folder / "m1", scope="all")

@@ -241,9 +241,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _worker(
-    local_rank: int, nproc: int, port: int, folder: str, config: TrainConfig, device: str, lines: Any
-) -> None:
+def _worker(local_rank: int, nproc: int, port: int, folder: str, config: TrainConfig, device: str, lines: Any) -> None:
     """One spawned rank: join the group, train, and (rank 0) save the weights and the result."""
     cuda = device.startswith("cuda")
     if cuda:

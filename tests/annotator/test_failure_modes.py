@@ -122,7 +122,9 @@ def test_confident_learning_flags_confident_contradictions_most_confident_first(
 def report_db(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report")
     db = labelled_db(folder / "db", scenes=5)
-    result = retrain(db.store, folder / "m1", tiny_checkpoint(folder / "p"), RetrainConfig(train=retrain_recipe(epochs=1, threads=1)))
+    result = retrain(
+        db.store, folder / "m1", tiny_checkpoint(folder / "p"), RetrainConfig(train=retrain_recipe(epochs=1, threads=1))
+    )
     return db, result
 
 

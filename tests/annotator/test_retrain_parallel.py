@@ -23,8 +23,9 @@ def test_two_processes_train_a_checkpoint_as_good_as_one(tmp_path):
     ap1, ap2 = one.metrics["average_precision"], two.metrics["average_precision"]
     assert abs(ap1 - ap2) <= 0.02, (ap1, ap2)
     record = read_meta(two.checkpoint)["training"]["retrain"]
-    assert record["processes"] == 2 and record["validation_scenes"] == read_meta(one.checkpoint)["training"][
-        "retrain"
-    ]["validation_scenes"]
+    assert (
+        record["processes"] == 2
+        and record["validation_scenes"] == read_meta(one.checkpoint)["training"]["retrain"]["validation_scenes"]
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["db", "one", "parent", "two"]  # nothing else left
     assert {m.version for m in db.store.models()} >= {one.version, two.version}
