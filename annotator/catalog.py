@@ -98,6 +98,12 @@ class SceneCatalog:
                     self._cache.popitem(last=False)
             return grasps
 
+    def set_scorer(self, scorer: Scorer) -> None:
+        """Score with ``scorer`` from now on: the cached scenes are dropped (loaded again, re-scored)."""
+        with self._lock:
+            self.scorer = scorer
+            self._cache.clear()
+
     def prefetch(self, index: int) -> None:
         """Load scene ``index`` in a background thread (errors are kept in ``errors``)."""
         if not 0 <= index < len(self.entries) or index in self._cache or index in self.errors:

@@ -61,12 +61,15 @@ class CandidateFilter:
     label: a key of ``LABEL_FILTERS``; score_range: inclusive [lo, hi] on the shown score;
     source: of the latest label (``"any"`` for all); operator: candidates this operator has a
     current label on (``"any"`` for all). An unlabelled candidate passes only ``"any"``.
+    candidates: only these candidate ids (e.g. a report's likely label errors, reviewed with the
+    usual keys); None: every candidate.
     """
 
     label: str = "all"
     score_range: tuple[float, float] = (0.0, 1.0)
     source: str = ANY
     operator: str = ANY
+    candidates: frozenset[int] | None = None
 
     def __post_init__(self) -> None:
         if self.label not in LABEL_FILTERS:
@@ -76,13 +79,19 @@ class CandidateFilter:
             raise ConfigError(f"score range {self.score_range}: expected 0 <= lo <= hi <= 1")
 
     def mask(
-        self, scores: np.ndarray, codes: np.ndarray, sources: np.ndarray, operator_codes: np.ndarray | None
+        self,
+        scores: np.ndarray,
+        codes: np.ndarray,
+        sources: np.ndarray,
+        operator_codes: np.ndarray | None,
+        ids: np.ndarray | None = None,
     ) -> np.ndarray:
         """(N,) bool: which candidates pass.
 
         scores: (N,) float; codes: (N,) int8 overall label codes; sources: (N,) object array of the
         latest label's source ("" where unlabelled); operator_codes: (N,) int8 the filter
-        operator's own label codes (ignored, may be None, when ``operator`` is ``"any"``).
+        operator's own label codes (ignored, may be None, when ``operator`` is ``"any"``); ids:
+        (N,) int64 candidate ids (needed when ``candidates`` is set; None there passes nothing).
         """
         lo, hi = self.score_range
         keep = np.isin(codes, LABEL_FILTERS[self.label]) & (scores >= lo) & (scores <= hi)
@@ -90,6 +99,9 @@ class CandidateFilter:
             keep &= sources == self.source
         if self.operator != ANY:
             keep &= operator_codes != NONE if operator_codes is not None else False
+        if self.candidates is not None:
+            wanted = np.fromiter(self.candidates, np.int64, len(self.candidates))
+            keep &= np.isin(ids, wanted) if ids is not None else False
         return keep
 
 
@@ -101,7 +113,8 @@ def queue_indices(
     order: str,
     candidate_filter: CandidateFilter,
     seed: int = 0,
+    ids: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(K,) int64 indices of the candidates passing the filter, in queue order."""
+    """(K,) int64 indices of the candidates passing the filter, in queue order (ids: (N,) candidate ids)."""
     idx = order_indices(scores, order, seed)
-    return idx[candidate_filter.mask(scores, codes, sources, operator_codes)[idx]]
+    return idx[candidate_filter.mask(scores, codes, sources, operator_codes, ids)[idx]]

@@ -127,6 +127,7 @@ class LabellingSession:
             self.order,
             self.filter,
             self.seed,
+            self.grasps.candidates.ids,
         )
         self.position = 0
         if keep_selection and self.selected is not None:
@@ -161,7 +162,8 @@ class LabellingSession:
         """(N,) bool: candidates that pass this session's filter."""
         assert self.grasps is not None
         s = self.labels
-        return self.filter.mask(self.grasps.scores, s.codes, s.sources, s.operator_codes(self.filter.operator))
+        ops = s.operator_codes(self.filter.operator)
+        return self.filter.mask(self.grasps.scores, s.codes, s.sources, ops, self.grasps.candidates.ids)
 
     # navigation ---------------------------------------------------------------------------------
 

@@ -15,7 +15,8 @@ import traceback
 import uuid
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 import viser
@@ -34,6 +35,7 @@ from viewer.candidate_overlay import CandidateOverlay, legend_markdown
 from viewer.crop_view import render_crop
 from viewer.frames import display_pose, transform
 from viewer.gripper_preview import GripperPreview
+from viewer.model_control import ModelControl
 from viewer.panel import Panel
 from viewer.pick_overlay import PickOverlay
 from viewer.prediction_overlay import PredictionOverlay
@@ -71,6 +73,8 @@ class AppConfig:
     guide: str | None = None
     #: the Picks tab comes first and each new tab opens the first failed attempt (``serve --picks``)
     picks_first: bool = False
+    #: where retrains started in the app write their checkpoints (None: ``models/`` beside the database)
+    models_dir: Path | None = None
 
 
 class BinpickApp:
@@ -89,6 +93,7 @@ class BinpickApp:
         self.instance = uuid.uuid4().hex[:12]
         self._stop = threading.Event()
         self._watcher = threading.Thread(target=self._watch, name="db-watch", daemon=True)
+        self.models = ModelControl(self, self.config.models_dir)
         server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
         if catalog.is_loaded(0):  # "reset view" and the first view of a new tab: the first scene
@@ -100,6 +105,7 @@ class BinpickApp:
     def close(self) -> None:
         """Stop watching the database, finish the background recolouring (call before stopping the server)."""
         self._stop.set()
+        self.models.close()
         self._watcher.join(timeout=5.0)
         self._refresh_pool.shutdown(wait=True)
 
@@ -149,6 +155,7 @@ class BinpickApp:
         with self._lock:
             view = self.clients.pop(client_id, None)
         if view is not None:
+            self.models.unsubscribe(view.gui.model_tab.refresh)
             try:
                 self.book.release(view.holder)
             except BinpickError as error:  # it expires by itself
@@ -538,7 +545,9 @@ class ClientView:
         if new == (s.label_filter, s.score_range, s.source_filter, s.operator_filter):
             return
         try:
-            f = CandidateFilter(new[0], (float(new[1][0]), float(new[1][1])), new[2], new[3])
+            f = CandidateFilter(
+                new[0], (float(new[1][0]), float(new[1][1])), new[2], new[3], self.session.filter.candidates
+            )
         except BinpickError as error:
             self.notify("Filter", str(error), error=True)
             return
@@ -553,6 +562,23 @@ class ClientView:
             self.session.set_filter(f)
             self.redraw_candidates()
             self.show_selection()
+
+    def review(self, candidate_ids: frozenset[int] | None) -> None:
+        """Queue only ``candidate_ids`` (a report's likely label errors: labelled, so the label filter
+        becomes "labelled"), or every candidate again (None); N / P and the label keys as usual."""
+        f = replace(self.session.filter, candidates=candidate_ids, label="all" if candidate_ids is None else "labelled")
+        with self._lock:
+            self.state.label_filter = f.label
+            self.gui.sync_filters()
+            self.session.set_filter(f)
+            self.redraw_candidates()
+            self.show_selection()
+
+    def use_scorer(self, scorer: Scorer) -> None:
+        """Another model's scores: this scene again from the catalog (re-scored), its queue rebuilt."""
+        with self._lock:
+            self.session.scorer = scorer
+            self.open_scene(self.state.scene_index)
 
     def set_color_by(self, color_by: str) -> None:
         self._set_view_option("color_by", color_by, self.redraw_candidates)

@@ -1,4 +1,4 @@
-"""The GUI panel of one client (tabs Label, Scenes, View, Queue, Picks) and its hotkeys.
+"""The GUI panel of one client (tabs Label, Scenes, View, Queue, Picks, Model, Report) and its hotkeys.
 
 Every callback is one line calling a :class:`viewer.app.ClientView` method; the panel itself only
 shows what the view's state and session hold (:meth:`Panel.update_panel`).
@@ -15,6 +15,8 @@ from annotator.queue import ANY, LABEL_FILTERS, ORDERS
 from annotator.session import SKIP_LABELLED_BY
 from viewer import markup
 from viewer.candidate_overlay import LABEL_NAMES
+from viewer.model_tab import ModelTab
+from viewer.report_tab import ReportTab
 from viewer.state import CLOUD_COLORS, COLOR_BY
 
 if TYPE_CHECKING:
@@ -115,6 +117,10 @@ class Panel:
             self.operator_filter.on_update(lambda e: view.set_filter(operator=e.target.value))
         if not view.app.config.picks_first:
             self._add_picks_tab(tabs)
+        with tabs.add_tab("Model"):
+            self.model_tab = ModelTab(view)
+        with tabs.add_tab("Report") as report_tab:
+            self.report_tab = ReportTab(view, report_tab)
         view.client.scene.on_click()(lambda e: view.select_by_ray(np.array(e.ray_origin), np.array(e.ray_direction)))
 
     def _add_picks_tab(self, tabs) -> None:
