@@ -124,6 +124,15 @@ class ModelControl:
             except Exception:  # a closed tab: the others still hear
                 log.exception("updating a Model tab")
 
+    def default_labels(self) -> str:
+        """The Model tab's first choice of labels: people's, unless the database holds none of those
+        but synthetic ground truth (``binpick db label-from-ground-truth``), then ``synthetic``."""
+        rows = self.app.book.store.db.execute("SELECT DISTINCT source FROM label_events").fetchall()
+        present = {r[0] for r in rows}
+        if not present & {"human", "import"} and "synthetic" in present:
+            return "synthetic"
+        return "human + import"
+
     @property
     def new_version_ready(self) -> Path | None:
         """The checkpoint a finished retrain wrote, when it is not the model in use."""

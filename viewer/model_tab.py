@@ -42,7 +42,9 @@ class ModelTab:
         self.in_use = gui.add_markdown("")
         with gui.add_folder("Retrain"):
             self.epochs = gui.add_number("Epochs", 10, min=1, max=500, step=1)
-            self.labels = gui.add_dropdown("Labels from", tuple(LABEL_SOURCES), initial_value="human + import")
+            self.labels = gui.add_dropdown(
+                "Labels from", tuple(LABEL_SOURCES), initial_value=self.control.default_labels()
+            )
             self.disagreements = gui.add_dropdown("Disagreements", ("exclude", "majority"), initial_value="exclude")
             self.start_from = gui.add_dropdown("Start from", START_FROM, initial_value=START_FROM[0])
             self.retrain_button = gui.add_button("Retrain")

@@ -38,6 +38,16 @@ def summary_markdown(report: AppReport) -> str:
     return "\n".join(rows)
 
 
+def for_panel(figure: Any) -> Any:
+    """A report figure laid out for the narrow panel: the legend below the plot, small margins."""
+    figure.update_layout(
+        legend={"orientation": "h", "yanchor": "top", "y": -0.25, "x": 0},
+        margin={"l": 45, "r": 10, "t": 45, "b": 10},
+        title_font_size=14,
+    )
+    return figure
+
+
 class ReportTab:
     """The controls of the Report tab for ``view``; built inside the tab (``tab``: its handle)."""
 
@@ -45,7 +55,9 @@ class ReportTab:
         self.view = view
         self.tab = tab
         gui = view.client.gui
-        self.labels = gui.add_dropdown("Labels from", tuple(LABEL_SOURCES), initial_value="human + import")
+        self.labels = gui.add_dropdown(
+            "Labels from", tuple(LABEL_SOURCES), initial_value=view.app.models.default_labels()
+        )
         self.build_button = gui.add_button("Build report")
         self.build_button.on_click(lambda _e: self.build())
         self.status = gui.add_markdown("*The model in use judged on labels it did not train on, beside its parent.*")
@@ -98,7 +110,7 @@ class ReportTab:
             self._folder = gui.add_folder("Report", expand_by_default=True)
         with self._folder:
             gui.add_markdown(summary_markdown(report))
-            self.plots = {k: gui.add_plotly(report.figures[k], aspect=1.1) for k in FIGURE_ORDER}
+            self.plots = {k: gui.add_plotly(for_panel(report.figures[k]), aspect=1.2) for k in FIGURE_ORDER}
             self.case_buttons = {}
             for name, title in CASE_LISTS.items():
                 with gui.add_folder(title, expand_by_default=name == "label_errors"):
