@@ -23,19 +23,24 @@ SECTIONS: dict[str, str] = {
     "cnn": "bench.cnn",
     "sim": "bench.sim",
     "retrain": "bench.retrain",
+    "model": "bench.model_loop",
     "app": "bench.app",
     "picks": "bench.picks",
 }
+#: sections that run only when named with ``--only`` (long)
+OPTIONAL: dict[str, str] = {"active-learning": "bench.active_learning"}
 
 
 def run_benchmarks(sections: list[str], quick: bool) -> dict[str, Any]:
-    """The merged results of ``sections`` (all when empty), ``machine`` first."""
-    unknown = [s for s in sections if s not in SECTIONS]
+    """The merged results of ``sections`` (every one of :data:`SECTIONS` when empty; those of
+    :data:`OPTIONAL` only when named), ``machine`` first."""
+    known = {**SECTIONS, **OPTIONAL}
+    unknown = [s for s in sections if s not in known]
     if unknown:
-        raise ConfigError(f"--only: unknown section(s) {', '.join(unknown)}; choose from {', '.join(SECTIONS)}")
+        raise ConfigError(f"--only: unknown section(s) {', '.join(unknown)}; choose from {', '.join(known)}")
     results: dict[str, Any] = {"machine": machine_info()}
     for name in sections or list(SECTIONS):
-        module = importlib.import_module(SECTIONS[name])
+        module = importlib.import_module(known[name])
         print(f"bench: running {name} ...", file=sys.stderr, flush=True)
         results.update(module.run(quick=quick))
     return results
