@@ -61,6 +61,8 @@ class ServeArgs:
     """Port to serve on (0: any free port); a busy port is an error."""
     guide: Path | None = None
     """A markdown file with the labelling rules (what counts as feasible), shown in a Guide tab."""
+    models_dir: Path | None = None
+    """Where retrains started in the Model tab write their checkpoints (default: models/ beside --db)."""
     allow_origin: list[str] = field(default_factory=list)
     """More page origins allowed to connect (e.g. http://cell-7:8080 behind a proxy); by default only the printed addresses."""
     gripper: Path = DEFAULT_GRIPPER
@@ -174,6 +176,7 @@ def main(argv: list[str]) -> int:
         max_points=args.max_points,
         guide=guide,
         picks_first=args.picks is not None,
+        models_dir=args.models_dir,
     )
     app = BinpickApp(server, catalog, config)
     port = server.get_port()
