@@ -8,8 +8,8 @@ gradients DDP averages are those of the whole batch. Only batch-norm's batch sta
 is cut to a multiple of the number of processes (at most ``world - 1`` crops of an epoch's last
 batch are left out). After each epoch every rank recomputes the batch-norm statistics over the
 same crops (identical weights: identical statistics); rank 0 scores the validation scenes,
-keeps the best epoch and is the one that writes. ``max_minutes`` is checked at the end of each
-epoch (rank 0 decides, every rank stops).
+keeps the best epoch, decides early stopping (``patience``, as ``train_stage``) and is the one
+that writes. ``max_minutes`` is checked at the end of each epoch (rank 0 decides, every rank stops).
 
 Two ways in:
 
@@ -57,6 +57,7 @@ from model.train import (
     negative_share,
     recalibrate_batchnorm,
     set_threads,
+    stalled_epochs,
 )
 from store.errors import ConfigError
 
@@ -154,7 +155,7 @@ def train_stage1_ddp(
     history: list[dict[str, Any]] = []
     best_score, best_state = -math.inf, None
     started = time.perf_counter()
-    finished = True
+    finished, stopped_early = True, False
     for epoch in range(config.epochs):
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
         order = _epoch_order(config, labels, generator)
@@ -186,12 +187,20 @@ def train_stage1_ddp(
             row.update(_flat(metrics))
             history.append(row)
             score = _score(1, metrics)
-            if score > best_score or best_state is None:
+            improved = score > best_score or best_state is None
+            if improved:
                 best_score = score
                 best_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+            row["best"] = float(improved)
             if log:
                 log(_describe_row(1, row))
         out_of_time = config.max_minutes is not None and time.perf_counter() - started > config.max_minutes * 60
+        stalled = me == 0 and len(val_set) > 0 and stalled_epochs(history) >= (config.patience or config.epochs + 1)
+        if _any_rank(stalled, dev):
+            stopped_early = True
+            if log:
+                log(f"stage 1: early stop after epoch {epoch + 1} ({config.patience} epochs without a better score)")
+            break
         if _any_rank(out_of_time and epoch + 1 < config.epochs, dev):
             finished = False
             break
@@ -213,8 +222,9 @@ def train_stage1_ddp(
         history=history,
         split={**split, "processes": world},
         epochs_done=done,
-        finished=finished and done >= config.epochs,
+        finished=finished and (done >= config.epochs or stopped_early),
         seconds=time.perf_counter() - started,
+        stopped_early=stopped_early,
     )
 
 
