@@ -15,7 +15,7 @@ Reported: the budget, the AP curves (mean and per seed, at 0 labels = the defaul
 after each round), and ``labels_to_reach``: the fewest labels after which the uncertain order's
 mean AP reaches the random order's mean AP at the full budget (None: it never does), with
 ``labels_to_reach_fraction`` of the budget (the claim of Prodigy-style tools; the aim is <= 0.5).
-Not part of the default ``binpick bench`` run (several minutes; quick: about five).
+Not part of the default ``binpick bench`` run (about a quarter of an hour here; quick: about eight minutes).
 """
 
 from __future__ import annotations
@@ -43,11 +43,11 @@ class LoopSize:
     budget, step: labels in all and per round; epochs: of each retrain; seeds: per order."""
 
     parts: tuple[str, ...] = ("tee", "bracket", "flange", "channel")
-    pool: int = 4
+    pool: int = 3
     held_out: int = 2
-    budget: int = 2000
+    budget: int = 1200
     step: int = 200
-    epochs: int = 3
+    epochs: int = 2
     seeds: int = 3
     seed: int = 2026
 
