@@ -219,7 +219,7 @@ def test_correcting_a_cause_moves_the_robot_label(tmp_path, scene_file, store):
 
 
 def test_retrain_and_report_take_the_robots_labels_with_source_robot(tmp_path, scene_file, store):
-    from annotator.retrain import LabelRule, training_labels
+    from annotator.labelled_data import LabelRule, training_labels
 
     c = sampled(scene_file)
     ids = [int(i) for i in c.ids[:3]]
