@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.gripper import Gripper
-from store.candidates import Candidates, candidate_ids
+from model.sampling import candidates_from_contacts
+from store.candidates import Candidates
 from store.errors import ConfigError
 from store.scene import Scene
 
@@ -85,25 +86,6 @@ def candidates_from_poses(
     w = np.asarray(width_m, dtype=np.float64).reshape(-1)
     centre, axis = T[:, :3, 3], T[:, :3, 0]
     contacts = np.stack([centre - axis * (w[:, None] / 2), centre + axis * (w[:, None] / 2)], axis=1)  # (K, 2, 3)
-    uv = np.asarray(scene.camera.project(contacts.reshape(-1, 3))).reshape(-1, 2, 2)
-    d = uv[:, 1] - uv[:, 0]
-    angle = np.arctan2(d[:, 1], d[:, 0])
-    swap = (angle >= np.pi / 2) | (angle < -np.pi / 2)
-    contacts[swap] = contacts[swap][:, ::-1]
-    uv[swap] = uv[swap][:, ::-1]
-    angle = np.where(angle >= np.pi / 2, angle - np.pi, np.where(angle < -np.pi / 2, angle + np.pi, angle))
-    centre_uv = np.asarray(scene.camera.project(centre)).reshape(-1, 2)
-    return Candidates(
-        ids=candidate_ids(scene.scene_id, uv),
-        contacts_uv=uv.astype(np.float32),
-        contacts_m=contacts.astype(np.float32),
-        center_uv=centre_uv.astype(np.float32),
-        center_m=centre.astype(np.float32),
-        angle_rad=angle.astype(np.float32),
-        width_m=w.astype(np.float32),
-        width_px=np.linalg.norm(d, axis=1).astype(np.float32),
-        finger_px=(gripper.finger_width_m / scene.camera.pixel_size_at(centre[:, 2])).astype(np.float32),
-        quality=np.zeros(len(T), np.float32),
-        scene_id=scene.scene_id,
-        sampler={"method": "pick-log pose"},
+    return candidates_from_contacts(
+        contacts, scene.camera, scene.scene_id, gripper.finger_width_m, quality=0.0, method="pick-log pose"
     )

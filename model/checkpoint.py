@@ -141,7 +141,9 @@ def _check_crop(crop: dict[str, Any], where: Path) -> dict[str, Any]:
 
 
 def _check_channels(net: NetConfig, crop: dict[str, Any], where: Path) -> None:
-    channels = 2 if crop.get("encoding") == "height+validity" else 1
+    from model.crops import CropConfig
+
+    channels = CropConfig.from_dict(crop).channels
     if net.in_channels != channels:
         raise ConfigError(
             f"{where}: net.in_channels is {net.in_channels} but crop encoding {crop.get('encoding')!r} gives "

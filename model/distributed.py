@@ -50,6 +50,7 @@ from model.train import (
     _flat,
     _lr_factor,
     _make_optimizer,
+    _patience_spent,
     _score,
     _trainable,
     evaluate,
@@ -57,7 +58,6 @@ from model.train import (
     negative_share,
     recalibrate_batchnorm,
     set_threads,
-    stalled_epochs,
 )
 from store.errors import ConfigError
 
@@ -195,7 +195,7 @@ def train_stage1_ddp(
             if log:
                 log(_describe_row(1, row))
         out_of_time = config.max_minutes is not None and time.perf_counter() - started > config.max_minutes * 60
-        stalled = me == 0 and len(val_set) > 0 and stalled_epochs(history) >= (config.patience or config.epochs + 1)
+        stalled = me == 0 and len(val_set) > 0 and _patience_spent(history, config)
         if _any_rank(stalled, dev):
             stopped_early = True
             if log:

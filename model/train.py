@@ -429,7 +429,7 @@ def train_stage(
     started = time.perf_counter()
     budget_s = None if config.max_minutes is None else config.max_minutes * 60.0
     finished = True
-    stopped_early = bool(history) and stalled_epochs(history) >= (config.patience or config.epochs + 1)
+    stopped_early = bool(history) and _patience_spent(history, config)
     epoch = start_epoch
     for epoch in range(start_epoch, start_epoch if stopped_early else config.epochs):
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
@@ -484,7 +484,7 @@ def train_stage(
         if out_of_time:
             finished = False
             break
-        if stalled_epochs(history) >= (config.patience or config.epochs + 1) and len(val_set):
+        if _patience_spent(history, config) and len(val_set):
             stopped_early = True
             if log:
                 log(
@@ -519,6 +519,11 @@ def stalled_epochs(history: list[dict[str, Any]]) -> int:
         if row.get("best", True):
             return back
     return len(history)
+
+
+def _patience_spent(history: list[dict[str, Any]], config: TrainConfig) -> bool:
+    """Early stopping's test: ``config.patience`` epochs in a row without a better score (never without patience)."""
+    return config.patience is not None and stalled_epochs(history) >= config.patience
 
 
 def _flat(metrics: dict[str, Any]) -> dict[str, float]:

@@ -18,8 +18,8 @@ import numpy as np
 import trimesh
 
 from model.gripper import Gripper
+from model.sampling import candidates_from_contacts
 from sim.ground_truth import GroundTruth
-from sim.labels import candidates_from_contacts
 from sim.render import GroundTruthImage
 from store.candidates import Candidates
 from store.open3d_import import open3d

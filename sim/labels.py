@@ -57,12 +57,10 @@ import numpy as np
 import trimesh
 
 from model.gripper import Gripper
-from model.sampling import canonical_closing
 from sim.ground_truth import GroundTruth
 from sim.occupancy import FREE, HeapGrid, ObjectGrid
 from sim.render import GroundTruthImage, SceneGeometry, render_ground_truth
-from store.camera import Camera
-from store.candidates import Candidates, candidate_ids
+from store.candidates import Candidates
 from store.errors import ConfigError
 
 #: why a candidate is infeasible (the first check it fails); 0 = feasible.
@@ -494,32 +492,3 @@ class SceneLabeller:
         reason = touch["reason"].copy()
         reason[ok & ~free] = REASONS.index("collision")
         return {"success": reason == 0, "reason": reason, "instance": touch["instance"]}
-
-
-def candidates_from_contacts(
-    contacts_m: np.ndarray, camera: Camera, scene_id: str, finger_width_m: float
-) -> Candidates:
-    """Candidates from 3D contact pairs (N, 2, 3) in the camera frame (for ground-truth grasps and
-    tests); the closing direction is contact 1 -> contact 2, ordered and angled as the sampler's
-    (:func:`model.sampling.canonical_closing`)."""
-    c = np.asarray(contacts_m, dtype=np.float64).reshape(-1, 2, 3)
-    uv = camera.project(c)
-    swap, angle = canonical_closing(uv)
-    c[swap], uv[swap] = c[swap][:, ::-1], uv[swap][:, ::-1]
-    d = uv[:, 1] - uv[:, 0]
-    centre = c.mean(axis=1)
-    f32 = np.float32
-    return Candidates(
-        ids=candidate_ids(scene_id, uv),
-        contacts_uv=uv.astype(f32),
-        contacts_m=c.astype(f32),
-        center_uv=camera.project(centre).astype(f32),
-        center_m=centre.astype(f32),
-        angle_rad=angle.astype(f32),
-        width_m=np.linalg.norm(c[:, 1] - c[:, 0], axis=1).astype(f32),
-        width_px=np.linalg.norm(d, axis=1).astype(f32),
-        finger_px=(finger_width_m / camera.pixel_size_at(centre[:, 2])).astype(f32),
-        quality=np.ones(len(c), f32),
-        scene_id=scene_id,
-        sampler={"method": "ground-truth contacts"},
-    )

@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
+from model.sampling import candidates_from_contacts
 from sim.evaluate import ARMS, EvaluateConfig, HeapRun, bootstrap_ci, evaluate, pick_records, summarise
-from sim.labels import candidates_from_contacts
 from store.picklog import read_pick_log
 from tests.model.synthetic import camera
 

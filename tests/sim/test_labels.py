@@ -7,8 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from model.sampling import candidates_from_contacts
 from sim.camera import ENSENSO_N35_150457
-from sim.labels import REASONS, LabelConfig, SceneLabeller, candidates_from_contacts, gripper_volume
+from sim.labels import REASONS, LabelConfig, SceneLabeller, gripper_volume
 from sim.synth import ViewConfig, camera_pose, capture
 from store.camera import PinholeCamera
 from tests.sim.conftest import pose
