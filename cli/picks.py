@@ -71,8 +71,15 @@ def import_log(args: Import):
     gripper = Gripper.load(args.gripper or DEFAULT_GRIPPER)
     reader, sampler = make_reader(SceneArgs().read_options()), make_sampler(gripper)
     args.db.parent.mkdir(parents=True, exist_ok=True)
-    with LabelStore.open(args.db) as store:
-        return PickLogImporter(store, reader, sampler, gripper, match).run(args.log, skip_bad=args.skip_bad)
+    created = not args.db.exists()
+    try:
+        with LabelStore.open(args.db) as store:
+            return PickLogImporter(store, reader, sampler, gripper, match).run(args.log, skip_bad=args.skip_bad)
+    except BaseException:
+        if created:  # a refused import leaves no database behind that it made
+            for path in (args.db, args.db.with_name(args.db.name + "-wal"), args.db.with_name(args.db.name + "-shm")):
+                path.unlink(missing_ok=True)
+        raise
 
 
 def _stats_table(stats: dict, agreement: dict) -> list[str]:

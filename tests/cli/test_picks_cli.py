@@ -38,7 +38,10 @@ def test_a_bad_log_exits_2_naming_every_bad_line_and_writes_nothing(log, tmp_pat
     assert main(["picks", "import", "--db", str(db), str(log)]) == 2
     err = capsys.readouterr().err
     assert f"{log}:2:" in err and f"{log}:4: candidate_id:" in err and "2 bad line(s)" in err
-    with LabelStore.open(db) as store:
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("labels.db")) == [], "no new database left"
+    LabelStore.open(db).close()
+    assert main(["picks", "import", "--db", str(db), str(log)]) == 2
+    with LabelStore.open(db) as store:  # an existing database is kept, with nothing added
         assert store.pick_attempts() == [] and store.scenes() == []
 
 
