@@ -57,8 +57,10 @@ def out_of_fold_scores(
     """
     from model.checkpoint import load_checkpoint
     from model.data import CropSet
-    from model.net import pick_device
-    from model.train import named_config, predict_batched, train_stage
+    from model.device import pick_device
+    from model.train import train_stage
+    from model.train_config import named_config
+    from model.validation import predict_batched
 
     fold = scene_folds(scene_id, folds, seed)
     parent_net = load_checkpoint(parent).net  # read once; each fold fine-tunes a copy

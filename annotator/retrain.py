@@ -47,7 +47,7 @@ from annotator.labelled_data import LabelRule, TrainingLabels, labelled_crops, r
 from annotator.lineage import ensure_registered
 from model.crops import CropConfig
 from model.gripper import Gripper
-from model.train import TrainConfig, named_config
+from model.train_config import TrainConfig, named_config
 from store.db import LabelStore, ModelRecord
 from store.errors import BinpickError, ConfigError, SceneFormatError
 from store.jsonio import json_safe
@@ -75,7 +75,7 @@ class RetrainCancelled(BaseException):
 
 
 def retrain_recipe(scratch: bool = False, **overrides: Any) -> TrainConfig:
-    """The stage-1 training recipe of a retrain: :func:`model.train.named_config` ``default``
+    """The stage-1 training recipe of a retrain: :func:`model.train_config.named_config` ``default``
     with 10 epochs, 20 % of the scenes held out, every labelled crop every epoch (operators'
     labels are far less unbalanced than synthetic ones: no negative subsampling) and lr 5e-4
     (2e-3 from ``scratch``); ``overrides`` replace any field (``lr=None``: that default)."""
@@ -258,7 +258,7 @@ def epoch_event(line: str, epochs: int) -> Event | None:
 
 def _train(net: Any, data: Any, config: RetrainConfig, log: Callable[[str], None]) -> Any:
     """Train ``net`` in place on ``data`` (one process, or ``config.nproc`` with DDP) -> StageResult."""
-    from model.net import pick_device
+    from model.device import pick_device
 
     device = pick_device(config.device)
     if config.nproc > 1:

@@ -105,7 +105,7 @@ def _ap(net: Any, data: Crops) -> float:
     import torch
 
     from model.metrics import quality_metrics
-    from model.train import predict_batched
+    from model.validation import predict_batched
 
     scores = predict_batched(net, data.crops, 1, torch.device("cpu"))
     return float(quality_metrics(scores, data.label)["average_precision"])
@@ -132,7 +132,8 @@ def run_order(order: str, seed: int, pool: Crops, held_out: Crops, size: LoopSiz
 
     from annotator.retrain import retrain_recipe
     from model.data import CropSet
-    from model.train import predict_batched, train_stage
+    from model.train import train_stage
+    from model.validation import predict_batched
 
     rng = np.random.default_rng(seed)
     recipe = retrain_recipe(epochs=size.epochs, val_fraction=0.0, seed=seed)

@@ -141,8 +141,8 @@ def measure(model, quick: bool) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    from model.device import set_threads
     from model.inference import load_model
-    from model.train import set_threads
 
     threads = set_threads(None)
     model, which = _model()

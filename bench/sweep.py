@@ -25,9 +25,11 @@ from bench.cnn import median_time
 from model.checkpoint import Checkpoint
 from model.crops import CropConfig
 from model.data import load_stage, resize_crops
+from model.device import set_threads
 from model.inference import GraspModel
 from model.net import NetConfig, build_net, count_flops
-from model.train import named_config, set_threads, train_stage
+from model.train import train_stage
+from model.train_config import named_config
 
 CONFIGS: list[tuple[int, tuple[int, int, int, int]]] = [
     (32, (8, 16, 32, 64)),

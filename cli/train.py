@@ -68,8 +68,11 @@ def train(args: TrainArgs) -> dict[str, Any]:
     from model.crops import CropConfig
     from model.data import load_stage
     from model.data import read_meta as read_dataset_meta
-    from model.net import NetConfig, build_net, pick_device
-    from model.train import named_config, train_stage
+    from model.device import pick_device
+    from model.net import NetConfig, build_net
+    from model.train import train_stage
+    from model.train_config import named_config
+    from model.training_record import StageRecord
     from store.machine import machine_info
 
     if args.stage not in (1, 2):
@@ -133,23 +136,9 @@ def train(args: TrainArgs) -> dict[str, Any]:
     net.cpu().eval()
     key = f"stage{args.stage}"
     metrics = {**previous.get("metrics", {}), key: {**result.metrics, "split": result.split}}
-    training = {
-        **previous.get("training", {}),
-        key: {
-            "config": config.to_dict(),
-            "epochs_done": result.epochs_done,
-            "finished": result.finished,
-            "seconds": round(result.seconds, 1),
-            "minutes": round(result.seconds / 60.0, 1),
-            "stopped_early": result.stopped_early,
-            "train_crops": result.split["train"]["crops"],
-            "validation_crops": result.split["validation"]["crops"],
-            "device": str(device),
-            "machine": machine_info(),
-            "history": result.history,
-            "command": "binpick train " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train"] else sys.argv[1:]),
-        },
-    }
+    command = "binpick train " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train"] else sys.argv[1:])
+    record = StageRecord.of(config, result, device=str(device), machine=machine_info(), command=command)
+    training = {**previous.get("training", {}), key: record.to_dict()}
     data_description = {
         **previous.get("data", {}),
         key: {"folder": str(args.data), **data.describe(), "dataset_seed": meta.seed, "dataset_parts": meta.parts},

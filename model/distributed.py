@@ -40,25 +40,24 @@ import torch.distributed as dist
 from torch import nn
 
 from model.data import CropSet, split_by_scene
-from model.loss import quality_loss
-from model.net import GraspNet, NetConfig, build_net, pick_device
-from model.train import (
-    StageResult,
-    TrainConfig,
-    _describe_row,
-    _epoch_order,
-    _flat,
-    _lr_factor,
-    _make_optimizer,
-    _patience_spent,
-    _score,
-    _trainable,
-    evaluate,
+from model.device import pick_device, set_threads
+from model.epochs import (
+    describe_epoch,
+    epoch_order,
     flip_batch,
+    lr_factor,
+    make_optimizer,
     negative_share,
-    recalibrate_batchnorm,
-    set_threads,
+    numeric_metrics,
+    patience_spent,
+    trainable_parameters,
+    validation_score,
 )
+from model.loss import quality_loss
+from model.net import GraspNet, NetConfig, build_net
+from model.train import StageResult
+from model.train_config import TrainConfig
+from model.validation import evaluate, recalibrate_batchnorm
 from store.errors import ConfigError
 
 
@@ -141,11 +140,11 @@ def train_stage1_ddp(
         "validation_scenes": sorted(set(val_set.scene.tolist()))[:50],
         "by": "scene",
     }
-    params = _trainable(net, 1)
+    params = trainable_parameters(net, 1)
     model = nn.parallel.DistributedDataParallel(
         _Quality(net), device_ids=[dev.index] if dev.type == "cuda" else None, broadcast_buffers=False
     )
-    optimizer = _make_optimizer(config, params)
+    optimizer = make_optimizer(config, params)
     share = negative_share(config, train_set.label)
     n_pos = int((train_set.label > 0).sum())
     epoch_size = len(train_set) if share >= 1.0 else n_pos + round(share * (len(train_set) - n_pos))
@@ -158,7 +157,7 @@ def train_stage1_ddp(
     finished, stopped_early = True, False
     for epoch in range(config.epochs):
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
-        order = _epoch_order(config, labels, generator)
+        order = epoch_order(config, labels, generator)
         net.train()
         total, seen = 0.0, 0
         for step in range(steps_per_epoch):
@@ -170,7 +169,7 @@ def train_stage1_ddp(
             if usable == 0:
                 continue
             mine = torch.arange(me, usable, world)
-            factor = _lr_factor(config, epoch * steps_per_epoch + step, steps_per_epoch)
+            factor = lr_factor(config, epoch * steps_per_epoch + step, steps_per_epoch)
             for group in optimizer.param_groups:
                 group["lr"] = config.lr * factor
             loss = quality_loss(model(crops[mine].to(dev)), targets[mine].to(dev), config.focal)
@@ -184,18 +183,18 @@ def train_stage1_ddp(
         row["crops"] = seen * world
         if me == 0:
             metrics = evaluate(net, val_set, 1, dev, None, None)
-            row.update(_flat(metrics))
+            row.update(numeric_metrics(metrics))
             history.append(row)
-            score = _score(1, metrics)
+            score = validation_score(1, metrics)
             improved = score > best_score or best_state is None
             if improved:
                 best_score = score
                 best_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
             row["best"] = float(improved)
             if log:
-                log(_describe_row(1, row))
+                log(describe_epoch(1, row))
         out_of_time = config.max_minutes is not None and time.perf_counter() - started > config.max_minutes * 60
-        stalled = me == 0 and len(val_set) > 0 and _patience_spent(history, config)
+        stalled = me == 0 and len(val_set) > 0 and patience_spent(history, config)
         if _any_rank(stalled, dev):
             stopped_early = True
             if log:

@@ -41,9 +41,10 @@ from model.approach import (
 )
 from model.checkpoint import Checkpoint, load_checkpoint
 from model.crops import CropConfig, Crops, apply_affines, extract_crops
+from model.device import pick_device
 from model.gripper import Gripper
 from model.guards import GuardConfig, GuardReport, guarded_sample
-from model.net import GraspNet, fuse_for_inference, pick_device
+from model.net import GraspNet, fuse_for_inference
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
 from store.scene import Scene

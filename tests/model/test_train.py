@@ -7,8 +7,10 @@ import pytest
 import torch
 
 from model.data import DatasetError, load_stage, read_meta, split_by_scene
+from model.epochs import flip_batch
 from model.net import NetConfig, build_net
-from model.train import flip_batch, named_config, train_stage
+from model.train import train_stage
+from model.train_config import named_config
 from store.errors import ConfigError, NotFoundError
 from tests.model.synthetic_crops import synthetic_crops, write_dataset
 
@@ -160,14 +162,14 @@ def test_dataset_errors_name_the_file(tmp_path):
 
 
 def test_negative_subsampling_keeps_every_positive_and_draws_negatives():
-    from model.train import _epoch_order, negative_share
+    from model.epochs import epoch_order, negative_share
 
     labels = torch.tensor([1.0] * 10 + [0.0] * 90)
     cfg = named_config("default", 1, threads=1, negatives_per_positive=2.0)
-    order = _epoch_order(cfg, labels, torch.Generator().manual_seed(0))
+    order = epoch_order(cfg, labels, torch.Generator().manual_seed(0))
     assert len(order) == 30 and len(set(order.tolist())) == 30
     assert set(range(10)) <= set(order.tolist())
-    other = _epoch_order(cfg, labels, torch.Generator().manual_seed(1))
+    other = epoch_order(cfg, labels, torch.Generator().manual_seed(1))
     assert set(order.tolist()) != set(other.tolist()), "a fresh draw of negatives each epoch"
     assert negative_share(cfg, labels.numpy()) == 20 / 90
     assert negative_share(named_config("paper", 1), labels.numpy()) == 1.0
@@ -200,7 +202,7 @@ def test_early_stopping_stops_on_a_stalled_validation_score_and_keeps_the_best_e
     import model.train as train_module
 
     scores = iter([0.5, 0.7, 0.6, 0.65, 0.69, 0.9, 0.9])  # best at epoch 2, then 3 epochs without a better one
-    monkeypatch.setattr(train_module, "_score", lambda stage, metrics: next(scores))
+    monkeypatch.setattr(train_module, "validation_score", lambda stage, metrics: next(scores))
     data = synthetic_crops(n=64, size=16)
     cfg = named_config("default", 1, threads=1, epochs=7, batch_size=32, patience=3)
     state = tmp_path / "train-stage1.pt"
