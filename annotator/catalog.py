@@ -6,6 +6,7 @@ and the command line hands in ``store.read``, ``model.sampling`` and ``model.inf
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -21,6 +22,8 @@ from store.scene import Scene
 
 #: reads a scene file; called as ``reader(path)``, or ``reader(path, capture)`` for an entry naming a capture
 SceneReader = Callable[..., Scene]
+
+log = logging.getLogger("binpick.catalog")
 
 
 @dataclass(frozen=True)
@@ -76,22 +79,33 @@ class SceneCatalog:
         return index in self._cache
 
     def get(self, index: int) -> SceneGrasps:
-        """Load (or take from the cache) scene ``index``; raises BinpickError on a bad file."""
+        """Scene ``index`` scored by the catalog's scorer; raises BinpickError on a bad file.
+
+        Loaded on first use (read, sampled, scored, put in the database); then from the cache. A
+        cached scene scored by an earlier scorer (before :meth:`set_scorer`) is re-scored, not
+        loaded again: the same scene and candidates with the new scores (stored in the database).
+        """
         with self._lock:
-            if index in self._cache:
+            cached = self._cache.get(index)
+            if cached is not None and self._scored_now(cached):
                 self._cache.move_to_end(index)
-                return self._cache[index]
+                return cached
         with self._loading[index]:  # one loader per scene; a second caller waits for it
             with self._lock:
-                if index in self._cache:
-                    return self._cache[index]
-            try:
-                grasps = self._load(self.entries[index])
-            except BinpickError as error:
-                self.errors[index] = str(error)
-                raise
+                cached = self._cache.get(index)
+                if cached is not None and self._scored_now(cached):
+                    return cached
+            if cached is not None:
+                grasps = self._rescore(cached)
+            else:
+                try:
+                    grasps = self._load(self.entries[index])
+                except BinpickError as error:
+                    self.errors[index] = str(error)
+                    raise
             with self._lock:
                 self._cache[index] = grasps
+                self._cache.move_to_end(index)
                 self.sizes[index] = len(grasps)
                 self.scene_ids[index] = grasps.scene_id
                 while len(self._cache) > self.cache_size:
@@ -99,10 +113,29 @@ class SceneCatalog:
             return grasps
 
     def set_scorer(self, scorer: Scorer) -> None:
-        """Score with ``scorer`` from now on: the cached scenes are dropped (loaded again, re-scored)."""
+        """Score with ``scorer`` from now on. Cached scenes stay and are re-scored when next asked
+        for (:meth:`get`): their scene and candidates do not change with the model."""
         with self._lock:
             self.scorer = scorer
-            self._cache.clear()
+
+    def _scored_now(self, grasps: SceneGrasps) -> bool:
+        """Whether ``grasps`` carries the current scorer's scores (the same model version)."""
+        return grasps.model_version == self.scorer.version
+
+    def _rescore(self, grasps: SceneGrasps) -> SceneGrasps:
+        """``grasps`` scored by the current scorer, its scores stored under its model version.
+
+        A failed write of the scores (a full disk, a locked database) is logged, not raised: the
+        scores are shown all the same, and the next load stores them.
+        """
+        rescored = grasps.rescored(self.scorer)
+        predictions = _predictions(rescored)
+        if predictions is not None:
+            try:
+                self.book.add_predictions(**predictions)
+            except BinpickError as error:
+                log.warning("%s: scores of %s not stored: %s", grasps.scene_id, rescored.model_version, error)
+        return rescored
 
     def prefetch(self, index: int) -> None:
         """Load scene ``index`` in a background thread (errors are kept in ``errors``)."""

@@ -7,7 +7,7 @@ straight along the camera axis (4-DoF).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -135,6 +135,19 @@ class SceneGrasps:
         near = self.points_in_view_of(hint_region_corners(T_camera_gripper, width_m, self.gripper))
         return near[swept_volume_mask(near, T_camera_gripper, width_m, self.gripper)]
 
+    def rescored(self, scorer: Scorer) -> SceneGrasps:
+        """The same scene and candidates scored by ``scorer`` (another model): new scores; the
+        approaches, crops and physics hints follow it when next asked for; the point map and the
+        friction angles (the scene's, not the model's) are kept."""
+        return replace(
+            self,
+            scores=_scores(scorer, self.scene, self.candidates),
+            score_kind=_score_kind(scorer),
+            model_version=scorer.version,
+            _details={},
+            _hints={},
+        )
+
     def index_of(self, candidate_id: int) -> int | None:
         hits = np.flatnonzero(self.candidates.ids == candidate_id)
         return int(hits[0]) if hits.size else None
@@ -172,13 +185,22 @@ class SceneGrasps:
 
 def build_scene_grasps(scene: Scene, candidates: Candidates, scorer: Scorer, gripper: Gripper) -> SceneGrasps:
     """Score the candidates and compute their friction angles."""
-    scores = np.asarray(scorer.score(scene, candidates), dtype=np.float32).reshape(len(candidates))
     return SceneGrasps(
         scene=scene,
         candidates=candidates,
-        scores=scores,
-        score_kind="sampler" if scorer.version is None else "cnn",
+        scores=_scores(scorer, scene, candidates),
+        score_kind=_score_kind(scorer),
         model_version=scorer.version,
         friction=contact_friction_angles(scene, candidates),
         gripper=gripper,
     )
+
+
+def _scores(scorer: Scorer, scene: Scene, candidates: Candidates) -> np.ndarray:
+    """(N,) float32 scores of ``candidates`` by ``scorer``."""
+    return np.asarray(scorer.score(scene, candidates), dtype=np.float32).reshape(len(candidates))
+
+
+def _score_kind(scorer: Scorer) -> str:
+    """``"sampler"`` for the sampler's quality (no model version), else ``"cnn"``."""
+    return "sampler" if scorer.version is None else "cnn"

@@ -111,6 +111,12 @@ class LabelBook:
             self._states[scene.scene_id] = LabelState.empty(ids)
             return self.refresh(scene.scene_id)
 
+    def add_predictions(self, model_version: str, ids: np.ndarray, scores: np.ndarray) -> None:
+        """Store (replace) ``model_version``'s scores (N,) in [0, 1] of candidates ``ids`` (N,)
+        int64 of a registered scene (another model's scores of a scene already shown)."""
+        with self._lock:
+            self.store.add_predictions(model_version=model_version, ids=ids, scores=scores)
+
     def earlier_candidates(self, scene: Scene, candidates: Candidates) -> Candidates | None:
         """The candidates stored for ``scene`` that are not among ``candidates`` (sampled before a
         change of sampler or guards; their labels stay attached), or None when there are none."""

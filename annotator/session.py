@@ -104,6 +104,15 @@ class LabellingSession:
             return None
         return first if first is not None else self._select_position(0)
 
+    def rescore(self, grasps: SceneGrasps) -> None:
+        """The open scene's candidates with another model's scores (the same candidates, in the
+        same order): the queue is rebuilt in the new order; the selected candidate, its lease and
+        the recent decisions stay."""
+        if self.grasps is None or grasps.scene_id != self.grasps.scene_id or len(grasps) != len(self.grasps):
+            raise ValueError("rescore: not the candidates of the open scene")
+        self.grasps = grasps
+        self.rebuild_queue(keep_selection=True)
+
     def _first(self) -> int | None:
         """Select the head of a rebuilt queue (with leases: the first candidate free for this tab)."""
         if not self.leasing:

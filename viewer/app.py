@@ -575,10 +575,26 @@ class ClientView:
             self.show_selection()
 
     def use_scorer(self, scorer: Scorer) -> None:
-        """Another model's scores: this scene again from the catalog (re-scored), its queue rebuilt."""
+        """Another model's scores for the open scene (the catalog re-scores its candidates): the queue
+        follows them, and only what the model decides is drawn again (rectangle colours, scores, the
+        approach arrow, the gripper, the crop). The cloud, the camera and the selected candidate stay.
+        A scene whose candidates changed meanwhile (or none open) is opened again instead."""
         with self._lock:
             self.session.scorer = scorer
-            self.open_scene(self.state.scene_index)
+            old = self.grasps
+            try:
+                grasps = self.app.catalog.get(self.state.scene_index)
+            except BinpickError as error:
+                self.notify("Cannot re-score scene", str(error), error=True)
+                self.gui.update_panel()
+                return
+            if old is None or not np.array_equal(old.candidates.ids, grasps.candidates.ids):
+                self.open_scene(self.state.scene_index)
+                return
+            self.grasps = grasps
+            self.session.rescore(grasps)
+            self.redraw_candidates()
+            self.show_selection(move_view=False)
 
     def set_color_by(self, color_by: str) -> None:
         self._set_view_option("color_by", color_by, self.redraw_candidates)
@@ -627,8 +643,9 @@ class ClientView:
             self.redraw_candidates()
             self.gui.update_panel()
 
-    def show_selection(self) -> None:
-        """Highlight the selected candidate; its gripper, approach, crop and hints; turn the view to it."""
+    def show_selection(self, move_view: bool = True) -> None:
+        """Highlight the selected candidate; its gripper, approach, crop and hints; turn the view to
+        it (``move_view``: as a new scene, key C or leaving the view ask; False: the camera stays)."""
         g = self.grasps
         index = self.session.selected
         self.state.selected = index
@@ -659,6 +676,8 @@ class ClientView:
         v6 = detail.v[0] if np.all(np.isfinite(detail.v[0])) else None
         shown_v = v6 if (self.state.six_dof and v6 is not None) else v4
         self.prediction.show_approach(c.center_m[index], shown_v, v4 if self.state.six_dof else v6)
+        if not move_view:
+            return
         point = transform(self.scene_view.T_world_camera, c.center_m[index].astype(np.float64))
         if self._centre_next:  # a new scene, key C: turn to it and pull in
             self._centre_next = False

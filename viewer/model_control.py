@@ -4,10 +4,11 @@ switching between versions (the Model tab of every client shows and drives it).
 A retrain started here runs in its own process (:class:`annotator.retrain_job.RetrainJob`, niced,
 one torch thread) on the server's database, fine-tuning the model in use (or from scratch) into a
 new folder under ``models_dir``; it is registered with its parent when it finishes. Switching
-loads the new checkpoint and re-scores, in a background thread, the scenes the tabs have open
-(their predictions are stored under the new version), then every tab re-opens its scene with the
-new scores, so the queue ("most uncertain first") follows the new model. Switching back is the
-same with the model used before.
+loads the new checkpoint and re-scores, in a background thread, the candidates of the scenes the
+tabs have open (the same candidates: nothing is read or sampled again; their predictions are
+stored under the new version), then every tab takes the new scores: its queue ("most uncertain
+first") follows the new model and its overlays are redrawn, while its cloud, camera and selected
+candidate stay. Switching back is the same with the model used before.
 """
 
 from __future__ import annotations
@@ -229,8 +230,9 @@ class ModelControl:
         return thread
 
     def use(self, scorer: Scorer) -> None:
-        """Score with ``scorer``: the open scenes are re-scored first (labelling goes on with the old
-        scores meanwhile), then every tab re-opens its scene with the new scores and queue."""
+        """Score with ``scorer``: the open scenes' candidates are re-scored first (labelling goes on
+        with the old scores meanwhile), then every tab takes the new scores and queue in place
+        (:meth:`viewer.app.ClientView.use_scorer`: the camera and the selection stay)."""
         app = self.app
         old = app.scorer
         app.catalog.set_scorer(scorer)
@@ -239,7 +241,7 @@ class ModelControl:
             try:
                 app.catalog.get(index)  # re-scored with the new model; its predictions stored
             except BinpickError:
-                continue  # the tab shows the error when it re-opens the scene
+                continue  # the tab shows the error when it takes the new scores
         app.scorer = scorer
         self.previous = old
         for view in views:

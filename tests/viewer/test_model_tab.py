@@ -9,12 +9,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 import viser
 
 from annotator.catalog import SceneEntry
 from annotator.cnn_scorer import CnnScorer
 from annotator.factory import make_catalog
+from annotator.grasps import SceneGrasps
 from annotator.labels import LabelBook
 from bench.fake_browser import FakeBrowser, wait_for_views
 from model.checkpoint import model_version
@@ -97,6 +99,55 @@ def test_a_retrain_from_the_model_tab_makes_a_child_version_and_the_app_can_swit
     tab.switch_back()
     wait_until(lambda: s.app.scorer.version == model_version(s.parent) and not s.app.models.switching)
     assert s.view.grasps.model_version == model_version(s.parent)
+
+
+def test_switching_models_rescores_in_place_and_keeps_the_camera_and_the_selection(served_db, tmp_path):
+    s, view = served_db, served_db.view
+    other = tiny_checkpoint(tmp_path / "other", seed=1)  # other weights: other scores
+    assert view.open_scene(len(s.app.catalog) - 1)  # the unlabelled scene: a queue to work through
+    before = view.grasps
+    assert before is not None and view.session.selected is not None
+    parent_scores = before.scores.copy()
+    view.set_color_by("score")
+    view.select(int(view.session.queue[len(view.session.queue) // 2]))  # by hand: not the queue's head
+    selected_id = int(before.candidates.ids[view.session.selected])
+    cam = view.client.camera
+    cam.position = np.asarray(cam.position) + np.array([0.04, -0.03, 0.25])  # the operator's own view
+    cam.look_at = np.asarray(cam.look_at) + np.array([0.01, 0.02, 0.0])
+    position, look_at = np.array(cam.position), np.array(cam.look_at)
+    colors = np.array(view.candidates.jaws.colors)
+    clouds: list[object] = []
+    view.scene_view.show = lambda *args, **kwargs: clouds.append(args)  # type: ignore[method-assign]
+
+    def kept_in_place(version: str) -> SceneGrasps:
+        """The camera, the selection and the cloud as they were; the scores those of ``version``."""
+        after = view.grasps
+        assert after is not None and after.model_version == version
+        assert after.candidates is before.candidates  # nothing read or sampled again
+        assert np.allclose(cam.position, position) and np.allclose(cam.look_at, look_at)
+        assert int(after.candidates.ids[view.session.selected]) == selected_id
+        assert clouds == []
+        index = view.session.selected
+        assert f"**{after.scores[index]:.2f}**" in view.gui.candidate.content
+        return after
+
+    s.app.models.switch_to(other).join(60)
+    assert not s.app.models.switching and s.app.scorer.version == model_version(other)
+    switched = kept_in_place(model_version(other))
+    expected = CnnScorer.load(other, GRIPPER).score(switched.scene, switched.candidates)
+    np.testing.assert_allclose(switched.scores, expected, atol=1e-6)
+    assert not np.allclose(switched.scores, parent_scores)
+    assert not np.array_equal(view.candidates.jaws.colors, colors)  # the rectangles coloured by the new scores
+    ids, scores, _ = s.db.store.predictions(model_version(other))
+    stored = dict(zip(ids.tolist(), scores.tolist(), strict=True))
+    assert np.allclose([stored[int(i)] for i in switched.candidates.ids], switched.scores, atol=1e-6)
+
+    thread = s.app.models.switch_back()
+    assert thread is not None
+    thread.join(60)
+    back = kept_in_place(model_version(s.parent))
+    np.testing.assert_allclose(back.scores, parent_scores, atol=1e-6)
+    np.testing.assert_array_equal(view.candidates.jaws.colors, colors)
 
 
 @pytest.mark.slow
