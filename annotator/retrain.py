@@ -422,10 +422,12 @@ def _record(
         seconds=round(result.seconds, 2),
         history=result.history,
         pose_decoder=(
-            f"carried over from {parent_version}; the extractor changed since, run 'binpick train --stage 2 "
+            "fresh (untrained)"
+            if not stage2
+            else f"carried over from {parent_version} with its own extractor (unchanged by this retrain)"
+            if start.net.config.pose_features == "own"
+            else f"carried over from {parent_version}; the extractor changed since, run 'binpick train --stage 2 "
             "--init THIS' to refresh it"
-            if stage2
-            else "fresh (untrained)"
         ),
         processes=max(config.nproc, world_size()),
     )

@@ -1,4 +1,4 @@
-"""``binpick train --stage 1|2 --data DIR --out CKPT_DIR [--config paper|default] [--resume] ...``
+"""``binpick train --stage 1|2 --data DIR [DIR ...] --out CKPT_DIR [--config paper|default] [--resume] ...``
 
 Stage 1 builds a new network (``--widths``; crop size from the dataset) and trains the extractor
 and the quality head; stage 2 starts from the stage-1 checkpoint (``--init``, default ``--out``),
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -26,8 +26,9 @@ class TrainArgs:
 
     stage: int
     """1: extractor + quality head on feasible/infeasible crops; 2: pose decoder on approach labels."""
-    data: Path
-    """Dataset folder (meta.json, stage1/ and stage2/ shards, as `binpick dataset` writes them)."""
+    data: tuple[Path, ...]
+    """Dataset folder(s) (meta.json, stage1/ and stage2/ shards, as `binpick dataset` writes them);
+    several folders made with the same configuration are trained on together."""
     out: Path
     """Checkpoint folder to write (model.safetensors, model.json, train-stage{N}.pt)."""
     config: Literal["paper", "default"] = "default"
@@ -66,8 +67,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
     from model.approach import CROP_ORTHOGRAPHIC, ApproachConfig
     from model.checkpoint import Checkpoint, load_checkpoint, read_meta, save_checkpoint
     from model.crops import CropConfig
-    from model.data import load_stage
-    from model.data import read_meta as read_dataset_meta
+    from model.data import load_stages, read_metas
     from model.device import pick_device
     from model.net import NetConfig, build_net
     from model.train import train_stage
@@ -77,7 +77,8 @@ def train(args: TrainArgs) -> dict[str, Any]:
 
     if args.stage not in (1, 2):
         raise ConfigError(f"--stage must be 1 or 2, got {args.stage}")
-    meta = read_dataset_meta(args.data)
+    meta = read_metas(args.data)
+    where = ", ".join(map(str, args.data))
     crop = CropConfig.from_dict(meta.crop)
     config = named_config(
         args.config,
@@ -91,12 +92,12 @@ def train(args: TrainArgs) -> dict[str, Any]:
         val_fraction=args.val_fraction,
         threads=args.threads,
     )
-    data = load_stage(args.data, args.stage)
+    data = load_stages(args.data, args.stage)
     if data.crop_size != crop.size_px:
-        raise ConfigError(f"{args.data}: crops are {data.crop_size} px but meta.json says crop.size_px {crop.size_px}")
+        raise ConfigError(f"{where}: crops are {data.crop_size} px but meta.json says crop.size_px {crop.size_px}")
     if data.channels != crop.channels:
         raise ConfigError(
-            f"{args.data}: crops have {data.channels} channel(s) but meta.json's crop encoding "
+            f"{where}: crops have {data.channels} channel(s) but meta.json's crop encoding "
             f"{crop.encoding!r} has {crop.channels}"
         )
     if args.stage == 1:
@@ -113,6 +114,8 @@ def train(args: TrainArgs) -> dict[str, Any]:
             )
         net = load_checkpoint(init, expect_crop=crop, expect_gripper=meta.gripper).net
     approach = ApproachConfig.from_dict(meta.approach)  # what the dataset's stage-2 targets mean
+    if args.stage == 2:  # ... and how this decoder's maps are read back into dots
+        approach = replace(approach, decode=config.decode)
     if approach.representation == CROP_ORTHOGRAPHIC:
         assert approach.px_per_m is not None
         metres_per_px: float | None = 1.0 / approach.px_per_m
@@ -141,7 +144,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
     training = {**previous.get("training", {}), key: record.to_dict()}
     data_description = {
         **previous.get("data", {}),
-        key: {"folder": str(args.data), **data.describe(), "dataset_seed": meta.seed, "dataset_parts": meta.parts},
+        key: {"folder": where, **data.describe(), "dataset_seed": meta.seed, "dataset_parts": meta.parts},
     }
     checkpoint = Checkpoint(
         net=net,

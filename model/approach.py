@@ -94,6 +94,65 @@ def heatmap_peaks(heatmaps: np.ndarray, refine: bool = True) -> np.ndarray:
     return np.where(total[:, None] > 0, centroid, peak)
 
 
+#: how a heatmap is read back into a dot (stored with a model, :attr:`ApproachConfig.decode`):
+#: the argmax refined by its 3x3 centroid (maps of the per-pixel focal loss; every checkpoint
+#: stored without the field) ...
+PEAK = "peak"
+#: ... or the per-axis median of the spatial softmax (maps of :func:`model.loss.heatmap_softmax_loss`)
+MEDIAN = "median"
+DECODES = (PEAK, MEDIAN)
+
+
+def heatmap_probabilities(logits: np.ndarray, decode: str) -> np.ndarray:
+    """(N, S, S) decoder logits -> (N, S, S) float32 probabilities as ``decode`` reads them:
+    per-pixel sigmoids for :data:`PEAK`, one spatial softmax per map (summing to 1) for :data:`MEDIAN`."""
+    z = np.asarray(logits, dtype=np.float64)
+    if decode == MEDIAN:
+        flat = z.reshape(len(z), -1)
+        e = np.exp(flat - flat.max(axis=1, keepdims=True)) if len(z) else flat
+        return (e / e.sum(axis=1, keepdims=True)).reshape(z.shape).astype(np.float32)
+    if decode == PEAK:
+        return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
+    raise ValueError(f"decode: expected one of {DECODES}, got {decode!r}")
+
+
+def heatmap_medians(probabilities: np.ndarray) -> np.ndarray:
+    """Per-axis median of each map, read as a distribution over the crop's pixels.
+
+    probabilities: (N, S, S) non-negative (normalised per map here)  ->  (N, 2) float64 crop
+    pixels (u, v), sub-pixel: pixel k covers [k - 0.5, k + 0.5] and the median is interpolated
+    linearly inside the pixel where the marginal's cumulative sum reaches one half. A single
+    peak gives its place; two peaks on either side of the centre give the side with more than
+    half of the mass (or a point between them when neither has), which minimises the expected
+    absolute offset along each axis.
+    """
+    p = np.asarray(probabilities, dtype=np.float64)
+    if p.ndim != 3:
+        raise ValueError(f"probabilities: expected (N, S, S), got {p.shape}")
+    n = len(p)
+    if n == 0:
+        return np.zeros((0, 2))
+    p = p / np.maximum(p.reshape(n, -1).sum(axis=1), 1e-300)[:, None, None]
+    rows = np.arange(n)
+    out = []
+    for marginal in (p.sum(axis=1), p.sum(axis=2)):  # (N, S) over columns (u), over rows (v)
+        cdf = np.cumsum(marginal, axis=1)
+        k = np.clip((cdf < 0.5).sum(axis=1), 0, p.shape[1] - 1)
+        below = np.where(k > 0, cdf[rows, np.maximum(k - 1, 0)], 0.0)
+        share = (0.5 - below) / np.maximum(cdf[rows, k] - below, 1e-300)
+        out.append(k - 0.5 + np.clip(share, 0.0, 1.0))
+    return np.stack(out, axis=1)
+
+
+def decode_dots(probabilities: np.ndarray, decode: str) -> np.ndarray:
+    """(N, S, S) maps of :func:`heatmap_probabilities` -> (N, 2) crop pixels of the dots."""
+    if decode == MEDIAN:
+        return heatmap_medians(probabilities)
+    if decode == PEAK:
+        return heatmap_peaks(probabilities)
+    raise ValueError(f"decode: expected one of {DECODES}, got {decode!r}")
+
+
 # --- dot <-> vector ------------------------------------------------------------------------------
 
 
@@ -212,6 +271,9 @@ class ApproachConfig:
     px_per_m: crop pixels per metre of v's offset in the crop plane (crop-orthographic).
     max_tilt_deg: the largest tilt a lifted approach may have (crop-orthographic); with
         :meth:`for_crop` every tilt up to it keeps the dot inside the crop.
+    decode: how the decoder's map is read back into a dot, :data:`PEAK` (every checkpoint
+        stored without the field) or :data:`MEDIAN` (a model trained with the softmax loss); a
+        property of the model, not of a dataset's targets (left out of :meth:`to_dict` when PEAK).
 
     Crop-orthographic: with the crop's axes in the camera frame, ``e1 = (cos ψ, sin ψ, 0)`` (the
     crop's +x, the closing direction's image angle ψ), ``e2 = (-sin ψ, cos ψ, 0)`` (crop +y) and
@@ -223,6 +285,7 @@ class ApproachConfig:
     representation: str = PERSPECTIVE
     px_per_m: float | None = None
     max_tilt_deg: float | None = None
+    decode: str = PEAK
 
     def __post_init__(self) -> None:
         if self.representation not in (PERSPECTIVE, CROP_ORTHOGRAPHIC):
@@ -238,6 +301,8 @@ class ApproachConfig:
                 raise ConfigError(f"approach: px_per_m must be positive, got {self.px_per_m!r}")
             if self.max_tilt_deg is not None and not 0 < self.max_tilt_deg < 90:
                 raise ConfigError(f"approach: max_tilt_deg must lie in (0, 90), got {self.max_tilt_deg!r}")
+        if self.decode not in DECODES:
+            raise ConfigError(f"approach: decode must be one of {', '.join(DECODES)}, got {self.decode!r}")
 
     @property
     def version(self) -> int:
@@ -256,7 +321,10 @@ class ApproachConfig:
         return cls(CROP_ORTHOGRAPHIC, px_per_m=float(scale), max_tilt_deg=float(max_tilt_deg))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"version": self.version, **asdict(self)}
+        d = {"version": self.version, **asdict(self)}
+        if self.decode == PEAK:
+            del d["decode"]  # the JSON of models and datasets written before the field, unchanged
+        return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any] | None) -> ApproachConfig:

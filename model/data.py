@@ -104,6 +104,70 @@ def read_meta(folder: Path | str) -> DatasetMeta:
     )
 
 
+#: the parts of meta.json that must agree for crops of several folders to be trained on together
+SAME_IN_EVERY_FOLDER = ("crop", "gripper", "approach", "labels", "sampler")
+
+
+def read_metas(folders: list[Path] | tuple[Path, ...]) -> DatasetMeta:
+    """The meta of one or more dataset folders trained on together (their crops concatenated).
+
+    Every folder must have been made with the same crop, gripper, approach representation,
+    labels and sampler (:data:`SAME_IN_EVERY_FOLDER`); the first difference is refused naming
+    both folders and the field. The result is the first folder's meta with the parts and seeds of all.
+    """
+    if not folders:
+        raise DatasetError("no dataset folder given")
+    metas = [read_meta(f) for f in folders]
+    first = metas[0]
+    for other in metas[1:]:
+        for key in SAME_IN_EVERY_FOLDER:
+            if first.raw.get(key) != other.raw.get(key):
+                raise DatasetError(
+                    f"{other.path}: meta.json {key!r} differs from {first.path}'s; "
+                    "only datasets made with the same configuration can be trained on together"
+                )
+    if len(metas) == 1:
+        return first
+    parts = sorted({str(p) for m in metas for p in m.parts})
+    return DatasetMeta(
+        path=first.path,
+        crop=first.crop,
+        gripper=first.gripper,
+        parts=parts,
+        seed=[m.seed for m in metas],
+        raw=first.raw,
+        approach=first.approach,
+    )
+
+
+def load_stages(folders: list[Path] | tuple[Path, ...], stage: int) -> CropSet:
+    """:func:`load_stage` of each folder, concatenated (check them first with :func:`read_metas`).
+
+    Scene ids are kept as written; the same scene id in two folders is refused (the split by
+    scene would put one scene's crops on both sides)."""
+    sets = [load_stage(f, stage) for f in folders]
+    if len(sets) == 1:
+        return sets[0]
+    seen: dict[str, Path] = {}
+    for folder, crop_set in zip(folders, sets, strict=True):
+        for scene in np.unique(crop_set.scene):
+            if str(scene) in seen:
+                raise DatasetError(f"{folder}: scene {scene} is also in {seen[str(scene)]}")
+            seen[str(scene)] = Path(folder)
+    shapes = {c.crops.shape[1:] for c in sets}
+    if len(shapes) != 1:
+        raise DatasetError(f"datasets {', '.join(map(str, folders))} have different crop shapes {sorted(shapes)}")
+    label = np.concatenate([c.label for c in sets if c.label is not None]) if stage == 1 else None
+    target = np.concatenate([c.target_uv for c in sets if c.target_uv is not None]) if stage == 2 else None
+    return CropSet(
+        crops=np.concatenate([c.crops for c in sets]),
+        scene=np.concatenate([c.scene for c in sets]),
+        part=np.concatenate([c.part for c in sets]),
+        label=label,
+        target_uv=target,
+    )
+
+
 def load_stage(folder: Path | str, stage: int) -> CropSet:
     """All shards of ``stage`` (1 or 2) of a dataset folder, concatenated."""
     folder = Path(folder)

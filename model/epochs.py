@@ -25,10 +25,13 @@ from model.train_config import TrainConfig
 
 def trainable_parameters(net: GraspNet, stage: int) -> list[torch.nn.Parameter]:
     """Freeze every parameter of ``net``, then unfreeze and return those ``stage`` trains
-    (1: feature extractor and quality head; 2: pose decoder)."""
+    (1: feature extractor and quality head; 2: pose decoder, and its own extractor when it has one)."""
     for p in net.parameters():
         p.requires_grad_(False)
-    parts = [net.extractor, net.quality_head] if stage == 1 else [net.pose_decoder]
+    if stage == 1:
+        parts: list[torch.nn.Module] = [net.extractor, net.quality_head]
+    else:
+        parts = [net.pose_decoder] + ([net.pose_extractor] if net.pose_extractor is not None else [])
     params = [p for m in parts for p in m.parameters()]
     for p in params:
         p.requires_grad_(True)

@@ -35,8 +35,9 @@ from model.approach import (
     ApproachConfig,
     approach_from_crop_dot,
     clamp_tilt,
+    decode_dots,
     gripper_poses,
-    heatmap_peaks,
+    heatmap_probabilities,
     lift_orthographic_dot,
 )
 from model.checkpoint import Checkpoint, load_checkpoint
@@ -111,10 +112,12 @@ class GraspModel:
 
     @torch.inference_mode()
     def heatmaps(self, images: np.ndarray) -> np.ndarray:
-        """(N, C, S, S) crops -> (N, S, S) float32 approach-dot probabilities (pose decoder)."""
-        out = [torch.sigmoid(self.scorer.heatmap(b)).float().cpu().numpy() for b in self._batches(images)]
+        """(N, C, S, S) crops -> (N, S, S) float32 approach-dot probabilities (pose decoder), as the
+        model's decode reads them (:func:`model.approach.heatmap_probabilities`)."""
+        out = [self.scorer.heatmap(b).float().cpu().numpy() for b in self._batches(images)]
         s = self.crop.size_px
-        return np.concatenate(out) if out else np.zeros((0, s, s), np.float32)
+        logits = np.concatenate(out) if out else np.zeros((0, s, s), np.float32)
+        return heatmap_probabilities(logits, self.approach.decode)
 
 
 def load_model(
@@ -201,7 +204,7 @@ def approach_for(
     else:
         images, c2i = crops.images[index], crops.crop_to_image[index]
     maps = model.heatmaps(images)
-    dot_crop = heatmap_peaks(maps)
+    dot_crop = decode_dots(maps, model.approach.decode)
     center = chosen.center_m.astype(np.float64)
     closing = chosen.closing_m
     v = lift_crop_dots(model, scene, chosen, dot_crop, c2i, gripper)

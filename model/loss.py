@@ -1,4 +1,5 @@
-"""Focal loss (Lin et al.) on logits, for the quality head and for the per-pixel approach map.
+"""Losses: focal loss (Lin et al.) on logits for the quality head and the per-pixel approach map,
+and a spatial-softmax cross-entropy for the approach map against a sub-pixel target.
 
 FL(p_t) = -alpha_t (1 - p_t)^gamma log(p_t), with p_t = p for positives and 1 - p for negatives,
 alpha_t = alpha for positives and 1 - alpha for negatives. Computed from logits with
@@ -80,3 +81,37 @@ def heatmap_loss(
         g = torch.exp(-(du**2 + dv**2) / (2.0 * sigma_px**2))
         loss = loss * torch.where(targets > 0, torch.ones_like(g), (1.0 - g) ** 4)
     return config.scale * loss.mean()
+
+
+def target_distributions(target_uv: torch.Tensor, size: int, sigma_px: float) -> torch.Tensor:
+    """(N, 2) sub-pixel crop pixels (col, row) -> (N, S, S) float32 maps that each sum to 1.
+
+    sigma_px > 0: a Gaussian of that sigma about the target sampled at the pixel centres;
+    sigma_px = 0: the bilinear split of the target over its (up to) 4 nearest pixels. Either way
+    the map's mean is the target itself (away from the crop's edge): no rounding to a pixel, so a
+    dot at the centre of an even-sized crop (23.5 for 48 px) is not pulled half a pixel aside.
+    """
+    axis = torch.arange(size, dtype=torch.float32, device=target_uv.device)
+    du = axis[None, :] - target_uv[:, 0:1].float()  # (N, S) over columns
+    dv = axis[None, :] - target_uv[:, 1:2].float()  # (N, S) over rows
+    if sigma_px > 0:
+        wu, wv = torch.exp(-(du**2) / (2.0 * sigma_px**2)), torch.exp(-(dv**2) / (2.0 * sigma_px**2))
+    else:
+        wu, wv = (1.0 - du.abs()).clamp(min=0.0), (1.0 - dv.abs()).clamp(min=0.0)
+    maps = wv[:, :, None] * wu[:, None, :]
+    return maps / maps.sum(dim=(1, 2), keepdim=True).clamp(min=1e-12)
+
+
+def heatmap_softmax_loss(logits: torch.Tensor, target_uv: torch.Tensor, sigma_px: float = 1.0) -> torch.Tensor:
+    """Stage 2: (N, S, S) logits and (N, 2) sub-pixel targets (col, row) -> scalar.
+
+    The cross-entropy between the spatial softmax of each map (one distribution over the S x S
+    pixels: where the dot is) and :func:`target_distributions`, averaged over the batch. Unlike
+    the per-pixel focal loss, the map is a calibrated distribution over the dot's place, so its
+    per-axis median (:func:`model.approach.heatmap_medians`) is the estimate with the smallest
+    expected error, also where the labels split between two sides of the analytic direction.
+    """
+    n, size = logits.shape[0], logits.shape[-1]
+    targets = target_distributions(target_uv, size, sigma_px).reshape(n, -1)
+    log_p = F.log_softmax(logits.reshape(n, -1).float(), dim=1)
+    return -(targets * log_p).sum(dim=1).mean()

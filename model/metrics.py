@@ -113,35 +113,50 @@ def angle_between_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def approach_metrics(
-    heatmaps: np.ndarray, target_uv: np.ndarray, metres_per_px: float | None, length_m: float | None
+    logits: np.ndarray,
+    target_uv: np.ndarray,
+    metres_per_px: float | None,
+    length_m: float | None,
+    decode: str = "peak",
 ) -> dict[str, float]:
-    """Stage-2 metrics of (N, S, S) maps against (N, 2) labelled pixels (col, row).
+    """Stage-2 metrics of (N, S, S) decoder logits against (N, 2) labelled pixels (col, row).
 
-    Pixel error: Euclidean distance of the peak from the label. Angle error: between the lifted
-    approach vectors of peak and label (:func:`crop_plane_approach`), when the crop's metric scale
-    and the approach length are known. ``centre_baseline_*``: the same errors of the trivial
-    prediction "the dot at the crop centre" (approach straight back along the viewing ray), the
-    number a trained decoder has to beat.
+    The dots are read as the model reads them (``decode``, :func:`model.approach.decode_dots`).
+    Pixel error: Euclidean distance of the dot from the label. Angle error: between the lifted
+    approach vectors of dot and label (:func:`crop_plane_approach`), when the crop's metric scale
+    and the approach length are known, with mean, median and p90, also on the labels more than
+    3 px from the centre (``deviating_*``: where the label is not the analytic direction).
+    ``centre_baseline_*``: the same errors of the trivial prediction "the dot at the crop centre"
+    (the analytic direction, most upward perpendicular to the stroke), the number a trained
+    decoder has to beat.
     """
-    peaks = heatmap_peaks(heatmaps)
-    err_px = np.linalg.norm(peaks - np.asarray(target_uv), axis=1)
+    from model.approach import decode_dots, heatmap_probabilities
+
+    target = np.asarray(target_uv, dtype=np.float64)
+    dots = decode_dots(heatmap_probabilities(logits, decode), decode) if len(target) else np.zeros((0, 2))
+    err_px = np.linalg.norm(dots - target, axis=1)
     out: dict[str, float] = {
         "peak_error_px_mean": float(err_px.mean()) if len(err_px) else float("nan"),
         "peak_error_px_median": float(np.median(err_px)) if len(err_px) else float("nan"),
         "count": len(err_px),
     }
-    s = heatmaps.shape[-1]
-    centre = np.full(peaks.shape, (s - 1) / 2)  # the trivial prediction, the crop centre (23.5 for 48 px)
+    s = np.shape(logits)[-1]
+    centre = np.full(dots.shape, (s - 1) / 2)  # the trivial prediction, the crop centre (23.5 for 48 px)
     if len(err_px):
-        out["centre_baseline_peak_error_px_mean"] = float(np.linalg.norm(centre - np.asarray(target_uv), axis=1).mean())
+        out["centre_baseline_peak_error_px_mean"] = float(np.linalg.norm(centre - target, axis=1).mean())
     if metres_per_px and length_m and len(err_px):
-        truth = crop_plane_approach(target_uv, s, metres_per_px, length_m)
-        angle = angle_between_deg(crop_plane_approach(peaks, s, metres_per_px, length_m), truth)
-        out["angle_error_deg_mean"] = float(angle.mean())
-        out["angle_error_deg_median"] = float(np.median(angle))
-        out["angle_error_deg_p90"] = float(np.percentile(angle, 90))
+        truth = crop_plane_approach(target, s, metres_per_px, length_m)
+        angle = angle_between_deg(crop_plane_approach(dots, s, metres_per_px, length_m), truth)
         baseline = angle_between_deg(crop_plane_approach(centre, s, metres_per_px, length_m), truth)
-        out["centre_baseline_angle_error_deg_mean"] = float(baseline.mean())
+        deviating = np.linalg.norm(target - (s - 1) / 2, axis=1) > 3.0
+        for prefix, values in (("angle_error_deg", angle), ("centre_baseline_angle_error_deg", baseline)):
+            out[f"{prefix}_mean"] = float(values.mean())
+            out[f"{prefix}_median"] = float(np.median(values))
+            out[f"{prefix}_p90"] = float(np.percentile(values, 90))
+            if deviating.any():
+                out[f"deviating_{prefix}_mean"] = float(values[deviating].mean())
+                out[f"deviating_{prefix}_p90"] = float(np.percentile(values[deviating], 90))
+        out["deviating_count"] = int(deviating.sum())
     return out
 
 

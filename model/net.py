@@ -11,6 +11,11 @@ Input: crops (N, C, S, S) float32, the normalised depth (C = 1) or depth and val
   stage of the same size (stages 3, 2, 1, U-Net style), 2 residual blocks), then a 1x1
   convolution to one logit per pixel: (N, S, S), whose peak is the crop pixel of the approach
   vector's tip (METHOD.md).
+- pose features (``NetConfig.pose_features``): "shared", the paper's: the decoder reads the
+  quality path's extractor, frozen after stage 1; or "own": the decoder reads a second extractor
+  of the same shape, started from stage 1's weights and trained with it in stage 2 (the quality
+  path's features alone did not let the decoder beat the analytic direction). The quality path,
+  which scores every candidate, is the same either way; only the top K pay for the second one.
 
 ReLU inside, batch normalisation after every convolution of the residual blocks.
 """
@@ -25,7 +30,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import copy
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import torch
@@ -38,6 +43,8 @@ from store.errors import ConfigError, check_fields
 MAX_CROP_SIZE = 512
 MAX_WIDTH = 1024
 MAX_DENSE = 8192
+#: where the pose decoder's features come from (:class:`NetConfig`)
+POSE_FEATURES = ("shared", "own")
 
 
 def _integer_in(value: Any, low: int, high: int) -> bool:
@@ -54,12 +61,14 @@ class NetConfig:
     dense: units of the quality head's two dense layers (the paper: 512, 256).
     in_channels: input channels, the crop encoding's (:attr:`model.crops.CropConfig.channels`);
         1 for every checkpoint stored without the field.
+    pose_features: "shared" (every checkpoint stored without the field) or "own" (see the module).
     """
 
     crop_size: int = 48
     widths: tuple[int, int, int, int] = (8, 16, 32, 64)
     dense: tuple[int, int] = (512, 256)
     in_channels: int = 1
+    pose_features: str = "shared"
 
     def __post_init__(self) -> None:
         if not _integer_in(self.crop_size, 16, MAX_CROP_SIZE) or self.crop_size % 8:
@@ -74,6 +83,8 @@ class NetConfig:
             raise ConfigError(f"NetConfig.dense must be 2 integers in 1..{MAX_DENSE}, got {self.dense!r}")
         if not _integer_in(self.in_channels, 1, 8):
             raise ConfigError(f"NetConfig.in_channels must be an integer in 1..8, got {self.in_channels!r}")
+        if self.pose_features not in POSE_FEATURES:
+            raise ConfigError(f"NetConfig.pose_features must be 'shared' or 'own', got {self.pose_features!r}")
         object.__setattr__(self, "widths", widths)
         object.__setattr__(self, "dense", dense)
 
@@ -81,6 +92,8 @@ class NetConfig:
         d = asdict(self)
         d["widths"] = list(self.widths)
         d["dense"] = list(self.dense)
+        if self.pose_features == "shared":
+            del d["pose_features"]  # checkpoints written before the field read the same
         return d
 
     @classmethod
@@ -205,8 +218,25 @@ class GraspNet(nn.Module):
         self.config = config
         self.extractor = FeatureExtractor(config.widths, config.in_channels)
         self.quality_head = QualityHead(config.widths[3], config.dense)
+        self.pose_extractor: FeatureExtractor | None = None
+        if config.pose_features == "own":
+            self.pose_extractor = FeatureExtractor(config.widths, config.in_channels)
         self.pose_decoder = PoseDecoder(config.widths)
         self.pose_decoder.init_prior(config.crop_size**2)
+
+    @property
+    def pose_features(self) -> FeatureExtractor:
+        """The extractor the pose decoder reads (its own, or the quality path's)."""
+        return self.pose_extractor if self.pose_extractor is not None else self.extractor
+
+    def own_pose_features(self) -> None:
+        """Give the pose decoder its own extractor, a copy of the current one (in place; already
+        own: nothing changes)."""
+        if self.pose_extractor is not None:
+            return
+        device = next(self.extractor.parameters()).device
+        self.pose_extractor = copy.deepcopy(self.extractor).to(device)
+        self.config = replace(self.config, pose_features="own")
 
     def check_input(self, crops: torch.Tensor) -> None:
         s, c = self.config.crop_size, self.config.in_channels
@@ -219,12 +249,13 @@ class GraspNet(nn.Module):
 
     def heatmap(self, crops: torch.Tensor) -> torch.Tensor:
         """(N, C, S, S) -> (N, S, S) approach-dot logits."""
-        return self.pose_decoder(self.extractor(crops))
+        return self.pose_decoder(self.pose_features(crops))
 
     def forward(self, crops: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, C, S, S) -> (quality logits (N,), heatmap logits (N, S, S))."""
         features = self.extractor(crops)
-        return self.quality_head(features[3]), self.pose_decoder(features)
+        pose = features if self.pose_extractor is None else self.pose_extractor(crops)
+        return self.quality_head(features[3]), self.pose_decoder(pose)
 
 
 def build_net(config: NetConfig, seed: int | None = None) -> GraspNet:
@@ -291,6 +322,7 @@ def fuse_for_inference(net: GraspNet) -> GraspNet:
             module.bn2 = nn.Identity()  # type: ignore[assignment]
             if isinstance(module.shortcut, nn.Sequential):
                 module.shortcut = fuse_conv_bn_eval(module.shortcut[0], module.shortcut[1])  # type: ignore[arg-type]
-    stem = fused.extractor.stem
-    fused.extractor.stem = nn.Sequential(fuse_conv_bn_eval(stem[0], stem[1]), stem[2])  # type: ignore[arg-type]
+    for extractor in {id(e): e for e in (fused.extractor, fused.pose_features)}.values():
+        stem = extractor.stem
+        extractor.stem = nn.Sequential(fuse_conv_bn_eval(stem[0], stem[1]), stem[2])  # type: ignore[arg-type]
     return fused

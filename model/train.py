@@ -48,7 +48,7 @@ from model.epochs import (
     trainable_parameters,
     validation_score,
 )
-from model.loss import FocalLossConfig, heatmap_loss, quality_loss
+from model.loss import heatmap_loss, heatmap_softmax_loss, quality_loss
 from model.net import GraspNet
 from model.train_config import TrainConfig
 from model.validation import evaluate, recalibrate_batchnorm
@@ -76,14 +76,18 @@ def _set_modes(net: GraspNet, stage: int) -> None:
         net.quality_head.eval()
 
 
-def _batch_loss(
-    net: GraspNet, stage: int, crops: torch.Tensor, targets: torch.Tensor, focal: FocalLossConfig, sigma_px: float = 0.0
-) -> torch.Tensor:
-    if stage == 1:
-        return quality_loss(net.quality(crops), targets, focal)
-    with torch.no_grad():
-        features = net.extractor(crops)
-    return heatmap_loss(net.pose_decoder(features), targets, focal, sigma_px)
+def _batch_loss(net: GraspNet, config: TrainConfig, crops: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    if config.stage == 1:
+        return quality_loss(net.quality(crops), targets, config.focal)
+    if net.pose_extractor is None:
+        with torch.no_grad():
+            features = net.extractor(crops)
+    else:
+        features = net.pose_extractor(crops)
+    logits = net.pose_decoder(features)
+    if config.heatmap_loss == "softmax":
+        return heatmap_softmax_loss(logits, targets, config.target_sigma_px)
+    return heatmap_loss(logits, targets, config.focal, config.target_sigma_px)
 
 
 def train_stage(
@@ -124,6 +128,8 @@ def train_stage(
         "validation_scenes": sorted(set(val_set.scene.tolist()))[:50],
         "by": "scene",
     }
+    if stage == 2 and config.pose_features == "own":
+        net.own_pose_features()  # before a resumed state is loaded: it holds the pose extractor's weights
     params = trainable_parameters(net, stage)
     if stage == 2:
         net.pose_decoder.init_prior(net.config.crop_size**2)
@@ -184,7 +190,7 @@ def train_stage(
             factor = lr_factor(config, epoch * steps_per_epoch + step, steps_per_epoch)
             for group in optimizer.param_groups:
                 group["lr"] = config.lr * factor
-            loss = _batch_loss(net, stage, crops.to(device), targets.to(device), config.focal, config.target_sigma_px)
+            loss = _batch_loss(net, config, crops.to(device), targets.to(device))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -198,7 +204,9 @@ def train_stage(
         bar.close()
         if stage == 1:
             recalibrate_batchnorm(net, train_set.crops, device, seed=config.seed + epoch)
-        metrics = evaluate(net, val_set, stage, device, metres_per_px, length_m)
+        elif net.pose_extractor is not None:
+            recalibrate_batchnorm(net, train_set.crops, device, seed=config.seed + epoch, extractor=net.pose_extractor)
+        metrics = evaluate(net, val_set, stage, device, metres_per_px, length_m, config.decode)
         row = {"epoch": epoch + 1, "train_loss": total / max(seen, 1), "crops": seen, **numeric_metrics(metrics)}
         history.append(row)
         score = validation_score(stage, metrics)
@@ -228,7 +236,7 @@ def train_stage(
             last = net.quality_head.mlp[-1]
             assert isinstance(last, torch.nn.Linear) and last.bias is not None
             last.bias.add_(math.log(share))
-    metrics = evaluate(net, val_set, stage, device, metres_per_px, length_m)
+    metrics = evaluate(net, val_set, stage, device, metres_per_px, length_m, config.decode)
     if share < 1.0:
         metrics["prior_correction_logit"] = math.log(share)
     done = len(history)

@@ -10,12 +10,17 @@ Two named configurations per stage (:func:`named_config`):
   across the closing axis; the stage-2 target pixel is flipped with it), and a time budget.
   Stage 1: batch 64, and each epoch sees every feasible crop with a fresh draw of 4 infeasible
   ones per feasible (synthetic heaps give only 2-5 % feasible candidates), the prior shifted back
-  afterwards so probabilities refer to the real class balance. Stage 2: batch 16 (few feasible
-  crops: more steps), and the penalty-reduced focal loss (sigma 2 px) about the one positive
-  pixel. Why: large batches use the CPU's vector units far better than batch 1-2 (per-call
-  overhead dominates there), Adam needs far fewer epochs than plain SGD at 1e-3, negative
-  subsampling spends the few CPU minutes on informative crops, and the reduced penalty next to
-  the label lets the decoder learn from a few thousand crops instead of 30,000 over 40 epochs.
+  afterwards so probabilities refer to the real class balance. Stage 2: batch 32, the decoder
+  with its own extractor (started from stage 1's), and the spatial-softmax loss against the
+  sub-pixel target (a Gaussian of sigma 1 px), the dot read back as the map's per-axis median.
+  Why: large batches use the CPU's vector units far better than batch 1-2 (per-call overhead
+  dominates there), Adam needs far fewer epochs than plain SGD at 1e-3, negative subsampling
+  spends the few CPU minutes on informative crops. Stage 2 measured on issue 10's labels (the
+  same validation heaps): the per-pixel focal loss rounds the target to a pixel, which puts the
+  analytic direction (the crop centre, 23.5 px, in 56 % of the labels) half a pixel off in both
+  axes, and on the frozen quality features the decoder stayed behind the analytic direction
+  (4.81 vs 4.18 deg mean); the softmax loss fixes the first, the own extractor the second (see
+  model/default/README.md for the numbers).
 
 The loop that follows a recipe is :func:`model.train.train_stage` (one process) or
 :func:`model.distributed.train_stage1_ddp` (several).
@@ -43,8 +48,15 @@ class TrainConfig:
         of at most this many infeasible crops per feasible one (None: all crops every epoch);
         the quality head's last bias is then shifted by log(kept share of infeasible crops), so
         probabilities refer to the full data's class balance again.
-    target_sigma_px: stage 2: the penalty-reduced focal loss about the one positive pixel
-        (:func:`model.loss.heatmap_loss`); 0 = the paper's plain focal loss.
+    heatmap_loss: stage 2: "focal", the paper's per-pixel focal loss against one positive pixel
+        (:func:`model.loss.heatmap_loss`; the dot read back as the refined peak), or "softmax",
+        a cross-entropy of the map's spatial softmax against the sub-pixel target
+        (:func:`model.loss.heatmap_softmax_loss`; the dot read back as the per-axis median).
+    pose_features: stage 2: "shared", train the decoder on the frozen quality extractor's features
+        (the paper), or "own", give the decoder its own extractor, started from stage 1's and
+        trained with it (:class:`model.net.NetConfig` ``pose_features``).
+    target_sigma_px: stage 2, focal: the penalty-reduced focal loss about the one positive pixel
+        (0 = the paper's plain focal loss); softmax: the Gaussian target's sigma (0 = a bilinear split).
     val_fraction: share of scenes held out; seed: weights, shuffling, augmentation, split.
     max_minutes: stop (resumably) after this much training time; None for no limit.
     patience: early stopping: stop once this many epochs in a row have not improved the validation
@@ -65,6 +77,8 @@ class TrainConfig:
     focal: FocalLossConfig = field(default_factory=FocalLossConfig)
     augment_flips: bool = True
     negatives_per_positive: float | None = None
+    heatmap_loss: Literal["focal", "softmax"] = "focal"
+    pose_features: Literal["shared", "own"] = "shared"
     target_sigma_px: float = 0.0
     val_fraction: float = 0.15
     seed: int = 0
@@ -95,6 +109,14 @@ class TrainConfig:
             raise ConfigError(
                 f"train config {self.name!r}: negatives_per_positive must be > 0, got {self.negatives_per_positive!r}"
             )
+        if self.heatmap_loss not in ("focal", "softmax"):
+            raise ConfigError(
+                f"train config {self.name!r}: heatmap_loss must be 'focal' or 'softmax', got {self.heatmap_loss!r}"
+            )
+        if self.pose_features not in ("shared", "own"):
+            raise ConfigError(
+                f"train config {self.name!r}: pose_features must be 'shared' or 'own', got {self.pose_features!r}"
+            )
         if self.target_sigma_px < 0:
             raise ConfigError(f"train config {self.name!r}: target_sigma_px must be >= 0, got {self.target_sigma_px!r}")
         if self.patience is not None and (isinstance(self.patience, bool) or self.patience < 1):
@@ -104,6 +126,11 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @property
+    def decode(self) -> str:
+        """How a decoder trained by this recipe is read (:data:`model.approach.DECODES`)."""
+        return "median" if self.heatmap_loss == "softmax" else "peak"
 
 
 def named_config(name: str, stage: int, **overrides: Any) -> TrainConfig:
@@ -132,12 +159,14 @@ def named_config(name: str, stage: int, **overrides: Any) -> TrainConfig:
             lr=2e-3,
             weight_decay=1e-4,
             epochs=20 if stage == 1 else 25,
-            batch_size=64 if stage == 1 else 16,
+            batch_size=64 if stage == 1 else 32,
             schedule="cosine",
             focal=FocalLossConfig(0.75, 2.0, scale),
             augment_flips=True,
             negatives_per_positive=4.0 if stage == 1 else None,
-            target_sigma_px=2.0 if stage == 2 else 0.0,
+            heatmap_loss="softmax" if stage == 2 else "focal",
+            pose_features="own" if stage == 2 else "shared",
+            target_sigma_px=1.0 if stage == 2 else 0.0,
             patience=4 if stage == 1 else 5,
         )
     else:
