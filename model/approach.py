@@ -108,8 +108,10 @@ def heatmap_probabilities(logits: np.ndarray, decode: str) -> np.ndarray:
     per-pixel sigmoids for :data:`PEAK`, one spatial softmax per map (summing to 1) for :data:`MEDIAN`."""
     z = np.asarray(logits, dtype=np.float64)
     if decode == MEDIAN:
+        if z.size == 0:
+            return z.astype(np.float32)
         flat = z.reshape(len(z), -1)
-        e = np.exp(flat - flat.max(axis=1, keepdims=True)) if len(z) else flat
+        e = np.exp(flat - flat.max(axis=1, keepdims=True))
         return (e / e.sum(axis=1, keepdims=True)).reshape(z.shape).astype(np.float32)
     if decode == PEAK:
         return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)

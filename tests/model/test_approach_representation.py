@@ -148,7 +148,7 @@ def test_approach_config_round_trips_and_names_bad_fields():
 
 
 def test_each_committed_model_lifts_its_dots_as_it_was_trained():
-    from model.approach import approach_from_crop_dot, heatmap_peaks
+    from model.approach import approach_from_crop_dot, decode_dots, heatmap_peaks
     from model.crops import extract_crops
     from model.inference import approach_for
     from model.sampling import SamplerConfig, sample_candidates
@@ -173,6 +173,6 @@ def test_each_committed_model_lifts_its_dots_as_it_was_trained():
     assert default.approach.representation == CROP_ORTHOGRAPHIC
     ours = approach_for(default, scene, candidates, np.arange(len(candidates)), gripper)
     crops2 = extract_crops(scene, candidates, default.crop)
-    dots2 = heatmap_peaks(default.heatmaps(crops2.images))
+    dots2 = decode_dots(default.heatmaps(crops2.images), default.approach.decode)
     expected = lift_orthographic_dot(dots2, candidates.angle_rad, candidates.closing_m, default.approach, S, 0.1)
     np.testing.assert_allclose(ours.vector_m, expected)

@@ -66,6 +66,8 @@ def test_probabilities_follow_the_decode():
     assert heatmap_probabilities(logits, PEAK) == pytest.approx(1 / (1 + np.exp(-logits)), abs=1e-6)
     with pytest.raises(ValueError, match="decode"):
         decode_dots(soft, "mean")
+    assert heatmap_probabilities(np.zeros((0, S, S)), MEDIAN).shape == (0, S, S)
+    assert decode_dots(heatmap_probabilities(np.zeros((0, S, S)), MEDIAN), MEDIAN).shape == (0, 2)
 
 
 def test_metrics_read_the_maps_as_the_model_does():
