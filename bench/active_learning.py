@@ -4,8 +4,10 @@ The loop the app runs, simulated with the ground-truth operator (``sim/labels.py
 candidate, as ``binpick db label-from-ground-truth`` does) on synthetic heaps (``binpick synth``,
 a fixed seed): a pool of heaps to label and other heaps held out. In rounds of ``step`` labels up
 to ``budget``, the operator labels the next unlabelled candidates of the pool in queue order —
-``uncertain`` (score nearest 0.5 under the current model, the app's default order) or ``random``
-— then stage 1 is retrained: the committed default model fine-tuned on every label so far with
+``uncertain`` (score nearest 0.5 under the current model, the app's default order), ``random``,
+or ``uncertain-mixed`` (half of each round at random, half the most uncertain: the
+random half keeps the labelled crops representative of the pool, which the most uncertain alone
+are not) — then stage 1 is retrained: the committed default model fine-tuned on every label so far with
 the retrain recipe (:func:`annotator.retrain.retrain_recipe`, ``epochs`` epochs, nothing held
 out: the held-out heaps judge it), and its average precision on every candidate of the held-out
 heaps is recorded. Each order runs with ``seeds`` seeds (shuffling, augmentation, the random
@@ -14,7 +16,8 @@ order, ties in the uncertain one).
 Reported: the budget, the AP curves (mean and per seed, at 0 labels = the default model, then
 after each round), and ``labels_to_reach``: the fewest labels after which the uncertain order's
 mean AP reaches the random order's mean AP at the full budget (None: it never does), with
-``labels_to_reach_fraction`` of the budget (the claim of Prodigy-style tools; the aim is <= 0.5).
+``labels_to_reach_fraction`` of the budget (the claim of Prodigy-style tools; the aim is <= 0.5);
+``labels_to_reach_by_order`` (and its fractions) for each non-random order.
 Not part of the default ``binpick bench`` run (about a quarter of an hour here; quick: about eight minutes).
 """
 
@@ -34,7 +37,11 @@ import numpy as np
 from store.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
-ORDERS = ("uncertain", "random")
+#: ``uncertain``: the app's queue (score nearest 0.5 first) over the whole pool; ``random``; and
+#: ``uncertain-mixed``: :data:`RANDOM_SHARE` of each round drawn at random, the rest the most uncertain
+ORDERS = ("uncertain", "random", "uncertain-mixed")
+#: the random share of a round in the ``uncertain-mixed`` order
+RANDOM_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -114,16 +121,20 @@ def _ap(net: Any, data: Crops) -> float:
 def next_labels(
     order: str, scores: np.ndarray | None, free: np.ndarray, k: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """Indices of the next ``k`` candidates among ``free`` (indices) to label in ``order``.
+    """Indices of the next ``k`` candidates among ``free`` (indices) to label in ``order`` (:data:`ORDERS`).
 
-    scores: (N,) current model's scores of the whole pool (``uncertain`` only); ties and the
-    random order are broken by ``rng``.
+    scores: (N,) current model's scores of the whole pool (the uncertain orders only); ties and the
+    random order (and share) are broken by ``rng``.
     """
     shuffled = free[rng.permutation(len(free))]
     if order == "random":
         return shuffled[:k]
+    if order not in ORDERS:
+        raise ConfigError(f"active-learning: unknown order {order!r}; choose one of {', '.join(ORDERS)}")
     assert scores is not None
-    return shuffled[np.argsort(np.abs(scores[shuffled] - 0.5), kind="stable")[:k]]
+    drawn = round(RANDOM_SHARE * k) if order == "uncertain-mixed" else 0
+    rest = shuffled[drawn:]
+    return np.concatenate([shuffled[:drawn], rest[np.argsort(np.abs(scores[rest] - 0.5), kind="stable")[: k - drawn]]])
 
 
 def run_order(order: str, seed: int, pool: Crops, held_out: Crops, size: LoopSize, parent: Any) -> list[float]:
@@ -142,8 +153,9 @@ def run_order(order: str, seed: int, pool: Crops, held_out: Crops, size: LoopSiz
     curve = [_ap(parent, held_out)]
     while labelled.sum() < size.budget:
         free = np.flatnonzero(~labelled)
-        scores = predict_batched(net, pool.crops, 1, torch.device("cpu")) if order == "uncertain" else None
-        labelled[next_labels(order, scores, free, min(size.step, size.budget - int(labelled.sum())), rng)] = True
+        scores = predict_batched(net, pool.crops, 1, torch.device("cpu")) if order != "random" else None
+        k = min(size.step, size.budget - int(labelled.sum()))
+        labelled[next_labels(order, scores, free, k, rng)] = True
         net = copy.deepcopy(parent)  # each round fine-tunes the default model on every label so far
         rows = np.flatnonzero(labelled)
         data = CropSet(
@@ -177,7 +189,7 @@ def run_loop(size: LoopSize, workdir: Path) -> dict[str, Any]:
     labels = [min(i * size.step, size.budget) for i in range(steps)]
     mean = {o: np.mean(np.array(c), axis=0) for o, c in curves.items()}
     target = float(mean["random"][-1])
-    reach = labels_to_reach(labels, mean["uncertain"], target)
+    reach = {o: labels_to_reach(labels, mean[o], target) for o in ORDERS if o != "random"}
     return {
         "size": asdict(size),
         "pool": {"candidates": len(pool.label), "feasible": int(pool.label.sum()), "scenes": len(set(pool.scene))},
@@ -190,10 +202,16 @@ def run_loop(size: LoopSize, workdir: Path) -> dict[str, Any]:
         "ap_mean": {o: [round(float(v), 4) for v in m] for o, m in mean.items()},
         "ap_per_seed": {o: [[round(v, 4) for v in c] for c in cs] for o, cs in curves.items()},
         "random_full_budget_ap": round(target, 4),
-        "labels_to_reach": reach,
-        "labels_to_reach_fraction": None if reach is None else round(reach / size.budget, 3),
+        "labels_to_reach": reach["uncertain"],
+        "labels_to_reach_fraction": _fraction(reach["uncertain"], size.budget),
+        "labels_to_reach_by_order": reach,
+        "labels_to_reach_fraction_by_order": {o: _fraction(r, size.budget) for o, r in reach.items()},
         "seconds": {"data": round(t1 - t0, 1), "loop": round(time.perf_counter() - t1, 1)},
     }
+
+
+def _fraction(labels: int | None, budget: int) -> float | None:
+    return None if labels is None else round(labels / budget, 3)
 
 
 def run(quick: bool = False) -> dict[str, Any]:

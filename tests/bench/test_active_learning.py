@@ -22,6 +22,19 @@ def test_the_uncertain_order_takes_the_scores_nearest_one_half_and_random_takes_
     assert len(set(picked.tolist())) == 3 and set(picked.tolist()) <= set(free.tolist())
 
 
+def test_the_mixed_order_draws_half_at_random_and_takes_the_most_uncertain_for_the_rest():
+    scores = np.array([0.5, 0.49, 0.1, 0.2, 0.9, 0.05, 0.5])
+    free = np.arange(6)  # 6 is labelled already
+    picks = [next_labels("uncertain-mixed", scores, free, 4, np.random.default_rng(seed)) for seed in range(20)]
+    for picked in picks:
+        assert len(set(picked.tolist())) == 4 and set(picked.tolist()) <= set(free.tolist())
+        left = np.setdiff1d(free, picked)  # the second half: the most uncertain of what the random half left
+        assert np.abs(scores[picked[2:]] - 0.5).max() <= np.abs(scores[left] - 0.5).min()
+    assert len({tuple(sorted(p.tolist())) for p in picks}) > 1, "the random half differs between seeds"
+    with pytest.raises(ConfigError, match="unknown order"):
+        next_labels("smallest", scores, free, 1, np.random.default_rng(0))
+
+
 def test_labels_to_reach_is_the_first_round_at_the_target_or_none():
     labels = [0, 100, 200, 300]
     assert labels_to_reach(labels, np.array([0.2, 0.5, 0.7, 0.8]), 0.6) == 200
@@ -48,7 +61,7 @@ def test_each_round_retrains_and_records_held_out_ap():
     held_out = Crops(crops[80:], label[80:], np.full(40, "c"))
     size = LoopSize(budget=50, step=20, epochs=1, seeds=1)
     parent = build_net(TINY_NET, seed=0)
-    for order in ("uncertain", "random"):
+    for order in ("uncertain", "random", "uncertain-mixed"):
         curve = run_order(order, 0, pool, held_out, size, parent)
         assert len(curve) == 4  # the parent, then after 20, 40 and 50 labels
         assert all(0.0 <= ap <= 1.0 for ap in curve)
