@@ -18,7 +18,7 @@ after each round), and ``labels_to_reach``: the fewest labels after which the un
 mean AP reaches the random order's mean AP at the full budget (None: it never does), with
 ``labels_to_reach_fraction`` of the budget (the claim of Prodigy-style tools; the aim is <= 0.5);
 ``labels_to_reach_by_order`` (and its fractions) for each non-random order.
-Not part of the default ``binpick bench`` run (about a quarter of an hour here; quick: about eight minutes).
+Not part of the default ``binpick bench`` run (three orders: about twenty minutes here; quick: about ten).
 """
 
 from __future__ import annotations
