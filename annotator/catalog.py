@@ -17,6 +17,7 @@ from typing import Any
 from annotator.grasps import Sampler, SceneGrasps, Scorer, build_scene_grasps
 from annotator.labels import LabelBook
 from model.gripper import Gripper
+from store.db import StoreBusyError
 from store.errors import BinpickError
 from store.scene import Scene
 
@@ -100,6 +101,8 @@ class SceneCatalog:
             else:
                 try:
                     grasps = self._load(self.entries[index])
+                except StoreBusyError:  # the database, not the scene: opening it again may work
+                    raise
                 except BinpickError as error:
                     self.errors[index] = str(error)
                     raise

@@ -32,6 +32,7 @@ from cli.scene_args import SceneArgs
 from model.gripper import Gripper
 from model.guards import GuardConfig
 from model.sampling import SamplerConfig
+from store.db.connection import OPERATOR_PATIENCE, WritePatience
 from store.errors import ConfigError, NotFoundError
 from store.operators import check_operator
 from store.read import capture_names, find_scenes
@@ -75,6 +76,8 @@ class ServeArgs:
     """Number of labels aimed for (progress bar)."""
     max_points: int = 300_000
     """Points of a scene sent to the browser by default (full resolution on request in the app)."""
+    write_patience_s: float = OPERATOR_PATIENCE.seconds
+    """Seconds a label waits for another process's write lock (an import) before the operator is told it was not saved."""
     depth_min_m: float | None = None
     """Nearest depth (m) of the working range (default: estimated per scene, see --guards.*)."""
     depth_max_m: float | None = None
@@ -139,6 +142,9 @@ def main(argv: list[str]) -> int:
     if args.max_points <= 0:
         raise ConfigError(f"--max-points {args.max_points}: must be positive")
     operator = check_operator(args.operator) if args.operator.strip() else ""
+    if not (math.isfinite(args.write_patience_s) and args.write_patience_s > 0):
+        raise ConfigError(f"--write-patience-s {args.write_patience_s}: must be a finite number of seconds > 0")
+    write_patience = WritePatience(args.write_patience_s)
     hotkeys = Hotkeys.load(args.hotkeys) if args.hotkeys else Hotkeys()
     guide = read_guide(args.guide) if args.guide else None
     gripper = Gripper.load(args.gripper)
@@ -177,6 +183,7 @@ def main(argv: list[str]) -> int:
         guide=guide,
         picks_first=args.picks is not None,
         models_dir=args.models_dir,
+        write_patience=write_patience,
     )
     app = BinpickApp(server, catalog, config)
     port = server.get_port()

@@ -30,7 +30,8 @@ from annotator.queue import CandidateFilter
 from annotator.session import LabellingSession, NoOperatorError, NothingToUndo
 from model.approach import VIEW_AXIS
 from store.candidates import hex_to_id
-from store.errors import BinpickError
+from store.db import OPERATOR_PATIENCE, WritePatience
+from store.errors import BinpickError, ConfigError
 from viewer.candidate_overlay import CandidateOverlay, legend_markdown
 from viewer.crop_view import render_crop
 from viewer.frames import display_pose, transform
@@ -75,6 +76,13 @@ class AppConfig:
     picks_first: bool = False
     #: where retrains started in the app write their checkpoints (None: ``models/`` beside the database)
     models_dir: Path | None = None
+    #: how long the app's writes (labels, undo, leases, scenes) wait for another process's write
+    #: lock before the operator is told (the store the app serves is set to it)
+    write_patience: WritePatience = OPERATOR_PATIENCE
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.write_patience, WritePatience):
+            raise ConfigError(f"write_patience: expected a WritePatience, got {self.write_patience!r}")
 
 
 class BinpickApp:
@@ -86,6 +94,7 @@ class BinpickApp:
         self.book: LabelBook = catalog.book
         self.scorer: Scorer = catalog.scorer
         self.config = config or AppConfig()
+        self.book.store.patience = self.config.write_patience  # a person waits on these writes
         self.clients: dict[int, ClientView] = {}
         self._lock = threading.Lock()
         self._refresh_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="refresh")

@@ -27,6 +27,7 @@ Robot pick attempts (``import_picks``, ``pick_attempts``, ``set_pick_cause``, ``
 ``robot_agreement``): see :mod:`store.db.picks`; the log format is :mod:`store.picklog`.
 """
 
+from store.db.connection import BATCH_PATIENCE, OPERATOR_PATIENCE, WritePatience
 from store.db.errors import (
     ImportFormatError,
     LabelError,
@@ -58,8 +59,10 @@ from store.db.records import (
 from store.db.store import LabelStore
 
 __all__ = [
+    "BATCH_PATIENCE",
     "DISPUTED",
     "LABELS",
+    "OPERATOR_PATIENCE",
     "SOURCES",
     "UNDO",
     "Disagreement",
@@ -83,4 +86,5 @@ __all__ = [
     "StoreBusyError",
     "StoreError",
     "StoreFullError",
+    "WritePatience",
 ]

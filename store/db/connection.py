@@ -4,9 +4,11 @@
 - ``synchronous=FULL``: in WAL mode the WAL is fsynced at every commit, so a committed label
   survives a power cut as well as a killed process (``NORMAL`` would survive only the latter).
 - ``BEGIN IMMEDIATE`` for every write: a writer takes the write lock at the start of its
-  transaction, waiting (polling, up to ``WRITE_PATIENCE_S``) instead of failing half-way; a
-  transaction that still meets a busy database is retried ``WRITE_ATTEMPTS`` times, then
-  :class:`StoreBusyError`. Reads wait through SQLite's ``busy_timeout``.
+  transaction, waiting (polling, up to its :class:`WritePatience`) instead of failing half-way,
+  then :class:`StoreBusyError`; a transaction that still meets a busy database is retried
+  ``WRITE_ATTEMPTS`` times. Batch writers (the command line) wait :data:`BATCH_PATIENCE`; the
+  app, where a person waits on a key press, :data:`OPERATOR_PATIENCE`. Reads wait through
+  SQLite's ``busy_timeout``.
 - ``foreign_keys=ON``: a label cannot name a candidate that does not exist.
 
 The connection runs with ``isolation_level=None`` (no implicit transactions): a transaction is
@@ -15,22 +17,47 @@ open only inside :func:`write`, so nothing is ever left uncommitted by accident.
 
 from __future__ import annotations
 
+import math
 import random
 import sqlite3
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TypeVar
 
 from store.db.errors import StoreBusyError, StoreError
+from store.errors import ConfigError
 
 T = TypeVar("T")
 
 #: how long one attempt waits for the write lock (SQLite's busy handler), seconds.
 BUSY_TIMEOUT_S = 10.0
-#: how long a writer waits for the write lock before :class:`StoreBusyError`, seconds.
-WRITE_PATIENCE_S = 60.0
+
+
+@dataclass(frozen=True)
+class WritePatience:
+    """How long one write waits for the database's write lock before :class:`StoreBusyError`.
+
+    seconds: > 0 and finite. A batch writer (an import, ``label-from-ground-truth``) can wait
+    out another process's long transaction; an operator pressing a key should be told soon
+    that the label was not saved, and press again.
+    """
+
+    seconds: float
+
+    def __post_init__(self) -> None:
+        if isinstance(self.seconds, bool) or not isinstance(self.seconds, int | float):
+            raise ConfigError(f"WritePatience.seconds: expected a number of seconds, got {self.seconds!r}")
+        if not math.isfinite(self.seconds) or self.seconds <= 0:
+            raise ConfigError(f"WritePatience.seconds: expected a finite number > 0, got {self.seconds!r}")
+
+
+#: what batch writers wait for the write lock: command-line imports, exports, retrains
+BATCH_PATIENCE = WritePatience(60.0)
+#: what the app waits before telling the operator a label was not saved
+OPERATOR_PATIENCE = WritePatience(3.0)
 #: attempts at a write transaction before giving up with :class:`StoreBusyError`.
 WRITE_ATTEMPTS = 4
 #: WAL size kept on disk after a checkpoint; reusing the file keeps commits to one fsync.
@@ -110,14 +137,15 @@ def _retry_busy(fn: Callable[[], T], path: Path | str) -> T:
     raise AssertionError("unreachable")
 
 
-def _begin_immediate(conn: sqlite3.Connection, path: Path | str) -> None:
-    """``BEGIN IMMEDIATE``, polling for the write lock with short jittered sleeps.
+def _begin_immediate(conn: sqlite3.Connection, path: Path | str, patience: WritePatience) -> None:
+    """``BEGIN IMMEDIATE``, polling for the write lock with short jittered sleeps for up to
+    ``patience``, then :class:`StoreBusyError`.
 
     SQLite's own busy handler sleeps in steps of up to 100 ms, far longer than a label commit
     holds the lock, so under contention it wastes most of the time; polling every 0.2-5 ms
     keeps several writers' throughput close to one writer's.
     """
-    deadline = time.monotonic() + WRITE_PATIENCE_S
+    deadline = time.monotonic() + patience.seconds
     conn.execute("PRAGMA busy_timeout = 0")
     try:
         pause = 0.0002
@@ -130,7 +158,7 @@ def _begin_immediate(conn: sqlite3.Connection, path: Path | str) -> None:
                     raise
                 if time.monotonic() > deadline:
                     raise StoreBusyError(
-                        f"{path}: another process held the write lock for over {WRITE_PATIENCE_S:.0f} s"
+                        f"{path}: another process held the write lock for over {patience.seconds:g} s"
                     ) from None
                 time.sleep(random.uniform(pause, 2 * pause))
                 pause = min(pause * 1.5, 0.005)
@@ -138,16 +166,22 @@ def _begin_immediate(conn: sqlite3.Connection, path: Path | str) -> None:
         conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
 
 
-def write(conn: sqlite3.Connection, fn: Callable[[sqlite3.Connection], T], path: Path | str) -> T:
+def write(
+    conn: sqlite3.Connection,
+    fn: Callable[[sqlite3.Connection], T],
+    path: Path | str,
+    patience: WritePatience = BATCH_PATIENCE,
+) -> T:
     """Run ``fn(conn)`` in one ``BEGIN IMMEDIATE`` transaction and commit; return its result.
 
     Returns only after ``COMMIT`` has succeeded (and, with ``synchronous=FULL``, the WAL is on
-    disk). On a busy database the whole transaction is retried (``WRITE_ATTEMPTS`` times, each
-    waiting up to the busy timeout); any other error rolls back and propagates.
+    disk). The write lock is awaited for up to ``patience`` (then :class:`StoreBusyError`); a
+    transaction that meets a busy database after that is retried (``WRITE_ATTEMPTS`` times);
+    any other error rolls back and propagates.
     """
 
     def attempt() -> T:
-        _begin_immediate(conn, path)
+        _begin_immediate(conn, path, patience)
         try:
             result = fn(conn)
             conn.execute("COMMIT")

@@ -24,7 +24,7 @@ from sqlite_utils import Database
 from store.candidates import Candidates, id_to_hex
 from store.db import labels_io, queue_sql
 from store.db import picks as picks_sql
-from store.db.connection import connect, is_full, utc_now, write
+from store.db.connection import BATCH_PATIENCE, WritePatience, connect, is_full, utc_now, write
 from store.db.errors import LabelError, NotFoundError, StoreError, StoreFullError
 from store.db.records import (
     DISPUTED,
@@ -44,6 +44,7 @@ from store.db.records import (
     SceneRecord,
 )
 from store.db.schema import check_not_newer, known_migrations, migrate
+from store.errors import ConfigError
 from store.jsonio import json_safe
 from store.operators import operator_problem
 from store.scene import Scene, sha256_file
@@ -127,10 +128,11 @@ class LabelStore:
     :attr:`Scene.scene_id`.
     """
 
-    def __init__(self, conn: sqlite3.Connection, path: Path | str) -> None:
+    def __init__(self, conn: sqlite3.Connection, path: Path | str, patience: WritePatience = BATCH_PATIENCE) -> None:
         """Use :meth:`open`; this wraps an already configured connection."""
         self._conn = conn
         self.path = path
+        self.patience = patience
         #: the sqlite-utils view of the connection, for ad-hoc reads; write through the methods.
         self.db = Database(conn)
         self._lock = _Guard(path)
@@ -141,7 +143,13 @@ class LabelStore:
 
     @classmethod
     def open(
-        cls, path: Path | str, *, create: bool = True, synchronous: str = "FULL", init_empty: bool = False
+        cls,
+        path: Path | str,
+        *,
+        create: bool = True,
+        synchronous: str = "FULL",
+        init_empty: bool = False,
+        patience: WritePatience = BATCH_PATIENCE,
     ) -> LabelStore:
         """Open (and with ``create`` make) the database at ``path`` and apply pending migrations.
 
@@ -152,6 +160,9 @@ class LabelStore:
         database should be is a lost or truncated database, never silently a new one.
         ``synchronous``: ``"FULL"`` (default; every acknowledged label survives a power cut) or
         ``"NORMAL"`` (survives a killed process; see :func:`store.db.connection.connect`).
+        ``patience``: how long each write waits for another process's write lock before
+        :class:`StoreBusyError` (default :data:`~store.db.connection.BATCH_PATIENCE`; settable
+        later through :attr:`patience`).
         """
         if str(path) != ":memory:":
             path = Path(path)
@@ -165,7 +176,7 @@ class LabelStore:
                     f" database with 'binpick db init --db {path}'"
                 )
         conn = connect(path, synchronous=synchronous)
-        store = cls(conn, path)
+        store = cls(conn, path, patience)
         try:
             store._migrate()
         except BaseException:
@@ -195,6 +206,17 @@ class LabelStore:
 
     #: True once :meth:`close` ran (background threads watching the store stop then)
     closed = False
+
+    @property
+    def patience(self) -> WritePatience:
+        """How long each write of this store waits for another process's write lock."""
+        return self._patience
+
+    @patience.setter
+    def patience(self, patience: WritePatience) -> None:
+        if not isinstance(patience, WritePatience):
+            raise ConfigError(f"patience: expected a WritePatience, got {patience!r}")
+        self._patience = patience
 
     def __enter__(self) -> LabelStore:
         return self
@@ -235,7 +257,7 @@ class LabelStore:
     def _write(self, fn: Callable[[sqlite3.Connection], T]) -> T:
         with self._lock:
             try:
-                return write(self._conn, fn, self.path)
+                return write(self._conn, fn, self.path, self._patience)
             except sqlite3.IntegrityError as error:
                 raise StoreError(f"{self.path}: write refused by the database ({error})") from None
 

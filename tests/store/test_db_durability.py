@@ -141,14 +141,29 @@ def test_a_writer_waits_for_a_long_transaction_instead_of_failing(db):
         assert store.current_labels(operator="ana") == {candidate: "feasible"}
 
 
-def test_a_lock_held_beyond_the_patience_is_one_clear_error(db, monkeypatch):
-    from store.db import StoreBusyError, connection
+def test_a_lock_held_beyond_the_patience_is_one_clear_error(db):
+    from store.db import StoreBusyError, WritePatience
 
-    monkeypatch.setattr(connection, "WRITE_PATIENCE_S", 0.2)
-    with LabelStore.open(db) as store:
+    with LabelStore.open(db, patience=WritePatience(0.2)) as store:
         candidate = store.db.execute("SELECT id FROM candidates LIMIT 1").fetchone()[0]
         holder = _hold_write_lock(db, 1.0)
         with pytest.raises(StoreBusyError, match="write lock") as info:
             store.append_label(candidate, "feasible", "ana")
         holder.join()
         assert "\n" not in str(info.value) and store.events() == []
+
+
+def test_a_stores_patience_can_be_changed_and_is_checked(db):
+    from store.db import StoreBusyError, WritePatience
+    from store.errors import ConfigError
+
+    with LabelStore.open(db) as store:
+        candidate = store.db.execute("SELECT id FROM candidates LIMIT 1").fetchone()[0]
+        with pytest.raises(ConfigError, match="patience"):
+            store.patience = 0.2  # type: ignore[assignment]
+        store.patience = WritePatience(0.1)
+        holder = _hold_write_lock(db, 1.0)
+        with pytest.raises(StoreBusyError, match=r"0\.1 s"):
+            store.append_label(candidate, "feasible", "ana")
+        holder.join()
+        assert store.append_label(candidate, "feasible", "ana").label == "feasible"
