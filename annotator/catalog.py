@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from annotator.grasps import Sampler, SceneGrasps, Scorer, build_scene_grasps
+from annotator.grasps import ReportingSampler, Sampler, SceneGrasps, Scorer, build_scene_grasps
 from annotator.labels import LabelBook
 from model.gripper import Gripper
 from store.db import StoreBusyError
@@ -159,11 +159,14 @@ class SceneCatalog:
             if self.reader is None or entry.path is None:
                 raise BinpickError(f"{entry.name}: no reader for this scene")
             scene = self.reader(entry.path) if entry.capture is None else self.reader(entry.path, entry.capture)
-        candidates = self.sampler(scene)
+        if isinstance(self.sampler, ReportingSampler):
+            candidates, guards = self.sampler.sample_with_report(scene)
+        else:
+            candidates, guards = self.sampler(scene), None
         # candidates stored from an earlier sampling (another sampler or guard) stay, after the new ones
         earlier = self.book.earlier_candidates(scene, candidates)
         shown = candidates if earlier is None else candidates.concat(earlier)
-        grasps = build_scene_grasps(scene, shown, self.scorer, self.gripper)
+        grasps = build_scene_grasps(scene, shown, self.scorer, self.gripper, guards)
         self.book.register(scene, candidates, _predictions(grasps), earlier=earlier)
         return grasps
 

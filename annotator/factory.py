@@ -14,8 +14,9 @@ from annotator.catalog import SceneCatalog, SceneEntry, SceneReader
 from annotator.grasps import Sampler, SamplerQualityScorer, Scorer
 from annotator.labels import LabelBook
 from model.gripper import Gripper
-from model.guards import GuardConfig
+from model.guards import GuardConfig, GuardReport
 from model.sampling import RegionOfInterest, SamplerConfig
+from store.candidates import Candidates
 from store.read import ReadOptions, read_scene
 from store.scene import Scene
 
@@ -31,28 +32,46 @@ def make_reader(options: ReadOptions | None = None) -> SceneReader:
     return reader
 
 
+class GuardedSampler:
+    """The candidate sampler of ``model.sampling`` behind the real-depth guards
+    (:func:`model.guards.guarded_sample`): ``sampler(scene)`` gives the candidates,
+    :meth:`sample_with_report` also the guards' report (the working volume the app draws)."""
+
+    def __init__(
+        self,
+        gripper: Gripper,
+        config: SamplerConfig,
+        guards: GuardConfig,
+        roi: RegionOfInterest | None = None,
+        warn: Callable[[str], None] | None = None,
+    ) -> None:
+        self.gripper, self.config, self.guards, self.roi, self.warn = gripper, config, guards, roi, warn
+
+    def sample_with_report(self, scene: Scene) -> tuple[Candidates, GuardReport]:
+        from model.guards import guard_line, guarded_sample
+
+        candidates, _, report = guarded_sample(scene, self.gripper, self.config, self.guards, self.roi)
+        if self.warn is not None:
+            self.warn(f"{scene.source.path}: {guard_line(report.to_dict())}")
+        return candidates, report
+
+    def __call__(self, scene: Scene) -> Candidates:
+        return self.sample_with_report(scene)[0]
+
+
 def make_sampler(
     gripper: Gripper,
     config: SamplerConfig | None = None,
     guards: GuardConfig | None = None,
     roi: RegionOfInterest | None = None,
     warn: Callable[[str], None] | None = None,
-) -> Sampler:
+) -> GuardedSampler:
     """The candidate sampler of ``model.sampling`` for this gripper (default :class:`SamplerConfig`),
-    behind the real-depth guards (:func:`model.guards.guarded_sample`; default :class:`GuardConfig`,
-    on), inside ``roi`` when given; ``warn`` is told each scene's guard report."""
-    from model.guards import guard_line, guarded_sample
-
-    config = config or SamplerConfig()
-    guard_config = guards if guards is not None else GuardConfig()
-
-    def sample(scene: Scene):
-        candidates, _, report = guarded_sample(scene, gripper, config, guard_config, roi)
-        if warn is not None:
-            warn(f"{scene.source.path}: {guard_line(report.to_dict())}")
-        return candidates
-
-    return sample
+    behind the real-depth guards (default :class:`GuardConfig`, on), inside ``roi`` when given;
+    ``warn`` is told each scene's guard report."""
+    return GuardedSampler(
+        gripper, config or SamplerConfig(), guards if guards is not None else GuardConfig(), roi, warn
+    )
 
 
 def make_scorer(

@@ -8,7 +8,7 @@ straight along the camera axis (4-DoF).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -16,9 +16,14 @@ from annotator.physics import PhysicsHints, hint_region_corners, physics_hints, 
 from model.approach import four_dof_poses, six_dof_poses
 from model.crops import CropConfig, display_height, extract_crops
 from model.gripper import Gripper
+from model.guards import GuardReport, in_working_volume
 from model.sampling import contact_friction_angles
 from store.candidates import Candidates
 from store.scene import Scene
+
+#: how far (metres) outside the guards' working volume depth counts as stray (not drawn by default):
+#: far enough that the bin's walls and rims around the heap stay in view
+STRAY_MARGIN_M = 0.10
 
 
 @dataclass(frozen=True)
@@ -82,12 +87,23 @@ class Sampler(Protocol):
     def __call__(self, scene: Scene) -> Candidates: ...
 
 
+@runtime_checkable
+class ReportingSampler(Protocol):
+    """A sampler that also says which working volume its guards estimated (``annotator.factory.GuardedSampler``)."""
+
+    def __call__(self, scene: Scene) -> Candidates: ...
+
+    def sample_with_report(self, scene: Scene) -> tuple[Candidates, GuardReport]: ...
+
+
 @dataclass(eq=False)
 class SceneGrasps:
     """A scene with its candidates and what is known about them (in memory for the app).
 
     scores: (N,) float32 shown score; score_kind: ``"cnn"`` or ``"sampler"``.
     friction: (N, 2) radians, per-contact friction angles (physics hints, all candidates).
+    guards: what the real-depth guards decided on the scene (its working volume), None when the
+    sampler ran none.
     """
 
     scene: Scene
@@ -97,7 +113,9 @@ class SceneGrasps:
     model_version: str | None
     friction: np.ndarray
     gripper: Gripper
+    guards: GuardReport | None = None
     _points: np.ndarray | None = field(default=None, repr=False)
+    _stray: dict[float, np.ndarray] = field(default_factory=dict, repr=False)
     _details: dict[int, GraspDetails] = field(default_factory=dict, repr=False)
     _hints: dict[tuple[int, bool], PhysicsHints] = field(default_factory=dict, repr=False)
 
@@ -114,6 +132,18 @@ class SceneGrasps:
         if self._points is None:
             self._points = self.scene.point_map()
         return self._points
+
+    def stray_depth(self, margin_m: float = STRAY_MARGIN_M) -> np.ndarray:
+        """(H, W) bool: valid pixels whose point lies more than ``margin_m`` (metres) outside the
+        working volume the guards estimated (depth a metre behind the bin, specks in front of it);
+        all False when no working volume is known. Cached per margin."""
+        if margin_m not in self._stray:
+            stray = np.zeros(self.scene.valid.shape, bool)
+            if self.guards is not None and (self.guards.depth_range_m is not None or self.guards.support is not None):
+                valid = self.scene.valid
+                stray[valid] = ~in_working_volume(self.guards, self.point_map[valid], margin_m)
+            self._stray[margin_m] = stray
+        return self._stray[margin_m]
 
     def points_in_view_of(self, corners_m: np.ndarray) -> np.ndarray:
         """(M, 3) float32 valid points whose pixels lie in the image box covering ``corners_m``
@@ -183,8 +213,10 @@ class SceneGrasps:
         return self._hints[key]
 
 
-def build_scene_grasps(scene: Scene, candidates: Candidates, scorer: Scorer, gripper: Gripper) -> SceneGrasps:
-    """Score the candidates and compute their friction angles."""
+def build_scene_grasps(
+    scene: Scene, candidates: Candidates, scorer: Scorer, gripper: Gripper, guards: GuardReport | None = None
+) -> SceneGrasps:
+    """Score the candidates and compute their friction angles; ``guards``: the sampler's guard report."""
     return SceneGrasps(
         scene=scene,
         candidates=candidates,
@@ -193,6 +225,7 @@ def build_scene_grasps(scene: Scene, candidates: Candidates, scorer: Scorer, gri
         model_version=scorer.version,
         friction=contact_friction_angles(scene, candidates),
         gripper=gripper,
+        guards=guards,
     )
 
 

@@ -297,15 +297,19 @@ def working_volume(
     return inside, report
 
 
-def in_working_volume(report: GuardReport, points_m: np.ndarray) -> np.ndarray:
-    """(N,) bool: points (N, 3) inside the report's working volume (depth range and height above the support)."""
+def in_working_volume(report: GuardReport, points_m: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """(N,) bool: points (N, 3) (camera frame, metres) inside the report's working volume (depth
+    range and height above the support), grown by ``margin_m`` (metres, >= 0) on every side."""
+    if not (math.isfinite(margin_m) and margin_m >= 0):
+        raise ValueError(f"margin_m: expected a finite number of metres >= 0, got {margin_m!r}")
     p = np.asarray(points_m, np.float64).reshape(-1, 3)
     ok = np.ones(len(p), bool)
     if report.depth_range_m is not None:
-        ok &= (p[:, 2] >= report.depth_range_m[0]) & (p[:, 2] <= report.depth_range_m[1])
+        ok &= (p[:, 2] >= report.depth_range_m[0] - margin_m) & (p[:, 2] <= report.depth_range_m[1] + margin_m)
     if report.support is not None and report.height_range_m is not None:
         h = report.support.height(p)
-        ok &= (h >= report.height_range_m[0] - 1e-9) & (h <= report.height_range_m[1] + 1e-9)
+        lo, hi = report.height_range_m
+        ok &= (h >= lo - margin_m - 1e-9) & (h <= hi + margin_m + 1e-9)
     return ok
 
 

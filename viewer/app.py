@@ -269,9 +269,14 @@ class ClientView:
             return True
 
     def draw_cloud(self) -> None:
+        """The open scene's cloud, without stray depth unless the View tab asks for it."""
         assert self.grasps is not None
         max_points = None if self.state.full_resolution else self.app.config.max_points
-        self.scene_view.show(self.grasps.scene, self.grasps.point_map, self.state.cloud_color, max_points)
+        hide = None if self.state.show_stray else self.grasps.stray_depth()
+        sample = self.scene_view.show(
+            self.grasps.scene, self.grasps.point_map, self.state.cloud_color, max_points, hide
+        )
+        self.gui.show_stray_count(sample.hidden, int(np.count_nonzero(self.grasps.stray_depth())))
 
     def look_at_scene(self) -> None:
         """Put this client's view where the sensor was, looking at the middle of the scene."""
@@ -617,6 +622,10 @@ class ClientView:
 
     def set_full_resolution(self, full: bool) -> None:
         self._set_view_option("full_resolution", full, self.draw_cloud)
+
+    def set_show_stray(self, show: bool) -> None:
+        """Draw (or hide) depth far outside the guards' working volume."""
+        self._set_view_option("show_stray", show, self.draw_cloud)
 
     def set_six_dof(self, six_dof: bool) -> None:
         self._set_view_option("six_dof", six_dof, self.show_selection)

@@ -24,6 +24,9 @@ LABEL_COLOR_TABLE_ON_GREY = LABEL_COLOR_TABLE.copy()
 LABEL_COLOR_TABLE_ON_GREY[NONE] = UNLABELLED_ON_GREY
 LABEL_NAMES = {NONE: "unlabelled", FEASIBLE: "feasible", INFEASIBLE: "infeasible", SKIP: "skip", DISPUTED: "disputed"}
 HIGHLIGHT = (255, 0, 255)
+#: the marker drawn over everything at the selected candidate (a label: the one scene node viser
+#: 1.1.1 draws without a depth test), so no gripper, arrow or part ever hides where the selection is
+SELECTION_MARKER = "▼"
 
 
 def rectangle_segments(candidates: Candidates, jaw_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -47,7 +50,11 @@ def rectangle_segments(candidates: Candidates, jaw_m: float) -> tuple[np.ndarray
 
 
 class CandidateOverlay:
-    """Owns ``{root}``: every shown candidate's rectangle and the highlighted selection."""
+    """Owns ``{root}``: every shown candidate's rectangle and the highlighted selection.
+
+    The selection is its rectangle in magenta (drawn in the scene, so in front of what is behind
+    it) and :data:`SELECTION_MARKER` just above its centre, drawn on top of everything.
+    """
 
     def __init__(self, target: viser.ViserServer | viser.ClientHandle, root: str = "/bin/candidates") -> None:
         self.api = target.scene
@@ -55,7 +62,9 @@ class CandidateOverlay:
         self.jaws: viser.LineSegmentsHandle | None = None
         self.sides: viser.LineSegmentsHandle | None = None
         self.highlight: viser.LineSegmentsHandle | None = None
+        self.marker: viser.LabelHandle | None = None
         self.shown = np.zeros(0, np.int64)
+        self._centres = np.zeros((0, 3))
         self._jaw_segments = np.zeros((0, 2, 2, 3))
         self._side_segments = np.zeros((0, 2, 2, 3))
         #: the indices whose geometry the jaws and sides nodes carry (None: not drawn yet)
@@ -64,6 +73,7 @@ class CandidateOverlay:
     def set_candidates(self, candidates: Candidates, jaw_m: float) -> None:
         """Precompute the rectangles of a scene's candidates (drawn by :meth:`draw`)."""
         self._jaw_segments, self._side_segments = rectangle_segments(candidates, jaw_m)
+        self._centres = candidates.center_m.astype(np.float64)
         self._thickness = max(jaw_m / 10, 5e-4)
         self._drawn = None  # the next draw sends the new scene's geometry
 
@@ -110,20 +120,45 @@ class CandidateOverlay:
         self._drawn = None
 
     def select(self, index: int | None) -> None:
-        """Highlight candidate ``index`` (None: no highlight)."""
+        """Highlight candidate ``index`` (None: no highlight).
+
+        The highlight and the marker are made once and then moved: a new selection sends the four
+        segments' points and the marker's position, nothing else.
+        """
         if index is None:
-            if self.highlight is not None:
-                self.highlight.remove()
-            self.highlight = None
+            for handle in (self.highlight, self.marker):
+                if handle is not None:
+                    handle.visible = False
             return
-        segs = np.concatenate([self._jaw_segments[index], self._side_segments[index]])  # (4, 2, 3)
-        self.highlight = self.api.add_line_segments(
-            f"{self.root}/selected", segs, np.array(HIGHLIGHT, np.uint8), thickness=self._thickness * 3
-        )
+        segs = np.concatenate([self._jaw_segments[index], self._side_segments[index]]).astype(np.float32)  # (4, 2, 3)
+        if self.highlight is None:
+            self.highlight = self.api.add_line_segments(
+                f"{self.root}/selected", segs, np.array(HIGHLIGHT, np.uint8), thickness=self._thickness * 3
+            )
+        else:
+            self.highlight.points = segs
+            self.highlight.thickness = self._thickness * 3  # a new scene's jaw width
+            self.highlight.visible = True
+        centre = self._centres[index]
+        if self.marker is None:
+            self.marker = self.api.add_label(
+                f"{self.root}/selected_marker",
+                SELECTION_MARKER,
+                position=centre,
+                depth_test=False,
+                anchor="bottom-center",
+                font_screen_scale=1.4,
+            )
+        else:
+            self.marker.position = centre
+            self.marker.visible = True
 
     def remove(self) -> None:
         self.clear_rectangles()
-        self.select(None)
+        for handle in (self.highlight, self.marker):
+            if handle is not None:
+                handle.remove()
+        self.highlight = self.marker = None
 
 
 def legend_markdown(color_by: str, counts: dict[str, int] | None = None, cloud_color: str = "depth") -> str:

@@ -12,7 +12,8 @@ from viewer.frames import wxyz_position
 
 FINGER_RGB = (150, 170, 210)
 PALM_RGB = (110, 120, 150)
-OPACITY = 0.55
+#: see-through enough that the magenta selection inside the fingers reads through them
+OPACITY = 0.35
 PALM_DEPTH_M = 0.015
 
 

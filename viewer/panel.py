@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from annotator.grasps import STRAY_MARGIN_M
 from annotator.hotkeys import Hotkeys
 from annotator.queue import ANY, LABEL_FILTERS, ORDERS
 from annotator.session import SKIP_LABELLED_BY
@@ -93,6 +94,13 @@ class Panel:
             self.cloud_color.on_update(lambda e: view.set_cloud_color(e.target.value))
             self.full_resolution = gui.add_checkbox("Full resolution cloud", initial_value=False)
             self.full_resolution.on_update(lambda e: view.set_full_resolution(e.target.value))
+            self.show_stray = gui.add_checkbox(
+                "Stray depth",
+                initial_value=view.state.show_stray,
+                hint=f"depth over {STRAY_MARGIN_M * 100:.0f} cm outside the working volume the guards estimated",
+            )
+            self.show_stray.on_update(lambda e: view.set_show_stray(e.target.value))
+            self.stray_count = gui.add_markdown("")
             self.six_dof = gui.add_checkbox("6-DoF pose (off: 4-DoF)", initial_value=True)
             self.six_dof.on_update(lambda e: view.set_six_dof(e.target.value))
             self.show_gripper = gui.add_checkbox("Gripper (see-through)", initial_value=True)
@@ -185,6 +193,16 @@ class Panel:
         self.score_range.value = s.score_range
         self.source.value = s.source_filter
         self.operator_filter.value = s.operator_filter
+
+    def show_stray_count(self, hidden: int, stray: int) -> None:
+        """Under the Stray depth toggle: how many points of stray depth are hidden (or shown)."""
+        if stray == 0:
+            text = "*no stray depth in this scene*"
+        elif hidden:
+            text = f"*{hidden:,} points of stray depth hidden*"
+        else:
+            text = f"*{stray:,} points of stray depth shown*"
+        self.stray_count.content = text
 
     def show_crop(self, image: np.ndarray) -> None:
         self.crop.image = image

@@ -7,10 +7,14 @@ import viser
 
 APPROACH_RGB = (255, 140, 0)
 FOUR_DOF_RGB = (150, 150, 150)
+#: the arrows stop this fraction of the approach vector short of the grasp centre, so their heads
+#: never cover the selected rectangle
+ARROW_GAP = 0.2
 
 
 class PredictionOverlay:
-    """Owns ``{root}``: arrows from the tip of the approach pose vector to the grasp centre."""
+    """Owns ``{root}``: arrows from the tip of the approach pose vector towards the grasp centre
+    (stopping :data:`ARROW_GAP` of the way short of it). Made once; a new selection moves them."""
 
     def __init__(self, target: viser.ViserServer | viser.ClientHandle, root: str = "/bin/prediction") -> None:
         self.api = target.scene
@@ -19,32 +23,33 @@ class PredictionOverlay:
         self.starts = np.zeros((0, 3))
 
     def show_approach(self, center_m: np.ndarray, v: np.ndarray, v_four_dof: np.ndarray | None) -> None:
-        """Arrows from the tip of the approach vector to the grasp centre (camera frame).
+        """Arrows from the tip of the approach vector towards the grasp centre (camera frame).
 
-        v: (3,) the shown approach pose vector (centre -> tip); v_four_dof: (3,) the 4-DoF one, drawn
-        grey for comparison (None: not drawn).
+        center_m: (3,) metres; v: (3,) the shown approach pose vector (centre -> tip); v_four_dof:
+        (3,) the 4-DoF one, drawn grey for comparison (None: not drawn).
         """
         c = np.asarray(center_m, dtype=np.float64)
-        starts = [c + v]
+        vectors = [np.asarray(v, np.float64)]
         colors: list[tuple[int, int, int]] = [APPROACH_RGB]
         if v_four_dof is not None and not np.allclose(v_four_dof, v):
-            starts.append(c + v_four_dof)
+            vectors.append(np.asarray(v_four_dof, np.float64))
             colors.append(FOUR_DOF_RGB)
-        points = np.stack([np.stack([s, c]) for s in starts]).astype(np.float32)
+        tips = c + np.stack(vectors)  # (K, 3)
+        ends = c + ARROW_GAP * np.stack(vectors)
+        points = np.stack([tips, ends], axis=1).astype(np.float32)  # (K, 2, 3)
         length = float(np.linalg.norm(v))
-        self.arrow = self.api.add_arrows(
-            f"{self.root}/arrows",
-            points,
-            np.array(colors, np.uint8),
-            shaft_radius=length * 0.02,
-            head_radius=length * 0.05,
-            head_length=length * 0.15,
-        )
-
-        self.starts = points[:, 0].astype(np.float64)
+        sizes = {"shaft_radius": length * 0.02, "head_radius": length * 0.05, "head_length": length * 0.15}
+        rgb = np.array(colors, np.uint8)
+        if self.arrow is None:
+            self.arrow = self.api.add_arrows(f"{self.root}/arrows", points, rgb, **sizes)
+        else:
+            self.arrow.points, self.arrow.colors = points, rgb
+            for name, value in sizes.items():
+                setattr(self.arrow, name, value)
+            self.arrow.visible = True
+        self.starts = tips
 
     def hide(self) -> None:
         if self.arrow is not None:
-            self.arrow.remove()
-        self.arrow = None
+            self.arrow.visible = False
         self.starts = np.zeros((0, 3))

@@ -16,21 +16,34 @@ DEFAULT_MAX_POINTS = 300_000
 
 @dataclass(frozen=True)
 class CloudSample:
-    """The points sent to the browser: camera-frame (M, 3) float32, colours (M, 3) uint8."""
+    """The points sent to the browser: camera-frame (M, 3) float32, colours (M, 3) uint8.
+
+    stride: drawable pixels per sent point (rounded up); hidden: valid pixels not drawn because
+    ``hide`` said so (stray depth).
+    """
 
     points: np.ndarray
     colors: np.ndarray
     stride: int
+    hidden: int = 0
 
 
-def sample_cloud(scene: Scene, point_map: np.ndarray, color_by: str, max_points: int | None) -> CloudSample:
+def sample_cloud(
+    scene: Scene,
+    point_map: np.ndarray,
+    color_by: str,
+    max_points: int | None,
+    hide: np.ndarray | None = None,
+) -> CloudSample:
     """At most ``max_points`` valid points, evenly spread over the valid pixels in row-major order.
 
     point_map: (H, W, 3) float32 camera frame, NaN where invalid; color_by: ``"intensity"`` or
     ``"depth"`` (intensity falls back to depth when the scene has none); ``None`` = every point.
-    ``stride`` of the result: valid pixels per sent point (rounded up).
+    hide: (H, W) bool pixels not to draw (stray depth far outside the working volume), or None.
     """
-    flat = np.flatnonzero(scene.valid.reshape(-1))
+    drawn = scene.valid if hide is None else scene.valid & ~hide
+    hidden = 0 if hide is None else int(np.count_nonzero(scene.valid & hide))
+    flat = np.flatnonzero(drawn.reshape(-1))
     n = len(flat)
     if max_points is not None and n > max_points:
         flat = flat[np.linspace(0, n - 1, max_points).astype(np.int64)]
@@ -41,7 +54,7 @@ def sample_cloud(scene: Scene, point_map: np.ndarray, color_by: str, max_points:
     else:
         colors = turbo(depth_ranks(points[:, 2]))
     stride = int(np.ceil(n / max(len(flat), 1)))
-    return CloudSample(points.astype(np.float32), np.ascontiguousarray(colors, dtype=np.uint8), stride)
+    return CloudSample(points.astype(np.float32), np.ascontiguousarray(colors, dtype=np.uint8), stride, hidden)
 
 
 def depth_ranks(z: np.ndarray, bins: int = 1024) -> np.ndarray:
@@ -80,12 +93,14 @@ class SceneView:
         point_map: np.ndarray,
         color_by: str = "intensity",
         max_points: int | None = DEFAULT_MAX_POINTS,
+        hide: np.ndarray | None = None,
     ) -> CloudSample:
-        """Draw ``scene``; replaces whatever scene was shown."""
+        """Draw ``scene`` (without the pixels ``hide``, (H, W) bool, when given); replaces whatever
+        scene was shown."""
         self.T_world_camera = display_pose(scene.T_world_camera)
         wxyz, position = wxyz_position(self.T_world_camera)
         self.frame.wxyz, self.frame.position = wxyz, position
-        self.sample = sample_cloud(scene, point_map, color_by, max_points)
+        self.sample = sample_cloud(scene, point_map, color_by, max_points, hide)
         centre = np.nanmedian(self.sample.points, axis=0) if len(self.sample.points) else np.zeros(3)
         spacing = _point_spacing(scene, float(centre[2]), self.sample.stride)
         self.cloud = self.api.add_point_cloud(

@@ -27,6 +27,8 @@ class GuiState:
     color_by: str = "label"
     cloud_color: str = "depth"
     full_resolution: bool = False
+    #: draw depth far outside the guards' working volume too (off: hidden, the count in the View tab)
+    show_stray: bool = False
     six_dof: bool = True
     show_gripper: bool = True
     selected: int | None = None

@@ -1,10 +1,16 @@
-"""A fake browser tab that keeps every message the server sends it (decoded), for tests on what reaches a page."""
+"""A fake browser tab that keeps every message the server sends it (decoded), for tests on what reaches a page.
+
+viser's wire format (``viser.infra._infra``): 8 bytes msgpack size, 8 bytes compressed size, the
+zstd-compressed msgpack batch, then the batch's numpy arrays raw, each 8-byte aligned; a message
+names an array by a ``{"__binary_index": i, "dtype": ...}`` placeholder, decoded here to the array.
+"""
 
 from __future__ import annotations
 
 import threading
 
 import msgspec
+import numpy as np
 import zstandard
 
 from bench.fake_browser import FakeBrowser
@@ -28,14 +34,41 @@ class RecordingBrowser(FakeBrowser):
                 compressed = int.from_bytes(raw[8:16], "little")
                 inner = decompress.decompress(raw[16 : 16 + compressed], max_output_size=size)
                 batch = msgspec.msgpack.decode(inner)
+                arrays = _binary_buffers(raw, 16 + compressed, batch.get("binaryBufferLengths", ()))
                 with self._messages_lock:
-                    self.messages.extend(batch.get("messages", ()))
+                    self.messages.extend(_with_arrays(m, arrays) for m in batch.get("messages", ()))
         except Exception:
             return
 
     def snapshot(self) -> list[dict]:
         with self._messages_lock:
             return list(self.messages)
+
+
+def _binary_buffers(raw: bytes, start: int, lengths) -> list[bytes]:
+    """The raw arrays after the compressed batch, each starting on an 8-byte boundary."""
+    out, offset = [], start
+    for n in lengths:
+        offset += (8 - offset % 8) % 8
+        out.append(raw[offset : offset + n])
+        offset += n
+    return out
+
+
+def _with_arrays(value, arrays: list[bytes]):
+    """``value`` with every binary placeholder replaced by its (flat) numpy array."""
+    if isinstance(value, dict):
+        if "__binary_index" in value and "dtype" in value:
+            return np.frombuffer(arrays[value["__binary_index"]], dtype=np.dtype(value["dtype"]))
+        return {k: _with_arrays(v, arrays) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_with_arrays(v, arrays) for v in value]
+    return value
+
+
+def node_messages(messages: list[dict], name: str) -> list[dict]:
+    """The messages (creations, updates, poses) of scene node ``name``, in order."""
+    return [m for m in messages if m.get("name") == name]
 
 
 def markup_strings(messages: list[dict]) -> list[str]:
