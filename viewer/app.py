@@ -38,6 +38,7 @@ from viewer.frames import display_pose, transform
 from viewer.gripper_preview import GripperPreview
 from viewer.model_control import ModelControl
 from viewer.panel import Panel
+from viewer.panel_first import send_separately
 from viewer.pick_overlay import PickOverlay
 from viewer.prediction_overlay import PredictionOverlay
 from viewer.scene_view import DEFAULT_MAX_POINTS, SceneView, scene_centre, scene_viewpoint
@@ -105,6 +106,8 @@ class BinpickApp:
         self.models = ModelControl(self, self.config.models_dir)
         server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
+        # no shadow maps: each would render the scene again per frame, and nothing here needs them
+        server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         if catalog.is_loaded(0):  # "reset view" and the first view of a new tab: the first scene
             self.set_initial_camera(catalog.get(0))
         server.on_client_connect(self.connect)
@@ -313,7 +316,7 @@ class ClientView:
 
     def label(self, label: str) -> None:
         """Label the selected candidate (F / X / S) and move on to the next one."""
-        with self._lock, self.client.atomic():  # one batch: the page applies it in one go
+        with self._lock:
             if self.grasps is None or self.session.selected is None:
                 return
             try:
@@ -325,15 +328,14 @@ class ClientView:
             self.gui.note.value = ""
             if decision.flag:
                 self.notify("Label contradicts physics", decision.flag, error=True)
-            self.redraw_candidates()  # cheap: one message of line segments
-            self.show_selection()
+            self.show_selection(recolour=True)  # the recolouring is cheap: colours of line segments
             if self.session.finished:
                 self.notify("Scene done", "every candidate in this queue is labelled: press 'Next scene'")
         self.app.labels_changed(decision.scene_id, self)
 
     def undo(self) -> None:
         """Undo this tab's last label still in effect and go back to its candidate."""
-        with self._lock, self.client.atomic():
+        with self._lock:
             try:
                 written = self.session.undo()
             except NothingToUndo as error:
@@ -343,8 +345,7 @@ class ClientView:
                 self.write_failed("Cannot undo", error)
                 return
             if self.grasps is not None and self.app.book.scene_of(written.candidate_id) == self.grasps.scene_id:
-                self.redraw_candidates()
-                self.show_selection()
+                self.show_selection(recolour=True)
         scene_id = self.app.book.scene_of(written.candidate_id)
         if scene_id is not None:
             self.app.labels_changed(scene_id, self)
@@ -462,20 +463,20 @@ class ClientView:
         self.help_modal = modal
 
     def next(self) -> None:
-        with self._lock, self.client.atomic():
+        with self._lock:
             if self.session.next() is None and self.session.finished:
                 self.notify("Queue done", "nothing left to label in this scene with these filters")
             self.show_selection()
 
     def previous(self) -> None:
-        with self._lock, self.client.atomic():
+        with self._lock:
             self.session.previous()
             self.show_selection()
 
     def select(self, index: int, centre: bool = False) -> None:
         """Select candidate ``index`` of the open scene (a click in 3D, a go-to); ``centre``: turn
         the view to it and pull in, as key C does (a robot attempt opened)."""
-        with self._lock, self.client.atomic():
+        with self._lock:
             self.session.select(index)
             self._centre_next = self._centre_next or centre
             self.show_selection()
@@ -661,23 +662,41 @@ class ClientView:
             self.redraw_candidates()
             self.gui.update_panel()
 
-    def show_selection(self, move_view: bool = True) -> None:
-        """Highlight the selected candidate; its gripper, approach, crop and hints; turn the view to
-        it (``move_view``: as a new scene, key C or leaving the view ask; False: the camera stays)."""
+    def show_selection(self, recolour: bool = False, move_view: bool = True) -> None:
+        """Show the selected candidate: the panel first (its id, score, hints and crop, in a
+        websocket frame of its own, which the page applies on arrival: :mod:`viewer.panel_first`),
+        then in 3D (highlight, gripper, approach; the view turned to it). ``recolour``: redraw the
+        candidates' colours too (a label changed), with the 3D part. ``move_view``: turn the view
+        to it as a new scene, key C or leaving the view ask; False: the camera stays."""
+        self.state.selected = self.session.selected
+        with self.client.atomic():
+            self._show_selection_panel()
+        send_separately(self.client)
+        with self.client.atomic():
+            if recolour:
+                self.redraw_candidates()
+            self._show_selection_in_scene(move_view)
+
+    def _show_selection_panel(self) -> None:
+        """The selected candidate in the panel (GUI messages only)."""
+        self.gui.update_panel()  # what the operator reads next
+        index = self.state.selected
+        if self.grasps is not None and index is not None:
+            self.gui.show_crop(self._crop_image(index))
+
+    def _show_selection_in_scene(self, move_view: bool = True) -> None:
+        """The selected candidate in 3D: its highlight, gripper and approach; the view turned to it
+        unless ``move_view`` is False."""
         g = self.grasps
-        index = self.session.selected
-        self.state.selected = index
+        index = self.state.selected
         if g is None or index is None:
             self.candidates.select(None)
             self.gripper.hide()
             self.prediction.hide()
             self.gui.picks.draw(None)
-            self.gui.update_panel()
             return
         c = g.candidates
         scorer = self.app.scorer
-        self.gui.update_panel()  # the panel first: what the operator reads next
-        self.gui.show_crop(self._crop_image(index))
         detail = g.detail(index, scorer)
         executed = self.gui.picks.pose(index)  # the open robot attempt's pose, when this is its candidate
         T, width = (

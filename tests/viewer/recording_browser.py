@@ -19,6 +19,8 @@ from bench.fake_browser import FakeBrowser
 class RecordingBrowser(FakeBrowser):
     def __init__(self, port: int) -> None:
         self.messages: list[dict] = []
+        #: the messages of each websocket frame, in order (what the page applies as one batch)
+        self.frames: list[list[dict]] = []
         self._messages_lock = threading.Lock()
         super().__init__(port)
 
@@ -35,14 +37,20 @@ class RecordingBrowser(FakeBrowser):
                 inner = decompress.decompress(raw[16 : 16 + compressed], max_output_size=size)
                 batch = msgspec.msgpack.decode(inner)
                 arrays = _binary_buffers(raw, 16 + compressed, batch.get("binaryBufferLengths", ()))
+                frame = [_with_arrays(m, arrays) for m in batch.get("messages", ())]
                 with self._messages_lock:
-                    self.messages.extend(_with_arrays(m, arrays) for m in batch.get("messages", ()))
+                    self.messages.extend(frame)
+                    self.frames.append(frame)
         except Exception:
             return
 
     def snapshot(self) -> list[dict]:
         with self._messages_lock:
             return list(self.messages)
+
+    def frames_snapshot(self) -> list[list[dict]]:
+        with self._messages_lock:
+            return list(self.frames)
 
 
 def _binary_buffers(raw: bytes, start: int, lengths) -> list[bytes]:
