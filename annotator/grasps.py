@@ -7,6 +7,8 @@ straight along the camera axis (4-DoF).
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
@@ -41,6 +43,19 @@ class GraspDetails:
     crops: np.ndarray | None = None
     peak_crop: np.ndarray | None = None
     image_to_crop: np.ndarray | None = None
+
+    def row(self, k: int) -> GraspDetails:
+        """The details of the ``k``-th of the K candidates alone (K = 1)."""
+
+        def one(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[k : k + 1]
+
+        return GraspDetails(
+            v=self.v[k : k + 1],
+            crops=one(self.crops),
+            peak_crop=one(self.peak_crop),
+            image_to_crop=one(self.image_to_crop),
+        )
 
 
 class Scorer(Protocol):
@@ -118,6 +133,10 @@ class SceneGrasps:
     _stray: dict[float, np.ndarray] = field(default_factory=dict, repr=False)
     _details: dict[int, GraspDetails] = field(default_factory=dict, repr=False)
     _hints: dict[tuple[int, bool], PhysicsHints] = field(default_factory=dict, repr=False)
+    #: one lock per cached value being computed, so a key press waits for a prefetch of the same
+    #: candidate instead of computing it a second time (see :mod:`annotator.prefetch`)
+    _computing: dict[Hashable, threading.Lock] = field(default_factory=dict, repr=False)
+    _computing_lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @property
     def scene_id(self) -> str:
@@ -182,11 +201,44 @@ class SceneGrasps:
         hits = np.flatnonzero(self.candidates.ids == candidate_id)
         return int(hits[0]) if hits.size else None
 
+    def _lock_for(self, cache: dict, key: Hashable) -> threading.Lock:
+        with self._computing_lock:
+            return self._computing.setdefault((id(cache), key), threading.Lock())
+
+    def _once(self, cache: dict, key: Hashable, compute: Callable[[], object]):
+        """``cache[key]``, computed by ``compute()`` the first time; thread-safe, computed once."""
+        if key in cache:
+            return cache[key]
+        with self._lock_for(cache, key):
+            if key not in cache:
+                cache[key] = compute()
+        return cache[key]
+
+    def prepare(self, indices: Iterable[int], scorer: Scorer, six_dof: bool = True) -> None:
+        """Compute the details of candidates ``indices`` not cached yet in one batch of the model
+        (a batch of a few costs about what one does), then their hints (:mod:`annotator.prefetch`)."""
+        wanted = [int(i) for i in dict.fromkeys(int(i) for i in indices)]
+        missing = sorted(i for i in wanted if i not in self._details)
+        locks = [self._lock_for(self._details, i) for i in missing]  # in index order: no deadlock
+        for lock in locks:
+            lock.acquire()
+        try:
+            todo = [i for i in missing if i not in self._details]
+            if todo:
+                batch = scorer.details(self.scene, self.candidates.subset(np.array(todo)))
+                for row, i in enumerate(todo):
+                    self._details[i] = batch.row(row)
+        finally:
+            for lock in reversed(locks):
+                lock.release()
+        for i in wanted:
+            self.hints(i, scorer, six_dof)
+
     def detail(self, index: int, scorer: Scorer) -> GraspDetails:
-        """The model's approach and crop for one candidate (computed once, then cached)."""
-        if index not in self._details:
-            self._details[index] = scorer.details(self.scene, self.candidates.subset(np.array([index])))
-        return self._details[index]
+        """The model's approach and crop for one candidate (computed once, then cached; thread-safe)."""
+        return self._once(
+            self._details, index, lambda: scorer.details(self.scene, self.candidates.subset(np.array([index])))
+        )
 
     def pose(self, index: int, scorer: Scorer, six_dof: bool = True) -> np.ndarray:
         """(4, 4) ``T_camera_gripper`` of one candidate, from the predicted approach or 4-DoF."""
@@ -197,20 +249,25 @@ class SceneGrasps:
         return four_dof_poses(centre, closing)[0]
 
     def hints(self, index: int, scorer: Scorer, six_dof: bool = True) -> PhysicsHints:
-        """Physics hints of one candidate at its 6-DoF (or 4-DoF) pose, cached."""
-        key = (index, six_dof)
-        if key not in self._hints:
+        """Physics hints of one candidate at its 6-DoF (or 4-DoF) pose (cached; thread-safe)."""
+
+        def compute() -> PhysicsHints:
             a = self.friction[index]
             T = self.pose(index, scorer, six_dof)
             width = float(self.candidates.width_m[index])
-            self._hints[key] = physics_hints(
+            return physics_hints(
                 self.points_in_view_of(hint_region_corners(T, width, self.gripper)),
                 T,
                 width,
                 (float(a[0]), float(a[1])),
                 self.gripper,
             )
-        return self._hints[key]
+
+        return self._once(self._hints, (index, six_dof), compute)
+
+    def is_prepared(self, index: int, six_dof: bool = True) -> bool:
+        """True when candidate ``index``'s hints (and so its details) are computed already."""
+        return (index, six_dof) in self._hints
 
 
 def build_scene_grasps(

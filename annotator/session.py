@@ -208,6 +208,18 @@ class LabellingSession:
             return self._select_position(int(free[0])) if free.size else None
         return self._select_position(min(start, len(self.queue) - 1))
 
+    def upcoming(self, n: int) -> np.ndarray:
+        """(<= n,) int64 candidate indices the next key presses (label, N) will likely select, in
+        order: in the unlabelled queue the next ones still to label after this position (another
+        tab may hold the first of them), else the next queue positions."""
+        if not len(self.queue) or n <= 0:
+            return np.zeros(0, np.int64)
+        order = np.roll(np.arange(len(self.queue)), -(self.position + 1))
+        if NONE in LABEL_FILTERS[self.filter.label]:
+            order = order[self.pending_codes()[self.queue[order]] == NONE]
+        indices = self.queue[order]
+        return indices[indices != self.selected][:n].astype(np.int64)
+
     @property
     def leasing(self) -> bool:
         """True when this session's served candidates are leased (the shared "anyone" queue)."""

@@ -42,6 +42,7 @@ the image serves a group.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import asdict, dataclass
 from typing import Any, Literal, Protocol
 
@@ -246,19 +247,47 @@ class Crops:
         return apply_affines(self.image_to_crop, uv_image)
 
 
-def extract_crops(scene: Scene, grasps: GraspLike, config: CropConfig, method: Method = "warp_affine") -> Crops:
+class CropSources:
+    """The images crops of one scene are resampled from, per anti-aliasing box size (cached).
+
+    Cutting the crops of a few candidates (the one the app shows) costs mostly the whole-image box
+    filters of :func:`_source_images`; a scene's sources, kept here, make the next cut cheap.
+    depth: (H, W) float32 metres; valid: (H, W) bool. Thread-safe.
+    """
+
+    def __init__(self, depth: np.ndarray, valid: np.ndarray) -> None:
+        self.depth, self.valid = depth, valid
+        self._by_box: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._lock = threading.Lock()
+
+    def get(self, box: int) -> tuple[np.ndarray, np.ndarray]:
+        """(depth with NaN where nothing is valid, valid share), both (H, W) float32, for ``box``."""
+        with self._lock:
+            if box not in self._by_box:
+                self._by_box[box] = _source_images(self.depth, self.valid, box)
+            return self._by_box[box]
+
+
+def extract_crops(
+    scene: Scene,
+    grasps: GraspLike,
+    config: CropConfig,
+    method: Method = "warp_affine",
+    sources: CropSources | None = None,
+) -> Crops:
     """Grasp images of ``grasps`` (``Candidates`` or ``GraspRectangles``) on ``scene``.
 
     Returns :class:`Crops` with images (N, C, S, S) float32. ``method`` picks the resampler:
     "warp_affine" (one small S x S cv2.warpAffine per candidate; the fastest measured here, see
     ``binpick bench``), "remap" (one cv2.remap on stacked per-candidate maps) or "grid_sample"
-    (torch); they agree to float32 rounding of the sampling positions.
+    (torch); they agree to float32 rounding of the sampling positions. ``sources``: the scene's
+    cached source images (:class:`CropSources` of ``scene.depth`` and ``scene.valid``), or None.
     """
     center_uv = np.asarray(grasps.center_uv, dtype=np.float64).reshape(-1, 2)
     depth_c = np.asarray(grasps.center_m, dtype=np.float64).reshape(-1, 3)[:, 2]
     scale = image_px_per_crop_px(scene.camera, depth_c, config)
     i2c, c2i = crop_affines(center_uv, np.asarray(grasps.angle_rad), scale, config.size_px)
-    images = sample_crops(scene.depth, scene.valid, c2i, depth_c, config, method)
+    images = sample_crops(scene.depth, scene.valid, c2i, depth_c, config, method, sources)
     return Crops(images=images, image_to_crop=i2c, crop_to_image=c2i, center_depth_m=depth_c, config=config)
 
 
@@ -269,10 +298,12 @@ def sample_crops(
     center_depth_m: np.ndarray,
     config: CropConfig,
     method: Method = "warp_affine",
+    sources: CropSources | None = None,
 ) -> np.ndarray:
     """Resample and normalise crops.
 
-    depth: (H, W) metres; valid: (H, W) bool; crop_to_image: (N, 2, 3); center_depth_m: (N,).
+    depth: (H, W) metres; valid: (H, W) bool; crop_to_image: (N, 2, 3); center_depth_m: (N,);
+    sources: cached source images of this depth and validity (:class:`CropSources`), or None.
     Returns (N, C, S, S) float32, C = ``config.channels``.
     """
     S = config.size_px
@@ -285,7 +316,7 @@ def sample_crops(
     z = np.empty((n, S, S), np.float32)
     share = np.empty((n, S, S), np.float32) if config.channels == 2 else None
     for box, group in _box_groups(crop_to_image, config.antialias):  # a few groups per scene
-        depth_nan, valid_share = _source_images(depth, valid, box)
+        depth_nan, valid_share = _source_images(depth, valid, box) if sources is None else sources.get(box)
         # crops in image-row order read the source image with far fewer cache misses
         index = group[np.argsort(crop_to_image[group, 1, 2], kind="stable")]
         z[index] = sample(depth_nan, crop_to_image[index], S)

@@ -25,6 +25,7 @@ from annotator.catalog import SceneCatalog
 from annotator.grasps import SceneGrasps, Scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
+from annotator.prefetch import Prefetcher
 from annotator.progress import Progress, progress_summary
 from annotator.queue import CandidateFilter
 from annotator.session import LabellingSession, NoOperatorError, NothingToUndo
@@ -60,6 +61,8 @@ CAMERA_SETTLE_S = 3.0
 IN_VIEW_MARGIN = 0.8
 #: the view is pulled in to at most this distance from the selected candidate, metres
 VIEW_DISTANCE_M = 0.30
+#: candidates after the selected one whose details and hints are computed ahead (annotator.prefetch)
+PREFETCH = 3
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,8 @@ class BinpickApp:
         self._stop = threading.Event()
         self._watcher = threading.Thread(target=self._watch, name="db-watch", daemon=True)
         self.models = ModelControl(self, self.config.models_dir)
+        #: computes the next candidates' details and hints before the key press that shows them
+        self.prefetcher = Prefetcher()
         server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
         # no shadow maps: each would render the scene again per frame, and nothing here needs them
@@ -118,6 +123,7 @@ class BinpickApp:
         """Stop watching the database, finish the background recolouring (call before stopping the server)."""
         self._stop.set()
         self.models.close()
+        self.prefetcher.close()
         self._watcher.join(timeout=5.0)
         self._refresh_pool.shutdown(wait=True)
 
@@ -676,6 +682,9 @@ class ClientView:
             if recolour:
                 self.redraw_candidates()
             self._show_selection_in_scene(move_view)
+        if self.grasps is not None:  # what the next key presses will show, computed meanwhile
+            upcoming = self.session.upcoming(PREFETCH)
+            self.app.prefetcher.request(self.grasps, upcoming, self.app.scorer, self.state.six_dof)
 
     def _show_selection_panel(self) -> None:
         """The selected candidate in the panel (GUI messages only)."""

@@ -198,3 +198,17 @@ def test_display_height_draws_unmeasured_pixels_as_holes():
     assert shown.shape == (2, 4, 4) and np.all(shown[0, :2] == -1.0) and np.allclose(shown[0, 2:], 0.3)
     assert np.allclose(shown[1], 0.3)
     np.testing.assert_array_equal(display_height(crops[:, :1]), crops[:, 0])
+
+
+def test_crops_from_cached_sources_equal_those_cut_afresh():
+    from model.crops import CropConfig, CropSources, extract_crops
+    from tests.annotator.synthetic import box_candidates, box_scene
+
+    scene = box_scene(0)
+    candidates = box_candidates(scene)
+    config = CropConfig.for_gripper(0.06)
+    sources = CropSources(scene.depth, scene.valid)
+    fresh = extract_crops(scene, candidates, config)
+    for _ in range(2):  # the second cut reads the cached sources
+        cached = extract_crops(scene, candidates, config, sources=sources)
+        np.testing.assert_array_equal(cached.images, fresh.images)

@@ -87,7 +87,8 @@ def test_an_import_while_serving_is_seen_by_the_app(served, tmp_path):
             == LABEL_COLORS[FEASIBLE]
         )
     )
-    assert jaws is not None and "dora" in view.gui.operators_table.content
+    # the panel follows the colours (one refresh, colours first): wait for it too
+    assert jaws is not None and _wait_for(lambda: "dora" in view.gui.operators_table.content)
 
 
 def test_a_second_server_process_never_gets_the_candidate_a_tab_shows(served):
