@@ -74,8 +74,8 @@ class ServeArgs:
     """Queue order: uncertain (score nearest 0.5 first), score, random or scene."""
     target: int = 24_000
     """Number of labels aimed for (progress bar)."""
-    max_points: int = 300_000
-    """Points of a scene sent to the browser by default (full resolution on request in the app)."""
+    max_points: int = 80_000  # viewer.scene_view.DEFAULT_MAX_POINTS (not imported here: no viser at start-up)
+    """Points of a scene drawn in the browser by default (display only; full resolution on request in the app)."""
     write_patience_s: float = OPERATOR_PATIENCE.seconds
     """Seconds a label waits for another process's write lock (an import) before the operator is told it was not saved."""
     depth_min_m: float | None = None

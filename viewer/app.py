@@ -111,8 +111,11 @@ class BinpickApp:
         self.prefetcher = Prefetcher()
         server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
-        # no shadow maps: each would render the scene again per frame, and nothing here needs them
+        # no shadow maps (each would render the scene again per frame) and no environment map (its
+        # prefiltering takes seconds of the first render in a software-rendered browser): the cloud
+        # is unlit, the gripper and arrows need only the default lights
         server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+        server.scene.configure_environment_map(hdri=None)
         if catalog.is_loaded(0):  # "reset view" and the first view of a new tab: the first scene
             self.set_initial_camera(catalog.get(0))
         server.on_client_connect(self.connect)

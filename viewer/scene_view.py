@@ -10,8 +10,11 @@ import viser
 from store.scene import Scene
 from viewer.frames import display_pose, turbo, wxyz_position
 
-#: points sent by default; viser and a software-rendered browser stay fluid up to about this
-DEFAULT_MAX_POINTS = 300_000
+#: points drawn by default (the display only: sampling, crops and hints use every point). A
+#: software-rendered browser (SwiftShader, 2 cores) draws a frame of 300k points in about a second
+#: and first renders them in ~25 s; at 80k, a few hundred ms and ~10-15 s. The View tab's "Full
+#: resolution cloud" (``serve --max-points``) draws more.
+DEFAULT_MAX_POINTS = 80_000
 
 
 @dataclass(frozen=True)

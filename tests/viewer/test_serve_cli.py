@@ -110,3 +110,10 @@ def test_every_capture_of_a_multi_capture_archive_is_a_scene(tmp_path):
     entries = scene_entries([path])
     assert [(e.name, e.capture) for e in entries] == [("cell.zip [0001_a]", "0001_a"), ("cell.zip [0002_b]", "0002_b")]
     assert [e.capture for e in scene_entries([path], capture="0002_b")] == [None]  # --capture: that one only
+
+
+def test_serve_draws_the_viewers_display_budget_of_points_by_default():
+    from cli.serve import ServeArgs
+    from viewer.scene_view import DEFAULT_MAX_POINTS
+
+    assert ServeArgs().max_points == DEFAULT_MAX_POINTS
