@@ -63,6 +63,9 @@ IN_VIEW_MARGIN = 0.8
 VIEW_DISTANCE_M = 0.30
 #: candidates after the selected one whose details and hints are computed ahead (annotator.prefetch)
 PREFETCH = 3
+#: labels written elsewhere recolour a tab with its own next 3D update, or after this long without
+#: one, seconds (a scene message in between would hold the tab's next panel until the page renders)
+RECOLOUR_QUIET_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -225,6 +228,11 @@ class ClientView:
         self._settle_until = 0.0
         #: the next show_selection turns the view even if the selection is in view (a new scene, key C)
         self._centre_next = True
+        #: labels changed elsewhere and the candidates' colours do not show it yet (see refresh_labels)
+        self._recolour_due = False
+        self._last_shown = 0.0
+        self._recolour_timer: threading.Timer | None = None
+        self._timer_lock = threading.Lock()
         client.camera.on_update(lambda _camera: self.on_camera_update())
 
     @property
@@ -658,6 +666,7 @@ class ClientView:
         """Draw every candidate passing the filters, coloured by label or score."""
         if self.grasps is None:
             return
+        self._recolour_due = False
         shown = np.flatnonzero(self.session.visible_mask())
         labels = self.session.labels
         colors = self.candidates.colors(labels.codes, self.grasps.scores, self.state.color_by, self.state.cloud_color)
@@ -666,10 +675,38 @@ class ClientView:
         self.gui.legend.content = legend_markdown(self.state.color_by, labels.counts(), self.state.cloud_color)
 
     def refresh_labels(self) -> None:
-        """Labels changed elsewhere: recolour, and update the panel (called from other clients)."""
+        """Labels changed elsewhere (another tab, another process): the panel at once (a GUI-only
+        frame, applied by the page on arrival); the candidates' colours with this tab's own next 3D
+        update, or after RECOLOUR_QUIET_S without one. A scene message sent between this tab's key
+        presses would hold its next panel until the page renders (:mod:`viewer.panel_first`)."""
         with self._lock:
-            self.redraw_candidates()
             self.gui.update_panel()
+            self._recolour_due = True
+        self._schedule_recolour(RECOLOUR_QUIET_S)
+
+    def _schedule_recolour(self, delay_s: float) -> None:
+        with self._timer_lock:
+            if self._recolour_timer is None:
+                self._recolour_timer = threading.Timer(delay_s, self._recolour_when_quiet)
+                self._recolour_timer.daemon = True
+                self._recolour_timer.start()
+
+    def _recolour_when_quiet(self) -> None:
+        """The timer of refresh_labels: recolour once this tab has shown nothing for RECOLOUR_QUIET_S."""
+        with self._timer_lock:
+            self._recolour_timer = None
+        if not self._recolour_due or self.client.client_id not in self.app.clients:
+            return
+        wait = self._last_shown + RECOLOUR_QUIET_S - time.monotonic()
+        if wait > 0:
+            self._schedule_recolour(wait)
+            return
+        try:
+            with self._lock, self.client.atomic():
+                if self._recolour_due:
+                    self.redraw_candidates()
+        except Exception:  # a tab closing meanwhile
+            log.exception("recolouring client %s", self.client.client_id)
 
     def show_selection(self, recolour: bool = False, move_view: bool = True) -> None:
         """Show the selected candidate: the panel first (its id, score, hints and crop, in a
@@ -682,9 +719,10 @@ class ClientView:
             self._show_selection_panel()
         send_separately(self.client)
         with self.client.atomic():
-            if recolour:
+            if recolour or self._recolour_due:  # with it, labels written elsewhere meanwhile
                 self.redraw_candidates()
             self._show_selection_in_scene(move_view)
+        self._last_shown = time.monotonic()
         if self.grasps is not None:  # what the next key presses will show, computed meanwhile
             upcoming = self.session.upcoming(PREFETCH)
             self.app.prefetcher.request(self.grasps, upcoming, self.app.scorer, self.state.six_dof)

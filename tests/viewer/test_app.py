@@ -9,6 +9,7 @@ import numpy as np
 from annotator.queue import DISPUTED, FEASIBLE, NONE
 from viewer.candidate_overlay import LABEL_COLORS
 from viewer.frames import transform
+from viewer.scene_view import DEFAULT_MAX_POINTS
 
 
 def test_connect_selects_the_first_queued_candidate_and_draws_the_scene(served):
@@ -18,7 +19,8 @@ def test_connect_selects_the_first_queued_candidate_and_draws_the_scene(served):
     assert view.state.selected == first == session.queue[0]
     scene = view.client.scene
     cloud = scene.get_handle_by_name("/bin/cloud")
-    assert cloud is not None and len(cloud.points) == int(view.grasps.scene.valid.sum())
+    drawn = min(int(view.grasps.scene.valid.sum()), DEFAULT_MAX_POINTS)  # the display budget
+    assert cloud is not None and len(cloud.points) == drawn
     assert cloud.points.dtype == np.float16
     jaws = scene.get_handle_by_name("/bin/candidates/jaws")
     assert jaws is not None and jaws.points.shape == (2 * len(view.grasps), 2, 3)
@@ -150,7 +152,7 @@ def test_scene_switch_replaces_cloud_and_candidates(served):
     assert view.scene_id != first_scene and view.state.scene_index == 1
     assert view.gui.scene.value.startswith("2.")
     cloud = view.client.scene.get_handle_by_name("/bin/cloud")
-    assert len(cloud.points) == int(view.grasps.scene.valid.sum())
+    assert len(cloud.points) == min(int(view.grasps.scene.valid.sum()), DEFAULT_MAX_POINTS)
     assert view.state.selected == view.session.queue[0]
 
 
@@ -175,7 +177,7 @@ def test_colour_by_score_and_cloud_options(served):
     view.set_cloud_color("depth")
     view.set_full_resolution(True)
     cloud = view.client.scene.get_handle_by_name("/bin/cloud")
-    assert len(cloud.points) == int(view.grasps.scene.valid.sum())
+    assert len(cloud.points) == int(view.grasps.scene.valid.sum()) > DEFAULT_MAX_POINTS  # every point
 
 
 def test_next_scene_with_work_and_other_clients_recoloured(served):

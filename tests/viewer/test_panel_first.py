@@ -47,3 +47,31 @@ def test_send_separately_reads_the_buffer_of_the_locked_viser(served):
     view = served.connect("ana")
     view.gui.note.value = "queued, not yet sent"
     assert send_separately(view.client, wait_s=10.0)  # False: viser's message buffer changed under it
+
+
+def test_labels_of_another_tab_recolour_with_this_tabs_own_next_3d_update(served, monkeypatch):
+    import viewer.app
+
+    monkeypatch.setattr(viewer.app, "RECOLOUR_QUIET_S", 60.0)  # no quiet-time recolour in this test
+    browser = RecordingBrowser(served.server.get_port())
+    served.browsers.append(browser)
+    (a,) = wait_for_views(served.app, 1)
+    b = served.connect("ben")
+    start = len(browser.frames_snapshot())
+    b.label("feasible")  # ana's panel counts it at once; her colours wait for her own next update
+    _wait_for(lambda: "ben" in a.gui.operators_table.content)
+    assert "ben" in a.gui.operators_table.content
+    before = len(browser.frames_snapshot())
+    a.next()
+
+    def recoloured(frame: list[dict]) -> bool:
+        return any(m.get("name") == "/bin/candidates/jaws" and m.get("type") == "SceneNodeUpdateMessage" for m in frame)
+
+    def marked(frame: list[dict]) -> bool:
+        return any(m.get("name") == "/bin/candidates/selected_marker" for m in frame)
+
+    _wait_for(lambda: any(marked(f) for f in browser.frames_snapshot()[before:]))
+    frames = browser.frames_snapshot()
+    assert not any(recoloured(f) for f in frames[start:before])  # no scene message between her key presses
+    own = [f for f in frames[before:] if marked(f)]
+    assert own and recoloured(own[0])  # the recolour went with ana's own 3D update

@@ -79,12 +79,13 @@ def test_planted_stray_depth_is_not_in_the_cloud_message_by_default(make_served)
 
 def test_the_stray_depth_toggle_sends_every_point(make_served):
     _, browser, view = _served_with_stray_depth(make_served)
+    view.set_full_resolution(True)  # every point, so every planted one
     view.set_show_stray(True)
     assert view.gui.show_stray.value is True
 
     def sent_both() -> bool:
         clouds = [m for m in node_messages(browser.snapshot(), "/bin/cloud") if m["type"] == "PointCloudMessage"]
-        return len(clouds) >= 2
+        return len(clouds) >= 3
 
     _wait_for(sent_both)
     z = _cloud_depths(browser)
