@@ -78,9 +78,13 @@ def retrain_recipe(scratch: bool = False, **overrides: Any) -> TrainConfig:
     """The stage-1 training recipe of a retrain: :func:`model.train_config.named_config` ``default``
     with 10 epochs, 20 % of the scenes held out, every labelled crop every epoch (operators'
     labels are far less unbalanced than synthetic ones: no negative subsampling) and lr 5e-4
-    (2e-3 from ``scratch``); ``overrides`` replace any field (``lr=None``: that default)."""
+    (2e-3 from ``scratch``). A fine-tune keeps the parent's batch-norm statistics (``batchnorm``
+    "frozen"): a few hundred labelled crops picked by the queue (the most uncertain first) are no
+    sample of the scenes the model scores, and normalising by them sank held-out AP to chance in
+    the active-learning benchmark. ``overrides`` replace any field (``lr=None``: that default)."""
     lr = overrides.pop("lr", None) or (SCRATCH_LR if scratch else FINE_TUNE_LR)
     base = replace(named_config("default", 1), name="retrain", epochs=10, lr=lr, val_fraction=0.2)
+    base = replace(base, batchnorm="train" if scratch else "frozen")
     base = replace(base, negatives_per_positive=None)
     try:
         return replace(base, **overrides)

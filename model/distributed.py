@@ -50,6 +50,7 @@ from model.epochs import (
     negative_share,
     numeric_metrics,
     patience_spent,
+    set_train_modes,
     trainable_parameters,
     validation_score,
 )
@@ -158,7 +159,7 @@ def train_stage1_ddp(
     for epoch in range(config.epochs):
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
         order = epoch_order(config, labels, generator)
-        net.train()
+        set_train_modes(net, config)
         total, seen = 0.0, 0
         for step in range(steps_per_epoch):
             index = order[step * config.batch_size : (step + 1) * config.batch_size]
@@ -178,7 +179,8 @@ def train_stage1_ddp(
             optimizer.step()
             total += float(loss.detach()) * len(mine)
             seen += len(mine)
-        recalibrate_batchnorm(net, train_set.crops, dev, seed=config.seed + epoch)
+        if config.batchnorm == "train":
+            recalibrate_batchnorm(net, train_set.crops, dev, seed=config.seed + epoch)
         row: dict[str, Any] = {"epoch": epoch + 1, "train_loss": _mean_over_ranks(total, seen, dev)}
         row["crops"] = seen * world
         if me == 0:

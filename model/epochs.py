@@ -38,6 +38,20 @@ def trainable_parameters(net: GraspNet, stage: int) -> list[torch.nn.Parameter]:
     return params
 
 
+def set_train_modes(net: GraspNet, config: TrainConfig) -> None:
+    """Train mode for what ``config`` trains: stage 2 keeps the extractor and the quality head in
+    eval mode (frozen, their batch-norm statistics too); stage 1 with ``batchnorm="frozen"`` keeps
+    every batch-norm layer of the extractor in eval mode (the starting network's statistics)."""
+    net.train()
+    if config.stage == 2:
+        net.extractor.eval()
+        net.quality_head.eval()
+    elif config.batchnorm == "frozen":
+        for module in net.extractor.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.eval()
+
+
 def make_optimizer(config: TrainConfig, params: list[torch.nn.Parameter]) -> torch.optim.Optimizer:
     """SGD (with ``momentum``) or AdamW over ``params`` at ``config.lr`` with ``config.weight_decay``."""
     if config.optimizer == "sgd":

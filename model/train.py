@@ -45,6 +45,7 @@ from model.epochs import (
     negative_share,
     numeric_metrics,
     patience_spent,
+    set_train_modes,
     trainable_parameters,
     validation_score,
 )
@@ -67,13 +68,6 @@ class StageResult:
     finished: bool
     seconds: float
     stopped_early: bool = False
-
-
-def _set_modes(net: GraspNet, stage: int) -> None:
-    net.train()
-    if stage == 2:
-        net.extractor.eval()  # frozen: batch-norm statistics of stage 1 stay as they are
-        net.quality_head.eval()
 
 
 def _batch_loss(net: GraspNet, config: TrainConfig, crops: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
@@ -170,7 +164,7 @@ def train_stage(
     for epoch in range(start_epoch, start_epoch if stopped_early else config.epochs):
         generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
         order = epoch_order(config, labels, generator)
-        _set_modes(net, stage)
+        set_train_modes(net, config)
         total, seen = 0.0, 0
         bar = tqdm(
             range(steps_per_epoch),
@@ -202,7 +196,7 @@ def train_stage(
                 out_of_time = True
                 break
         bar.close()
-        if stage == 1:
+        if stage == 1 and config.batchnorm == "train":
             recalibrate_batchnorm(net, train_set.crops, device, seed=config.seed + epoch)
         elif net.pose_extractor is not None:
             recalibrate_batchnorm(net, train_set.crops, device, seed=config.seed + epoch, extractor=net.pose_extractor)

@@ -48,6 +48,10 @@ class TrainConfig:
         of at most this many infeasible crops per feasible one (None: all crops every epoch);
         the quality head's last bias is then shifted by log(kept share of infeasible crops), so
         probabilities refer to the full data's class balance again.
+    batchnorm: stage 1: "train", batch-norm statistics follow the training crops (and are
+        recalibrated over them after each epoch), or "frozen", they stay as the starting network
+        has them (a fine-tune on a few hundred labelled crops, which need not look like the scenes
+        the model will score: the app's retrain from a parent).
     heatmap_loss: stage 2: "focal", the paper's per-pixel focal loss against one positive pixel
         (:func:`model.loss.heatmap_loss`; the dot read back as the refined peak), or "softmax",
         a cross-entropy of the map's spatial softmax against the sub-pixel target
@@ -77,6 +81,7 @@ class TrainConfig:
     focal: FocalLossConfig = field(default_factory=FocalLossConfig)
     augment_flips: bool = True
     negatives_per_positive: float | None = None
+    batchnorm: Literal["train", "frozen"] = "train"
     heatmap_loss: Literal["focal", "softmax"] = "focal"
     pose_features: Literal["shared", "own"] = "shared"
     target_sigma_px: float = 0.0
@@ -108,6 +113,10 @@ class TrainConfig:
         if self.negatives_per_positive is not None and self.negatives_per_positive <= 0:
             raise ConfigError(
                 f"train config {self.name!r}: negatives_per_positive must be > 0, got {self.negatives_per_positive!r}"
+            )
+        if self.batchnorm not in ("train", "frozen"):
+            raise ConfigError(
+                f"train config {self.name!r}: batchnorm must be 'train' or 'frozen', got {self.batchnorm!r}"
             )
         if self.heatmap_loss not in ("focal", "softmax"):
             raise ConfigError(

@@ -151,7 +151,13 @@ def test_switching_models_rescores_in_place_and_keeps_the_camera_and_the_selecti
 
 
 @pytest.mark.slow
-def test_cancel_leaves_no_version_and_no_folder_and_labelling_goes_on_meanwhile(served_db):
+def test_cancel_leaves_no_version_and_no_folder_and_labelling_goes_on_meanwhile(served_db, monkeypatch):
+    from annotator import retrain
+
+    def without_early_stop(scratch=False, **overrides):  # a retrain that runs until cancelled
+        return retrain.retrain_recipe(scratch, patience=None, **overrides)
+
+    monkeypatch.setattr("viewer.model_control.retrain_recipe", without_early_stop)
     s, tab = served_db, served_db.view.gui.model_tab
     versions = {m.version for m in s.db.store.models()}
     tab.epochs.value = 500
