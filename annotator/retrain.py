@@ -425,15 +425,20 @@ def _record(
         finished=result.finished,
         seconds=round(result.seconds, 2),
         history=result.history,
-        pose_decoder=(
-            "fresh (untrained)"
-            if not stage2
-            else f"carried over from {parent_version} with its own extractor (unchanged by this retrain)"
-            if start.net.config.pose_features == "own"
-            else f"carried over from {parent_version}; the extractor changed since, run 'binpick train --stage 2 "
-            "--init THIS' to refresh it"
-        ),
+        pose_decoder=_pose_decoder_note(stage2, start.net.config.pose_features, parent_version),
         processes=max(config.nproc, world_size()),
+    )
+
+
+def _pose_decoder_note(carried_over: bool, pose_features: str, parent_version: str | None) -> str:
+    """What the record says of the pose decoder a retrain keeps (stage 1 changed under it)."""
+    if not carried_over:
+        return "fresh (untrained)"
+    if pose_features == "own":
+        return f"carried over from {parent_version} with its own extractor (unchanged by this retrain)"
+    return (
+        f"carried over from {parent_version}; the extractor changed since, run 'binpick train --stage 2 "
+        "--init THIS' to refresh it"
     )
 
 

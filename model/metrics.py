@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from model.approach import PEAK, decode_dots, heatmap_probabilities
+
 
 def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
     """Area under the precision-recall curve as the mean precision at each positive (step-wise, no interpolation).
@@ -82,13 +84,6 @@ def quality_metrics(probabilities: np.ndarray, labels: np.ndarray) -> dict[str, 
     }
 
 
-def heatmap_peaks(heatmaps: np.ndarray) -> np.ndarray:
-    """(N, S, S) maps -> (N, 2) int64 pixel (col, row) of each map's maximum."""
-    n, _, w = heatmaps.shape
-    flat = heatmaps.reshape(n, -1).argmax(axis=1)
-    return np.stack([flat % w, flat // w], axis=1)
-
-
 def crop_plane_approach(dot_uv: np.ndarray, crop_size: int, metres_per_px: float, length_m: float) -> np.ndarray:
     """Approach vectors in the crop's frame from crop pixels of the dot, by an orthographic lift.
 
@@ -117,7 +112,7 @@ def approach_metrics(
     target_uv: np.ndarray,
     metres_per_px: float | None,
     length_m: float | None,
-    decode: str = "peak",
+    decode: str = PEAK,
 ) -> dict[str, float]:
     """Stage-2 metrics of (N, S, S) decoder logits against (N, 2) labelled pixels (col, row).
 
@@ -130,8 +125,6 @@ def approach_metrics(
     (the analytic direction, most upward perpendicular to the stroke), the number a trained
     decoder has to beat.
     """
-    from model.approach import decode_dots, heatmap_probabilities
-
     target = np.asarray(target_uv, dtype=np.float64)
     dots = decode_dots(heatmap_probabilities(logits, decode), decode) if len(target) else np.zeros((0, 2))
     err_px = np.linalg.norm(dots - target, axis=1)

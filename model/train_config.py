@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
+from model.approach import MEDIAN, PEAK
 from model.loss import FocalLossConfig
 from store.errors import ConfigError
 
@@ -139,7 +140,7 @@ class TrainConfig:
     @property
     def decode(self) -> str:
         """How a decoder trained by this recipe is read (:data:`model.approach.DECODES`)."""
-        return "median" if self.heatmap_loss == "softmax" else "peak"
+        return MEDIAN if self.heatmap_loss == "softmax" else PEAK
 
 
 def named_config(name: str, stage: int, **overrides: Any) -> TrainConfig:

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from model.approach import PEAK
 from model.data import CropSet
 from model.metrics import approach_metrics, quality_metrics
 from model.net import GraspNet
@@ -37,7 +38,7 @@ def evaluate(
     device: torch.device,
     metres_per_px: float | None,
     length_m: float | None,
-    decode: str = "peak",
+    decode: str = PEAK,
 ) -> dict[str, Any]:
     """Validation metrics of one stage on ``data`` (:mod:`model.metrics`); ``{"count": 0}`` when empty.
 

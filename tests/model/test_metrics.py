@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from model.approach import heatmap_peaks
 from model.metrics import (
     accuracy,
     angle_between_deg,
@@ -16,7 +17,6 @@ from model.metrics import (
     average_precision,
     crop_plane_approach,
     expected_calibration_error,
-    heatmap_peaks,
     roc_auc,
 )
 
@@ -66,7 +66,7 @@ def test_heatmap_peaks_are_col_row():
     maps = np.zeros((2, 5, 7))
     maps[0, 1, 6] = 1
     maps[1, 4, 0] = 1
-    assert heatmap_peaks(maps).tolist() == [[6, 1], [0, 4]]
+    assert heatmap_peaks(maps, refine=False).tolist() == [[6, 1], [0, 4]]
 
 
 def test_dot_at_centre_lifts_straight_at_the_camera_and_is_unit():
