@@ -15,7 +15,10 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    failed on there: ``random`` (a uniformly random candidate), ``topmost`` (the candidate nearest
    the camera), ``analytic`` (no network: the candidate with the sampler's best friction margin);
    all three approach perpendicular to the stroke and as upward as possible, from the depth alone
-   (:func:`analytic_approach`).
+   (:func:`analytic_approach`). With ``collision_check`` each arm of the model tries first the
+   candidates whose gripper, on that arm's approach, hits nothing seen in the depth
+   (:mod:`model.collision`); the 4-DoF arm then walks an order of its own, so an attempt pairs
+   the two arms on the same state but not always on the same candidate.
 3. **The 6-DoF arm drives the heap.** After its success the picked part is removed, the rest
    settles again in MuJoCo (:func:`sim.heap.settle_from`) and the new state is captured (a new
    render, new noise). After its failure the failed candidate is excluded from that state and the
@@ -69,7 +72,9 @@ class EvaluateConfig:
     (0: no limit but the others); seed: base seed of the held-out heaps; count_min / count_max:
     parts per heap; workers: processes (each scores on one CPU thread); max_candidates: the
     sampler's cap; ceilings: label every candidate of every state (the ceilings and
-    ``vertical_fails_share``; about a second per state); bootstrap: resamples of the intervals."""
+    ``vertical_fails_share``; about a second per state); bootstrap: resamples of the intervals;
+    collision_check: both arms of the model try first the candidates whose gripper, on the arm's
+    approach, hits nothing seen in the depth (:mod:`model.collision`, its default settings)."""
 
     parts: tuple[str, ...] = PARTS
     heaps: int = 12
@@ -82,6 +87,7 @@ class EvaluateConfig:
     max_candidates: int = 1000
     ceilings: bool = True
     bootstrap: int = 2000
+    collision_check: bool = False
 
     def __post_init__(self) -> None:
         if not self.parts:
@@ -101,7 +107,10 @@ class EvaluateConfig:
 
     def run_key(self) -> dict[str, Any]:
         """What a resumed run must share with the rows file (heaps and workers may differ)."""
-        return {k: v for k, v in self.to_dict().items() if k not in ("heaps", "workers", "bootstrap")}
+        key = {k: v for k, v in self.to_dict().items() if k not in ("heaps", "workers", "bootstrap")}
+        if not self.collision_check:  # rows files written before the check existed resume as they were
+            del key["collision_check"]
+        return key
 
 
 def _part_seed(config: EvaluateConfig, part_index: int) -> int:
@@ -200,13 +209,45 @@ class HeapRun:
             if crops is not None:
                 row["approach_errors"] = self._approach_errors(labeller, candidates, labels, crops)
             self.timings["ceiling_s"] += time.perf_counter() - t1
+        orders = self._model_orders(candidates, scores, crops, row)
         if self.scene_dir is not None:
             from sim.synth import write_synth_scene
 
             name = f"{self.part_name}-h{self.heap_index:03d}-s{state:03d}.tif"
             write_synth_scene(self.scene_dir / name, self.synth)
             row["scene_file"] = name
-        return {"row": row, "labeller": labeller, "candidates": candidates, "scores": scores, "crops": crops}
+        return {"row": row, "labeller": labeller, "candidates": candidates, "scores": scores, "crops": crops, **orders}
+
+    def _model_orders(self, candidates: Any, scores: np.ndarray, crops: Any, row: dict[str, Any]) -> dict[str, Any]:
+        """The order each arm of the model tries the candidates in: ``six_order`` / ``four_order``
+        (K,) indices, best score first; with ``collision_check`` the candidates whose gripper hits
+        something seen in the depth on that arm's approach (the predicted one / straight down) go
+        after the others, ``approach_v`` (N, 3) is every candidate's predicted approach and the
+        state row counts the free ones."""
+        order = np.argsort(-scores, kind="stable")
+        if not self.config.collision_check or len(candidates) == 0:
+            return {"six_order": order, "four_order": order, "approach_v": None}
+        from model.approach import four_dof_approach, gripper_poses
+        from model.collision import CollisionCheckConfig, free_first, observed_hits
+        from model.inference import approach_for
+
+        check = CollisionCheckConfig()
+        scene = self.synth.scene
+        v6 = approach_for(self.model, scene, candidates, np.arange(len(candidates)), self.gripper, crops=crops).vector_m
+        v4 = four_dof_approach(len(candidates), self.gripper.approach_length_m)
+        centre = candidates.center_m.astype(np.float64)
+        point_map = scene.point_map()
+        hits = {
+            arm: observed_hits(point_map, scene.camera, gripper_poses(centre, candidates.closing_m, v),
+                               candidates.width_m, self.gripper, check)
+            for arm, v in (("six", v6), ("four", v4))
+        }  # fmt: skip
+        row["observed_free"] = {arm: int((h <= check.max_hits).sum()) for arm, h in hits.items()}
+        return {
+            "six_order": free_first(order, hits["six"], check),
+            "four_order": free_first(order, hits["four"], check),
+            "approach_v": v6,
+        }
 
     def _approach_errors(self, labeller: Any, candidates: Any, labels: Any, crops: Any) -> dict[str, list[float]]:
         """Angles (degrees, 0.01) between the labelled approach (the most upward successful one
@@ -247,6 +288,8 @@ class HeapRun:
         """(1, 3) the model's predicted approach vector of candidate ``k`` of state ``s``."""
         from model.inference import approach_for
 
+        if s["approach_v"] is not None:
+            return s["approach_v"][k : k + 1]
         return approach_for(self.model, self.synth.scene, s["candidates"], [k], self.gripper, crops=s["crops"]).vector_m
 
     def _resettle(self, picked: int) -> None:
@@ -279,7 +322,9 @@ class HeapRun:
             s = self._state(state)
             rows.append(s["row"])
             labeller, cands, scores = s["labeller"], s["candidates"], s["scores"]
-            model_order = list(np.argsort(-scores, kind="stable"))
+            model_order = list(s["six_order"])
+            four_order = np.asarray(s["four_order"])
+            tried4: list[int] = []  # the 4-DoF arm's candidates on this state (without the check: the 6-DoF arm's)
             orders = {b: list(baseline_order(b, cands, self.baseline_rng)) for b in BASELINES}
             succeeded: set[str] = set()
             picked = -1
@@ -292,9 +337,12 @@ class HeapRun:
                     break
                 t0 = time.perf_counter()
                 k = int(model_order.pop(0))
+                left4 = four_order[~np.isin(four_order, tried4)]
+                k4 = int(left4[0]) if len(left4) else k  # k itself unless the check orders the arms apart
+                tried4.append(k4)
                 v6 = self._approach(s, k)
                 six, reason6, instance = self._judge(labeller, cands, k, v6[0])
-                four, reason4, _ = self._judge(labeller, cands, k, four_dof_approach(1, L)[0])
+                four, reason4, _ = self._judge(labeller, cands, k4, four_dof_approach(1, L)[0])
                 tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
                 row: dict[str, Any] = {
                     "kind": "attempt", "part": self.part_name, "heap": self.heap_index, "state": state,
@@ -304,6 +352,8 @@ class HeapRun:
                     "closing": np.round(cands.closing_m[k], 7).tolist(), "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6,
                     "reason_four": reason4,
                 }  # fmt: skip
+                if k4 != k:
+                    row["candidate_four"] = id_to_hex(int(cands.ids[k4]))
                 for name in BASELINES:
                     order = orders[name]
                     if not order:  # none left, or it already succeeded on this state (not judged again)

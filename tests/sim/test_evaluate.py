@@ -8,8 +8,9 @@ import json
 import numpy as np
 import pytest
 
+from model.gripper import Gripper
 from model.sampling import candidates_from_contacts
-from sim.evaluate import ARMS, EvaluateConfig, HeapRun, bootstrap_ci, evaluate, pick_records, summarise
+from sim.evaluate import ARMS, EvaluateConfig, HeapRun, bootstrap_ci, cached_model, evaluate, pick_records, summarise
 from store.picklog import read_pick_log
 from tests.model.synthetic import camera
 
@@ -27,9 +28,10 @@ def _candidates(n: int):
     return candidates_from_contacts(contacts, camera(), "s", 0.012)
 
 
-def _fake_run(outcomes: dict[tuple[int, int], bool], parts: int = 3, candidates: int = 4):
+def _fake_run(outcomes: dict[tuple[int, int], bool], parts: int = 3, candidates: int = 4, four_order=None):
     """A HeapRun without physics or rendering: ``outcomes[(state, candidate)]`` is the 6-DoF verdict
-    (default False); every judge call is recorded with the state it was made on."""
+    (default False); every judge call is recorded with the state it was made on; ``four_order``:
+    the 4-DoF arm's order when a collision check set it apart (default: the model's)."""
     run = HeapRun.__new__(HeapRun)
     run.part_name, run.heap_index = "tee", 0
     run.config = EvaluateConfig(parts=("tee",), max_failures=3)
@@ -44,7 +46,9 @@ def _fake_run(outcomes: dict[tuple[int, int], bool], parts: int = 3, candidates:
 
     def state(k):
         return {"row": {"kind": "state", "part": "tee", "heap": 0, "state": k, "parts_in_bin": len(run.T_world_object)},
-                "labeller": _Labeller(k), "candidates": _candidates(candidates), "scores": scores, "crops": None}  # fmt: skip
+                "labeller": _Labeller(k), "candidates": _candidates(candidates), "scores": scores, "crops": None,
+                "six_order": np.arange(candidates), "approach_v": None,
+                "four_order": np.arange(candidates) if four_order is None else np.asarray(four_order)}  # fmt: skip
 
     def judge(labeller, cands, index, v):
         kind = "six" if np.allclose(v, SIX_V) else "four" if np.allclose(v, [0, 0, -0.1]) else "baseline"
@@ -139,9 +143,17 @@ def test_pick_records_of_attempt_rows_pass_the_validator(tmp_path):
     assert [r.failure_cause for r in back[:2]] == ["collision", "collision"] and back[4].outcome == "success"
 
 
+def test_with_its_own_order_the_four_dof_arm_tries_its_own_candidates_once_each():
+    run, calls, _ = _fake_run({}, candidates=4, four_order=[2, 1, 3, 0])  # every attempt fails: 3 on state 0
+    attempts = [r for r in run.run() if r["kind"] == "attempt"]
+    six = [calls[5 * n][1] for n in range(len(attempts))]  # each attempt: 6-DoF, 4-DoF, three baselines
+    four = [calls[5 * n + 1][1] for n in range(len(attempts))]
+    assert six == [0, 1, 2] and four == [2, 1, 3]
+    assert ["candidate_four" in r for r in attempts] == [True, False, True]
+
+
 @pytest.mark.slow
 def test_a_small_heap_is_emptied_and_its_pick_log_validates_and_the_run_resumes(tmp_path):
-    from model.gripper import Gripper
     from tests.sim.conftest import ROOT
 
     gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
@@ -159,6 +171,28 @@ def test_a_small_heap_is_emptied_and_its_pick_log_validates_and_the_run_resumes(
     again = evaluate(config, gripper, progress=False, rows_path=rows_path)  # resumes: nothing left to run
     assert again["resumed_heaps"] == 1 and again["per_part"]["bracket"]["attempts"] == row["attempts"]
     assert json.loads(rows_path.read_text().splitlines()[0])["kind"] == "config"
+
+
+@pytest.mark.slow
+def test_with_the_collision_check_each_arm_tries_the_candidates_free_in_the_depth_first(tmp_path):
+    from model.collision import CollisionCheckConfig
+    from tests.sim.conftest import ROOT
+
+    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    config = EvaluateConfig(parts=("bracket",), heaps=1, count_min=12, count_max=12, max_attempts=2, ceilings=False,
+                            collision_check=True)  # fmt: skip
+    run = HeapRun("bracket", 0, 0, config, cached_model(None), gripper)
+    s = run._state(0)
+    free = s["row"]["observed_free"]
+    assert 0 < free["six"] < len(s["candidates"]) and 0 < free["four"] < len(s["candidates"])  # a heap has both
+    scores = s["scores"][s["six_order"]]
+    assert np.all(np.diff(scores[: free["six"]]) <= 0) and np.all(np.diff(scores[free["six"] :]) <= 0)
+    assert sorted(s["six_order"]) == sorted(s["four_order"]) == list(range(len(s["candidates"])))
+    assert s["approach_v"].shape == (len(s["candidates"]), 3)
+    assert CollisionCheckConfig().max_hits == 0
+    result = evaluate(config, gripper, progress=False, rows_path=tmp_path / "rows.jsonl")
+    assert result["per_part"]["bracket"]["attempts"] >= 1
+    assert json.loads((tmp_path / "rows.jsonl").read_text().splitlines()[0])["collision_check"] is True
 
 
 def test_a_baseline_that_succeeded_on_a_state_is_not_judged_again_there():

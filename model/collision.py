@@ -1,0 +1,171 @@
+"""What the gripper would hit on its way in, seen in the observed depth: the pick-time collision check.
+
+The CNN ranks candidates by their crop alone; a robot cell also refuses to send the gripper into
+what its camera can see. :func:`observed_hits` counts, for every candidate at its gripper pose, the
+observed points (the scene's point map) inside the gripper's swept volume, and :func:`free_first`
+reorders a ranking so the candidates whose count is at most :attr:`CollisionCheckConfig.max_hits`
+come first.
+
+Gripper frame (:func:`model.approach.gripper_poses`): origin at the grasp centre, z the approach
+direction (the way the gripper moves in), x the closing direction, y = z x x. The volume
+(:class:`CollisionCheckConfig`, with the :class:`model.gripper.Gripper`'s sizes):
+
+- two fingers: ``finger_thickness_m`` along x outside the open jaws (``width / 2 + clearance_m``
+  from the centre, at most half the largest opening), ``finger_width_m`` along y, from the tips
+  ``insertion_m`` past the centre back ``finger_depth_m``;
+- the palm behind them: ``palm_width_m`` along x, ``finger_width_m`` along y, ``palm_thickness_m``
+  along z;
+- both swept back along the approach by ``approach_length_m`` (the approach stroke).
+
+This is the volume the simulated ground truth checks (:mod:`sim.labels`), read here from what the
+camera sees instead of from the true solids, so it misses what is hidden (under an overhang, in a
+stereo hole) and counts depth noise that falls inside. The part being grasped is no exception: the
+material between the jaws is outside the volume by construction, the rest of the part is not.
+
+Sampling: each candidate's volume is looked up on a ``grid_px`` x ``grid_px`` grid of pixels
+spread evenly over the image box the volume projects to (all candidates at once, no loop), so
+``max_hits`` counts sampled pixels, not every pixel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from model.gripper import Gripper
+from store.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class CollisionCheckConfig:
+    """How the observed-depth collision check is made (module docstring); lengths in metres."""
+
+    clearance_m: float = 0.005
+    """How far each open finger stands beyond its contact (the gripper comes down opened to the
+    contact width plus twice this, at most its largest opening)."""
+    insertion_m: float = 0.010
+    """How far past the grasp centre the fingertips go."""
+    palm_thickness_m: float = 0.020
+    """The palm's extent along the approach, behind the fingers."""
+    margin_m: float = 0.003
+    """How much every face of the volume is moved outwards (towards the part grasped too): room for
+    depth noise and for the pose's own error."""
+    max_hits: int = 0
+    """Sampled pixels whose point lies inside the volume that are still tolerated (stereo specks)."""
+    grid_px: int = 64
+    """Pixels sampled per side of each candidate's image box."""
+
+    def __post_init__(self) -> None:
+        for key in ("clearance_m", "insertion_m", "palm_thickness_m", "margin_m"):
+            value = getattr(self, key)
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"collision check: {key} must be a length >= 0, got {value!r}")
+        if self.max_hits < 0:
+            raise ConfigError(f"collision check: max_hits must be >= 0, got {self.max_hits}")
+        if self.grid_px < 2:
+            raise ConfigError(f"collision check: grid_px must be at least 2, got {self.grid_px}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _extents(width_m: np.ndarray, gripper: Gripper, config: CollisionCheckConfig) -> dict[str, Any]:
+    """The volume's bounds in the gripper frame: ``inner`` (N,) and ``outer`` (N,) |x| of the
+    fingers' faces, ``tip`` / ``base`` z of the fingers' tips / bases, ``start`` z of the swept
+    palm's back, ``half_palm`` / ``half_y``."""
+    m = config.margin_m
+    inner = np.minimum(np.asarray(width_m, np.float64) / 2 + config.clearance_m, gripper.opening_max_m / 2)
+    tip = config.insertion_m
+    base = tip - gripper.finger_depth_m
+    return {
+        "inner": np.maximum(inner - m, 0.0),
+        "outer": inner + gripper.finger_thickness_m + m,
+        "tip": tip + m,
+        "base": base + m,
+        "finger_start": base - gripper.approach_length_m - m,
+        "start": base - config.palm_thickness_m - gripper.approach_length_m - m,
+        "half_palm": gripper.palm_width_m / 2 + m,
+        "half_y": gripper.finger_width_m / 2 + m,
+    }
+
+
+def in_swept_volume(
+    points_gripper: np.ndarray, width_m: np.ndarray, gripper: Gripper, config: CollisionCheckConfig
+) -> np.ndarray:
+    """(N, K) bool: which of each candidate's K points (N, K, 3), in its own gripper frame, lie in
+    its swept gripper volume (fingers opened for ``width_m`` (N,) and the palm)."""
+    e = _extents(width_m, gripper, config)
+    x, y, z = np.abs(points_gripper[..., 0]), np.abs(points_gripper[..., 1]), points_gripper[..., 2]
+    in_y = y <= e["half_y"]
+    finger = (x >= e["inner"][:, None]) & (x <= e["outer"][:, None]) & (z >= e["finger_start"]) & (z <= e["tip"])
+    palm = (x <= e["half_palm"]) & (z >= e["start"]) & (z <= e["base"])
+    return in_y & (finger | palm)
+
+
+def volume_corners(T_camera_gripper: np.ndarray, width_m: np.ndarray, gripper: Gripper,
+                   config: CollisionCheckConfig) -> np.ndarray:  # fmt: skip
+    """(N, 8, 3) camera-frame corners of the box holding each candidate's swept volume."""
+    e = _extents(width_m, gripper, config)
+    hx = np.maximum(e["outer"], e["half_palm"])  # (N,)
+    signs = np.stack(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [0.0, 1.0], indexing="ij"), axis=-1).reshape(8, 3)
+    local = np.empty((len(hx), 8, 3))
+    local[..., 0] = signs[None, :, 0] * hx[:, None]
+    local[..., 1] = signs[None, :, 1] * e["half_y"]
+    local[..., 2] = np.where(signs[None, :, 2] > 0, e["tip"], e["start"])
+    R, t = T_camera_gripper[:, :3, :3], T_camera_gripper[:, :3, 3]
+    return np.einsum("nij,nkj->nki", R, local) + t[:, None, :]
+
+
+def observed_hits(
+    point_map: np.ndarray,
+    camera: Any,
+    T_camera_gripper: np.ndarray,
+    width_m: np.ndarray,
+    gripper: Gripper,
+    config: CollisionCheckConfig,
+) -> np.ndarray:
+    """(N,) int: sampled observed points inside each candidate's swept gripper volume.
+
+    point_map: (H, W, 3) camera-frame points, metres, NaN where invalid (:meth:`store.scene.Scene.point_map`);
+    camera: the scene's camera (``project``); T_camera_gripper: (N, 4, 4) gripper poses; width_m: (N,)
+    contact widths. Candidates whose volume projects outside the image count 0.
+    """
+    T = np.asarray(T_camera_gripper, np.float64).reshape(-1, 4, 4)
+    n = len(T)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    width = np.asarray(width_m, np.float64).reshape(n)
+    h, w = point_map.shape[:2]
+    corners = volume_corners(T, width, gripper, config)
+    corners[..., 2] = np.maximum(corners[..., 2], 1e-3)  # a box reaching behind the camera: clip it
+    uv = np.asarray(camera.project(corners))  # (N, 8, 2)
+    lo = np.clip(np.floor(uv.min(axis=1)), 0, [w - 1, h - 1])
+    hi = np.clip(np.ceil(uv.max(axis=1)), 0, [w - 1, h - 1])
+    steps = np.linspace(0.0, 1.0, config.grid_px)
+    cols = np.rint(lo[:, 0:1] + steps[None] * (hi[:, 0:1] - lo[:, 0:1])).astype(np.int64)  # (N, G)
+    rows = np.rint(lo[:, 1:2] + steps[None] * (hi[:, 1:2] - lo[:, 1:2])).astype(np.int64)
+    g = config.grid_px
+    flat_rows = np.broadcast_to(rows[:, :, None], (n, g, g)).reshape(n, g * g)
+    flat_cols = np.broadcast_to(cols[:, None, :], (n, g, g)).reshape(n, g * g)
+    # a box squeezed to one row or column samples the same pixel many times: count each pixel once
+    key = flat_rows * w + flat_cols
+    order = np.sort(key, axis=1)
+    first = np.ones_like(order, bool)
+    first[:, 1:] = order[:, 1:] != order[:, :-1]
+    points = point_map[order // w, order % w].astype(np.float64)  # (N, G*G, 3)
+    local = np.einsum("nji,nkj->nki", T[:, :3, :3], points - T[:, None, :3, 3])  # camera -> gripper frame
+    inside = in_swept_volume(np.nan_to_num(local, nan=np.inf), width, gripper, config)
+    outside_image = (uv[..., 0].max(axis=1) < 0) | (uv[..., 1].max(axis=1) < 0)
+    outside_image |= (uv[..., 0].min(axis=1) > w - 1) | (uv[..., 1].min(axis=1) > h - 1)
+    return np.where(outside_image, 0, (inside & first).sum(axis=1))
+
+
+def free_first(order: np.ndarray, hits: np.ndarray, config: CollisionCheckConfig) -> np.ndarray:
+    """The ranking ``order`` (K,) candidate indices, best first, with the candidates whose ``hits``
+    (N,) are at most ``config.max_hits`` moved ahead of the others (each group keeps its order):
+    the free candidates are tried first, and when none is free the ranking is still there."""
+    order = np.asarray(order, np.int64)
+    free = np.asarray(hits)[order] <= config.max_hits
+    return np.concatenate([order[free], order[~free]])
