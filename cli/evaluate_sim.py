@@ -47,6 +47,8 @@ class EvaluateSimArgs:
     """Skip labelling every candidate of every state (no ceilings, no vertical_fails_share)."""
     collision_check: bool = False
     """Both arms of the model try first the candidates whose gripper, on that arm's approach, hits nothing seen in the depth (model.collision)."""
+    turn_approach: bool = False
+    """With --collision-check: a predicted approach that hits something is turned about the stroke until it is free (6-DoF arm)."""
     rows: Path | None = None
     """Append every heap's per-attempt rows to this JSON-lines file; a run given an existing file resumes it."""
     pick_log: Path | None = None
@@ -102,6 +104,7 @@ def main(argv: list[str]) -> int:
     config = EvaluateConfig(
         parts=tuple(args.parts), heaps=args.heaps, max_failures=args.max_failures, max_attempts=args.max_attempts,
         seed=args.seed, workers=args.workers, ceilings=not args.no_ceilings, collision_check=args.collision_check,
+        turn_approach=args.turn_approach,
     )  # fmt: skip
     result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows, pick_log=args.pick_log)
     if args.json:

@@ -34,8 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from model.approach import gripper_poses
 from model.gripper import Gripper
 from store.errors import ConfigError
+
+#: samples looked up at once by :func:`observed_hits` (poses x grid pixels; bounds its memory)
+HITS_CHUNK_SAMPLES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,12 @@ class CollisionCheckConfig:
     """Sampled pixels whose point lies inside the volume that are still tolerated (stereo specks)."""
     grid_px: int = 64
     """Pixels sampled per side of each candidate's image box."""
+    turn_step_deg: float = 10.0
+    """:func:`turn_until_free`: the step by which an approach is turned about the stroke."""
+    max_turn_deg: float = 60.0
+    """:func:`turn_until_free`: how far an approach is turned at most, either way."""
+    max_tilt_deg: float = 60.0
+    """:func:`turn_until_free`: turned approaches tilted more than this from the camera's view axis are not used."""
 
     def __post_init__(self) -> None:
         for key in ("clearance_m", "insertion_m", "palm_thickness_m", "margin_m"):
@@ -66,6 +76,11 @@ class CollisionCheckConfig:
             raise ConfigError(f"collision check: max_hits must be >= 0, got {self.max_hits}")
         if self.grid_px < 2:
             raise ConfigError(f"collision check: grid_px must be at least 2, got {self.grid_px}")
+        if not (self.turn_step_deg > 0 and 0 <= self.max_turn_deg <= 180 and 0 < self.max_tilt_deg <= 90):
+            raise ConfigError(
+                "collision check: need turn_step_deg > 0, 0 <= max_turn_deg <= 180 and 0 < max_tilt_deg <= 90, got "
+                f"{self.turn_step_deg}, {self.max_turn_deg}, {self.max_tilt_deg}"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -134,9 +149,18 @@ def observed_hits(
     """
     T = np.asarray(T_camera_gripper, np.float64).reshape(-1, 4, 4)
     n = len(T)
-    if n == 0:
-        return np.zeros(0, np.int64)
     width = np.asarray(width_m, np.float64).reshape(n)
+    chunk = max(1, HITS_CHUNK_SAMPLES // config.grid_px**2)
+    out = [
+        _hits(point_map, camera, T[i : i + chunk], width[i : i + chunk], gripper, config) for i in range(0, n, chunk)
+    ]
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
+def _hits(point_map: np.ndarray, camera: Any, T: np.ndarray, width: np.ndarray, gripper: Gripper,
+          config: CollisionCheckConfig) -> np.ndarray:  # fmt: skip
+    """:func:`observed_hits` of one batch of poses, all at once."""
+    n = len(T)
     h, w = point_map.shape[:2]
     corners = volume_corners(T, width, gripper, config)
     corners[..., 2] = np.maximum(corners[..., 2], 1e-3)  # a box reaching behind the camera: clip it
@@ -169,3 +193,52 @@ def free_first(order: np.ndarray, hits: np.ndarray, config: CollisionCheckConfig
     order = np.asarray(order, np.int64)
     free = np.asarray(hits)[order] <= config.max_hits
     return np.concatenate([order[free], order[~free]])
+
+
+def turned_approaches(v: np.ndarray, closing: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+    """(N, K, 3) each approach vector ``v`` (N, 3) turned about its stroke ``closing`` (N, 3, unit)
+    by each of ``angles_rad`` (K,) (Rodrigues' formula; a ``v`` perpendicular to the stroke stays so)."""
+    k = np.asarray(closing, np.float64)[:, None, :]
+    v = np.asarray(v, np.float64)[:, None, :]
+    a = np.asarray(angles_rad, np.float64)[None, :, None]
+    cross = np.cross(k, v)
+    along = np.sum(k * v, axis=-1, keepdims=True) * k
+    return v * np.cos(a) + cross * np.sin(a) + along * (1 - np.cos(a))
+
+
+def turn_until_free(
+    point_map: np.ndarray,
+    camera: Any,
+    center_m: np.ndarray,
+    closing: np.ndarray,
+    v: np.ndarray,
+    width_m: np.ndarray,
+    gripper: Gripper,
+    config: CollisionCheckConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The approach nearest to each predicted one that hits nothing seen in the depth.
+
+    Each approach vector ``v`` (N, 3, camera frame, against the approach direction, as
+    :mod:`model.approach`) is turned about its stroke ``closing`` (N, 3) by 0, +-step, +-2 step, ...
+    up to ``max_turn_deg``, leaving out directions tilted more than ``max_tilt_deg`` from the view
+    axis or pointing away from the camera; of these the least turned one with at most ``max_hits``
+    is kept (none free: the one with the fewest hits, the least turned among equals).
+    center_m: (N, 3) grasp centres; width_m: (N,).  ->  (v (N, 3), hits (N,) int) for the kept ones.
+    """
+    n = len(v)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    steps = np.arange(1, int(config.max_turn_deg // config.turn_step_deg) + 1) * config.turn_step_deg
+    angles = np.radians(np.concatenate([[0.0], np.stack([steps, -steps], axis=1).ravel()]))  # least turned first
+    fan = turned_approaches(v, closing, angles)  # (N, K, 3)
+    k = len(angles)
+    length = np.linalg.norm(fan, axis=-1)
+    tilt_ok = -fan[..., 2] >= length * np.cos(np.radians(config.max_tilt_deg))
+    tilt_ok[:, 0] = True  # the prediction itself is always looked at
+    T = gripper_poses(np.repeat(center_m, k, axis=0), np.repeat(closing, k, axis=0), fan.reshape(-1, 3))
+    hits = observed_hits(point_map, camera, T, np.repeat(width_m, k), gripper, config).reshape(n, k)
+    cost = np.where(hits <= config.max_hits, 0, 1 + hits)  # every free direction ties at 0
+    cost = np.where(tilt_ok, cost, np.iinfo(np.int64).max)
+    best = np.argmin(cost, axis=1)  # the first (least turned) of the cheapest
+    rows = np.arange(n)
+    return fan[rows, best], hits[rows, best]

@@ -60,6 +60,8 @@ from store.errors import ConfigError
 
 #: the four procedural parts of sim.parts (two small, two wide)
 PARTS = ("tee", "bracket", "flange", "channel")
+#: with ``turn_approach``: how many of a state's best-scored candidates get their approach turned
+TURN_TOP = 40
 #: arms judged on every attempt: the model's pick (two approaches) and the baselines
 BASELINES = ("random", "topmost", "analytic")
 ARMS = ("six_dof", "four_dof", *BASELINES)
@@ -88,6 +90,7 @@ class EvaluateConfig:
     ceilings: bool = True
     bootstrap: int = 2000
     collision_check: bool = False
+    turn_approach: bool = False
 
     def __post_init__(self) -> None:
         if not self.parts:
@@ -95,6 +98,8 @@ class EvaluateConfig:
         for key in ("heaps", "max_failures", "workers", "max_candidates", "bootstrap"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"evaluate: {key} must be >= 1, got {getattr(self, key)}")
+        if self.turn_approach and not self.collision_check:
+            raise ConfigError("evaluate: turn_approach needs collision_check (the turn looks for a free approach)")
         if self.max_attempts < 0:
             raise ConfigError(f"evaluate: max_attempts must be >= 0, got {self.max_attempts}")
         if not 1 <= self.count_min <= self.count_max:
@@ -108,8 +113,9 @@ class EvaluateConfig:
     def run_key(self) -> dict[str, Any]:
         """What a resumed run must share with the rows file (heaps and workers may differ)."""
         key = {k: v for k, v in self.to_dict().items() if k not in ("heaps", "workers", "bootstrap")}
-        if not self.collision_check:  # rows files written before the check existed resume as they were
-            del key["collision_check"]
+        for name in ("collision_check", "turn_approach"):  # rows files written before these existed resume
+            if not getattr(self, name):
+                del key[name]
         return key
 
 
@@ -242,6 +248,15 @@ class HeapRun:
                                candidates.width_m, self.gripper, check)
             for arm, v in (("six", v6), ("four", v4))
         }  # fmt: skip
+        if self.config.turn_approach:
+            from model.collision import turn_until_free
+
+            top = order[:TURN_TOP]
+            turned, hits_turned = turn_until_free(point_map, scene.camera, centre[top], candidates.closing_m[top],
+                                                  v6[top], candidates.width_m[top], self.gripper, check)  # fmt: skip
+            row["turned"] = int((np.linalg.norm(turned - v6[top], axis=1) > 1e-9).sum())
+            v6 = v6.copy()
+            v6[top], hits["six"][top] = turned, hits_turned
         row["observed_free"] = {arm: int((h <= check.max_hits).sum()) for arm, h in hits.items()}
         return {
             "six_order": free_first(order, hits["six"], check),

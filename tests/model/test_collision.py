@@ -10,7 +10,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from model.approach import gripper_poses
-from model.collision import CollisionCheckConfig, free_first, in_swept_volume, observed_hits
+from model.collision import (
+    CollisionCheckConfig,
+    free_first,
+    in_swept_volume,
+    observed_hits,
+    turn_until_free,
+    turned_approaches,
+)
 from model.gripper import Gripper
 from store.errors import ConfigError
 from tests.model.synthetic import camera, scene_from_depth
@@ -149,3 +156,46 @@ def test_free_first_keeps_each_groups_order():
 def test_a_bad_setting_is_refused_by_name(field, value):
     with pytest.raises(ConfigError, match=field):
         CollisionCheckConfig(**{field: value})
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_turning_keeps_length_and_stroke_and_turns_by_the_angle_asked(seed):
+    rng = np.random.default_rng(seed)
+    closing = rng.normal(size=(5, 3))
+    closing /= np.linalg.norm(closing, axis=1, keepdims=True)
+    v = np.cross(closing, rng.normal(size=(5, 3)))  # perpendicular to the stroke
+    angles = rng.uniform(-np.pi, np.pi, 4)
+    fan = turned_approaches(v, closing, angles)
+    assert np.allclose(np.linalg.norm(fan, axis=-1), np.linalg.norm(v, axis=1)[:, None])
+    assert np.allclose(np.sum(fan * closing[:, None], axis=-1), 0, atol=1e-9)
+    cos = np.sum(fan * v[:, None], axis=-1) / np.sum(v * v, axis=1)[:, None]
+    assert np.allclose(cos, np.cos(angles)[None], atol=1e-9)
+
+
+def test_a_blocked_approach_is_turned_the_least_that_frees_it():
+    depth = depth_with_pillar(0.0, 0.90)  # a post 8 cm above the grasp, straight over it
+    free_v, free_hits = turn_until_free(
+        scene_from_depth(depth, CAM).point_map(), CAM, CENTRE, CLOSING, DOWN, WIDTH, GRIPPER, CHECK
+    )
+    blocked = hits_over(depth, gripper_poses(CENTRE, CLOSING, DOWN))[0]
+    tilt = np.degrees(np.arccos(-free_v[0, 2] / np.linalg.norm(free_v[0])))
+    assert blocked > CHECK.max_hits and free_hits[0] <= CHECK.max_hits
+    assert abs(free_v[0] @ CLOSING[0]) < 1e-9 and 0 < tilt <= CHECK.max_tilt_deg
+    for smaller in np.arange(CHECK.turn_step_deg, tilt - 1e-6, CHECK.turn_step_deg):  # every smaller turn is blocked
+        for sign in (1, -1):
+            v = turned_approaches(DOWN, CLOSING, np.radians([sign * smaller]))[:, 0]
+            assert hits_over(depth, gripper_poses(CENTRE, CLOSING, v))[0] > CHECK.max_hits
+
+
+def test_a_free_approach_is_kept_and_with_nothing_free_the_fewest_hits_win():
+    floor = scene_from_depth(np.full((CAM.height, CAM.width), FLOOR_M), CAM).point_map()
+    v, hits = turn_until_free(floor, CAM, CENTRE, CLOSING, DOWN, WIDTH, GRIPPER, CHECK)
+    assert np.allclose(v, DOWN) and hits[0] == 0
+    wall = scene_from_depth(np.full((CAM.height, CAM.width), 0.97), CAM).point_map()  # everything is in the way
+    never = CollisionCheckConfig(max_turn_deg=30.0)
+    v, hits = turn_until_free(wall, CAM, CENTRE, CLOSING, DOWN, WIDTH, GRIPPER, never)
+    fan = turned_approaches(DOWN, CLOSING, np.radians([0, 10, -10, 20, -20, 30, -30]))[0]
+    every = hits_over(np.full((CAM.height, CAM.width), 0.97), gripper_poses(np.repeat(CENTRE, 7, 0),
+                      np.repeat(CLOSING, 7, 0), fan), np.repeat(WIDTH, 7))  # fmt: skip
+    assert hits[0] == every.min() > never.max_hits

@@ -219,3 +219,11 @@ def test_approach_error_summary_gives_mean_and_p90_overall_and_where_the_analyti
     collided = out["where_analytic_collides"]
     assert collided["count"] == 3 and collided["model"]["mean"] == 3.0 and collided["analytic"]["mean"] == 20.0
     assert approach_error_summary([]) is None
+
+
+def test_turning_the_approach_without_the_check_is_refused():
+    from store.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="turn_approach needs collision_check"):
+        EvaluateConfig(turn_approach=True)
+    assert "turn_approach" not in EvaluateConfig().run_key()  # older rows files still resume
