@@ -5,9 +5,15 @@ head, runs the pose decoder on the best K, lifts each heatmap peak to a 3D appro
 the K grasps as 6-DoF poses. ``--json`` prints one object::
 
     {"path", "scene_id", "model", "gripper", "candidates": N, "roi", "guards", "seconds": {"read", "sample", "score", "approach"},
+     "collision_check",
      "grasps": [{"rank", "candidate" (16 hex id), "score", "T_camera_gripper" (4x4, camera frame, m),
                  "approach" (unit, the direction the gripper moves in), "closing" (unit),
-                 "width_m", "center_m", "center_uv", "dot_uv", "angle_rad", "tilt_deg"}, ...]}
+                 "width_m", "center_m", "center_uv", "dot_uv", "angle_rad", "tilt_deg",
+                 "observed_hits" (with --collision-check)}, ...]}
+
+``--collision-check`` lists first, of the 40 best-scored candidates, those whose gripper (fingers
+and palm swept along the predicted approach) has no point of the depth inside it
+(:mod:`model.collision`), each group in score order; ``observed_hits`` counts the sampled points.
 
 ``guards`` reports the real-depth guards (:mod:`model.guards`, on by default: the working depth
 range, estimated from the scene's support plane unless ``--depth-min-m`` / ``--depth-max-m`` give
@@ -36,6 +42,7 @@ import tyro
 
 from cli.sample import RoiArgs
 from cli.scene_args import SceneArgs
+from model.collision import CollisionCheckConfig
 from model.guards import GuardConfig, guard_line
 from store.errors import ConfigError
 from store.write import atomic_file
@@ -72,6 +79,10 @@ class PredictArgs:
     roi: Annotated[RoiArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=RoiArgs)
     guards: GuardConfig = field(default_factory=GuardConfig)
     """Real-depth guards (model.guards): working volume, narrow / tilted candidates, approach tilt."""
+    collision_check: bool = False
+    """Of the 40 best, list first the grasps whose gripper on its approach hits nothing seen in the depth (model.collision)."""
+    check: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
+    """The collision check's volume and tolerance (--check.margin-m, --check.max-hits, ...)."""
 
 
 def predict(args: PredictArgs) -> dict[str, Any]:
@@ -103,7 +114,9 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     if roi is None and args.bin_from_ground_truth:
         roi = _bin_roi_from_ground_truth(args.path)
         roi_source = "ground-truth bin" if roi is not None else None
-    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi, guards=args.guards)
+    check = args.check if args.collision_check else None
+    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi, guards=args.guards,
+                           collision_check=check)  # fmt: skip
     grasps = ranked.to_json()
     for row, approach in zip(grasps, ranked.approach.approach, strict=True):
         row["tilt_deg"] = round(float(np.degrees(np.arccos(np.clip(approach[2], -1.0, 1.0)))), 2)
@@ -115,6 +128,7 @@ def predict(args: PredictArgs) -> dict[str, Any]:
         "candidates": len(ranked.candidates),
         "roi": roi_source,
         "guards": ranked.guards.to_dict() if ranked.guards is not None else None,
+        "collision_check": check.to_dict() if check is not None else None,
         "seconds": {"read": round(read_s, 4), **{k: round(v, 4) for k, v in ranked.seconds.items()}},
         "grasps": grasps,
     }

@@ -41,6 +41,7 @@ from model.approach import (
     lift_orthographic_dot,
 )
 from model.checkpoint import Checkpoint, load_checkpoint
+from model.collision import CollisionCheckConfig, free_first, observed_hits
 from model.crops import CropConfig, Crops, apply_affines, extract_crops
 from model.device import pick_device
 from model.gripper import Gripper
@@ -260,6 +261,8 @@ class RankedGrasps:
     approach: Approach
     seconds: dict[str, float]
     guards: GuardReport | None = None
+    observed_hits: np.ndarray | None = None
+    """(K,) with the collision check: observed points in each grasp's swept gripper (:mod:`model.collision`)."""
 
     def __len__(self) -> int:
         return len(self.approach.index)
@@ -287,8 +290,13 @@ class RankedGrasps:
                     "dot_uv": np.round(a.dot_uv[rank], 2).tolist(),
                     "angle_rad": round(float(c.angle_rad[k]), 6),
                 }
+                | ({} if self.observed_hits is None else {"observed_hits": int(self.observed_hits[rank])})
             )
         return rows
+
+
+#: with a collision check, how many of the best-scored candidates :func:`predict_scene` looks at
+CHECK_POOL = 40
 
 
 def rank(scores: np.ndarray, top_k: int) -> np.ndarray:
@@ -308,9 +316,14 @@ def predict_scene(
     candidates: Candidates | None = None,
     roi: Any = None,
     guards: GuardConfig | None = None,
+    collision_check: CollisionCheckConfig | None = None,
 ) -> RankedGrasps:
     """Scene -> ranked 6-DoF grasps: sample (unless ``candidates`` are given), crop, score all,
     decode the approach of the ``top_k`` best, lift to ``T_camera_gripper``.
+
+    collision_check: of the :data:`CHECK_POOL` best (at least ``top_k``), the grasps whose gripper
+    on its predicted approach hits nothing seen in the depth come first (:mod:`model.collision`;
+    ``RankedGrasps.observed_hits``), None: rank by score alone.
 
     sampler_config: a :class:`model.sampling.SamplerConfig` (None: its defaults); roi: an
     optional :class:`model.sampling.RegionOfInterest` (e.g. the inside of the bin); guards: the
@@ -333,8 +346,19 @@ def predict_scene(
     scores, crops = score_candidates(model, scene, candidates)
     t2 = time.perf_counter()
     seconds["score"] = t2 - t1
-    best = rank(scores, top_k)
     max_tilt = np.radians(guards.max_tilt_deg) if guards is not None and guards.enabled else None
+    hits = None
+    if collision_check is None:
+        best = rank(scores, top_k)
+    else:
+        pool = rank(scores, max(top_k, CHECK_POOL))
+        looked = approach_for(model, scene, candidates, pool, gripper, crops=crops, max_tilt_rad=max_tilt)
+        pool_hits = observed_hits(scene.point_map(), scene.camera, looked.T_camera_gripper,
+                                  candidates.width_m[pool], gripper, collision_check)  # fmt: skip
+        at = np.empty(len(candidates), np.int64)
+        at[pool] = pool_hits
+        best = free_first(pool, at, collision_check)[:top_k]
+        hits = at[best]
     approach = approach_for(model, scene, candidates, best, gripper, crops=crops, max_tilt_rad=max_tilt)
     seconds["approach"] = time.perf_counter() - t2
     if report is not None and approach.tilt_clamped is not None:
@@ -346,4 +370,5 @@ def predict_scene(
         approach=approach,
         seconds=seconds,
         guards=report,
+        observed_hits=hits,
     )

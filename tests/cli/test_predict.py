@@ -93,3 +93,19 @@ def test_a_scene_with_no_candidates_is_an_empty_result_exit_0(capsys, tmp_path):
     assert cv2.imread(str(preview)) is not None
     assert binpick(["predict", path, *region]) == 0
     assert "0 candidates" in capsys.readouterr().out
+
+
+def test_the_collision_check_lists_the_free_grasps_first_each_group_by_score(capsys):
+    scene = str(SAMPLE_SCENES / "bracket-00000.tif")
+    plain = _predict(capsys, scene, "--top", "40")
+    checked = _predict(capsys, scene, "--top", "40", "--collision-check", "--check.max-hits", "0")
+    assert plain["collision_check"] is None and "observed_hits" not in plain["grasps"][0]
+    assert checked["collision_check"]["max_hits"] == 0
+    hits = [g["observed_hits"] for g in checked["grasps"]]
+    free = [h == 0 for h in hits]
+    assert any(free) and not all(free), "the sample scene has both kinds among its 40 best"
+    assert free == sorted(free, reverse=True), "free grasps first"
+    for group in (True, False):
+        scores = [g["score"] for g, f in zip(checked["grasps"], free, strict=True) if f == group]
+        assert scores == sorted(scores, reverse=True)
+    assert {g["candidate"] for g in checked["grasps"]} == {g["candidate"] for g in plain["grasps"]}  # the same 40
