@@ -85,6 +85,8 @@ def table(name: str, row: dict[str, Any]) -> list[str]:
             f"  ceilings: 6-DoF {_pct(row['ceiling_six_dof'])}, 4-DoF {_pct(row['ceiling_four_dof'])} of {row['states']}"
             f" states; vertical_fails_share {_pct(row['vertical_fails_share'])}"
         )
+    if "chosen_feasible" in row:
+        lines.append(f"  the model's choice feasible with its best approach: {_pct(row['chosen_feasible'])} of attempts")
     return lines
 
 

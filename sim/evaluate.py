@@ -29,6 +29,9 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    approach (``ceiling_six_dof``) / straight down (``ceiling_four_dof``); and the counts behind
    ``vertical_fails_share`` (of the candidates feasible by the perpendicular route, the share
    whose straight-down approach fails: how often the paper's mechanism is present).
+   With ceilings, each attempt row also says whether the candidate chosen is feasible at all
+   (``chosen_feasible``: with its best approach, by the ground truth), and the summary gives the
+   share (what a perfect approach would reach: the choice's, stage 1's, part of the result).
 5. **Approach errors** (with ceilings, per state): for every candidate with a labelled approach
    (the most upward successful one perpendicular to the stroke), the angle between it and the
    model's predicted approach, the analytic direction (:func:`analytic_approach`) and the lift of
@@ -203,8 +206,10 @@ class HeapRun:
             "kind": "state", "part": self.part_name, "heap": self.heap_index, "state": state,
             "parts_in_bin": len(self.T_world_object), "candidates": len(candidates),
         }  # fmt: skip
+        feasible = None
         if self.config.ceilings:
             labels = labeller.label(candidates)
+            feasible = labels.feasible
             row.update(
                 ceiling_six_dof=bool(labels.feasible.any()),
                 ceiling_four_dof=bool(labels.feasible_4dof.any()),
@@ -222,7 +227,8 @@ class HeapRun:
             name = f"{self.part_name}-h{self.heap_index:03d}-s{state:03d}.tif"
             write_synth_scene(self.scene_dir / name, self.synth)
             row["scene_file"] = name
-        return {"row": row, "labeller": labeller, "candidates": candidates, "scores": scores, "crops": crops, **orders}
+        return {"row": row, "labeller": labeller, "candidates": candidates, "scores": scores, "crops": crops,
+                "feasible": feasible, **orders}  # fmt: skip
 
     def _model_orders(self, candidates: Any, scores: np.ndarray, crops: Any, row: dict[str, Any]) -> dict[str, Any]:
         """The order each arm of the model tries the candidates in: ``six_order`` / ``four_order``
@@ -369,6 +375,8 @@ class HeapRun:
                 }  # fmt: skip
                 if k4 != k:
                     row["candidate_four"] = id_to_hex(int(cands.ids[k4]))
+                if s.get("feasible") is not None:  # the chosen candidate with its best approach (the ceilings' labels)
+                    row["chosen_feasible"] = bool(s["feasible"][k])
                 for name in BASELINES:
                     order = orders[name]
                     if not order:  # none left, or it already succeeded on this state (not judged again)
@@ -564,6 +572,9 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
             out["vertical_fails_share"] = _rate(
                 sum(r["feasible_6dof"] for r in judged), sum(r["vertical_fails"] for r in judged)
             )
+        labelled = [r for r in attempts if "chosen_feasible" in r]
+        if labelled:  # what a perfect approach would reach: how often stage 1 chose a feasible candidate
+            out["chosen_feasible"] = _rate(len(labelled), sum(r["chosen_feasible"] for r in labelled))
         errors = approach_error_summary([r["approach_errors"] for r in states if "approach_errors" in r])
         if errors is not None:
             out["approach_error_deg"] = errors

@@ -221,6 +221,17 @@ def test_approach_error_summary_gives_mean_and_p90_overall_and_where_the_analyti
     assert approach_error_summary([]) is None
 
 
+def test_each_attempt_says_whether_the_chosen_candidate_is_feasible_at_all():
+    run, _, _ = _fake_run({(0, 1): True}, candidates=4)
+    fake_state = run._state
+    run._state = lambda k: {**fake_state(k), "feasible": np.array([False, True, True, False])}
+    rows = run.run()
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert [r["chosen_feasible"] for r in attempts][:2] == [False, True]  # candidates 0, then 1 on state 0
+    share = summarise(rows, {"tee": False})["tee"]["chosen_feasible"]
+    assert share == round(sum(r["chosen_feasible"] for r in attempts) / len(attempts), 4)
+
+
 def test_turning_the_approach_without_the_check_is_refused():
     from store.errors import ConfigError
 
