@@ -86,7 +86,9 @@ def table(name: str, row: dict[str, Any]) -> list[str]:
             f" states; vertical_fails_share {_pct(row['vertical_fails_share'])}"
         )
     if "chosen_feasible" in row:
-        lines.append(f"  the model's choice feasible with its best approach: {_pct(row['chosen_feasible'])} of attempts")
+        lines.append(
+            f"  the model's choice feasible with its best approach: {_pct(row['chosen_feasible'])} of attempts"
+        )
     return lines
 
 
