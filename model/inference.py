@@ -179,6 +179,20 @@ class Approach:
     T_camera_gripper: np.ndarray
     tilt_clamped: np.ndarray | None = None
 
+    def take(self, rows: np.ndarray) -> Approach:
+        """The approaches at positions ``rows`` (K',) of these K, in that order."""
+        r = np.asarray(rows, dtype=np.int64)
+        return Approach(
+            index=self.index[r],
+            heatmaps=self.heatmaps[r],
+            dot_crop=self.dot_crop[r],
+            dot_uv=self.dot_uv[r],
+            vector_m=self.vector_m[r],
+            approach=self.approach[r],
+            T_camera_gripper=self.T_camera_gripper[r],
+            tilt_clamped=None if self.tilt_clamped is None else self.tilt_clamped[r],
+        )
+
 
 def approach_for(
     model: GraspModel,
@@ -349,17 +363,15 @@ def predict_scene(
     max_tilt = np.radians(guards.max_tilt_deg) if guards is not None and guards.enabled else None
     hits = None
     if collision_check is None:
-        best = rank(scores, top_k)
+        approach = approach_for(model, scene, candidates, rank(scores, top_k), gripper, crops=crops,
+                                max_tilt_rad=max_tilt)  # fmt: skip
     else:
-        pool = rank(scores, max(top_k, CHECK_POOL))
-        looked = approach_for(model, scene, candidates, pool, gripper, crops=crops, max_tilt_rad=max_tilt)
-        pool_hits = observed_hits(scene.point_map(), scene.camera, looked.T_camera_gripper,
-                                  candidates.width_m[pool], gripper, collision_check)  # fmt: skip
-        at = np.empty(len(candidates), np.int64)
-        at[pool] = pool_hits
-        best = free_first(pool, at, collision_check)[:top_k]
-        hits = at[best]
-    approach = approach_for(model, scene, candidates, best, gripper, crops=crops, max_tilt_rad=max_tilt)
+        pool = approach_for(model, scene, candidates, rank(scores, max(top_k, CHECK_POOL)), gripper, crops=crops,
+                            max_tilt_rad=max_tilt)  # fmt: skip
+        pool_hits = observed_hits(scene.point_map(), scene.camera, pool.T_camera_gripper,
+                                  candidates.width_m[pool.index], gripper, collision_check)  # fmt: skip
+        rows = free_first(np.arange(len(pool.index)), pool_hits, collision_check)[:top_k]
+        approach, hits = pool.take(rows), pool_hits[rows]
     seconds["approach"] = time.perf_counter() - t2
     if report is not None and approach.tilt_clamped is not None:
         report.tilt_clamped = int(approach.tilt_clamped.sum())

@@ -206,6 +206,12 @@ class HeapRun:
             "kind": "state", "part": self.part_name, "heap": self.heap_index, "state": state,
             "parts_in_bin": len(self.T_world_object), "candidates": len(candidates),
         }  # fmt: skip
+        predicted = None  # every candidate's predicted approach, decoded once when the check needs them all
+        if self.config.collision_check and len(candidates):
+            from model.inference import approach_for
+
+            all_ = np.arange(len(candidates))
+            predicted = approach_for(self.model, scene, candidates, all_, self.gripper, crops=crops).vector_m
         feasible = None
         if self.config.ceilings:
             labels = labeller.label(candidates)
@@ -218,9 +224,9 @@ class HeapRun:
                 vertical_fails=int((labels.feasible_6dof & ~labels.feasible_4dof).sum()),
             )
             if crops is not None:
-                row["approach_errors"] = self._approach_errors(labeller, candidates, labels, crops)
+                row["approach_errors"] = self._approach_errors(labeller, candidates, labels, crops, predicted)
             self.timings["ceiling_s"] += time.perf_counter() - t1
-        orders = self._model_orders(candidates, scores, crops, row)
+        orders = self._model_orders(candidates, scores, predicted, row)
         if self.scene_dir is not None:
             from sim.synth import write_synth_scene
 
@@ -230,22 +236,24 @@ class HeapRun:
         return {"row": row, "labeller": labeller, "candidates": candidates, "scores": scores, "crops": crops,
                 "feasible": feasible, **orders}  # fmt: skip
 
-    def _model_orders(self, candidates: Any, scores: np.ndarray, crops: Any, row: dict[str, Any]) -> dict[str, Any]:
+    def _model_orders(
+        self, candidates: Any, scores: np.ndarray, predicted: np.ndarray | None, row: dict[str, Any]
+    ) -> dict[str, Any]:
         """The order each arm of the model tries the candidates in: ``six_order`` / ``four_order``
-        (K,) indices, best score first; with ``collision_check`` the candidates whose gripper hits
-        something seen in the depth on that arm's approach (the predicted one / straight down) go
-        after the others, ``approach_v`` (N, 3) is every candidate's predicted approach and the
-        state row counts the free ones."""
+        (K,) indices, best score first; with ``collision_check`` (``predicted``: (N, 3) every
+        candidate's predicted approach vector) the candidates whose gripper hits something seen in
+        the depth on that arm's approach (the predicted one / straight down) go after the others,
+        ``approach_v`` (N, 3) is the approach the 6-DoF arm uses (turned with ``turn_approach``)
+        and the state row counts the free ones."""
         order = np.argsort(-scores, kind="stable")
-        if not self.config.collision_check or len(candidates) == 0:
+        if predicted is None:
             return {"six_order": order, "four_order": order, "approach_v": None}
         from model.approach import four_dof_approach, gripper_poses
         from model.collision import CollisionCheckConfig, free_first, observed_hits
-        from model.inference import approach_for
 
         check = CollisionCheckConfig()
         scene = self.synth.scene
-        v6 = approach_for(self.model, scene, candidates, np.arange(len(candidates)), self.gripper, crops=crops).vector_m
+        v6 = predicted
         v4 = four_dof_approach(len(candidates), self.gripper.approach_length_m)
         centre = candidates.center_m.astype(np.float64)
         point_map = scene.point_map()
@@ -270,11 +278,14 @@ class HeapRun:
             "approach_v": v6,
         }
 
-    def _approach_errors(self, labeller: Any, candidates: Any, labels: Any, crops: Any) -> dict[str, list[float]]:
+    def _approach_errors(
+        self, labeller: Any, candidates: Any, labels: Any, crops: Any, predicted: np.ndarray | None = None
+    ) -> dict[str, list[float]]:
         """Angles (degrees, 0.01) between the labelled approach (the most upward successful one
         perpendicular to the stroke) of every candidate that has one and the model's, the analytic
         direction's and the crop-centre dot's; ``analytic_collides``: 1 where the analytic direction
-        hits something on the way in (by the ground truth), else 0."""
+        hits something on the way in (by the ground truth), else 0. ``predicted``: (N, 3) every
+        candidate's predicted approach when decoded already (else decoded here for those labelled)."""
         from model.inference import approach_for, lift_crop_dots
         from model.metrics import angle_between_deg
         from sim.labels import REASONS
@@ -285,7 +296,10 @@ class HeapRun:
         L = self.gripper.approach_length_m
         chosen = candidates.subset(index)
         truth = labels.approach_v[index]
-        predicted = approach_for(self.model, self.synth.scene, candidates, index, self.gripper, crops=crops).vector_m
+        if predicted is not None:  # every candidate's, decoded already
+            model_v = predicted[index]
+        else:
+            model_v = approach_for(self.model, self.synth.scene, candidates, index, self.gripper, crops=crops).vector_m
         analytic = analytic_approach(chosen, L)
         S = self.model.crop.size_px
         centre = np.full((len(index), 2), (S - 1) / 2.0)
@@ -296,7 +310,7 @@ class HeapRun:
         collides = np.asarray(verdict["reason"]) == REASONS.index("collision")
         return {
             name: np.round(angle_between_deg(v, truth), 2).tolist()
-            for name, v in (("model", predicted), ("analytic", analytic), ("center_dot", centre_v))
+            for name, v in (("model", model_v), ("analytic", analytic), ("center_dot", centre_v))
         } | {"analytic_collides": collides.astype(int).tolist()}
 
     def _judge(self, labeller: Any, candidates: Any, index: int, v: np.ndarray) -> tuple[bool, str, int]:

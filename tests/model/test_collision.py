@@ -32,11 +32,12 @@ DOWN = np.array([[0.0, 0.0, -GRIPPER.approach_length_m]])  # v points back up th
 WIDTH = np.array([0.02])
 
 
-def depth_with_pillar(x_m: float, top_m: float) -> np.ndarray:
-    """The floor at 1 m with a 6 x 8 mm pillar whose top, at depth ``top_m``, is centred at x = ``x_m``."""
+def depth_with_pillar(x_m: float, top_m: float, half_y_m: float = 0.004) -> np.ndarray:
+    """The floor at 1 m with a pillar 6 mm along x and ``2 half_y_m`` along y whose top, at depth
+    ``top_m``, is centred at x = ``x_m``, y = 0."""
     depth = np.full((CAM.height, CAM.width), FLOOR_M)
     u0, u1 = (CAM.fx * np.array([x_m - 0.003, x_m + 0.003]) / top_m + CAM.cx).astype(int)
-    v0, v1 = (CAM.fy * np.array([-0.004, 0.004]) / top_m + CAM.cy).astype(int)
+    v0, v1 = (CAM.fy * np.array([-half_y_m, half_y_m]) / top_m + CAM.cy).astype(int)
     depth[v0 : v1 + 1, u0 : u1 + 1] = top_m
     return depth
 
@@ -174,14 +175,14 @@ def test_turning_keeps_length_and_stroke_and_turns_by_the_angle_asked(seed):
 
 
 def test_a_blocked_approach_is_turned_the_least_that_frees_it():
-    depth = depth_with_pillar(0.0, 0.90)  # a post 8 cm above the grasp, straight over it
+    depth = depth_with_pillar(0.0, 0.90, half_y_m=0.012)  # a wall 8 cm above the grasp, across its stroke
     free_v, free_hits = turn_until_free(
         scene_from_depth(depth, CAM).point_map(), CAM, CENTRE, CLOSING, DOWN, WIDTH, GRIPPER, CHECK
     )
     blocked = hits_over(depth, gripper_poses(CENTRE, CLOSING, DOWN))[0]
     tilt = np.degrees(np.arccos(-free_v[0, 2] / np.linalg.norm(free_v[0])))
     assert blocked > CHECK.max_hits and free_hits[0] <= CHECK.max_hits
-    assert abs(free_v[0] @ CLOSING[0]) < 1e-9 and 0 < tilt <= CHECK.max_tilt_deg
+    assert abs(free_v[0] @ CLOSING[0]) < 1e-9 and 2 * CHECK.turn_step_deg - 1e-6 <= tilt <= CHECK.max_tilt_deg
     for smaller in np.arange(CHECK.turn_step_deg, tilt - 1e-6, CHECK.turn_step_deg):  # every smaller turn is blocked
         for sign in (1, -1):
             v = turned_approaches(DOWN, CLOSING, np.radians([sign * smaller]))[:, 0]
@@ -199,3 +200,12 @@ def test_a_free_approach_is_kept_and_with_nothing_free_the_fewest_hits_win():
     every = hits_over(np.full((CAM.height, CAM.width), 0.97), gripper_poses(np.repeat(CENTRE, 7, 0),
                       np.repeat(CLOSING, 7, 0), fan), np.repeat(WIDTH, 7))  # fmt: skip
     assert hits[0] == every.min() > never.max_hits
+
+
+def test_a_box_sampled_more_finely_than_its_pixels_counts_each_pixel_once():
+    depth = depth_with_pillar(0.019, 0.95)  # where the right finger comes down
+    pillar_px = int((depth < FLOOR_M).sum())
+    fine = CollisionCheckConfig(grid_px=512)  # the box is ~110 x 25 px: rows and columns repeat
+    T = gripper_poses(CENTRE, CLOSING, DOWN)
+    hits = observed_hits(scene_from_depth(depth, CAM).point_map(), CAM, T, WIDTH, GRIPPER, fine)[0]
+    assert CHECK.max_hits < hits <= pillar_px
