@@ -12,12 +12,13 @@ without it, one table per part.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import tyro
 
+from model.collision import CollisionCheckConfig
 from store.errors import ConfigError
 
 
@@ -49,6 +50,14 @@ class EvaluateSimArgs:
     """Both arms of the model try first the candidates whose gripper, on that arm's approach, hits nothing seen in the depth (model.collision)."""
     turn_approach: bool = False
     """With --collision-check: a predicted approach that hits something is turned about the stroke until it is free (6-DoF arm)."""
+    vertical_fallback: bool = False
+    """With --collision-check: where the predicted approach hits something seen in the depth and straight down does not, the 6-DoF arm comes straight down."""
+    shake_when_blocked: bool = False
+    """With --collision-check: when the 6-DoF arm has no candidate left that the check finds free, shake the bin (MuJoCo) and capture again instead of trying one it sees collide."""
+    max_shakes: int = 2
+    """With --shake-when-blocked: shakes in a row without a pick before the heap ends (stop "blocked")."""
+    check: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
+    """With --collision-check: its volume and tolerance (--check.tip-clearance-m, --check.max-hits, ...)."""
     rows: Path | None = None
     """Append every heap's per-attempt rows to this JSON-lines file; a run given an existing file resumes it."""
     pick_log: Path | None = None
@@ -80,6 +89,12 @@ def table(name: str, row: dict[str, Any]) -> list[str]:
         lines.append(
             f"  clearance: {_pct(c['parts_removed_share'])} of the parts removed, {c['picks_per_heap']} picks per heap"
         )
+        if "shakes" in c:
+            lines.append(
+                f"  shakes: {c['shakes']} ({c['shakes_per_pick']} per pick), {c['shakes_with_four_free']} while the"
+                f" 4-DoF arm had a free candidate; 4-DoF judged on {row.get('four_dof_attempts', row['attempts'])}"
+                " attempts"
+            )
     if "ceiling_six_dof" in row:
         lines.append(
             f"  ceilings: 6-DoF {_pct(row['ceiling_six_dof'])}, 4-DoF {_pct(row['ceiling_four_dof'])} of {row['states']}"
@@ -109,6 +124,8 @@ def main(argv: list[str]) -> int:
         parts=tuple(args.parts), heaps=args.heaps, max_failures=args.max_failures, max_attempts=args.max_attempts,
         seed=args.seed, workers=args.workers, ceilings=not args.no_ceilings, collision_check=args.collision_check,
         turn_approach=args.turn_approach,
+        vertical_fallback=args.vertical_fallback, shake_when_blocked=args.shake_when_blocked,
+        max_shakes=args.max_shakes, check=args.check,
     )  # fmt: skip
     result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows, pick_log=args.pick_log)
     if args.json:

@@ -81,6 +81,8 @@ class PredictArgs:
     """Real-depth guards (model.guards): working volume, narrow / tilted candidates, approach tilt."""
     collision_check: bool = False
     """Of the 40 best, list first the grasps whose gripper on its approach hits nothing seen in the depth (model.collision)."""
+    vertical_fallback: bool = False
+    """With --collision-check: a grasp whose predicted approach hits something seen and whose straight-down approach does not comes straight down ("vertical_fallback" per grasp)."""
     check: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
     """The collision check's volume and tolerance (--check.margin-m, --check.max-hits, ...)."""
 
@@ -114,9 +116,11 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     if roi is None and args.bin_from_ground_truth:
         roi = _bin_roi_from_ground_truth(args.path)
         roi_source = "ground-truth bin" if roi is not None else None
+    if args.vertical_fallback and not args.collision_check:
+        raise ConfigError("--vertical-fallback needs --collision-check (it falls back where the check finds a block)")
     check = args.check if args.collision_check else None
     ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi, guards=args.guards,
-                           collision_check=check)  # fmt: skip
+                           collision_check=check, vertical_fallback=args.vertical_fallback)  # fmt: skip
     grasps = ranked.to_json()
     for row, approach in zip(grasps, ranked.approach.approach, strict=True):
         row["tilt_deg"] = round(float(np.degrees(np.arccos(np.clip(approach[2], -1.0, 1.0)))), 2)

@@ -15,7 +15,8 @@ direction (the way the gripper moves in), x the closing direction, y = z x x. Th
   ``insertion_m`` past the centre back ``finger_depth_m``;
 - the palm behind them: ``palm_width_m`` along x, ``finger_width_m`` along y, ``palm_thickness_m``
   along z;
-- both swept back along the approach by ``approach_length_m`` (the approach stroke).
+- both swept back along the approach by ``approach_length_m`` (the approach stroke);
+- every face moved out by ``margin_m``, the fingertips' face by ``tip_clearance_m`` more.
 
 This is the volume the simulated ground truth checks (:mod:`sim.labels`), read here from what the
 camera sees instead of from the true solids, so it misses what is hidden (under an overhang, in a
@@ -56,6 +57,11 @@ class CollisionCheckConfig:
     margin_m: float = 0.003
     """How much every face of the volume is moved outwards (towards the part grasped too): room for
     depth noise and for the pose's own error."""
+    tip_clearance_m: float = 0.003
+    """How much further the fingertips' face alone is moved, on top of ``margin_m``: free space
+    required under the tips. A part hidden under the one grasped shows in the depth only as a
+    surface a few millimetres below the tips (the fingertip collisions the check missed most,
+    flange and tee); 3 mm chosen on heaps of other seeds than the held-out ones (README)."""
     max_hits: int = 0
     """Sampled pixels whose point lies inside the volume that are still tolerated (stereo specks)."""
     grid_px: int = 64
@@ -68,7 +74,7 @@ class CollisionCheckConfig:
     """:func:`turn_until_free`: turned approaches tilted more than this from the camera's view axis are not used."""
 
     def __post_init__(self) -> None:
-        for key in ("clearance_m", "insertion_m", "palm_thickness_m", "margin_m"):
+        for key in ("clearance_m", "insertion_m", "palm_thickness_m", "margin_m", "tip_clearance_m"):
             value = getattr(self, key)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError(f"collision check: {key} must be a length >= 0, got {value!r}")
@@ -97,7 +103,7 @@ def _extents(width_m: np.ndarray, gripper: Gripper, config: CollisionCheckConfig
     return {
         "inner": np.maximum(inner - m, 0.0),
         "outer": inner + gripper.finger_thickness_m + m,
-        "tip": tip + m,
+        "tip": tip + m + config.tip_clearance_m,
         "base": base + m,
         "finger_start": base - gripper.approach_length_m - m,
         "start": base - config.palm_thickness_m - gripper.approach_length_m - m,

@@ -23,7 +23,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ from model.approach import (
     approach_from_crop_dot,
     clamp_tilt,
     decode_dots,
+    four_dof_approach,
     gripper_poses,
     heatmap_probabilities,
     lift_orthographic_dot,
@@ -167,7 +168,9 @@ class Approach:
     vector_m: (K, 3) the approach pose vector v (grasp centre -> tip, length L, pointing back
     towards where the gripper comes from); approach: (K, 3) unit direction the gripper moves in
     (= -v / |v|, the gripper frame's z); T_camera_gripper: (K, 4, 4); tilt_clamped: (K,) bool,
-    approaches the tilt guard turned back (None: no guard).
+    approaches the tilt guard turned back (None: no guard); vertical: (K,) bool, approaches
+    replaced by straight down (:meth:`straight_down`; heatmaps and dots stay the decoder's; None:
+    none was).
     """
 
     index: np.ndarray
@@ -178,6 +181,7 @@ class Approach:
     approach: np.ndarray
     T_camera_gripper: np.ndarray
     tilt_clamped: np.ndarray | None = None
+    vertical: np.ndarray | None = None
 
     def take(self, rows: np.ndarray) -> Approach:
         """The approaches at positions ``rows`` (K',) of these K, in that order."""
@@ -191,6 +195,20 @@ class Approach:
             approach=self.approach[r],
             T_camera_gripper=self.T_camera_gripper[r],
             tilt_clamped=None if self.tilt_clamped is None else self.tilt_clamped[r],
+            vertical=None if self.vertical is None else self.vertical[r],
+        )
+
+    def straight_down(self, rows: np.ndarray, vector_m: np.ndarray, T_camera_gripper: np.ndarray) -> Approach:
+        """These approaches with those at ``rows`` (K,) bool replaced by straight down the camera
+        axis: ``vector_m`` (K, 3) and ``T_camera_gripper`` (K, 4, 4) the straight-down ones of all K."""
+        m = np.asarray(rows, bool)
+        v = np.where(m[:, None], vector_m, self.vector_m)
+        return replace(
+            self,
+            vector_m=v,
+            approach=np.where(m[:, None], -vector_m / np.linalg.norm(vector_m, axis=1, keepdims=True), self.approach),
+            T_camera_gripper=np.where(m[:, None, None], T_camera_gripper, self.T_camera_gripper),
+            vertical=m | (False if self.vertical is None else self.vertical),
         )
 
 
@@ -305,6 +323,7 @@ class RankedGrasps:
                     "angle_rad": round(float(c.angle_rad[k]), 6),
                 }
                 | ({} if self.observed_hits is None else {"observed_hits": int(self.observed_hits[rank])})
+                | ({} if a.vertical is None else {"vertical_fallback": bool(a.vertical[rank])})
             )
         return rows
 
@@ -331,13 +350,16 @@ def predict_scene(
     roi: Any = None,
     guards: GuardConfig | None = None,
     collision_check: CollisionCheckConfig | None = None,
+    vertical_fallback: bool = False,
 ) -> RankedGrasps:
     """Scene -> ranked 6-DoF grasps: sample (unless ``candidates`` are given), crop, score all,
     decode the approach of the ``top_k`` best, lift to ``T_camera_gripper``.
 
     collision_check: of the :data:`CHECK_POOL` best (at least ``top_k``), the grasps whose gripper
     on its predicted approach hits nothing seen in the depth come first (:mod:`model.collision`;
-    ``RankedGrasps.observed_hits``), None: rank by score alone.
+    ``RankedGrasps.observed_hits``), None: rank by score alone. vertical_fallback (with the check):
+    a grasp whose predicted approach hits something seen and whose approach straight down does
+    not comes straight down (``Approach.vertical``).
 
     sampler_config: a :class:`model.sampling.SamplerConfig` (None: its defaults); roi: an
     optional :class:`model.sampling.RegionOfInterest` (e.g. the inside of the bin); guards: the
@@ -368,8 +390,16 @@ def predict_scene(
     else:
         pool = approach_for(model, scene, candidates, rank(scores, max(top_k, CHECK_POOL)), gripper, crops=crops,
                             max_tilt_rad=max_tilt)  # fmt: skip
-        pool_hits = observed_hits(scene.point_map(), scene.camera, pool.T_camera_gripper,
-                                  candidates.width_m[pool.index], gripper, collision_check)  # fmt: skip
+        point_map, widths = scene.point_map(), candidates.width_m[pool.index]
+        pool_hits = observed_hits(point_map, scene.camera, pool.T_camera_gripper, widths, gripper, collision_check)
+        if vertical_fallback:
+            down = four_dof_approach(len(pool.index), gripper.approach_length_m)
+            T_down = gripper_poses(candidates.center_m[pool.index].astype(np.float64),
+                                   candidates.closing_m[pool.index], down)  # fmt: skip
+            hits_down = observed_hits(point_map, scene.camera, T_down, widths, gripper, collision_check)
+            blocked = (pool_hits > collision_check.max_hits) & (hits_down <= collision_check.max_hits)
+            pool = pool.straight_down(blocked, down, T_down)
+            pool_hits = np.where(blocked, hits_down, pool_hits)
         rows = free_first(np.arange(len(pool.index)), pool_hits, collision_check)[:top_k]
         approach, hits = pool.take(rows), pool_hits[rows]
     seconds["approach"] = time.perf_counter() - t2

@@ -18,12 +18,20 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    (:func:`analytic_approach`). With ``collision_check`` each arm of the model tries first the
    candidates whose gripper, on that arm's approach, hits nothing seen in the depth
    (:mod:`model.collision`); the 4-DoF arm then walks an order of its own, so an attempt pairs
-   the two arms on the same state but not always on the same candidate.
+   the two arms on the same state but not always on the same candidate. With
+   ``vertical_fallback`` the 6-DoF arm comes straight down where only its predicted approach is
+   blocked in the depth.
 3. **The 6-DoF arm drives the heap.** After its success the picked part is removed, the rest
    settles again in MuJoCo (:func:`sim.heap.settle_from`) and the new state is captured (a new
    render, new noise). After its failure the failed candidate is excluded from that state and the
    next attempt is made on the same state. A heap ends when the bin is empty, after
    ``max_failures`` consecutive failures, when no candidate is left, or after ``max_attempts``.
+   With ``shake_when_blocked`` the 6-DoF arm never tries a candidate the check finds blocked: when
+   none free is left on a state the bin is shaken and captured again (a new state, no attempt),
+   and ``max_shakes`` shakes in a row without a pick end the heap (``blocked``); the 4-DoF arm is
+   judged on the 6-DoF arm's attempts only, so a shake while it still had a free candidate
+   (``four_free_left`` in the state row, ``shakes_with_four_free`` in the summary) costs it a
+   chance it would have had.
 4. **Ceilings** (per state, from the ground-truth labels of every sampled candidate,
    :meth:`sim.labels.SceneLabeller.label`): is there any candidate that succeeds with its best
    approach (``ceiling_six_dof``) / straight down (``ceiling_four_dof``); and the counts behind
@@ -52,12 +60,13 @@ from __future__ import annotations
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from model.collision import CollisionCheckConfig
 from model.gripper import Gripper
 from store.errors import ConfigError
 
@@ -79,7 +88,14 @@ class EvaluateConfig:
     sampler's cap; ceilings: label every candidate of every state (the ceilings and
     ``vertical_fails_share``; about a second per state); bootstrap: resamples of the intervals;
     collision_check: both arms of the model try first the candidates whose gripper, on the arm's
-    approach, hits nothing seen in the depth (:mod:`model.collision`, its default settings)."""
+    approach, hits nothing seen in the depth (:mod:`model.collision`, with ``check``'s settings);
+    vertical_fallback (with the check): where the predicted approach hits something seen and the
+    approach straight down does not, the 6-DoF arm comes straight down; shake_when_blocked (with
+    the check): when the 6-DoF arm has no candidate left on a state that the check finds free, the
+    bin is shaken (every part kicked at ``shake_speed_m_s`` and spun at up to ``shake_spin_rad_s``,
+    :func:`sim.heap.shake_velocities`, then settled in MuJoCo) and captured again instead of
+    trying a candidate it sees collide; after ``max_shakes`` shakes in a row without a pick the
+    heap ends (``blocked``)."""
 
     parts: tuple[str, ...] = PARTS
     heaps: int = 12
@@ -94,6 +110,12 @@ class EvaluateConfig:
     bootstrap: int = 2000
     collision_check: bool = False
     turn_approach: bool = False
+    vertical_fallback: bool = False
+    shake_when_blocked: bool = False
+    max_shakes: int = 2
+    shake_speed_m_s: float = 0.6
+    shake_spin_rad_s: float = 6.0
+    check: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
 
     def __post_init__(self) -> None:
         if not self.parts:
@@ -101,8 +123,14 @@ class EvaluateConfig:
         for key in ("heaps", "max_failures", "workers", "max_candidates", "bootstrap"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"evaluate: {key} must be >= 1, got {getattr(self, key)}")
-        if self.turn_approach and not self.collision_check:
-            raise ConfigError("evaluate: turn_approach needs collision_check (the turn looks for a free approach)")
+        for name in ("turn_approach", "vertical_fallback", "shake_when_blocked"):
+            if getattr(self, name) and not self.collision_check:
+                raise ConfigError(f"evaluate: {name} needs collision_check (it looks for a free approach)")
+        if self.max_shakes < 1 or not (self.shake_speed_m_s > 0 and self.shake_spin_rad_s >= 0):
+            raise ConfigError(
+                "evaluate: need max_shakes >= 1, shake_speed_m_s > 0 and shake_spin_rad_s >= 0, got "
+                f"{self.max_shakes}, {self.shake_speed_m_s}, {self.shake_spin_rad_s}"
+            )
         if self.max_attempts < 0:
             raise ConfigError(f"evaluate: max_attempts must be >= 0, got {self.max_attempts}")
         if not 1 <= self.count_min <= self.count_max:
@@ -114,11 +142,17 @@ class EvaluateConfig:
         return d
 
     def run_key(self) -> dict[str, Any]:
-        """What a resumed run must share with the rows file (heaps and workers may differ)."""
+        """What a resumed run must share with the rows file (heaps and workers may differ; the
+        check's settings only where the check is on)."""
         key = {k: v for k, v in self.to_dict().items() if k not in ("heaps", "workers", "bootstrap")}
-        for name in ("collision_check", "turn_approach"):  # rows files written before these existed resume
-            if not getattr(self, name):
+        for name in ("collision_check", "turn_approach", "vertical_fallback", "shake_when_blocked"):
+            if not getattr(self, name):  # older rows files resume
                 del key[name]
+        if not self.shake_when_blocked:
+            for name in ("max_shakes", "shake_speed_m_s", "shake_spin_rad_s"):
+                del key[name]
+        if not self.collision_check:
+            del key["check"]
         return key
 
 
@@ -177,6 +211,7 @@ class HeapRun:
         self.T_world_object = np.asarray(self.synth.heap.T_world_object)
         self.capture_rng = scene_rng(seed + 1, heap_index)
         self.baseline_rng = scene_rng(seed + 2, heap_index)
+        self.shake_rng = scene_rng(seed + 3, heap_index)
         self.object_grid = None
         self.timings: dict[str, float] = {"settle_s": 0.0, "render_s": 0.0, "state_s": 0.0, "ceiling_s": 0.0,
                                           "judge_s": 0.0}  # fmt: skip
@@ -243,15 +278,16 @@ class HeapRun:
         (K,) indices, best score first; with ``collision_check`` (``predicted``: (N, 3) every
         candidate's predicted approach vector) the candidates whose gripper hits something seen in
         the depth on that arm's approach (the predicted one / straight down) go after the others,
-        ``approach_v`` (N, 3) is the approach the 6-DoF arm uses (turned with ``turn_approach``)
-        and the state row counts the free ones."""
+        ``approach_v`` (N, 3) is the approach the 6-DoF arm uses (turned with ``turn_approach``;
+        straight down with ``vertical_fallback`` where the predicted one hits something seen and
+        straight down does not: ``vertical`` (N,) bool) and the state row counts the free ones."""
         order = np.argsort(-scores, kind="stable")
         if predicted is None:
-            return {"six_order": order, "four_order": order, "approach_v": None}
+            return {"six_order": order, "four_order": order, "approach_v": None, "vertical": None}
         from model.approach import four_dof_approach, gripper_poses
-        from model.collision import CollisionCheckConfig, free_first, observed_hits
+        from model.collision import free_first, observed_hits
 
-        check = CollisionCheckConfig()
+        check = self.config.check
         scene = self.synth.scene
         v6 = predicted
         v4 = four_dof_approach(len(candidates), self.gripper.approach_length_m)
@@ -271,11 +307,18 @@ class HeapRun:
             row["turned"] = int((np.linalg.norm(turned - v6[top], axis=1) > 1e-9).sum())
             v6 = v6.copy()
             v6[top], hits["six"][top] = turned, hits_turned
+        vertical = np.zeros(len(candidates), bool)
+        if self.config.vertical_fallback:
+            vertical = (hits["six"] > check.max_hits) & (hits["four"] <= check.max_hits)
+            v6 = np.where(vertical[:, None], v4, v6)
+            hits["six"] = np.where(vertical, hits["four"], hits["six"])
+            row["vertical_fallback"] = int(vertical.sum())
         row["observed_free"] = {arm: int((h <= check.max_hits).sum()) for arm, h in hits.items()}
         return {
             "six_order": free_first(order, hits["six"], check),
             "four_order": free_first(order, hits["four"], check),
             "approach_v": v6,
+            "vertical": vertical,
         }
 
     def _approach_errors(
@@ -340,6 +383,22 @@ class HeapRun:
         self.timings["settle_s"] += t1 - t0
         self.timings["render_s"] += time.perf_counter() - t1
 
+    def _shake(self) -> None:
+        """Shake the bin (:func:`sim.heap.shake_velocities`), let the parts settle, capture again."""
+        from sim.heap import settle_from, shake_velocities
+        from sim.synth import capture
+
+        t0 = time.perf_counter()
+        c = self.config
+        kick = shake_velocities(len(self.T_world_object), self.shake_rng, c.shake_speed_m_s, c.shake_spin_rad_s)
+        heap = settle_from(self.part, self.bin, self.T_world_object, self.heap_config, velocity=kick)
+        self.T_world_object = np.asarray(heap.T_world_object)
+        t1 = time.perf_counter()
+        self.synth = capture(self.part, self.bin, self.T_world_object, self.camera, self.synth.gt.T_world_camera,
+                             self.capture_rng)  # fmt: skip
+        self.timings["settle_s"] += t1 - t0
+        self.timings["render_s"] += time.perf_counter() - t1
+
     def run(self) -> list[dict[str, Any]]:
         from model.approach import four_dof_approach
         from store.candidates import id_to_hex
@@ -348,7 +407,7 @@ class HeapRun:
         L = self.gripper.approach_length_m
         rows: list[dict[str, Any]] = []
         initial = len(self.T_world_object)
-        attempt = state = failures = removed = 0
+        attempt = state = failures = removed = shakes = shakes_in_row = 0
         stop = "empty"
         while True:
             if len(self.T_world_object) == 0:
@@ -363,6 +422,10 @@ class HeapRun:
             orders = {b: list(baseline_order(b, cands, self.baseline_rng)) for b in BASELINES}
             succeeded: set[str] = set()
             picked = -1
+            free_six = s["row"].get("observed_free", {}).get("six", len(model_order))  # at the head of six_order
+            free4 = four_order[: s["row"].get("observed_free", {}).get("four", len(four_order))]
+            tried = 0
+            shake = False
             while picked < 0:
                 if c.max_attempts and attempt >= c.max_attempts:
                     stop = "max_attempts"
@@ -370,14 +433,23 @@ class HeapRun:
                 if not model_order:
                     stop = "no_candidate"
                     break
+                if c.shake_when_blocked and tried >= free_six:  # what is left collides with something seen
+                    shake = shakes_in_row < c.max_shakes
+                    stop = "blocked"
+                    break
+                tried += 1
                 t0 = time.perf_counter()
                 k = int(model_order.pop(0))
                 left4 = four_order[~np.isin(four_order, tried4)]
                 k4 = int(left4[0]) if len(left4) else k  # k itself unless the check orders the arms apart
-                tried4.append(k4)
                 v6 = self._approach(s, k)
                 six, reason6, instance = self._judge(labeller, cands, k, v6[0])
-                four, reason4, _ = self._judge(labeller, cands, k4, four_dof_approach(1, L)[0])
+                four: bool | None
+                if c.shake_when_blocked and k4 not in free4:  # the 4-DoF arm would shake too: it abstains
+                    four, reason4, k4 = None, "blocked", k
+                else:
+                    tried4.append(k4)
+                    four, reason4, _ = self._judge(labeller, cands, k4, four_dof_approach(1, L)[0])
                 tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
                 row: dict[str, Any] = {
                     "kind": "attempt", "part": self.part_name, "heap": self.heap_index, "state": state,
@@ -389,6 +461,8 @@ class HeapRun:
                 }  # fmt: skip
                 if k4 != k:
                     row["candidate_four"] = id_to_hex(int(cands.ids[k4]))
+                if s.get("vertical") is not None and s["vertical"][k]:  # the 6-DoF arm fell back to straight down
+                    row["vertical_fallback"] = True
                 if s.get("feasible") is not None:  # the chosen candidate with its best approach (the ceilings' labels)
                     row["chosen_feasible"] = bool(s["feasible"][k])
                 for name in BASELINES:
@@ -415,16 +489,26 @@ class HeapRun:
                     if failures >= c.max_failures:
                         stop = "failures"
                         break
+            if shake:
+                free_four = s["row"]["observed_free"]["four"]
+                s["row"]["shaken"] = True
+                s["row"]["four_free_left"] = int(np.sum(~np.isin(four_order[:free_four], tried4)))
+                shakes += 1
+                shakes_in_row += 1
+                state += 1
+                self._shake()
+                continue
             if picked < 0:
                 break
             removed += 1
             state += 1
+            shakes_in_row = 0
             self._resettle(picked)
         rows.append(
             {
                 "kind": "heap", "part": self.part_name, "heap": self.heap_index, "parts_initial": initial,
                 "removed": removed, "left": len(self.T_world_object), "attempts": attempt,
-                "states": state + (1 if stop != "empty" else 0), "stop": stop,
+                "states": state + (1 if stop != "empty" else 0), "stop": stop, "shakes": shakes,
                 "timings_s": {k: round(v, 3) for k, v in self.timings.items()},
             }
         )  # fmt: skip
@@ -508,8 +592,8 @@ def _rate(n: int, k: int) -> float | None:
 def _judged(attempts: list[dict[str, Any]], arm: str) -> list[dict[str, Any]]:
     """The attempt rows on which ``arm`` was judged: a baseline that succeeded on a heap state is
     not judged again on that state (in a run of its own the heap would have changed)."""
-    if arm in ("six_dof", "four_dof"):
-        return [r for r in attempts if arm in r]
+    if arm in ("six_dof", "four_dof"):  # None: the arm abstained (it had nothing free, shake_when_blocked)
+        return [r for r in attempts if r.get(arm) is not None]
     done: set[tuple[Any, Any]] = set()
     out = []
     for r in attempts:
@@ -562,13 +646,15 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
                                   sum(1 for r in judged if r["heap"] == h)] for h in heap_ids])  # fmt: skip
             ci = bootstrap_ci(per_heap[:, 0], per_heap[:, 1], resamples) if len(per_heap) else None
             if arm in ("six_dof", "four_dof"):
-                out[arm], out[f"{arm}_ci"], out[f"{arm}_successes"] = _rate(n, k), ci, k
+                out[arm], out[f"{arm}_ci"], out[f"{arm}_successes"] = _rate(len(judged), k), ci, k
+                if len(judged) < n:
+                    out[f"{arm}_attempts"] = len(judged)
             else:
                 out.setdefault("baselines", {})[arm] = {"rate": _rate(len(judged), k), "ci": ci, "successes": k,
                                                         "attempts": len(judged)}  # fmt: skip
         out["discordant"] = {
-            "six_only": sum(bool(r["six_dof"]) and not r["four_dof"] for r in attempts),
-            "four_only": sum(bool(r["four_dof"]) and not r["six_dof"] for r in attempts),
+            "six_only": sum(r["six_dof"] is True and r["four_dof"] is False for r in attempts),
+            "four_only": sum(r["four_dof"] is True and r["six_dof"] is False for r in attempts),
         }
         if heaps_done:
             initial = sum(r["parts_initial"] for r in heaps_done)
@@ -578,6 +664,11 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
                 "picks_per_heap": round(removed / len(heaps_done), 2),
                 "stops": {s: sum(r["stop"] == s for r in heaps_done) for s in dict.fromkeys(r["stop"] for r in heaps_done)},
             }  # fmt: skip
+            if any("shakes" in r and r["shakes"] for r in heaps_done) or any(r.get("shaken") for r in states):
+                shaken = [r for r in states if r.get("shaken")]
+                out["clearance"]["shakes"] = len(shaken)
+                out["clearance"]["shakes_per_pick"] = round(len(shaken) / max(removed, 1), 3)
+                out["clearance"]["shakes_with_four_free"] = sum(r["four_free_left"] > 0 for r in shaken)
         judged = [r for r in states if "ceiling_six_dof" in r]
         if judged:
             out["ceiling_six_dof"] = _rate(len(judged), sum(r["ceiling_six_dof"] for r in judged))
@@ -598,6 +689,8 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
                 key = r[f"reason_{'six' if arm == 'six_dof' else 'four'}"]
                 counts[key] = counts.get(key, 0) + 1
             out[f"outcomes_{arm}"] = counts
+        if any("vertical_fallback" in r for r in states):  # the 6-DoF arm's attempts that came straight down
+            out["vertical_fallback_share"] = _rate(n, sum(bool(r.get("vertical_fallback")) for r in attempts))
         tilts = [r["tilt_deg"] for r in attempts if "tilt_deg" in r]
         out["median_tilt_deg"] = round(float(np.median(tilts)), 2) if tilts else None
         per_part[name] = out

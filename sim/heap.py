@@ -170,11 +170,16 @@ def _inside_bin(positions: np.ndarray, bin_config: BinConfig) -> np.ndarray:
     )
 
 
-def settle_from(part: Part, bin_config: BinConfig, T_world_object: np.ndarray, config: HeapConfig) -> Heap:
+def settle_from(
+    part: Part, bin_config: BinConfig, T_world_object: np.ndarray, config: HeapConfig,
+    velocity: np.ndarray | None = None,
+) -> Heap:  # fmt: skip
     """Let parts at given poses (N, 4, 4) settle again (e.g. after one was picked out of the heap).
 
-    Starts at rest from the given poses and simulates until every part is at rest again or
-    ``config.settle_time_s`` has passed; parts that leave the bin are dropped from the result.
+    Starts from the given poses, at rest or with ``velocity`` (N, 6): each part's linear (world
+    frame, m/s) and angular (its own frame, rad/s) velocity, e.g. :func:`shake_velocities`; then
+    simulates until every part is at rest again or ``config.settle_time_s`` has passed; parts that
+    leave the bin are dropped from the result.
     """
     mujoco = _mujoco()
 
@@ -186,12 +191,23 @@ def settle_from(part: Part, bin_config: BinConfig, T_world_object: np.ndarray, c
     data = mujoco.MjData(model)
     quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat(scalar_first=True)
     data.qpos[:] = np.concatenate([poses[:, :3, 3], quats], axis=1).reshape(-1)
-    data.qvel[:] = 0.0
+    data.qvel[:] = 0.0 if velocity is None else np.asarray(velocity, dtype=np.float64).reshape(count * 6)
     mujoco.mj_forward(model, data)
     at_rest = _run_until_rest(model, data, count, config)
     result = _poses(data, count)
     inside = _inside_bin(result[:, :3, 3], bin_config)
     return Heap(T_world_object=result[inside], dropped=count, sim_time_s=float(data.time), at_rest=at_rest)
+
+
+def shake_velocities(count: int, rng: np.random.Generator, speed_m_s: float, spin_rad_s: float) -> np.ndarray:
+    """(count, 6) a bin shake's kick for :func:`settle_from`: each part thrown upwards at ``speed_m_s``
+    (m/s, upward half of it at least) in a random direction and spun about a random axis at up to
+    ``spin_rad_s`` (rad/s)."""
+    direction = rng.normal(size=(count, 3))
+    direction[:, 2] = np.abs(direction[:, 2]) + 0.5
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    spin = rng.uniform(-spin_rad_s, spin_rad_s, size=(count, 3))
+    return np.concatenate([speed_m_s * direction, spin], axis=1)
 
 
 def _run_until_rest(model: Any, data: Any, count: int, config: HeapConfig) -> bool:

@@ -97,3 +97,18 @@ def test_view_axis_lift_of_a_centre_dot_is_straight_down_the_camera_axis():
     np.testing.assert_allclose(view_axis_lift(uv, grasp, cam, 0.1), [[0.0, 0.0, -0.1]], atol=1e-6)
     off = view_axis_lift(uv + np.array([[0.0, 40.0]]), grasp, cam, 0.1)  # dot 40 px down the image: tilt towards +y
     assert off[0, 1] > 0 and abs(np.linalg.norm(off) - 0.1) < 1e-9 and abs(off[0, 0]) < 1e-9
+
+
+def test_the_table_tells_the_shakes_and_what_the_4dof_arm_was_judged_on():
+    from cli.evaluate_sim import table
+
+    row = {"wide": True, "attempts": 10, "heaps": 2, "six_dof": 0.9, "four_dof": 0.5, "four_dof_attempts": 8,
+           "discordant": {"six_only": 3, "four_only": 0},
+           "clearance": {"parts_removed_share": 0.4, "picks_per_heap": 4.5, "shakes": 6, "shakes_per_pick": 0.667,
+                         "shakes_with_four_free": 1}}  # fmt: skip
+    text = "\n".join(table("flange", row))
+    assert "shakes: 6 (0.667 per pick), 1 while the 4-DoF arm had a free candidate" in text
+    assert "4-DoF judged on 8 attempts" in text
+    assert "shakes" not in "\n".join(
+        table("flange", {**row, "clearance": {"parts_removed_share": 0.4, "picks_per_heap": 4.5}})
+    )

@@ -109,3 +109,20 @@ def test_the_collision_check_lists_the_free_grasps_first_each_group_by_score(cap
         scores = [g["score"] for g, f in zip(checked["grasps"], free, strict=True) if f == group]
         assert scores == sorted(scores, reverse=True)
     assert {g["candidate"] for g in checked["grasps"]} == {g["candidate"] for g in plain["grasps"]}  # the same 40
+
+
+def test_the_vertical_fallback_comes_straight_down_only_where_the_predicted_approach_alone_is_blocked(capsys):
+    scene = str(SAMPLE_SCENES / "tee-00000.tif")
+    checked = {g["candidate"]: g for g in _predict(capsys, scene, "--top", "40", "--collision-check")["grasps"]}
+    fallback = _predict(capsys, scene, "--top", "40", "--collision-check", "--vertical-fallback")["grasps"]
+    down = [g for g in fallback if g["vertical_fallback"]]
+    assert down, "the sample scene has a grasp blocked on its predicted approach but free straight down"
+    for g in down:
+        assert checked[g["candidate"]]["observed_hits"] > 0 and g["observed_hits"] == 0
+        np.testing.assert_allclose(g["approach"], [0.0, 0.0, 1.0], atol=1e-6)  # the gripper moves down the view axis
+        assert g["tilt_deg"] == 0.0
+    for g in fallback:
+        if not g["vertical_fallback"]:
+            assert g["approach"] == checked[g["candidate"]]["approach"]
+    assert binpick(["predict", scene, "--vertical-fallback"]) == 2
+    assert "--vertical-fallback needs --collision-check" in capsys.readouterr().err

@@ -63,6 +63,17 @@ def test_a_pillar_is_a_hit_only_inside_the_swept_gripper(where, x_m, top_m, hit)
     assert (hits[0] > CHECK.max_hits) == hit, where
 
 
+def test_the_tip_clearance_asks_for_free_space_under_the_fingertips_only():
+    T = gripper_poses(CENTRE, CLOSING, DOWN)
+    scene = scene_from_depth(depth_with_pillar(0.019, 0.995), CAM)  # 2 mm below the right tip and its margin
+    under_part = scene_from_depth(depth_with_pillar(0.0, 0.995), CAM)  # the same under the part grasped
+    exact = CollisionCheckConfig(tip_clearance_m=0.0)
+    wary = CollisionCheckConfig(tip_clearance_m=0.004)
+    assert observed_hits(scene.point_map(), CAM, T, WIDTH, GRIPPER, exact)[0] == 0
+    assert observed_hits(scene.point_map(), CAM, T, WIDTH, GRIPPER, wary)[0] > 0
+    assert observed_hits(under_part.point_map(), CAM, T, WIDTH, GRIPPER, wary)[0] == 0
+
+
 def test_the_bare_floor_below_the_fingertips_is_free():
     T = gripper_poses(CENTRE, CLOSING, DOWN)
     assert hits_over(np.full((CAM.height, CAM.width), FLOOR_M), T)[0] == 0
@@ -121,7 +132,7 @@ def test_turning_the_gripper_half_way_about_its_approach_changes_nothing(seed):
 @settings(max_examples=50, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_the_lattice_inside_the_volume_is_inside_and_the_band_outside_is_not(seed):
-    exact = CollisionCheckConfig(margin_m=0.0)
+    exact = CollisionCheckConfig(margin_m=0.0, tip_clearance_m=0.0)
     rng = np.random.default_rng(seed)
     width = rng.uniform(0.008, 0.06)
     inner = min(width / 2 + exact.clearance_m, GRIPPER.opening_max_m / 2)
@@ -138,7 +149,13 @@ def test_the_lattice_inside_the_volume_is_inside_and_the_band_outside_is_not(see
     inside = in_swept_volume(np.stack([finger, between, beyond_tips]), np.full(3, width), GRIPPER, exact)
     assert inside[0].all() and not inside[1].any() and not inside[2].any()
     just_past = finger * np.array([1.0, 1.0, 0.0]) + np.array([0.0, 0.0, exact.insertion_m + 0.001])
-    padded = in_swept_volume(just_past[None], np.full(1, width), GRIPPER, CollisionCheckConfig(margin_m=0.0015))
+    padded = in_swept_volume(
+        just_past[None], np.full(1, width), GRIPPER, CollisionCheckConfig(margin_m=0.0015, tip_clearance_m=0.0)
+    )
+    tipped = in_swept_volume(
+        just_past[None], np.full(1, width), GRIPPER, CollisionCheckConfig(margin_m=0.0, tip_clearance_m=0.0015)
+    )
+    assert tipped.all()
     assert padded.all() and not in_swept_volume(just_past[None], np.full(1, width), GRIPPER, exact).any()
 
 
@@ -152,7 +169,14 @@ def test_free_first_keeps_each_groups_order():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("clearance_m", -0.001), ("insertion_m", float("nan")), ("margin_m", -0.001), ("max_hits", -1), ("grid_px", 1)],
+    [
+        ("clearance_m", -0.001),
+        ("insertion_m", float("nan")),
+        ("margin_m", -0.001),
+        ("tip_clearance_m", -0.001),
+        ("max_hits", -1),
+        ("grid_px", 1),
+    ],
 )
 def test_a_bad_setting_is_refused_by_name(field, value):
     with pytest.raises(ConfigError, match=field):

@@ -238,3 +238,124 @@ def test_turning_the_approach_without_the_check_is_refused():
     with pytest.raises(ConfigError, match="turn_approach needs collision_check"):
         EvaluateConfig(turn_approach=True)
     assert "turn_approach" not in EvaluateConfig().run_key()  # older rows files still resume
+
+
+def test_a_rows_file_of_other_check_settings_is_not_resumed(tmp_path):
+    from model.collision import CollisionCheckConfig
+    from store.errors import ConfigError
+    from tests.sim.conftest import ROOT
+
+    assert "check" not in EvaluateConfig().run_key()  # without the check its settings do not matter
+    assert EvaluateConfig(collision_check=True).run_key()["check"] == CollisionCheckConfig().to_dict()
+    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    rows = tmp_path / "rows.jsonl"
+    first = EvaluateConfig(parts=("bracket",), heaps=1, collision_check=True)
+    rows.write_text(
+        json.dumps({"kind": "config", **first.run_key(), "model": "model/default", "gripper": gripper.name}) + "\n"
+    )
+    other = EvaluateConfig(parts=("bracket",), heaps=1, collision_check=True,
+                           check=CollisionCheckConfig(tip_clearance_m=0.006))  # fmt: skip
+    with pytest.raises(ConfigError, match="other settings \\(check\\)"):
+        evaluate(other, gripper, progress=False, rows_path=rows)
+
+
+def _orders_on(depth_m: np.ndarray, v6: np.ndarray, **config):
+    """HeapRun._model_orders for one grasp 20 mm above a floor at 1 m (closing along x, width 20 mm)
+    whose predicted approach is ``v6`` (1, 3), on the depth ``depth_m``."""
+    from types import SimpleNamespace
+
+    from tests.model.synthetic import scene_from_depth
+    from tests.sim.conftest import ROOT
+
+    cam = camera(640, 480, 1200.0)
+    contacts = np.array([[[-0.01, 0.0, 0.98], [0.01, 0.0, 0.98]]])
+    cands = candidates_from_contacts(contacts, cam, "s", 0.012)
+    run = HeapRun.__new__(HeapRun)
+    run.config = EvaluateConfig(parts=("tee",), collision_check=True, **config)
+    run.gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    run.synth = SimpleNamespace(scene=scene_from_depth(depth_m.astype(np.float32), cam))
+    row: dict = {}
+    return run._model_orders(cands, np.array([0.9], np.float32), v6, row), row
+
+
+def test_the_vertical_fallback_comes_straight_down_where_only_the_predicted_approach_is_blocked():
+    depth = np.full((480, 640), 1.0)
+    depth[240 + 12 : 240 + 60, 320 - 30 : 320 + 30] = 0.95  # a block beside the stroke, where the tilted palm sweeps
+    tilt = np.radians(40.0)
+    tilted = np.array([[0.0, np.sin(tilt), -np.cos(tilt)]]) * 0.1  # v: back along the approach, tilted over the block
+    plain, row = _orders_on(depth, tilted)
+    assert row["observed_free"] == {"six": 0, "four": 1} and not plain["vertical"].any()
+    np.testing.assert_allclose(plain["approach_v"], tilted)
+    fallback, row = _orders_on(depth, tilted, vertical_fallback=True)
+    assert row["vertical_fallback"] == 1 and row["observed_free"]["six"] == 1 and fallback["vertical"].all()
+    np.testing.assert_allclose(fallback["approach_v"], [[0.0, 0.0, -0.1]], atol=1e-12)
+    clear, row = _orders_on(np.full((480, 640), 1.0), tilted, vertical_fallback=True)  # nothing blocks the tilt
+    assert row["vertical_fallback"] == 0
+    np.testing.assert_allclose(clear["approach_v"], tilted)
+    with pytest.raises(Exception, match="vertical_fallback needs collision_check"):
+        EvaluateConfig(vertical_fallback=True)
+
+
+def _with_free(run, free: dict[int, tuple[int, int]]) -> None:
+    """Each fake state's row says how many candidates the check finds free at the head of each
+    arm's order: ``free[state] = (six, four)``."""
+    fake_state = run._state
+
+    def state(k):
+        s = fake_state(k)
+        return {**s, "row": {**s["row"], "observed_free": {"six": free[k][0], "four": free[k][1]}}}
+
+    run._state = state
+
+
+def test_shaking_when_blocked_shakes_instead_of_trying_what_the_check_sees_collide():
+    # state 0: one free candidate (0), it fails -> shake; state 1: one free, it fails -> shake;
+    # state 2: candidate 0 succeeds; states 3 and 4: nothing free, shaken; state 5: still nothing -> "blocked"
+    run, calls, _ = _fake_run({(2, 0): True}, parts=3, candidates=4)
+    run.config = EvaluateConfig(parts=("tee",), collision_check=True, shake_when_blocked=True, max_shakes=2)
+    _with_free(run, {k: (six, 2) for k, six in {0: 1, 1: 1, 2: 1, 3: 0, 4: 0, 5: 0}.items()})
+    shaken: list[int] = []
+    run._shake = lambda: shaken.append(len(calls))
+    rows = run.run()
+    six = [(state, index) for state, index, kind in calls if kind == "six"]
+    assert six == [(0, 0), (1, 0), (2, 0)]  # never a candidate the check found blocked
+    assert len(shaken) == 4  # after states 0 and 1, and twice on the blocked heap (states 3 and 4)
+    heap = rows[-1]
+    assert heap["stop"] == "blocked" and heap["shakes"] == 4 and heap["removed"] == 1
+    states = [r for r in rows if r["kind"] == "state"]
+    assert [bool(r.get("shaken")) for r in states] == [True, True, False, True, True, False]
+    assert states[0]["four_free_left"] == 1  # the 4-DoF arm tried one of its two free ones there
+    clearance = summarise(rows, {"tee": False})["tee"]["clearance"]
+    assert clearance["shakes"] == 4 and clearance["shakes_per_pick"] == 4.0 and clearance["shakes_with_four_free"] == 4
+
+
+@pytest.mark.slow
+def test_a_shake_rearranges_a_real_heap_and_captures_it_again():
+    from tests.sim.conftest import ROOT
+
+    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    config = EvaluateConfig(parts=("flange",), heaps=1, count_min=10, count_max=10, collision_check=True,
+                            shake_when_blocked=True)  # fmt: skip
+    run = HeapRun("flange", 2, 0, config, cached_model(None), gripper)
+    before_poses, before_depth = run.T_world_object.copy(), run.synth.scene.depth.copy()
+    run._shake()
+    assert len(run.T_world_object) >= len(before_poses) - 1
+    n = min(len(run.T_world_object), len(before_poses))
+    assert np.median(np.linalg.norm(run.T_world_object[:n, :3, 3] - before_poses[:n, :3, 3], axis=1)) > 0.005
+    changed = np.abs(run.synth.scene.depth - before_depth) > 0.005
+    assert changed.mean() > 0.02  # the new capture shows the new heap
+    assert len(run.synth.gt.T_camera_object) == len(run.T_world_object)
+
+
+def test_shaking_when_blocked_the_4dof_arm_abstains_where_it_has_nothing_free():
+    run, _, _ = _fake_run({(0, 1): True}, parts=2, candidates=4)
+    run.config = EvaluateConfig(parts=("tee",), collision_check=True, shake_when_blocked=True, max_shakes=1)
+    _with_free(run, {0: (2, 1), 1: (0, 0), 2: (0, 0)})  # (six, four) free at the head of each arm's order
+    run._shake = lambda: None
+    rows = run.run()
+    attempts = [r for r in rows if r["kind"] == "attempt"]
+    assert [(r["six_dof"], r["four_dof"]) for r in attempts] == [(False, False), (True, None)]
+    assert attempts[1]["reason_four"] == "blocked"
+    summary = summarise(rows, {"tee": False})["tee"]
+    assert summary["four_dof"] == 0.0 and summary["four_dof_attempts"] == 1 and summary["six_dof"] == 0.5
+    assert summary["discordant"] == {"six_only": 0, "four_only": 0}  # only attempts both arms made are paired

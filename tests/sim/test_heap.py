@@ -59,3 +59,19 @@ def test_after_a_pick_the_rest_settle_again_and_stay_in_the_bin():
     assert again.at_rest and len(again.T_world_object) == len(rest)
     moved = np.linalg.norm(again.T_world_object[:, :3, 3] - rest[:, :3, 3], axis=1)
     assert np.median(moved) < 0.01, "parts that lay still stay (nearly) where they were"
+
+
+def test_a_shake_moves_the_parts_and_they_settle_again_in_the_bin():
+    from sim.heap import settle_from, shake_velocities
+
+    part = make_bracket()
+    heap = simulate_heap(part, STANDARD_BIN, HEAP, np.random.default_rng(3))
+    kick = shake_velocities(len(heap.T_world_object), np.random.default_rng(0), speed_m_s=0.6, spin_rad_s=6.0)
+    assert kick.shape == (len(heap.T_world_object), 6) and np.all(kick[:, 2] > 0)  # every part thrown upwards
+    np.testing.assert_allclose(np.linalg.norm(kick[:, :3], axis=1), 0.6)
+    shaken = settle_from(part, STANDARD_BIN, heap.T_world_object, HEAP, velocity=kick)
+    assert len(shaken.T_world_object) >= len(heap.T_world_object) - 1  # a shake, not an emptying
+    kept = min(len(shaken.T_world_object), len(heap.T_world_object))
+    moved = np.linalg.norm(shaken.T_world_object[:kept, :3, 3] - heap.T_world_object[:kept, :3, 3], axis=1)
+    assert np.median(moved) > 0.01, "a shake rearranges the heap (a settle from rest does not: the test above)"
+    assert np.all(shaken.T_world_object[:, 2, 3] < STANDARD_BIN.wall_height_m + 0.05)  # lying again, inside
