@@ -28,10 +28,12 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    ``max_failures`` consecutive failures, when no candidate is left, or after ``max_attempts``.
    With ``shake_when_blocked`` the 6-DoF arm never tries a candidate the check finds blocked: when
    none free is left on a state the bin is shaken and captured again (a new state, no attempt),
-   and ``max_shakes`` shakes in a row without a pick end the heap (``blocked``); the 4-DoF arm is
-   judged on the 6-DoF arm's attempts only, so a shake while it still had a free candidate
-   (``four_free_left`` in the state row, ``shakes_with_four_free`` in the summary) costs it a
-   chance it would have had.
+   and ``max_shakes`` shakes in a row without a pick end the heap (``blocked``). The 4-DoF arm
+   follows the same rule: on an attempt where it has no free candidate left it abstains
+   (``four_dof`` None; its rate is over the attempts it made, discordant counts pair only attempts
+   both arms made). It is judged on the 6-DoF arm's attempts only, so a shake while it still had
+   a free candidate (``four_free_left`` in the state row, ``shakes_with_four_free`` in the
+   summary) costs it a chance it would have had.
 4. **Ceilings** (per state, from the ground-truth labels of every sampled candidate,
    :meth:`sim.labels.SceneLabeller.label`): is there any candidate that succeeds with its best
    approach (``ceiling_six_dof``) / straight down (``ceiling_four_dof``); and the counts behind
@@ -490,9 +492,8 @@ class HeapRun:
                         stop = "failures"
                         break
             if shake:
-                free_four = s["row"]["observed_free"]["four"]
                 s["row"]["shaken"] = True
-                s["row"]["four_free_left"] = int(np.sum(~np.isin(four_order[:free_four], tried4)))
+                s["row"]["four_free_left"] = int(np.sum(~np.isin(free4, tried4)))
                 shakes += 1
                 shakes_in_row += 1
                 state += 1

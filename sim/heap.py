@@ -200,9 +200,10 @@ def settle_from(
 
 
 def shake_velocities(count: int, rng: np.random.Generator, speed_m_s: float, spin_rad_s: float) -> np.ndarray:
-    """(count, 6) a bin shake's kick for :func:`settle_from`: each part thrown upwards at ``speed_m_s``
-    (m/s, upward half of it at least) in a random direction and spun about a random axis at up to
-    ``spin_rad_s`` (rad/s)."""
+    """(count, 6) a bin shake's kick for :func:`settle_from`: each part thrown at ``speed_m_s`` (m/s) in
+    a random direction that always points up (a normal draw with its vertical part made positive and
+    raised by 0.5 before normalising), and spun with each angular component uniform in
+    +-``spin_rad_s`` (rad/s)."""
     direction = rng.normal(size=(count, 3))
     direction[:, 2] = np.abs(direction[:, 2]) + 0.5
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
