@@ -201,6 +201,12 @@ def free_first(order: np.ndarray, hits: np.ndarray, config: CollisionCheckConfig
     return np.concatenate([order[free], order[~free]])
 
 
+def blocked_only_on_first(hits: np.ndarray, hits_other: np.ndarray, config: CollisionCheckConfig) -> np.ndarray:
+    """(N,) bool: the candidates blocked on one approach (``hits`` (N,) over ``max_hits``) and free
+    on the other (``hits_other`` (N,)): where a cell would take the other approach instead."""
+    return (np.asarray(hits) > config.max_hits) & (np.asarray(hits_other) <= config.max_hits)
+
+
 def turned_approaches(v: np.ndarray, closing: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
     """(N, K, 3) each approach vector ``v`` (N, 3) turned about its stroke ``closing`` (N, 3, unit)
     by each of ``angles_rad`` (K,) (Rodrigues' formula; a ``v`` perpendicular to the stroke stays so)."""

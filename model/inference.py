@@ -23,7 +23,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +42,7 @@ from model.approach import (
     lift_orthographic_dot,
 )
 from model.checkpoint import Checkpoint, load_checkpoint
-from model.collision import CollisionCheckConfig, free_first, observed_hits
+from model.collision import CollisionCheckConfig, blocked_only_on_first, free_first, observed_hits
 from model.crops import CropConfig, Crops, apply_affines, extract_crops
 from model.device import pick_device
 from model.gripper import Gripper
@@ -184,19 +184,11 @@ class Approach:
     vertical: np.ndarray | None = None
 
     def take(self, rows: np.ndarray) -> Approach:
-        """The approaches at positions ``rows`` (K',) of these K, in that order."""
+        """The approaches at positions ``rows`` (K',) of these K, in that order (every field is a
+        per-approach array or None)."""
         r = np.asarray(rows, dtype=np.int64)
-        return Approach(
-            index=self.index[r],
-            heatmaps=self.heatmaps[r],
-            dot_crop=self.dot_crop[r],
-            dot_uv=self.dot_uv[r],
-            vector_m=self.vector_m[r],
-            approach=self.approach[r],
-            T_camera_gripper=self.T_camera_gripper[r],
-            tilt_clamped=None if self.tilt_clamped is None else self.tilt_clamped[r],
-            vertical=None if self.vertical is None else self.vertical[r],
-        )
+        columns = {f.name: getattr(self, f.name) for f in fields(self)}
+        return replace(self, **{name: None if value is None else value[r] for name, value in columns.items()})
 
     def straight_down(self, rows: np.ndarray, vector_m: np.ndarray, T_camera_gripper: np.ndarray) -> Approach:
         """These approaches with those at ``rows`` (K,) bool replaced by straight down the camera
@@ -397,7 +389,7 @@ def predict_scene(
             T_down = gripper_poses(candidates.center_m[pool.index].astype(np.float64),
                                    candidates.closing_m[pool.index], down)  # fmt: skip
             hits_down = observed_hits(point_map, scene.camera, T_down, widths, gripper, collision_check)
-            blocked = (pool_hits > collision_check.max_hits) & (hits_down <= collision_check.max_hits)
+            blocked = blocked_only_on_first(pool_hits, hits_down, collision_check)
             pool = pool.straight_down(blocked, down, T_down)
             pool_hits = np.where(blocked, hits_down, pool_hits)
         rows = free_first(np.arange(len(pool.index)), pool_hits, collision_check)[:top_k]

@@ -287,7 +287,7 @@ class HeapRun:
         if predicted is None:
             return {"six_order": order, "four_order": order, "approach_v": None, "vertical": None}
         from model.approach import four_dof_approach, gripper_poses
-        from model.collision import free_first, observed_hits
+        from model.collision import blocked_only_on_first, free_first, observed_hits
 
         check = self.config.check
         scene = self.synth.scene
@@ -311,7 +311,7 @@ class HeapRun:
             v6[top], hits["six"][top] = turned, hits_turned
         vertical = np.zeros(len(candidates), bool)
         if self.config.vertical_fallback:
-            vertical = (hits["six"] > check.max_hits) & (hits["four"] <= check.max_hits)
+            vertical = blocked_only_on_first(hits["six"], hits["four"], check)
             v6 = np.where(vertical[:, None], v4, v6)
             hits["six"] = np.where(vertical, hits["four"], hits["six"])
             row["vertical_fallback"] = int(vertical.sum())
@@ -372,34 +372,32 @@ class HeapRun:
             return s["approach_v"][k : k + 1]
         return approach_for(self.model, self.synth.scene, s["candidates"], [k], self.gripper, crops=s["crops"]).vector_m
 
-    def _resettle(self, picked: int) -> None:
+    def _settle_and_capture(self, T_world_object: np.ndarray, velocity: np.ndarray | None = None) -> None:
+        """Let the parts at ``T_world_object`` (N, 4, 4) settle in MuJoCo (from rest, or kicked with
+        ``velocity`` (N, 6), :func:`sim.heap.settle_from`) and capture the new heap state."""
         from sim.heap import settle_from
         from sim.synth import capture
 
         t0 = time.perf_counter()
-        remaining = np.delete(self.T_world_object, picked, axis=0)
-        self.T_world_object = np.asarray(settle_from(self.part, self.bin, remaining, self.heap_config).T_world_object)
-        t1 = time.perf_counter()
-        self.synth = capture(self.part, self.bin, self.T_world_object, self.camera, self.synth.gt.T_world_camera,
-                             self.capture_rng)  # fmt: skip
-        self.timings["settle_s"] += t1 - t0
-        self.timings["render_s"] += time.perf_counter() - t1
-
-    def _shake(self) -> None:
-        """Shake the bin (:func:`sim.heap.shake_velocities`), let the parts settle, capture again."""
-        from sim.heap import settle_from, shake_velocities
-        from sim.synth import capture
-
-        t0 = time.perf_counter()
-        c = self.config
-        kick = shake_velocities(len(self.T_world_object), self.shake_rng, c.shake_speed_m_s, c.shake_spin_rad_s)
-        heap = settle_from(self.part, self.bin, self.T_world_object, self.heap_config, velocity=kick)
+        heap = settle_from(self.part, self.bin, T_world_object, self.heap_config, velocity=velocity)
         self.T_world_object = np.asarray(heap.T_world_object)
         t1 = time.perf_counter()
         self.synth = capture(self.part, self.bin, self.T_world_object, self.camera, self.synth.gt.T_world_camera,
                              self.capture_rng)  # fmt: skip
         self.timings["settle_s"] += t1 - t0
         self.timings["render_s"] += time.perf_counter() - t1
+
+    def _resettle(self, picked: int) -> None:
+        """Take part ``picked`` out of the bin; the rest settle and are captured again."""
+        self._settle_and_capture(np.delete(self.T_world_object, picked, axis=0))
+
+    def _shake(self) -> None:
+        """Shake the bin (:func:`sim.heap.shake_velocities`), let the parts settle, capture again."""
+        from sim.heap import shake_velocities
+
+        c = self.config
+        kick = shake_velocities(len(self.T_world_object), self.shake_rng, c.shake_speed_m_s, c.shake_spin_rad_s)
+        self._settle_and_capture(self.T_world_object, velocity=kick)
 
     def run(self) -> list[dict[str, Any]]:
         from model.approach import four_dof_approach
@@ -448,7 +446,7 @@ class HeapRun:
                 six, reason6, instance = self._judge(labeller, cands, k, v6[0])
                 four: bool | None
                 if c.shake_when_blocked and k4 not in free4:  # the 4-DoF arm would shake too: it abstains
-                    four, reason4, k4 = None, "blocked", k
+                    four, reason4 = None, "blocked"
                 else:
                     tried4.append(k4)
                     four, reason4, _ = self._judge(labeller, cands, k4, four_dof_approach(1, L)[0])
@@ -461,7 +459,7 @@ class HeapRun:
                     "closing": np.round(cands.closing_m[k], 7).tolist(), "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6,
                     "reason_four": reason4,
                 }  # fmt: skip
-                if k4 != k:
+                if four is not None and k4 != k:
                     row["candidate_four"] = id_to_hex(int(cands.ids[k4]))
                 if s.get("vertical") is not None and s["vertical"][k]:  # the 6-DoF arm fell back to straight down
                     row["vertical_fallback"] = True
@@ -665,8 +663,8 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
                 "picks_per_heap": round(removed / len(heaps_done), 2),
                 "stops": {s: sum(r["stop"] == s for r in heaps_done) for s in dict.fromkeys(r["stop"] for r in heaps_done)},
             }  # fmt: skip
-            if any("shakes" in r and r["shakes"] for r in heaps_done) or any(r.get("shaken") for r in states):
-                shaken = [r for r in states if r.get("shaken")]
+            shaken = [r for r in states if r.get("shaken")]
+            if shaken:
                 out["clearance"]["shakes"] = len(shaken)
                 out["clearance"]["shakes_per_pick"] = round(len(shaken) / max(removed, 1), 3)
                 out["clearance"]["shakes_with_four_free"] = sum(r["four_free_left"] > 0 for r in shaken)

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from model.approach import gripper_poses
 from model.collision import (
     CollisionCheckConfig,
+    blocked_only_on_first,
     free_first,
     in_swept_volume,
     observed_hits,
@@ -157,6 +158,15 @@ def test_the_lattice_inside_the_volume_is_inside_and_the_band_outside_is_not(see
     )
     assert tipped.all()
     assert padded.all() and not in_swept_volume(just_past[None], np.full(1, width), GRIPPER, exact).any()
+
+
+def test_only_the_candidates_blocked_on_the_first_approach_and_free_on_the_other_are_marked():
+    hits = np.array([0, 3, 3, 1, 0])
+    other = np.array([5, 0, 4, 0, 0])
+    strict = blocked_only_on_first(hits, other, CollisionCheckConfig(max_hits=0))
+    tolerant = blocked_only_on_first(hits, other, CollisionCheckConfig(max_hits=1))
+    assert strict.tolist() == [False, True, False, True, False]
+    assert tolerant.tolist() == [False, True, False, False, False]  # one hit is tolerated: not blocked
 
 
 def test_free_first_keeps_each_groups_order():
