@@ -1,7 +1,9 @@
 """``binpick train --stage 1|2 --data DIR [DIR ...] --out CKPT_DIR [--config paper|default] [--resume] ...``
 
-Stage 1 builds a new network (``--widths``; crop size from the dataset) and trains the extractor
-and the quality head; stage 2 starts from the stage-1 checkpoint (``--init``, default ``--out``),
+Stage 1 builds a new network (``--widths``; crop size from the dataset), or with ``--init`` goes on
+from a checkpoint's weights (fine-tuning), and trains the extractor and the quality head; a pose
+decoder with an extractor of its own (``pose_features: own``) is kept as it is, with its stage-2
+record, one that reads the quality path's extractor is dropped (its inputs change). Stage 2 starts from the stage-1 checkpoint (``--init``, default ``--out``),
 freezes the extractor and trains the pose decoder. Both write ``CKPT_DIR/model.safetensors`` and
 ``model.json`` (configs, data description, held-out metrics) and a resumable per-epoch state
 ``CKPT_DIR/train-stage{N}.pt``.
@@ -36,7 +38,8 @@ class TrainArgs:
     resume: bool = False
     """Go on from CKPT_DIR/train-stage{N}.pt (same recipe) instead of starting the stage again."""
     init: Path | None = None
-    """Stage 2: checkpoint with the stage-1 weights (default: --out)."""
+    """Stage 1: checkpoint to fine-tune (default: fresh weights); stage 2: checkpoint with the
+    stage-1 weights (default: --out)."""
     widths: tuple[int, int, int, int] | None = None
     """Stage 1: channels of the 4 extractor stages (default: NetConfig's)."""
     epochs: int | None = None
@@ -62,8 +65,9 @@ class TrainArgs:
     """No progress bars."""
 
 
-def train(args: TrainArgs) -> dict[str, Any]:
-    """Run one stage and write the checkpoint; returns the checkpoint's JSON."""
+def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
+    """Run one stage and write the checkpoint; returns the checkpoint's JSON. argv: the command's
+    arguments as given, for the training record (default: this process's)."""
     from model.approach import CROP_ORTHOGRAPHIC, ApproachConfig
     from model.checkpoint import Checkpoint, load_checkpoint, read_meta, save_checkpoint
     from model.crops import CropConfig
@@ -100,7 +104,17 @@ def train(args: TrainArgs) -> dict[str, Any]:
             f"{where}: crops have {data.channels} channel(s) but meta.json's crop encoding "
             f"{crop.encoding!r} has {crop.channels}"
         )
-    if args.stage == 1:
+    keep_stage2 = False
+    if args.stage == 1 and args.init is not None:
+        if args.widths is not None:
+            raise ConfigError("--widths and --init exclude each other in stage 1 (the widths are the checkpoint's)")
+        net = load_checkpoint(args.init, expect_crop=crop, expect_gripper=meta.gripper).net
+        previous = read_meta(args.init)
+        keep_stage2 = 2 in previous.get("stages", []) and net.pose_extractor is not None
+        if not keep_stage2:
+            previous = {key: {k: v for k, v in previous.get(key, {}).items() if k != "stage2"}
+                        for key in ("metrics", "training", "data")}  # fmt: skip
+    elif args.stage == 1:
         widths = args.widths or NetConfig().widths
         net_config = NetConfig(crop_size=crop.size_px, widths=widths, in_channels=crop.channels)
         net = build_net(net_config, seed=config.seed)
@@ -114,6 +128,8 @@ def train(args: TrainArgs) -> dict[str, Any]:
             )
         net = load_checkpoint(init, expect_crop=crop, expect_gripper=meta.gripper).net
     approach = ApproachConfig.from_dict(meta.approach)  # what the dataset's stage-2 targets mean
+    if keep_stage2:  # the kept decoder's maps are read back as its own record says
+        approach = ApproachConfig.from_dict(previous["approach"])
     if args.stage == 2:  # ... and how this decoder's maps are read back into dots
         approach = replace(approach, decode=config.decode)
     if approach.representation == CROP_ORTHOGRAPHIC:
@@ -139,19 +155,21 @@ def train(args: TrainArgs) -> dict[str, Any]:
     net.cpu().eval()
     key = f"stage{args.stage}"
     metrics = {**previous.get("metrics", {}), key: {**result.metrics, "split": result.split}}
-    command = "binpick train " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["train"] else sys.argv[1:])
+    if argv is None:
+        argv = sys.argv[2:] if sys.argv[1:2] == ["train"] else sys.argv[1:]
+    command = "binpick train " + " ".join(argv)
     record = StageRecord.of(config, result, device=str(device), machine=machine_info(), command=command)
     training = {**previous.get("training", {}), key: record.to_dict()}
-    data_description = {
-        **previous.get("data", {}),
-        key: {"folder": where, **data.describe(), "dataset_seed": meta.seed, "dataset_parts": meta.parts},
-    }
+    described = {"folder": where, **data.describe(), "dataset_seed": meta.seed, "dataset_parts": meta.parts}
+    if args.init is not None:
+        described["init"] = str(args.init)
+    data_description = {**previous.get("data", {}), key: described}
     checkpoint = Checkpoint(
         net=net,
         crop=crop.to_dict(),
         gripper=meta.gripper,
         approach=approach.to_dict(),
-        stages=[1] if args.stage == 1 else [1, 2],
+        stages=[1] if args.stage == 1 and not keep_stage2 else [1, 2],
         data=data_description,
         training=training,
         metrics=metrics,
@@ -162,7 +180,7 @@ def train(args: TrainArgs) -> dict[str, Any]:
 
 def main(argv: list[str]) -> int:
     args = tyro.cli(TrainArgs, args=argv, prog="binpick train")
-    meta = train(args)
+    meta = train(args, argv)
     key = f"stage{args.stage}"
     summary = {k: v for k, v in meta["metrics"][key].items() if k != "split"}
     print(json.dumps({"out": str(args.out), "stage": args.stage, "metrics": summary}, indent=2))

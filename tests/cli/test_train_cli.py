@@ -59,3 +59,45 @@ def test_crops_whose_channels_contradict_meta_json_are_refused(tmp_path):
         ConfigError, match=r"crops have 1 channel\(s\) but meta.json's crop encoding 'height\+validity' has 2"
     ):
         train.main(["--stage", "1", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "m"), "--quiet"])
+
+
+def _stage1_then_2(tmp_path, config: str):
+    crop = CropConfig.version2(16, 0.12)
+    write_dataset(tmp_path / "data", _two_channel(synthetic_crops(n=96, size=16)), crop.to_dict(), GRIPPER)
+    out = tmp_path / f"model-{config}"
+    common = ["--data", str(tmp_path / "data"), "--quiet", "--threads", "1", "--config", config, "--epochs", "1"]
+    assert train.main(["--stage", "1", *common, "--out", str(out), "--widths", "4", "8", "8", "16"]) == 0
+    assert train.main(["--stage", "2", *common, "--out", str(out), "--batch-size", "16"]) == 0
+    return crop, common, out
+
+
+def _tensors(module) -> dict[str, np.ndarray]:
+    return {k: v.detach().numpy().copy() for k, v in module.state_dict().items()}
+
+
+def test_stage1_fine_tunes_a_checkpoint_and_keeps_a_decoder_with_its_own_extractor(tmp_path):
+    crop, common, parent = _stage1_then_2(tmp_path, "default")
+    before = load_checkpoint(parent, expect_crop=crop)
+    assert before.net.pose_extractor is not None
+    out = tmp_path / "fine"
+    assert train.main(["--stage", "1", *common, "--out", str(out), "--init", str(parent), "--lr", "0.01"]) == 0
+    after = load_checkpoint(out, expect_crop=crop)
+    assert after.stages == [1, 2] and after.net.config.widths == before.net.config.widths
+    for name in ("pose_extractor", "pose_decoder"):  # the decoder and what it reads: untouched
+        old, new = _tensors(getattr(before.net, name)), _tensors(getattr(after.net, name))
+        assert all(np.array_equal(old[k], new[k]) for k in old)
+    old, new = _tensors(before.net.extractor), _tensors(after.net.extractor)
+    assert any(not np.array_equal(old[k], new[k]) for k in old)  # ... while the quality path trained
+    assert after.training["stage2"] == before.training["stage2"] and after.approach == before.approach
+    assert after.data["stage1"]["init"] == str(parent) and "--init" in after.training["stage1"]["command"]
+
+
+def test_stage1_fine_tuning_drops_a_decoder_that_reads_the_retrained_extractor(tmp_path):
+    crop, common, parent = _stage1_then_2(tmp_path, "paper")
+    assert load_checkpoint(parent, expect_crop=crop).net.pose_extractor is None
+    out = tmp_path / "fine"
+    assert train.main(["--stage", "1", *common, "--out", str(out), "--init", str(parent)]) == 0
+    after = load_checkpoint(out, expect_crop=crop)
+    assert after.stages == [1] and "stage2" not in after.training and "stage2" not in after.metrics
+    with pytest.raises(ConfigError, match="--widths and --init exclude each other"):
+        train.main(["--stage", "1", *common, "--out", str(out), "--init", str(parent), "--widths", "4", "8", "8", "16"])
