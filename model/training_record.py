@@ -22,7 +22,9 @@ class StageRecord:
     stopped_early: from :class:`model.train.StageResult`; seconds / minutes: training time (rounded
     to 0.1); train_crops / validation_crops: crops on each side of the split by scene; device: the
     torch device (``cpu``, ``cuda:0``); machine: :func:`store.machine.machine_info`; history: one row
-    per epoch; command: the command line that trained it.
+    per epoch; command: the command line that trained it; parent: when it fine-tuned a checkpoint
+    (``binpick train --stage 1 --init``), that checkpoint's record of the stage (its own parent
+    nested inside), else ``None``; total: epochs and minutes along that chain, this run included.
     """
 
     config: dict[str, Any]
@@ -37,12 +39,24 @@ class StageRecord:
     machine: dict[str, Any]
     history: list[dict[str, Any]]
     command: str
+    parent: dict[str, Any] | None = None
+    total: dict[str, float] | None = None
 
     @classmethod
     def of(
-        cls, config: TrainConfig, result: StageResult, device: str, machine: dict[str, Any], command: str
+        cls,
+        config: TrainConfig,
+        result: StageResult,
+        device: str,
+        machine: dict[str, Any],
+        command: str,
+        parent: dict[str, Any] | None = None,
     ) -> StageRecord:
-        """The record of ``result``, trained with ``config`` on ``device`` / ``machine`` by ``command``."""
+        """The record of ``result``, trained with ``config`` on ``device`` / ``machine`` by ``command``,
+        starting from the weights whose record is ``parent`` (``None``: fresh weights)."""
+        before = (parent or {}).get("total") or {
+            "epochs": (parent or {}).get("epochs_done", 0), "minutes": (parent or {}).get("minutes", 0.0)
+        }  # fmt: skip
         return cls(
             config=config.to_dict(),
             epochs_done=result.epochs_done,
@@ -56,6 +70,11 @@ class StageRecord:
             machine=machine,
             history=result.history,
             command=command,
+            parent=parent,
+            total={
+                "epochs": int(before["epochs"]) + result.epochs_done,
+                "minutes": round(float(before["minutes"]) + result.seconds / 60.0, 1),
+            },
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -90,6 +90,9 @@ def test_stage1_fine_tunes_a_checkpoint_and_keeps_a_decoder_with_its_own_extract
     assert any(not np.array_equal(old[k], new[k]) for k in old)  # ... while the quality path trained
     assert after.training["stage2"] == before.training["stage2"] and after.approach == before.approach
     assert after.data["stage1"]["init"] == str(parent) and "--init" in after.training["stage1"]["command"]
+    record, first = after.training["stage1"], before.training["stage1"]
+    assert record["parent"] == first and first["parent"] is None  # the lineage of the quality path
+    assert record["total"]["epochs"] == first["epochs_done"] + record["epochs_done"] == 2
 
 
 def test_stage1_fine_tuning_drops_a_decoder_that_reads_the_retrained_extractor(tmp_path):
