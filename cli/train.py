@@ -158,7 +158,8 @@ def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
     if argv is None:
         argv = sys.argv[2:] if sys.argv[1:2] == ["train"] else sys.argv[1:]
     command = "binpick train " + " ".join(argv)
-    parent = previous.get("training", {}).get(key) if args.stage == 1 and args.init is not None else None
+    goes_on = (args.stage == 1 and args.init is not None) or (args.stage == 2 and 2 in previous.get("stages", []))
+    parent = previous.get("training", {}).get(key) if goes_on else None  # the weights this run started from
     record = StageRecord.of(config, result, str(device), machine_info(), command, parent=parent)
     training = {**previous.get("training", {}), key: record.to_dict()}
     described = {"folder": where, **data.describe(), "dataset_seed": meta.seed, "dataset_parts": meta.parts}

@@ -22,9 +22,11 @@ class StageRecord:
     stopped_early: from :class:`model.train.StageResult`; seconds / minutes: training time (rounded
     to 0.1); train_crops / validation_crops: crops on each side of the split by scene; device: the
     torch device (``cpu``, ``cuda:0``); machine: :func:`store.machine.machine_info`; history: one row
-    per epoch; command: the command line that trained it; parent: when it fine-tuned a checkpoint
-    (``binpick train --stage 1 --init``), that checkpoint's record of the stage (its own parent
-    nested inside), else ``None``; total: epochs and minutes along that chain, this run included.
+    per epoch; command: the command line that trained it; parent: when it went on from weights
+    trained in this stage before (``binpick train --stage 1 --init``; stage 2 from a checkpoint
+    that has a decoder, whose last layer is started again), that checkpoint's record of the stage
+    (its own parent nested inside), else ``None``; total: epochs and minutes along that chain, this
+    run included.
     """
 
     config: dict[str, Any]

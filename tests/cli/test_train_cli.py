@@ -93,6 +93,10 @@ def test_stage1_fine_tunes_a_checkpoint_and_keeps_a_decoder_with_its_own_extract
     record, first = after.training["stage1"], before.training["stage1"]
     assert record["parent"] == first and first["parent"] is None  # the lineage of the quality path
     assert record["total"]["epochs"] == first["epochs_done"] + record["epochs_done"] == 2
+    assert train.main(["--stage", "2", *common, "--out", str(out), "--batch-size", "16"]) == 0  # the decoder goes on
+    again = load_checkpoint(out, expect_crop=crop).training
+    assert again["stage2"]["parent"] == before.training["stage2"] and again["stage2"]["total"]["epochs"] == 2
+    assert again["stage1"] == record and before.training["stage2"]["parent"] is None
 
 
 def test_stage1_fine_tuning_drops_a_decoder_that_reads_the_retrained_extractor(tmp_path):
