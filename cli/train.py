@@ -3,8 +3,9 @@
 Stage 1 builds a new network (``--widths``; crop size from the dataset), or with ``--init`` goes on
 from a checkpoint's weights (fine-tuning), and trains the extractor and the quality head; a pose
 decoder with an extractor of its own (``pose_features: own``) is kept as it is, with its stage-2
-record, one that reads the quality path's extractor is dropped (its inputs change). Stage 2 starts from the stage-1 checkpoint (``--init``, default ``--out``),
-freezes the extractor and trains the pose decoder. Both write ``CKPT_DIR/model.safetensors`` and
+record, one that reads the quality path's extractor is dropped (its inputs change). Stage 2
+starts from the stage-1 checkpoint (``--init``, default ``--out``), freezes the extractor and
+trains the pose decoder. Both write ``CKPT_DIR/model.safetensors`` and
 ``model.json`` (configs, data description, held-out metrics) and a resumable per-epoch state
 ``CKPT_DIR/train-stage{N}.pt``.
 """

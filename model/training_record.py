@@ -56,9 +56,7 @@ class StageRecord:
     ) -> StageRecord:
         """The record of ``result``, trained with ``config`` on ``device`` / ``machine`` by ``command``,
         starting from the weights whose record is ``parent`` (``None``: fresh weights)."""
-        before = (parent or {}).get("total") or {
-            "epochs": (parent or {}).get("epochs_done", 0), "minutes": (parent or {}).get("minutes", 0.0)
-        }  # fmt: skip
+        before = _chain_total(parent)
         return cls(
             config=config.to_dict(),
             epochs_done=result.epochs_done,
@@ -81,3 +79,10 @@ class StageRecord:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def _chain_total(record: dict[str, Any] | None) -> dict[str, float]:
+    """Epochs and minutes along a record's chain of parents, itself included (None: none)."""
+    if record is None:
+        return {"epochs": 0, "minutes": 0.0}
+    return record.get("total") or {"epochs": record["epochs_done"], "minutes": record["minutes"]}

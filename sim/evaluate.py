@@ -282,10 +282,12 @@ class HeapRun:
         the depth on that arm's approach (the predicted one / straight down) go after the others,
         ``approach_v`` (N, 3) is the approach the 6-DoF arm uses (turned with ``turn_approach``;
         straight down with ``vertical_fallback`` where the predicted one hits something seen and
-        straight down does not: ``vertical`` (N,) bool) and the state row counts the free ones."""
+        straight down does not: ``vertical`` (N,) bool), ``free`` {"six", "four"}: how many
+        candidates at the head of each order the check finds free (None without the check), and the
+        state row counts them (``observed_free``)."""
         order = np.argsort(-scores, kind="stable")
         if predicted is None:
-            return {"six_order": order, "four_order": order, "approach_v": None, "vertical": None}
+            return {"six_order": order, "four_order": order, "approach_v": None, "vertical": None, "free": None}
         from model.approach import four_dof_approach, gripper_poses
         from model.collision import blocked_only_on_first, free_first, observed_hits
 
@@ -315,12 +317,14 @@ class HeapRun:
             v6 = np.where(vertical[:, None], v4, v6)
             hits["six"] = np.where(vertical, hits["four"], hits["six"])
             row["vertical_fallback"] = int(vertical.sum())
-        row["observed_free"] = {arm: int((h <= check.max_hits).sum()) for arm, h in hits.items()}
+        free = {arm: int((h <= check.max_hits).sum()) for arm, h in hits.items()}
+        row["observed_free"] = dict(free)
         return {
             "six_order": free_first(order, hits["six"], check),
             "four_order": free_first(order, hits["four"], check),
             "approach_v": v6,
             "vertical": vertical,
+            "free": free,
         }
 
     def _approach_errors(
@@ -422,8 +426,8 @@ class HeapRun:
             orders = {b: list(baseline_order(b, cands, self.baseline_rng)) for b in BASELINES}
             succeeded: set[str] = set()
             picked = -1
-            free_six = s["row"].get("observed_free", {}).get("six", len(model_order))  # at the head of six_order
-            free4 = four_order[: s["row"].get("observed_free", {}).get("four", len(four_order))]
+            free = s.get("free") or {"six": len(model_order), "four": len(four_order)}  # at the head of each order
+            free_six, free4 = free["six"], four_order[: free["four"]]
             tried = 0
             shake = False
             while picked < 0:
@@ -435,7 +439,8 @@ class HeapRun:
                     break
                 if c.shake_when_blocked and tried >= free_six:  # what is left collides with something seen
                     shake = shakes_in_row < c.max_shakes
-                    stop = "blocked"
+                    if not shake:
+                        stop = "blocked"
                     break
                 tried += 1
                 t0 = time.perf_counter()

@@ -297,13 +297,13 @@ def test_the_vertical_fallback_comes_straight_down_where_only_the_predicted_appr
 
 
 def _with_free(run, free: dict[int, tuple[int, int]]) -> None:
-    """Each fake state's row says how many candidates the check finds free at the head of each
-    arm's order: ``free[state] = (six, four)``."""
+    """Each fake state says (and its row shows) how many candidates the check finds free at the
+    head of each arm's order: ``free[state] = (six, four)``."""
     fake_state = run._state
 
     def state(k):
-        s = fake_state(k)
-        return {**s, "row": {**s["row"], "observed_free": {"six": free[k][0], "four": free[k][1]}}}
+        s, counts = fake_state(k), {"six": free[k][0], "four": free[k][1]}
+        return {**s, "free": counts, "row": {**s["row"], "observed_free": dict(counts)}}
 
     run._state = state
 
