@@ -5,7 +5,8 @@ part emptied pick by pick, the 6-DoF arm (predicted approach) driving the heap, 
 (straight down) and the baselines (random, topmost, analytic) judged on the same heap states
 against ground truth. ``--json`` prints ``{"per_part": {NAME: {"six_dof", "four_dof", "attempts",
 "heaps", "wide", "six_dof_ci", "four_dof_ci", "discordant", "clearance", "ceiling_six_dof",
-"ceiling_four_dof", "vertical_fails_share", "baselines", ...}}, "config", "model", "seconds"}``;
+"ceiling_four_dof", "ceiling_six_dof_attempted", "six_dof_of_ceiling", "vertical_fails_share", "baselines",
+...}}, "config", "model", "seconds"}``;
 without it, one table per part.
 """
 
@@ -99,6 +100,11 @@ def table(name: str, row: dict[str, Any]) -> list[str]:
         lines.append(
             f"  ceilings: 6-DoF {_pct(row['ceiling_six_dof'])}, 4-DoF {_pct(row['ceiling_four_dof'])} of {row['states']}"
             f" states; vertical_fails_share {_pct(row['vertical_fails_share'])}"
+        )
+    if row.get("six_dof_of_ceiling") is not None:
+        lines.append(
+            f"  6-DoF against the ceiling of the states it attempted on ({_pct(row['ceiling_six_dof_attempted'])}):"
+            f" {_pct(row['six_dof_of_ceiling'])} of it"
         )
     if "chosen_feasible" in row:
         lines.append(

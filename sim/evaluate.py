@@ -42,6 +42,8 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    With ceilings, each attempt row also says whether the candidate chosen is feasible at all
    (``chosen_feasible``: with its best approach, by the ground truth), and the summary gives the
    share (what a perfect approach would reach: the choice's, stage 1's, part of the result).
+   ``ceiling_six_dof`` is over every state, shaken ones too; ``ceiling_six_dof_attempted`` weighs
+   each 6-DoF attempt's state, the bound to hold its rate against (``six_dof_of_ceiling``).
 5. **Approach errors** (with ceilings, per state): for every candidate with a labelled approach
    (the most upward successful one perpendicular to the stroke), the angle between it and the
    model's predicted approach, the analytic direction (:func:`analytic_approach`) and the lift of
@@ -630,6 +632,25 @@ def approach_error_summary(per_state: list[dict[str, list[float]]]) -> dict[str,
     return {**stats(everything), "where_analytic_collides": stats(collides)}
 
 
+def attempted_ceiling(
+    attempts: list[dict[str, Any]], states: list[dict[str, Any]], six_dof: float | None
+) -> dict[str, float | None]:
+    """The 6-DoF arm's rate against the ceiling of the states it attempted on.
+
+    ``ceiling_six_dof`` counts every state, shaken ones too, while the rate counts attempts: here each
+    attempt row weighs its state's ceiling (``ceiling_six_dof_attempted``: the rate a chooser
+    that always takes a feasible candidate where one exists would reach on these attempts) and
+    ``six_dof_of_ceiling`` is the rate over it (issue 18's "0.9 x the ceiling").
+    """
+    ceiling = {(r["heap"], r["state"]): bool(r["ceiling_six_dof"]) for r in states}
+    weights = [ceiling[key] for key in ((r["heap"], r["state"]) for r in attempts) if key in ceiling]
+    if not weights:
+        return {}
+    attempted = sum(weights) / len(weights)
+    share = round(six_dof / attempted, 4) if six_dof is not None and attempted > 0 else None
+    return {"ceiling_six_dof_attempted": round(attempted, 4), "six_dof_of_ceiling": share}
+
+
 def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int = 2000) -> dict[str, Any]:
     """Per-part table from the rows of :func:`evaluate_heap` (see :func:`evaluate`)."""
     per_part: dict[str, Any] = {}
@@ -681,6 +702,7 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
             out["vertical_fails_share"] = _rate(
                 sum(r["feasible_6dof"] for r in judged), sum(r["vertical_fails"] for r in judged)
             )
+            out.update(attempted_ceiling(_judged(attempts, "six_dof"), judged, out.get("six_dof")))
         labelled = [r for r in attempts if "chosen_feasible" in r]
         if labelled:  # what a perfect approach would reach: how often stage 1 chose a feasible candidate
             out["chosen_feasible"] = _rate(len(labelled), sum(r["chosen_feasible"] for r in labelled))

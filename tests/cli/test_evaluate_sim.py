@@ -64,7 +64,8 @@ def test_one_heap_of_one_part_gives_the_promised_json(capsys):
     row = result["per_part"]["flange"]
     assert set(row) >= {
         "six_dof", "four_dof", "attempts", "heaps", "wide", "six_dof_ci", "four_dof_ci", "discordant", "clearance",
-        "ceiling_six_dof", "ceiling_four_dof", "vertical_fails_share", "baselines",
+        "ceiling_six_dof", "ceiling_four_dof", "vertical_fails_share", "baselines", "ceiling_six_dof_attempted",
+        "six_dof_of_ceiling",
     }  # fmt: skip
     assert row["wide"] is True and 1 <= row["attempts"] <= 2
     assert 0.0 <= row["six_dof"] <= 1.0 and 0.0 <= row["four_dof"] <= 1.0
@@ -112,3 +113,13 @@ def test_the_table_tells_the_shakes_and_what_the_4dof_arm_was_judged_on():
     assert "shakes" not in "\n".join(
         table("flange", {**row, "clearance": {"parts_removed_share": 0.4, "picks_per_heap": 4.5}})
     )
+
+
+def test_the_table_holds_the_rate_against_the_ceiling_of_the_states_attempted():
+    from cli.evaluate_sim import table
+
+    row = {"wide": True, "attempts": 3, "heaps": 1, "six_dof": 0.3333, "four_dof": 0.0,
+           "discordant": {"six_only": 1, "four_only": 0}, "ceiling_six_dof_attempted": 0.6667,
+           "six_dof_of_ceiling": 0.5}  # fmt: skip
+    assert "attempted on (67%): 50% of it" in "\n".join(table("channel", row))
+    assert "attempted on" not in "\n".join(table("channel", {**row, "six_dof_of_ceiling": None}))

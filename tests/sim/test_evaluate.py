@@ -359,3 +359,22 @@ def test_shaking_when_blocked_the_4dof_arm_abstains_where_it_has_nothing_free():
     summary = summarise(rows, {"tee": False})["tee"]
     assert summary["four_dof"] == 0.0 and summary["four_dof_attempts"] == 1 and summary["six_dof"] == 0.5
     assert summary["discordant"] == {"six_only": 0, "four_only": 0}  # only attempts both arms made are paired
+
+
+def test_the_attempted_ceiling_weighs_each_attempt_by_its_state_and_leaves_shaken_states_out():
+    def state(k, ceiling, **extra):
+        return {"kind": "state", "part": "channel", "heap": 0, "state": k, "ceiling_six_dof": ceiling,
+                "ceiling_four_dof": False, "feasible_6dof": int(ceiling), "vertical_fails": 0, **extra}  # fmt: skip
+
+    def attempt(k, n, success):
+        return {"kind": "attempt", "part": "channel", "heap": 0, "state": k, "attempt": n, "six_dof": success,
+                "four_dof": False, "reason_six": "feasible" if success else "width", "reason_four": "width"}  # fmt: skip
+
+    # two attempts on a state with a feasible candidate, one on a state without, one shaken state (no attempt)
+    rows = [state(0, True), attempt(0, 0, False), attempt(0, 1, True), state(1, False), attempt(1, 2, False),
+            state(2, False, shaken=True)]  # fmt: skip
+    out = summarise(rows, {"channel": True})["channel"]
+    assert out["six_dof"] == pytest.approx(1 / 3, abs=1e-4)
+    assert out["ceiling_six_dof"] == pytest.approx(1 / 3, abs=1e-4)  # every state
+    assert out["ceiling_six_dof_attempted"] == pytest.approx(2 / 3, abs=1e-4)  # per attempt
+    assert out["six_dof_of_ceiling"] == pytest.approx(0.5, abs=1e-4)
