@@ -57,6 +57,8 @@ class EvaluateSimArgs:
     """With --collision-check: when the 6-DoF arm has no candidate left that the check finds free, shake the bin (MuJoCo) and capture again instead of trying one it sees collide."""
     max_shakes: int = 2
     """With --shake-when-blocked: shakes in a row without a pick before the heap ends (stop "blocked")."""
+    min_score: float | None = None
+    """With --shake-when-blocked: both arms count a candidate scored below this (0-1) as not free, so the bin is shaken rather than trying it."""
     check: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
     """With --collision-check: its volume and tolerance (--check.tip-clearance-m, --check.max-hits, ...)."""
     rows: Path | None = None
@@ -131,7 +133,7 @@ def main(argv: list[str]) -> int:
         seed=args.seed, workers=args.workers, ceilings=not args.no_ceilings, collision_check=args.collision_check,
         turn_approach=args.turn_approach,
         vertical_fallback=args.vertical_fallback, shake_when_blocked=args.shake_when_blocked,
-        max_shakes=args.max_shakes, check=args.check,
+        max_shakes=args.max_shakes, min_score=args.min_score, check=args.check,
     )  # fmt: skip
     result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows, pick_log=args.pick_log)
     if args.json:

@@ -33,7 +33,10 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    (``four_dof`` None; its rate is over the attempts it made, discordant counts pair only attempts
    both arms made). It is judged on the 6-DoF arm's attempts only, so a shake while it still had
    a free candidate (``four_free_left`` in the state row, ``shakes_with_four_free`` in the
-   summary) costs it a chance it would have had.
+   summary) costs it a chance it would have had. With ``min_score`` too, a candidate the model
+   scores below it is not free either, for both arms: the cell shakes rather than trying a grasp
+   its own model doubts (a real cell's "minimum grasp quality"). The rate then counts fewer,
+   surer attempts, so read it with the clearance and the shakes per pick beside it.
 4. **Ceilings** (per state, from the ground-truth labels of every sampled candidate,
    :meth:`sim.labels.SceneLabeller.label`): is there any candidate that succeeds with its best
    approach (``ceiling_six_dof``) / straight down (``ceiling_four_dof``); and the counts behind
@@ -99,7 +102,9 @@ class EvaluateConfig:
     bin is shaken (every part kicked at ``shake_speed_m_s`` and spun at up to ``shake_spin_rad_s``,
     :func:`sim.heap.shake_velocities`, then settled in MuJoCo) and captured again instead of
     trying a candidate it sees collide; after ``max_shakes`` shakes in a row without a pick the
-    heap ends (``blocked``)."""
+    heap ends (``blocked``); min_score (with shaking): a candidate scored below it counts as not
+    free for both arms (the bin is shaken rather than trying a grasp the model itself doubts; None:
+    every score is tried)."""
 
     parts: tuple[str, ...] = PARTS
     heaps: int = 12
@@ -119,6 +124,7 @@ class EvaluateConfig:
     max_shakes: int = 2
     shake_speed_m_s: float = 0.6
     shake_spin_rad_s: float = 6.0
+    min_score: float | None = None
     check: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
 
     def __post_init__(self) -> None:
@@ -137,6 +143,11 @@ class EvaluateConfig:
             )
         if self.max_attempts < 0:
             raise ConfigError(f"evaluate: max_attempts must be >= 0, got {self.max_attempts}")
+        if self.min_score is not None:
+            if not self.shake_when_blocked:
+                raise ConfigError("evaluate: min_score needs shake_when_blocked (below it the bin is shaken)")
+            if not 0.0 < self.min_score < 1.0:
+                raise ConfigError(f"evaluate: min_score must be in (0, 1), got {self.min_score}")
         if not 1 <= self.count_min <= self.count_max:
             raise ConfigError(f"evaluate: need 1 <= count_min <= count_max, got {self.count_min}, {self.count_max}")
 
@@ -155,6 +166,8 @@ class EvaluateConfig:
         if not self.shake_when_blocked:
             for name in ("max_shakes", "shake_speed_m_s", "shake_spin_rad_s"):
                 del key[name]
+        if self.min_score is None:
+            del key["min_score"]
         if not self.collision_check:
             del key["check"]
         return key
@@ -286,7 +299,9 @@ class HeapRun:
         straight down with ``vertical_fallback`` where the predicted one hits something seen and
         straight down does not: ``vertical`` (N,) bool), ``free`` {"six", "four"}: how many
         candidates at the head of each order the check finds free (None without the check), and the
-        state row counts them (``observed_free``)."""
+        state row counts them (``observed_free``); with ``min_score`` only those scored at least that
+        count as free (the head of each order still: the free ones go best score first), and the row
+        says so (``confident_free``)."""
         order = np.argsort(-scores, kind="stable")
         if predicted is None:
             return {"six_order": order, "four_order": order, "approach_v": None, "vertical": None, "free": None}
@@ -321,6 +336,10 @@ class HeapRun:
             row["vertical_fallback"] = int(vertical.sum())
         free = {arm: int((h <= check.max_hits).sum()) for arm, h in hits.items()}
         row["observed_free"] = dict(free)
+        if self.config.min_score is not None:
+            confident = scores >= self.config.min_score
+            free = {arm: int(((h <= check.max_hits) & confident).sum()) for arm, h in hits.items()}
+            row["confident_free"] = dict(free)
         return {
             "six_order": free_first(order, hits["six"], check),
             "four_order": free_first(order, hits["four"], check),

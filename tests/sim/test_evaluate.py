@@ -259,9 +259,9 @@ def test_a_rows_file_of_other_check_settings_is_not_resumed(tmp_path):
         evaluate(other, gripper, progress=False, rows_path=rows)
 
 
-def _orders_on(depth_m: np.ndarray, v6: np.ndarray, **config):
+def _orders_on(depth_m: np.ndarray, v6: np.ndarray, score: float = 0.9, **config):
     """HeapRun._model_orders for one grasp 20 mm above a floor at 1 m (closing along x, width 20 mm)
-    whose predicted approach is ``v6`` (1, 3), on the depth ``depth_m``."""
+    whose predicted approach is ``v6`` (1, 3) and score ``score``, on the depth ``depth_m``."""
     from types import SimpleNamespace
 
     from tests.model.synthetic import scene_from_depth
@@ -275,7 +275,7 @@ def _orders_on(depth_m: np.ndarray, v6: np.ndarray, **config):
     run.gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
     run.synth = SimpleNamespace(scene=scene_from_depth(depth_m.astype(np.float32), cam))
     row: dict = {}
-    return run._model_orders(cands, np.array([0.9], np.float32), v6, row), row
+    return run._model_orders(cands, np.array([score], np.float32), v6, row), row
 
 
 def test_the_vertical_fallback_comes_straight_down_where_only_the_predicted_approach_is_blocked():
@@ -378,3 +378,23 @@ def test_the_attempted_ceiling_weighs_each_attempt_by_its_state_and_leaves_shake
     assert out["ceiling_six_dof"] == pytest.approx(1 / 3, abs=1e-4)  # every state
     assert out["ceiling_six_dof_attempted"] == pytest.approx(2 / 3, abs=1e-4)  # per attempt
     assert out["six_dof_of_ceiling"] == pytest.approx(0.5, abs=1e-4)
+
+
+def test_with_a_minimum_score_a_free_candidate_the_model_doubts_is_not_free_for_either_arm():
+    from store.errors import ConfigError
+
+    floor, straight = np.full((480, 640), 1.0), np.array([[0.0, 0.0, -0.1]])
+    sure, row = _orders_on(floor, straight, score=0.6, shake_when_blocked=True, min_score=0.5)
+    assert sure["free"] == {"six": 1, "four": 1} and row["confident_free"] == {"six": 1, "four": 1}
+    doubted, row = _orders_on(floor, straight, score=0.4, shake_when_blocked=True, min_score=0.5)
+    assert doubted["free"] == {"six": 0, "four": 0} and row["confident_free"] == {"six": 0, "four": 0}
+    assert row["observed_free"] == {"six": 1, "four": 1}  # the check alone still finds it free
+    plain, row = _orders_on(floor, straight, score=0.4, shake_when_blocked=True)
+    assert plain["free"] == {"six": 1, "four": 1} and "confident_free" not in row
+    with pytest.raises(ConfigError, match="min_score needs shake_when_blocked"):
+        EvaluateConfig(collision_check=True, min_score=0.5)
+    with pytest.raises(ConfigError, match="min_score must be in"):
+        EvaluateConfig(collision_check=True, shake_when_blocked=True, min_score=1.5)
+    key = EvaluateConfig(collision_check=True, shake_when_blocked=True).run_key()
+    assert "min_score" not in key  # older rows files resume
+    assert EvaluateConfig(collision_check=True, shake_when_blocked=True, min_score=0.5).run_key()["min_score"] == 0.5
