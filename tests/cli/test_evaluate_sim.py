@@ -123,3 +123,9 @@ def test_the_table_holds_the_rate_against_the_ceiling_of_the_states_attempted():
            "six_dof_of_ceiling": 0.5}  # fmt: skip
     assert "attempted on (67%): 50% of it" in "\n".join(table("channel", row))
     assert "attempted on" not in "\n".join(table("channel", {**row, "six_dof_of_ceiling": None}))
+
+
+def test_a_minimum_score_without_shaking_is_refused_in_one_line(capsys):
+    assert binpick(["evaluate-sim", "--quiet", "--parts", "tee", "--heaps", "1", "--min-score", "0.5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "min_score needs shake_when_blocked" in err and len(err.splitlines()) == 1
