@@ -651,23 +651,22 @@ def approach_error_summary(per_state: list[dict[str, list[float]]]) -> dict[str,
     return {**stats(everything), "where_analytic_collides": stats(collides)}
 
 
-def attempted_ceiling(
-    attempts: list[dict[str, Any]], states: list[dict[str, Any]], six_dof: float | None
-) -> dict[str, float | None]:
+def attempted_ceiling(attempts: list[dict[str, Any]], states: list[dict[str, Any]]) -> dict[str, float | None]:
     """The 6-DoF arm's rate against the ceiling of the states it attempted on.
 
     ``ceiling_six_dof`` counts every state, shaken ones too, while the rate counts attempts: here each
-    attempt row weighs its state's ceiling (``ceiling_six_dof_attempted``: the rate a chooser
-    that always takes a feasible candidate where one exists would reach on these attempts) and
-    ``six_dof_of_ceiling`` is the rate over it (issue 18's "0.9 x the ceiling").
+    of the arm's ``attempts`` (rows it was judged on) weighs its state's ceiling
+    (``ceiling_six_dof_attempted``: the rate a chooser that always takes a feasible candidate where
+    one exists would reach on these attempts) and ``six_dof_of_ceiling`` is the successes over that
+    (issue 18's "0.9 x the ceiling").
     """
     ceiling = {(r["heap"], r["state"]): bool(r["ceiling_six_dof"]) for r in states}
-    weights = [ceiling[key] for key in ((r["heap"], r["state"]) for r in attempts) if key in ceiling]
-    if not weights:
+    judged = [r for r in attempts if (r["heap"], r["state"]) in ceiling]
+    if not judged:
         return {}
-    attempted = sum(weights) / len(weights)
-    share = round(six_dof / attempted, 4) if six_dof is not None and attempted > 0 else None
-    return {"ceiling_six_dof_attempted": round(attempted, 4), "six_dof_of_ceiling": share}
+    reachable = sum(ceiling[(r["heap"], r["state"])] for r in judged)
+    share = round(sum(bool(r["six_dof"]) for r in judged) / reachable, 4) if reachable else None
+    return {"ceiling_six_dof_attempted": _rate(len(judged), reachable), "six_dof_of_ceiling": share}
 
 
 def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int = 2000) -> dict[str, Any]:
@@ -721,7 +720,7 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
             out["vertical_fails_share"] = _rate(
                 sum(r["feasible_6dof"] for r in judged), sum(r["vertical_fails"] for r in judged)
             )
-            out.update(attempted_ceiling(_judged(attempts, "six_dof"), judged, out.get("six_dof")))
+            out.update(attempted_ceiling(_judged(attempts, "six_dof"), judged))
         labelled = [r for r in attempts if "chosen_feasible" in r]
         if labelled:  # what a perfect approach would reach: how often stage 1 chose a feasible candidate
             out["chosen_feasible"] = _rate(len(labelled), sum(r["chosen_feasible"] for r in labelled))
