@@ -120,12 +120,6 @@ def main(argv: list[str]) -> int:
     from model.gripper import Gripper
     from sim.evaluate import EvaluateConfig, cached_model, evaluate
 
-    if args.gripper is not None:
-        gripper = Gripper.load(args.gripper)
-    else:
-        gripper = cached_model(args.model).gripper  # the same load the heaps use (one worker)
-        if gripper is None:
-            raise ConfigError("the model stores no complete gripper; pass --gripper FILE")
     if args.pick_log is not None and args.pick_log.suffix != ".jsonl":
         raise ConfigError(f"--pick-log: {args.pick_log}: expected a .jsonl file")
     config = EvaluateConfig(
@@ -135,6 +129,12 @@ def main(argv: list[str]) -> int:
         vertical_fallback=args.vertical_fallback, shake_when_blocked=args.shake_when_blocked,
         max_shakes=args.max_shakes, min_score=args.min_score, check=args.check,
     )  # fmt: skip
+    if args.gripper is not None:  # after the flags are checked: loading the model takes seconds
+        gripper = Gripper.load(args.gripper)
+    else:
+        gripper = cached_model(args.model).gripper  # the same load the heaps use (one worker)
+        if gripper is None:
+            raise ConfigError("the model stores no complete gripper; pass --gripper FILE")
     result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows, pick_log=args.pick_log)
     if args.json:
         print(json.dumps(result))

@@ -334,18 +334,17 @@ class HeapRun:
             v6 = np.where(vertical[:, None], v4, v6)
             hits["six"] = np.where(vertical, hits["four"], hits["six"])
             row["vertical_fallback"] = int(vertical.sum())
-        free = {arm: int((h <= check.max_hits).sum()) for arm, h in hits.items()}
-        row["observed_free"] = dict(free)
+        free = {arm: h <= check.max_hits for arm, h in hits.items()}
+        row["observed_free"] = {arm: int(f.sum()) for arm, f in free.items()}
         if self.config.min_score is not None:
-            confident = scores >= self.config.min_score
-            free = {arm: int(((h <= check.max_hits) & confident).sum()) for arm, h in hits.items()}
-            row["confident_free"] = dict(free)
+            free = {arm: f & (scores >= self.config.min_score) for arm, f in free.items()}
+            row["confident_free"] = {arm: int(f.sum()) for arm, f in free.items()}
         return {
             "six_order": free_first(order, hits["six"], check),
             "four_order": free_first(order, hits["four"], check),
             "approach_v": v6,
             "vertical": vertical,
-            "free": free,
+            "free": {arm: int(f.sum()) for arm, f in free.items()},
         }
 
     def _approach_errors(
