@@ -3,10 +3,11 @@
 The paper's experiment in simulation (:mod:`sim.evaluate`): held-out synthetic heaps of each
 part emptied pick by pick, the 6-DoF arm (predicted approach) driving the heap, the 4-DoF arm
 (straight down) and the baselines (random, topmost, analytic) judged on the same heap states
-against ground truth. ``--json`` prints ``{"per_part": {NAME: {"six_dof", "four_dof", "attempts",
-"heaps", "wide", "six_dof_ci", "four_dof_ci", "discordant", "clearance", "ceiling_six_dof",
-"ceiling_four_dof", "ceiling_six_dof_attempted", "six_dof_of_ceiling", "vertical_fails_share", "baselines",
-...}}, "config", "model", "seconds"}``;
+against ground truth. ``--json`` prints ``{"per_part": {NAME: {"six_dof", "four_dof",
+"four_dof_same", "attempts", "heaps", "wide", "six_dof_ci", "four_dof_ci", "lead", "lead_ci",
+"lead_same", "discordant", "clearance", "ceiling_six_dof", "ceiling_four_dof",
+"ceiling_six_dof_attempted", "six_dof_of_ceiling", "vertical_fails_share", "baselines", ...}},
+"config", "model", "seconds"}``;
 without it, one table per part.
 """
 
@@ -77,14 +78,24 @@ def _ci(value: Any) -> str:
     return "-" if not value else f"[{value[0]:.0%}, {value[1]:.0%}]"
 
 
+def _lead_ci(value: Any) -> str:
+    return "" if not value else f"[{value[0] * 100:+.1f}, {value[1] * 100:+.1f}] (heaps, paired)"
+
+
 def table(name: str, row: dict[str, Any]) -> list[str]:
     """The text table of one part."""
     lines = [f"{name} ({'wide' if row['wide'] else 'small'}): {row['attempts']} attempts on {row['heaps']} heaps"]
     lines.append(f"  {'arm':<10} {'success':>8} {'95% CI (heaps)':>16}")
     lines.append(f"  {'6-DoF':<10} {_pct(row.get('six_dof')):>8} {_ci(row.get('six_dof_ci')):>16}")
     lines.append(f"  {'4-DoF':<10} {_pct(row.get('four_dof')):>8} {_ci(row.get('four_dof_ci')):>16}")
+    if row.get("four_dof_same") is not None:  # the 6-DoF arm's grasp straight down (the paper's 4-DoF)
+        lines.append(f"  {'4-DoF same':<10} {_pct(row['four_dof_same']):>8} {_ci(row.get('four_dof_same_ci')):>16}")
     for base, b in row.get("baselines", {}).items():
         lines.append(f"  {base:<10} {_pct(b['rate']):>8} {_ci(b['ci']):>16}")
+    for suffix, what in (("", "4-DoF"), ("_same", "4-DoF on the same grasp")):
+        if row.get(f"lead{suffix}") is not None:
+            lead, ci = row[f"lead{suffix}"], _lead_ci(row.get(f"lead{suffix}_ci"))
+            lines.append(f"  6-DoF lead over {what}: {lead * 100:+.1f} points {ci}")
     d = row["discordant"]
     lines.append(f"  discordant: 6-DoF only {d['six_only']}, 4-DoF only {d['four_only']}")
     if "clearance" in row:

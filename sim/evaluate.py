@@ -18,7 +18,8 @@ Each held-out heap (seeds from 900001, never used for training) is made like the
    (:func:`analytic_approach`). With ``collision_check`` each arm of the model tries first the
    candidates whose gripper, on that arm's approach, hits nothing seen in the depth
    (:mod:`model.collision`); the 4-DoF arm then walks an order of its own, so an attempt pairs
-   the two arms on the same state but not always on the same candidate. With
+   the two arms on the same state but not always on the same candidate; the 6-DoF arm's grasp is
+   then judged straight down as well (``four_dof_same``: the paper's 4-DoF, the same grasp). With
    ``vertical_fallback`` the 6-DoF arm comes straight down where only its predicted approach is
    blocked in the depth.
 3. **The 6-DoF arm drives the heap.** After its success the picked part is removed, the rest
@@ -59,7 +60,9 @@ one ``heap`` row when the heap ends; with ``rows_path`` they are appended as JSO
 heap finishes (after a ``config`` line), and a run given the same file resumes: heaps with a
 ``heap`` row are not run again. :func:`summarise` turns rows into the per-part table, with 95 %
 intervals from a bootstrap over heaps (:func:`bootstrap_ci`: attempts within one heap are
-correlated, so heaps are resampled, not attempts).
+correlated, so heaps are resampled, not attempts); ``lead`` is the 6-DoF rate minus the 4-DoF
+rate and ``lead_ci`` its interval, both arms resampled on the same heaps
+(:func:`bootstrap_lead_ci`).
 """
 
 from __future__ import annotations
@@ -83,7 +86,10 @@ PARTS = ("tee", "bracket", "flange", "channel")
 TURN_TOP = 40
 #: arms judged on every attempt: the model's pick (two approaches) and the baselines
 BASELINES = ("random", "topmost", "analytic")
-ARMS = ("six_dof", "four_dof", *BASELINES)
+#: the model's arms: 6-DoF; 4-DoF on its own order (with the check: the candidates free straight down
+#: first); 4-DoF on the 6-DoF arm's very grasp, straight down (the paper's baseline)
+MODEL_ARMS = ("six_dof", "four_dof", "four_dof_same")
+ARMS = (*MODEL_ARMS, *BASELINES)
 
 
 @dataclass(frozen=True)
@@ -484,8 +490,16 @@ class HeapRun:
                     "closing": np.round(cands.closing_m[k], 7).tolist(), "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6,
                     "reason_four": reason4,
                 }  # fmt: skip
-                if four is not None and k4 != k:
-                    row["candidate_four"] = id_to_hex(int(cands.ids[k4]))
+                if four is not None and k4 != k:  # the 4-DoF arm's own candidate
+                    row.update(candidate_four=id_to_hex(int(cands.ids[k4])), score_four=float(scores[k4]),
+                               width_four_m=float(cands.width_m[k4]),
+                               center_four_m=np.round(cands.center_m[k4].astype(np.float64), 7).tolist(),
+                               closing_four=np.round(cands.closing_m[k4], 7).tolist())  # fmt: skip
+                if four is not None and k4 == k:  # the paper's 4-DoF: the 6-DoF arm's grasp, straight down
+                    row["four_dof_same"], row["reason_four_same"] = four, reason4
+                else:
+                    same, why_same, _ = self._judge(labeller, cands, k, four_dof_approach(1, L)[0])
+                    row["four_dof_same"], row["reason_four_same"] = same, why_same
                 if s.get("vertical") is not None and s["vertical"][k]:  # the 6-DoF arm fell back to straight down
                     row["vertical_fallback"] = True
                 if s.get("feasible") is not None:  # the chosen candidate with its best approach (the ceilings' labels)
@@ -601,11 +615,37 @@ def bootstrap_ci(
     a = np.asarray(attempts, dtype=np.float64)
     if len(a) == 0 or a.sum() == 0:
         return None
-    idx = np.random.default_rng(seed).integers(0, len(a), size=(resamples, len(a)))
+    idx = _heap_resamples(len(a), resamples, seed)
     total = a[idx].sum(axis=1)
-    rates = s[idx].sum(axis=1)[total > 0] / total[total > 0]
+    return _percentiles(s[idx].sum(axis=1)[total > 0] / total[total > 0], level)
+
+
+def bootstrap_lead_ci(
+    six: np.ndarray, four: np.ndarray, resamples: int = 2000, seed: int = 0, level: float = 0.95
+) -> list[float] | None:
+    """Percentile interval of the lead of the 6-DoF arm's pooled rate over the 4-DoF arm's, paired:
+    each resample draws the same heaps for both arms.
+
+    six, four: (H, 2) per heap, [successes, attempts] of that arm (each over its own judged
+    attempts); resamples where either arm has no attempt are dropped. None when one arm has none.
+    """
+    s6, s4 = np.asarray(six, dtype=np.float64), np.asarray(four, dtype=np.float64)
+    if len(s6) == 0 or s6[:, 1].sum() == 0 or s4[:, 1].sum() == 0:
+        return None
+    idx = _heap_resamples(len(s6), resamples, seed)
+    sums6, sums4 = s6[idx].sum(axis=1), s4[idx].sum(axis=1)  # (R, 2) each
+    both = (sums6[:, 1] > 0) & (sums4[:, 1] > 0)
+    return _percentiles(sums6[both, 0] / sums6[both, 1] - sums4[both, 0] / sums4[both, 1], level)
+
+
+def _heap_resamples(heaps: int, resamples: int, seed: int) -> np.ndarray:
+    """(resamples, heaps) heap indices drawn with replacement."""
+    return np.random.default_rng(seed).integers(0, heaps, size=(resamples, heaps))
+
+
+def _percentiles(values: np.ndarray, level: float) -> list[float]:
     tail = (1 - level) / 2
-    lo, hi = np.quantile(rates, [tail, 1 - tail])
+    lo, hi = np.quantile(values, [tail, 1 - tail])
     return [round(float(lo), 4), round(float(hi), 4)]
 
 
@@ -616,7 +656,7 @@ def _rate(n: int, k: int) -> float | None:
 def _judged(attempts: list[dict[str, Any]], arm: str) -> list[dict[str, Any]]:
     """The attempt rows on which ``arm`` was judged: a baseline that succeeded on a heap state is
     not judged again on that state (in a run of its own the heap would have changed)."""
-    if arm in ("six_dof", "four_dof"):  # None: the arm abstained (it had nothing free, shake_when_blocked)
+    if arm in MODEL_ARMS:  # None: the arm abstained (it had nothing free, shake_when_blocked)
         return [r for r in attempts if r.get(arm) is not None]
     done: set[tuple[Any, Any]] = set()
     out = []
@@ -679,6 +719,7 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
         heap_ids = sorted({r["heap"] for r in mine})
         n = len(attempts)
         out: dict[str, Any] = {"attempts": n, "heaps": len(heap_ids), "wide": bool(wide.get(name, False))}
+        per_arm: dict[str, np.ndarray] = {}
         for arm in ARMS:
             if not any(arm in r for r in attempts):
                 continue
@@ -686,18 +727,25 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
             k = sum(bool(r[arm]) for r in judged)
             per_heap = np.array([[sum(bool(r[arm]) for r in judged if r["heap"] == h),
                                   sum(1 for r in judged if r["heap"] == h)] for h in heap_ids])  # fmt: skip
+            per_arm[arm] = per_heap
             ci = bootstrap_ci(per_heap[:, 0], per_heap[:, 1], resamples) if len(per_heap) else None
-            if arm in ("six_dof", "four_dof"):
+            if arm in MODEL_ARMS:
                 out[arm], out[f"{arm}_ci"], out[f"{arm}_successes"] = _rate(len(judged), k), ci, k
                 if len(judged) < n:
                     out[f"{arm}_attempts"] = len(judged)
             else:
                 out.setdefault("baselines", {})[arm] = {"rate": _rate(len(judged), k), "ci": ci, "successes": k,
                                                         "attempts": len(judged)}  # fmt: skip
-        out["discordant"] = {
-            "six_only": sum(r["six_dof"] is True and r["four_dof"] is False for r in attempts),
-            "four_only": sum(r["four_dof"] is True and r["six_dof"] is False for r in attempts),
-        }
+        for four, suffix in (("four_dof", ""), ("four_dof_same", "_same")):  # issue 18's wide-part lead
+            if four not in per_arm:  # rows written before that arm existed
+                continue
+            out[f"discordant{suffix}"] = {
+                "six_only": sum(r["six_dof"] is True and r.get(four) is False for r in attempts),
+                "four_only": sum(r.get(four) is True and r["six_dof"] is False for r in attempts),
+            }
+            if out.get("six_dof") is not None and out.get(four) is not None:
+                out[f"lead{suffix}"] = round(out["six_dof"] - out[four], 4)
+                out[f"lead{suffix}_ci"] = bootstrap_lead_ci(per_arm["six_dof"], per_arm[four], resamples)
         if heaps_done:
             initial = sum(r["parts_initial"] for r in heaps_done)
             removed = sum(r["removed"] for r in heaps_done)
@@ -779,24 +827,26 @@ def pick_records(rows: list[dict[str, Any]], scene_folder: str, model_version: s
         scene = scenes.get((r["part"], r["heap"], r["state"]))
         if scene is None:
             continue
-        poses: dict[str, Any] = {"six_dof": None, "four_dof": None}
-        if r.get("center_m") is not None and r.get("closing") is not None and r["width_m"]:
-            centre, closing = np.array([r["center_m"]]), np.array([r["closing"]])
-            poses = {"six_dof": six_dof_poses(centre, closing, np.array([r["approach_v"]]))[0],
-                     "four_dof": four_dof_poses(centre, closing)[0]}  # fmt: skip
-        for arm, approach, reason in (("six_dof", "6dof", r["reason_six"]), ("four_dof", "4dof", r["reason_four"])):
-            grasp: dict[str, Any] = (
-                {"candidate_id": r["candidate"]} if poses[arm] is None else {"T_camera_gripper": poses[arm]}
-            )
+        own4 = "_four" if "candidate_four" in r else ""  # the 4-DoF arm tried a candidate of its own
+        for arm, approach, reason, key in (("six_dof", "6dof", r["reason_six"], ""),
+                                           ("four_dof", "4dof", r["reason_four"], own4)):  # fmt: skip
+            if r[arm] is None:  # the arm abstained (nothing free for it): no pick to log
+                continue
+            centre, closing, width = r.get(f"center{key}_m"), r.get(f"closing{key}"), r.get(f"width{key}_m")
+            grasp: dict[str, Any] = {"candidate_id": r[f"candidate{key}"]}
+            if centre is not None and closing is not None and width:
+                c, d = np.array([centre]), np.array([closing])
+                pose = six_dof_poses(c, d, np.array([r["approach_v"]])) if arm == "six_dof" else four_dof_poses(c, d)
+                grasp = {"T_camera_gripper": pose[0]}
             record = PickRecord(
                 scene=f"{scene_folder}/{scene}", outcome="success" if r[arm] else "failure",
-                **grasp, width_m=r["width_m"] or None,
+                **grasp, width_m=r.get(f"width{key}_m") or None,
                 failure_cause=None if r[arm] else cause_for_reason(reason), time=now, model_version=model_version,
                 approach=approach, attempt=f"{r['part']}-h{r['heap']:03d}-a{r['attempt']:03d}",
                 cycle=f"{r['part']}-h{r['heap']:03d}",
                 extra={"part": r["part"], "heap": r["heap"], "state": r["state"], "sim_reason": reason,
-                       "sim_candidate_id": r["candidate"],
-                       "score": round(r["score"], 6), "approach_v_m": r["approach_v"] if arm == "six_dof" else None},
+                       "sim_candidate_id": r[f"candidate{key}"],
+                       "score": None if r.get(f"score{key}") is None else round(r[f"score{key}"], 6), "approach_v_m": r["approach_v"] if arm == "six_dof" else None},
             )  # fmt: skip
             records.append(parse_record(record.to_json()))  # validated: a line the reader accepts
     return records

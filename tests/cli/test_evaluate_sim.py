@@ -125,6 +125,17 @@ def test_the_table_holds_the_rate_against_the_ceiling_of_the_states_attempted():
     assert "attempted on" not in "\n".join(table("channel", {**row, "six_dof_of_ceiling": None}))
 
 
+def test_the_table_gives_the_lead_with_its_paired_interval():
+    from cli.evaluate_sim import table
+
+    row = {"wide": True, "attempts": 3, "heaps": 1, "six_dof": 0.911, "four_dof": 0.826, "lead": 0.085,
+           "lead_ci": [0.031, 0.142], "discordant": {"six_only": 1, "four_only": 0}}  # fmt: skip
+    assert "6-DoF lead over 4-DoF: +8.5 points [+3.1, +14.2] (heaps, paired)" in "\n".join(table("flange", row))
+    assert "lead" not in "\n".join(table("flange", {**row, "lead": None}))
+    same = "\n".join(table("flange", {**row, "four_dof_same": 0.7, "lead_same": 0.211, "lead_same_ci": [0.1, 0.3]}))
+    assert "4-DoF same      70%" in same and "lead over 4-DoF on the same grasp: +21.1 points [+10.0, +30.0]" in same
+
+
 def test_a_minimum_score_without_shaking_is_refused_in_one_line(capsys):
     assert binpick(["evaluate-sim", "--quiet", "--parts", "tee", "--heaps", "1", "--min-score", "0.5"]) == 2
     err = capsys.readouterr().err.strip()

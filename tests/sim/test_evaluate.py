@@ -10,7 +10,17 @@ import pytest
 
 from model.gripper import Gripper
 from model.sampling import candidates_from_contacts
-from sim.evaluate import ARMS, EvaluateConfig, HeapRun, bootstrap_ci, cached_model, evaluate, pick_records, summarise
+from sim.evaluate import (
+    ARMS,
+    EvaluateConfig,
+    HeapRun,
+    bootstrap_ci,
+    bootstrap_lead_ci,
+    cached_model,
+    evaluate,
+    pick_records,
+    summarise,
+)
 from store.picklog import read_pick_log
 from tests.model.synthetic import camera
 
@@ -110,6 +120,20 @@ def test_bootstrap_over_heaps_matches_the_hand_computed_interval():
     assert bootstrap_ci(np.array([]), np.array([])) is None
 
 
+def test_the_lead_interval_resamples_both_arms_on_the_same_heaps():
+    # heap 0: 6-DoF 2 of 2, 4-DoF 0 of 2; heap 1: both 1 of 2. Resampling two heaps, paired:
+    # {0, 0} lead 1 (p 1/4), {0, 1} 3/4 - 1/4 = 0.5 (p 1/2), {1, 1} 0 (p 1/4)
+    six, four = np.array([[2, 2], [1, 2]]), np.array([[0, 2], [1, 2]])
+    assert bootstrap_lead_ci(six, four, resamples=4000) == [0.0, 1.0]
+    assert bootstrap_lead_ci(six, four, resamples=4000, level=0.4) == [0.5, 0.5]
+    # arms alike on every heap, heaps unlike: paired draws never differ (unpaired ones would, by up to 1)
+    alike = np.array([[2, 2], [0, 2]])
+    assert bootstrap_lead_ci(alike, alike) == [0.0, 0.0]
+    assert (
+        bootstrap_lead_ci(six, np.array([[0, 0], [0, 0]])) is None and bootstrap_lead_ci(np.zeros((0, 2)), four) is None
+    )
+
+
 def test_summary_reports_every_key_of_the_table():
     run, _, _ = _fake_run({(0, 2): True, (1, 0): True})
     rows = run.run()
@@ -123,6 +147,8 @@ def test_summary_reports_every_key_of_the_table():
             "ceiling_six_dof", "ceiling_four_dof", "vertical_fails_share", "baselines"} <= set(out)  # fmt: skip
     assert out["six_dof"] == pytest.approx(2 / 7, abs=1e-4) and out["four_dof"] == 0.0 and out["attempts"] == 7
     assert out["discordant"] == {"six_only": 2, "four_only": 0}
+    assert out["lead"] == pytest.approx(2 / 7, abs=1e-4) and len(out["lead_ci"]) == 2
+    assert out["lead_ci"][0] <= out["lead"] <= out["lead_ci"][1]
     assert out["clearance"]["parts_removed_share"] == pytest.approx(2 / 3, abs=1e-4)
     assert out["ceiling_four_dof"] == pytest.approx(1 / 3, abs=1e-4) and out["vertical_fails_share"] == 0.25
     assert set(out["baselines"]) == {"random", "topmost", "analytic"}
@@ -143,13 +169,43 @@ def test_pick_records_of_attempt_rows_pass_the_validator(tmp_path):
     assert [r.failure_cause for r in back[:2]] == ["collision", "collision"] and back[4].outcome == "success"
 
 
+def test_the_pick_log_gives_the_four_dof_arm_its_own_grasp_and_skips_an_abstention():
+    base = {"kind": "attempt", "part": "flange", "heap": 0, "state": 0, "width_m": 0.02, "approach_v": [0.0, 0.0, -0.1],
+            "reason_six": "feasible", "six_dof": True}  # fmt: skip
+    rows = [
+        {"kind": "state", "part": "flange", "heap": 0, "state": 0, "scene_file": "s0.tif"},
+        {**base, "attempt": 0, "candidate": "00000000000000aa", "score": 0.9, "center_m": [0.0, 0.0, 0.6],
+         "closing": [1.0, 0.0, 0.0], "four_dof": False, "reason_four": "not_antipodal",
+         "candidate_four": "00000000000000bb", "score_four": 0.7, "width_four_m": 0.03,
+         "center_four_m": [0.05, 0.0, 0.62], "closing_four": [0.0, 1.0, 0.0]},
+        {**base, "attempt": 1, "candidate": "00000000000000cc", "score": 0.8, "center_m": [0.0, 0.0, 0.6],
+         "closing": [1.0, 0.0, 0.0], "four_dof": None, "reason_four": "blocked"},
+    ]  # fmt: skip
+    records = pick_records(rows, "log_scenes", "default")
+    assert [(r.approach, r.extra["sim_candidate_id"]) for r in records] == [
+        ("6dof", "00000000000000aa"), ("4dof", "00000000000000bb"), ("6dof", "00000000000000cc")
+    ]  # fmt: skip
+    four = records[1]
+    assert four.width_m == 0.03 and four.extra["score"] == 0.7 and four.failure_cause is not None
+    np.testing.assert_allclose(four.T_camera_gripper[:3, 3], [0.05, 0.0, 0.62])
+
+
 def test_with_its_own_order_the_four_dof_arm_tries_its_own_candidates_once_each():
     run, calls, _ = _fake_run({}, candidates=4, four_order=[2, 1, 3, 0])  # every attempt fails: 3 on state 0
     attempts = [r for r in run.run() if r["kind"] == "attempt"]
-    six = [calls[5 * n][1] for n in range(len(attempts))]  # each attempt: 6-DoF, 4-DoF, three baselines
-    four = [calls[5 * n + 1][1] for n in range(len(attempts))]
-    assert six == [0, 1, 2] and four == [2, 1, 3]
+    starts = [i for i, c in enumerate(calls) if c[2] == "six"]  # each attempt: 6-DoF, 4-DoF, [the same], baselines
+    per_attempt = [calls[a:b] for a, b in zip(starts, [*starts[1:], len(calls)], strict=True)]
+    six, four = [c[0][1] for c in per_attempt], [c[1][1] for c in per_attempt]
+    assert six == [0, 1, 2] and four == [2, 1, 3] and all(c[1][2] == "four" for c in per_attempt)
     assert ["candidate_four" in r for r in attempts] == [True, False, True]
+    # where the 4-DoF arm tried another candidate, the 6-DoF arm's grasp is judged straight down as well
+    assert [c[2][1:] for c, r in zip(per_attempt, attempts, strict=True) if "candidate_four" in r] == [
+        (0, "four"),
+        (2, "four"),
+    ]
+    assert [r["four_dof_same"] for r in attempts] == [False] * 3 and "four_dof_same" in ARMS
+    assert all(r["score_four"] == pytest.approx(float(np.linspace(0.9, 0.1, 4)[k])) for r, k in
+               zip([attempts[0], attempts[2]], (2, 3), strict=True))  # fmt: skip
 
 
 @pytest.mark.slow
