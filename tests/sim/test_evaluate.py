@@ -415,6 +415,9 @@ def test_shaking_when_blocked_the_4dof_arm_abstains_where_it_has_nothing_free():
     summary = summarise(rows, {"tee": False})["tee"]
     assert summary["four_dof"] == 0.0 and summary["four_dof_attempts"] == 1 and summary["six_dof"] == 0.5
     assert summary["discordant"] == {"six_only": 0, "four_only": 0}  # only attempts both arms made are paired
+    # the paper's 4-DoF never abstains: the 6-DoF arm's own grasp, straight down, on every attempt
+    assert [r["four_dof_same"] for r in attempts] == [False, False] and summary["four_dof_same"] == 0.0
+    assert summary["lead_same"] == 0.5 and summary["discordant_same"] == {"six_only": 1, "four_only": 0}
 
 
 def test_the_attempted_ceiling_weighs_each_attempt_by_its_state_and_leaves_shaken_states_out():
