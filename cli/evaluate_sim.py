@@ -35,7 +35,7 @@ class EvaluateSimArgs:
     gripper: Path | None = None
     """Gripper file; default: the gripper stored with the model."""
     parts: tuple[str, ...] = ("tee", "bracket", "flange", "channel")
-    """Parts (sim.parts names or mesh files in metres)."""
+    """Parts (sim.parts names or mesh files in metres). A part's held-out heaps depend on its place in this list (seed + 7919 x place): compare runs made with the same list."""
     heaps: int = 12
     """Held-out heaps per part (each emptied; the default run takes about 25 minutes on the 2-core machine)."""
     max_failures: int = 3
