@@ -840,13 +840,14 @@ def pick_records(rows: list[dict[str, Any]], scene_folder: str, model_version: s
                 grasp = {"T_camera_gripper": pose[0]}
             record = PickRecord(
                 scene=f"{scene_folder}/{scene}", outcome="success" if r[arm] else "failure",
-                **grasp, width_m=r.get(f"width{key}_m") or None,
+                **grasp, width_m=width or None,
                 failure_cause=None if r[arm] else cause_for_reason(reason), time=now, model_version=model_version,
                 approach=approach, attempt=f"{r['part']}-h{r['heap']:03d}-a{r['attempt']:03d}",
                 cycle=f"{r['part']}-h{r['heap']:03d}",
                 extra={"part": r["part"], "heap": r["heap"], "state": r["state"], "sim_reason": reason,
                        "sim_candidate_id": r[f"candidate{key}"],
-                       "score": None if r.get(f"score{key}") is None else round(r[f"score{key}"], 6), "approach_v_m": r["approach_v"] if arm == "six_dof" else None},
+                       "score": None if r.get(f"score{key}") is None else round(r[f"score{key}"], 6),
+                       "approach_v_m": r["approach_v"] if arm == "six_dof" else None},
             )  # fmt: skip
             records.append(parse_record(record.to_json()))  # validated: a line the reader accepts
     return records
