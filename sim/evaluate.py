@@ -90,6 +90,8 @@ BASELINES = ("random", "topmost", "analytic")
 #: first); 4-DoF on the 6-DoF arm's very grasp, straight down (the paper's baseline)
 MODEL_ARMS = ("six_dof", "four_dof", "four_dof_same")
 ARMS = (*MODEL_ARMS, *BASELINES)
+#: the suffix of an attempt row's fields that describe the 4-DoF arm's own candidate (``candidate_four``, ...)
+OWN_FOUR = "_four"
 
 
 @dataclass(frozen=True)
@@ -431,10 +433,10 @@ class HeapRun:
 
     def run(self) -> list[dict[str, Any]]:
         from model.approach import four_dof_approach
-        from store.candidates import id_to_hex
 
         c = self.config
         L = self.gripper.approach_length_m
+        down = four_dof_approach(1, L)[0]  # (3,) the 4-DoF approach vector, straight down
         rows: list[dict[str, Any]] = []
         initial = len(self.T_world_object)
         attempt = state = failures = removed = shakes = shakes_in_row = 0
@@ -480,25 +482,19 @@ class HeapRun:
                     four, reason4 = None, "blocked"
                 else:
                     tried4.append(k4)
-                    four, reason4, _ = self._judge(labeller, cands, k4, four_dof_approach(1, L)[0])
+                    four, reason4, _ = self._judge(labeller, cands, k4, down)
                 tilt = float(np.degrees(np.arccos(np.clip(-v6[0, 2] / np.linalg.norm(v6[0]), -1, 1))))
                 row: dict[str, Any] = {
                     "kind": "attempt", "part": self.part_name, "heap": self.heap_index, "state": state,
-                    "attempt": attempt, "candidate": id_to_hex(int(cands.ids[k])), "score": float(scores[k]),
-                    "width_m": float(cands.width_m[k]), "approach_v": np.round(v6[0], 6).tolist(),
-                    "center_m": np.round(cands.center_m[k].astype(np.float64), 7).tolist(),
-                    "closing": np.round(cands.closing_m[k], 7).tolist(), "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6,
-                    "reason_four": reason4,
+                    "attempt": attempt, **_grasp_fields(cands, scores, k), "approach_v": np.round(v6[0], 6).tolist(),
+                    "tilt_deg": tilt, "six_dof": six, "four_dof": four, "reason_six": reason6, "reason_four": reason4,
                 }  # fmt: skip
                 if four is not None and k4 != k:  # the 4-DoF arm's own candidate
-                    row.update(candidate_four=id_to_hex(int(cands.ids[k4])), score_four=float(scores[k4]),
-                               width_four_m=float(cands.width_m[k4]),
-                               center_four_m=np.round(cands.center_m[k4].astype(np.float64), 7).tolist(),
-                               closing_four=np.round(cands.closing_m[k4], 7).tolist())  # fmt: skip
+                    row.update(_grasp_fields(cands, scores, k4, OWN_FOUR))
                 if four is not None and k4 == k:  # the paper's 4-DoF: the 6-DoF arm's grasp, straight down
                     row["four_dof_same"], row["reason_four_same"] = four, reason4
                 else:
-                    same, why_same, _ = self._judge(labeller, cands, k, four_dof_approach(1, L)[0])
+                    same, why_same, _ = self._judge(labeller, cands, k, down)
                     row["four_dof_same"], row["reason_four_same"] = same, why_same
                 if s.get("vertical") is not None and s["vertical"][k]:  # the 6-DoF arm fell back to straight down
                     row["vertical_fallback"] = True
@@ -551,6 +547,19 @@ class HeapRun:
             }
         )  # fmt: skip
         return rows
+
+
+def _grasp_fields(candidates: Any, scores: np.ndarray, k: int, suffix: str = "") -> dict[str, Any]:
+    """The attempt row's fields of candidate ``k``: id, score, width (m), centre (m, camera frame),
+    closing direction; ``suffix`` :data:`OWN_FOUR` names those of the 4-DoF arm's own candidate."""
+    from store.candidates import id_to_hex
+
+    return {
+        f"candidate{suffix}": id_to_hex(int(candidates.ids[k])), f"score{suffix}": float(scores[k]),
+        f"width{suffix}_m": float(candidates.width_m[k]),
+        f"center{suffix}_m": np.round(candidates.center_m[k].astype(np.float64), 7).tolist(),
+        f"closing{suffix}": np.round(candidates.closing_m[k], 7).tolist(),
+    }  # fmt: skip
 
 
 def evaluate_heap(
@@ -737,7 +746,7 @@ def summarise(rows: list[dict[str, Any]], wide: dict[str, bool], resamples: int 
                 out.setdefault("baselines", {})[arm] = {"rate": _rate(len(judged), k), "ci": ci, "successes": k,
                                                         "attempts": len(judged)}  # fmt: skip
         for four, suffix in (("four_dof", ""), ("four_dof_same", "_same")):  # issue 18's wide-part lead
-            if four not in per_arm:  # rows written before that arm existed
+            if suffix and four not in per_arm:  # rows written before the same-grasp arm existed
                 continue
             out[f"discordant{suffix}"] = {
                 "six_only": sum(r["six_dof"] is True and r.get(four) is False for r in attempts),
@@ -827,7 +836,7 @@ def pick_records(rows: list[dict[str, Any]], scene_folder: str, model_version: s
         scene = scenes.get((r["part"], r["heap"], r["state"]))
         if scene is None:
             continue
-        own4 = "_four" if "candidate_four" in r else ""  # the 4-DoF arm tried a candidate of its own
+        own4 = OWN_FOUR if f"candidate{OWN_FOUR}" in r else ""  # the 4-DoF arm tried a candidate of its own
         for arm, approach, reason, key in (("six_dof", "6dof", r["reason_six"], ""),
                                            ("four_dof", "4dof", r["reason_four"], own4)):  # fmt: skip
             if r[arm] is None:  # the arm abstained (nothing free for it): no pick to log

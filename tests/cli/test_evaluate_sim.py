@@ -136,6 +136,16 @@ def test_the_table_gives_the_lead_with_its_paired_interval():
     assert "4-DoF same      70%" in same and "lead over 4-DoF on the same grasp: +21.1 points [+10.0, +30.0]" in same
 
 
+def test_a_part_without_any_attempt_still_gets_its_table():
+    from cli.evaluate_sim import table
+
+    rows = [{"kind": "state", "part": "channel", "heap": 0, "state": 0, "shaken": True, "four_free_left": 0},
+            {"kind": "heap", "part": "channel", "heap": 0, "parts_initial": 20, "removed": 0, "stop": "blocked"}]  # fmt: skip
+    out = summarise(rows, {"channel": True})["channel"]
+    assert out["attempts"] == 0 and out["discordant"] == {"six_only": 0, "four_only": 0} and "lead" not in out
+    assert "discordant: 6-DoF only 0, 4-DoF only 0" in "\n".join(table("channel", out))
+
+
 def test_a_minimum_score_without_shaking_is_refused_in_one_line(capsys):
     assert binpick(["evaluate-sim", "--quiet", "--parts", "tee", "--heaps", "1", "--min-score", "0.5"]) == 2
     err = capsys.readouterr().err.strip()
