@@ -14,8 +14,8 @@ Keys:
 
 The network is the committed default model when there is one, else a fresh network of the
 default :class:`model.net.NetConfig`; ``cnn_model`` says which. ``cnn_compare`` holds the same keys
-for the earlier default models kept beside it (``model/v2/``: the same quality path with the
-decoder on the shared, frozen features; ``model/v1/``: the one-channel model), measured in the same
+for the earlier default models kept beside it (``models/v2/``: the same quality path with the
+decoder on the shared, frozen features; ``models/v1/``: the one-channel model), measured in the same
 run, so old and new are compared on the same machine and load.
 """
 
@@ -53,7 +53,7 @@ def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
 
 
 #: earlier default models kept for comparison: (name, folder)
-EARLIER_MODELS = (("v2", ROOT / "model" / "v2"), ("v1", ROOT / "model" / "v1"))
+EARLIER_MODELS = (("v2", ROOT / "models" / "v2"), ("v1", ROOT / "models" / "v1"))
 
 
 def _model():

@@ -2,7 +2,7 @@
 
 Entry points (what the app and the commands use)::
 
-    model = load_model()                          # model/default/, or load_model(path)
+    model = load_model()                          # models/default/, or load_model(path)
     scores, crops = score_candidates(model, scene, candidates)          # (N,) probabilities
     approach = approach_for(model, scene, candidates, indices, gripper)  # poses of a few candidates
     ranked = predict_scene(scene, model, gripper, sampler_config, top_k=10)
@@ -48,12 +48,13 @@ from model.device import pick_device
 from model.gripper import Gripper
 from model.guards import GuardConfig, GuardReport, guarded_sample
 from model.net import GraspNet, fuse_for_inference
+from models import default_checkpoint
 from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError
 from store.scene import Scene
 
-#: the committed default model (a checkpoint folder)
-DEFAULT_MODEL = Path(__file__).resolve().parent / "default"
+#: the committed default model (a checkpoint folder, installed with the package: ``models/default/``)
+DEFAULT_MODEL = default_checkpoint()
 
 
 @dataclass

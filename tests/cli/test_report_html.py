@@ -126,7 +126,7 @@ SAMPLES = ROOT / "sample_scenes"
 def planted(db: Path, rate: str) -> dict:
     argv = ["db", "label-from-ground-truth", str(SAMPLES), "--db", str(db), "--json", "--seed", "1"]
     assert main([*argv, "--flip-rate", rate, "--flip-where", "near_border"] if rate != "0" else argv) == 0
-    report_argv = ["--db", str(db), "--model", str(ROOT / "model" / "default"), "--source", "synthetic"]
+    report_argv = ["--db", str(db), "--model", str(ROOT / "models" / "default"), "--source", "synthetic"]
     return cli.report.run(cli.report.tyro.cli(cli.report.ReportArgs, args=[*report_argv, "--json"]))
 
 

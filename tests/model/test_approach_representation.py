@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,11 +23,11 @@ from model.approach import (
 )
 from model.checkpoint import load_checkpoint
 from model.crops import CropConfig, crop_affines, image_px_per_crop_px
-from model.inference import DEFAULT_MODEL, load_model
+from model.inference import load_model
 from store.errors import ConfigError
 from tests.model.synthetic import camera
 
-V1_MODEL = DEFAULT_MODEL.parent / "v1"
+V1_MODEL = Path(__file__).resolve().parents[2] / "models" / "v1"
 S = 48
 L = 0.1
 CONFIG = ApproachConfig.for_crop(S, L, max_tilt_deg=60.0)
@@ -121,7 +122,7 @@ def test_the_lift_never_returns_an_approach_from_behind_the_surface(du, dv, psi,
 
 def test_checkpoints_without_the_field_read_as_the_perspective_dot_they_were_trained_with(tmp_path):
     meta = json.loads((V1_MODEL / "model.json").read_text())
-    assert "approach" not in meta  # the earlier default, kept in model/v1/, predates the field
+    assert "approach" not in meta  # the earlier default, kept in models/v1/, predates the field
     model = load_model(V1_MODEL)
     assert model.approach == ApproachConfig() and model.approach.representation == PERSPECTIVE
     folder = tmp_path / "ortho"

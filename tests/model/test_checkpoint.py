@@ -140,7 +140,7 @@ def test_absurd_or_mistyped_sizes_are_refused_naming_the_file_before_any_allocat
 def test_the_one_channel_model_v1_reads_as_trained_and_a_channel_mismatch_is_refused(tmp_path):
     from pathlib import Path
 
-    v1 = load_checkpoint(Path(__file__).resolve().parents[2] / "model" / "v1")
+    v1 = load_checkpoint(Path(__file__).resolve().parents[2] / "models" / "v1")
     assert v1.crop["encoding"] == "height" and v1.crop["antialias"] is False
     assert v1.net.config.in_channels == 1
     net = build_net(NetConfig(crop_size=16, widths=(2, 4, 4, 8), dense=(8, 4), in_channels=2), seed=1)
