@@ -36,7 +36,6 @@ import numpy as np
 
 from store.errors import ConfigError
 
-ROOT = Path(__file__).resolve().parent.parent
 #: ``uncertain``: the app's queue (score nearest 0.5 first) over the whole pool; ``random``; and
 #: ``uncertain-mixed``: :data:`RANDOM_SHARE` of each round drawn at random, the rest the most uncertain
 ORDERS = ("uncertain", "random", "uncertain-mixed")
@@ -94,10 +93,11 @@ def labelled_crops(paths: list[Path]) -> Crops:
     from annotator.factory import make_reader, make_sampler
     from model.crops import extract_crops
     from model.gripper import Gripper
+    from model.grippers import default_gripper_file
     from model.inference import DEFAULT_MODEL, load_model
     from sim.db_labels import label_scenes
 
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     crop = load_model(DEFAULT_MODEL).crop
     results = label_scenes(paths, make_reader(), make_sampler(gripper), gripper)
     crops = [extract_crops(r.scene, r.candidates, crop).images.astype(np.float16) for r in results]

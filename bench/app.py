@@ -36,6 +36,7 @@ from annotator.grasps import Scorer
 from annotator.labels import LabelBook
 from bench.fake_browser import FakeBrowser, wait_for_views
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from store.camera import PinholeCamera, pixel_grid
 from store.read import find_scenes, read_scene
 from store.scene import Scene, SceneSource, sha256_arrays
@@ -106,7 +107,7 @@ def run(quick: bool = False) -> dict[str, Any]:
 def _run(quick: bool) -> dict[str, Any]:
     from store.db import LabelStore
 
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     n_scenes = 3 if quick else 7
     labels = 15 if quick else 60
     with tempfile.TemporaryDirectory() as tmp:

@@ -74,6 +74,7 @@ def _pipeline_ms(model, repeats: int) -> tuple[float | None, str]:
     """Median ms of scene -> ranked grasps over 200 candidates on the first sample scene."""
     try:
         from model.gripper import Gripper
+        from model.grippers import default_gripper_file
         from model.inference import predict_scene
         from model.sampling import SamplerConfig, sample_candidates
         from store.read import find_scenes, read_scene
@@ -82,7 +83,7 @@ def _pipeline_ms(model, repeats: int) -> tuple[float | None, str]:
     scenes = find_scenes(ROOT / "sample_scenes")
     if not scenes:
         return None, "no sample scenes"
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     scene = read_scene(scenes[0])
 
     def full():

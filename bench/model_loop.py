@@ -34,12 +34,13 @@ def _labelled_samples(db_path: Path) -> tuple[Any, list[Any]]:
     there) into a new database at ``db_path``."""
     from annotator.factory import make_reader, make_sampler
     from model.gripper import Gripper
+    from model.grippers import default_gripper_file
     from sim.db_labels import label_scenes, write_labels
     from sim.ground_truth import gt_path_for
     from store.db import LabelStore
     from store.read import find_scenes
 
-    gripper = Gripper.load(SAMPLES / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     paths = [p for p in find_scenes(SAMPLES) if gt_path_for(p).is_file()]
     results = label_scenes(paths, make_reader(), make_sampler(gripper), gripper)
     store = LabelStore.open(db_path)
@@ -99,10 +100,11 @@ def latency_while_retraining(store: Any, results: list[Any], presses: int) -> di
     from annotator.labels import LabelBook
     from bench.fake_browser import FakeBrowser, wait_for_views
     from model.gripper import Gripper
+    from model.grippers import default_gripper_file
     from viewer.app import AppConfig, BinpickApp
     from viewer.model_control import RetrainRequest
 
-    gripper = Gripper.load(SAMPLES / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     book = LabelBook(store)
     entries = [SceneEntry(r.path.name, path=r.path) for r in results]
     catalog = make_catalog(

@@ -39,11 +39,11 @@ from bench.app import _scenes
 from bench.fake_browser import FakeBrowser, wait_for_views
 from model.approach import four_dof_poses
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from store.candidates import id_to_hex
 from store.db import LabelStore
 from viewer.app import AppConfig, BinpickApp
 
-ROOT = Path(__file__).resolve().parent.parent
 CAUSES = (None, "missed", "slipped", "collision", "dropped")
 
 
@@ -75,7 +75,7 @@ def bench_scenes(folder: Path, n: int) -> list[Path]:
 
 def write_log(path: Path, scenes: list[Path], lines_per_scene: int) -> int:
     """A pick log of ``lines_per_scene`` attempts on each scene (module docstring); returns its lines."""
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     reader, sampler = make_reader(), make_sampler(gripper)
     rng = np.random.default_rng(0)
     out = []
@@ -117,7 +117,7 @@ def run(quick: bool = False) -> dict[str, Any]:
 
 def _run(quick: bool) -> dict[str, Any]:
     n_scenes, per_scene = (5, 500) if quick else (20, 500)
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         scenes = bench_scenes(folder, n_scenes)

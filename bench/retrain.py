@@ -31,11 +31,12 @@ SAMPLES = ROOT / "sample_scenes"
 
 def _database(folder: Path, labels: int, seed: int = 0) -> tuple[Any, int]:
     from model.gripper import Gripper
+    from model.grippers import default_gripper_file
     from model.sampling import SamplerConfig, sample_candidates
     from store.db import LabelStore
     from store.read import read_scene
 
-    gripper = Gripper.load(SAMPLES / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     store = LabelStore.open(folder / "bench.db", synchronous="NORMAL")
     ids = []
     for path in sorted(SAMPLES.glob("*-00000.tif")):  # a loop over scenes
@@ -56,9 +57,10 @@ def _parent(folder: Path) -> Path:
     from model.checkpoint import Checkpoint, save_checkpoint
     from model.crops import CropConfig
     from model.gripper import Gripper
+    from model.grippers import default_gripper_file
     from model.net import NetConfig, build_net
 
-    gripper = Gripper.load(SAMPLES / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     crop = CropConfig.for_gripper(gripper.opening_max_m, size_px=48, margin=2.0)
     net = build_net(NetConfig(crop_size=48), seed=0)
     return save_checkpoint(

@@ -26,13 +26,11 @@ from bench.load import find_real_ensenso_zip
 from bench.timing import median_ms
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.sampling import SamplerConfig, sample_candidates
 from store.camera import PinholeCamera
 from store.candidates import Candidates
 from store.scene import Scene, SceneSource, sha256_arrays
-
-ROOT = Path(__file__).resolve().parent.parent
-GRIPPER_FILE = ROOT / "sample_scenes" / "gripper.toml"
 
 
 def bench_scene(seed: int = 0, parts: int = 40) -> Scene:
@@ -82,7 +80,7 @@ def _sampling(scene: Scene, gripper: Gripper, config: SamplerConfig, repeats: in
 
 def run(quick: bool) -> dict[str, Any]:
     repeats = 3 if quick else 15
-    gripper = Gripper.load(GRIPPER_FILE)
+    gripper = Gripper.load(default_gripper_file())
     config = SamplerConfig(max_candidates=2000)
     scene = bench_scene()
     sampled, candidates = _sampling(scene, gripper, config, repeats)

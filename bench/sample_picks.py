@@ -17,9 +17,10 @@ import numpy as np
 
 from annotator.factory import make_reader, make_sampler
 from annotator.grasps import SamplerQualityScorer, build_scene_grasps
-from cli.serve import DEFAULT_GRIPPER, SAMPLE_SCENES
+from cli.serve import SAMPLE_SCENES
 from model.approach import four_dof_poses
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from store.candidates import id_to_hex
 from store.picklog import PickRecord, write_pick_log
 from store.read import find_scenes
@@ -40,7 +41,7 @@ SHORTLIST = 30
 
 def make_records(folder: Path = SAMPLE_SCENES, out: Path | None = None) -> list[PickRecord]:
     """One :class:`PickRecord` per scene of ``folder`` (scene paths relative to ``out``'s folder)."""
-    gripper = Gripper.load(DEFAULT_GRIPPER)
+    gripper = Gripper.load(default_gripper_file())
     reader, sampler = make_reader(), make_sampler(gripper)
     base = (out or folder / "picks.jsonl").parent.absolute()
     records = []

@@ -23,12 +23,11 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-
 
 def _one_part(name: str, workdir: Path) -> dict[str, Any]:
     from model.crops import CropConfig
     from model.gripper import Gripper
+    from model.grippers import default_gripper_file
     from model.sampling import SamplerConfig
     from sim.bin import STANDARD_BIN
     from sim.camera import ENSENSO_N35_150457
@@ -38,7 +37,7 @@ def _one_part(name: str, workdir: Path) -> dict[str, Any]:
     from sim.parts import get_part
     from sim.synth import ViewConfig, camera_pose, capture, scene_rng, write_synth_scene
 
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     part = get_part(name)
     rng = scene_rng(1234, 0)
     t0 = time.perf_counter()
@@ -79,9 +78,10 @@ def _one_part(name: str, workdir: Path) -> dict[str, Any]:
 def evaluate_attempts(quick: bool, part: str = "tee") -> dict[str, Any]:
     """Seconds per evaluate-sim attempt (module docstring) on one held-out heap of ``part``."""
     from model.gripper import Gripper
+    from model.grippers import default_gripper_file
     from sim.evaluate import EvaluateConfig, HeapRun, cached_model
 
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     config = EvaluateConfig(parts=(part,), heaps=1, max_attempts=4 if quick else 12, ceilings=False)
     model = cached_model(None)
     run = HeapRun(part, 0, 0, config, model, gripper)

@@ -15,9 +15,10 @@ from typing import Literal
 
 import tyro
 
+from model.grippers import default_gripper_file
 from store.errors import ConfigError
 
-DEFAULT_GRIPPER = Path(__file__).resolve().parent.parent / "sample_scenes" / "gripper.toml"
+DEFAULT_GRIPPER = default_gripper_file()
 
 
 @dataclass

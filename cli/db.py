@@ -91,7 +91,7 @@ class LabelFromGroundTruth:
     db: Path
     """The database file (created when missing)."""
     gripper: Path | None = None
-    """The gripper file (default: the app's, sample_scenes/gripper.toml)."""
+    """The gripper file (default: the app's, model/grippers/default.toml)."""
     flip_rate: float = 0.0
     """Planted label errors: flip each label of the --flip-where stratum with this probability."""
     flip_where: str = "any"

@@ -5,7 +5,7 @@
   imported, the bad ones listed on stderr, exit status 1. A logged pose is matched to the nearest
   candidate within ``--position-tolerance-m`` and ``--angle-tolerance-deg``, else a candidate of
   source ``pick`` is made for it; a re-import adds nothing. Scenes not yet in the database are
-  read and sampled as ``binpick serve`` does (``--gripper``, default ``sample_scenes/gripper.toml``).
+  read and sampled as ``binpick serve`` does (``--gripper``, default ``model/grippers/default.toml``).
   ``--json`` prints ``{"imported", "matched", "created", "skipped": [{"line", "error"}],
   "duplicates", "scenes_added", "log"}``.
 - ``stats [--json]``: success rate overall and by failure cause, scene, part (the log's ``part``
@@ -42,7 +42,7 @@ class Import:
     angle_tolerance_deg: float = 15.0
     """...and whose closing axis lies within this angle (degrees, either sign)."""
     gripper: Path | None = None
-    """The gripper file for sampling new scenes (default: the app's, sample_scenes/gripper.toml)."""
+    """The gripper file for sampling new scenes (default: the app's, model/grippers/default.toml)."""
 
 
 @dataclass

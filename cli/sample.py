@@ -3,7 +3,7 @@
 Samples antipodal grasp candidates on one scene (any format ``store.read`` knows; the scene
 flags of :mod:`cli.scene_args` apply) and prints how many were found and how long it took.
 
-- ``--gripper FILE`` (TOML / JSON, default ``sample_scenes/gripper.toml``) and single-field
+- ``--gripper FILE`` (TOML / JSON, default ``model/grippers/default.toml``) and single-field
   overrides ``--opening-max-m 0.05``, ``--mu 0.4``, ...
 - Sampler flags (:class:`model.sampling.SamplerConfig`): ``--edge-low-m``, ``--edge-high-m``,
   ``--holes far|ignore``, ``--depth-max-m``, ``--max-candidates``, ``--seed``, ...
@@ -39,6 +39,7 @@ import tyro
 
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.guards import GuardConfig, GuardReport, guard_line, guarded_sample
 from model.sampling import (
     EdgeMap,
@@ -50,10 +51,10 @@ from store.candidates import Candidates, id_to_hex
 from store.errors import ConfigError, NotFoundError
 from store.read import read_scene
 from store.scene import Scene
+from store.synthetic import heap_height_m
 from store.write import atomic_paths
 
-ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_GRIPPER = ROOT / "sample_scenes" / "gripper.toml"
+DEFAULT_GRIPPER = default_gripper_file()
 
 
 @dataclass
@@ -238,7 +239,8 @@ def main(argv: list[str]) -> int:
     scene = read_scene(args.path, args.scene.read_options())
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    candidates, edges, guards = guarded_sample(scene, gripper, args.sampler, args.guards, roi, timings=timings)
+    heap_guards = args.guards.with_heap_height(heap_height_m(scene.source.path))  # a synthetic heap's height
+    candidates, edges, guards = guarded_sample(scene, gripper, args.sampler, heap_guards, roi, timings=timings)
     seconds = time.perf_counter() - start
     if args.preview is not None:
         write_png(args.preview, render_preview(scene, candidates, edges, roi))

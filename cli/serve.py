@@ -30,6 +30,7 @@ from annotator.queue import ORDERS
 from cli.sample import RoiArgs
 from cli.scene_args import SceneArgs
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.guards import GuardConfig
 from model.sampling import SamplerConfig
 from store.db.connection import OPERATOR_PATIENCE, WritePatience
@@ -39,7 +40,7 @@ from store.read import capture_names, find_scenes
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_SCENES = ROOT / "sample_scenes"
-DEFAULT_GRIPPER = SAMPLE_SCENES / "gripper.toml"
+DEFAULT_GRIPPER = default_gripper_file()
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """The parallel-jaw gripper: a typed description, loaded from a TOML or JSON file.
 
-There is no built-in gripper: every command takes ``--gripper FILE`` (``sample_scenes/gripper.toml``
-describes the one the sample scenes were made for) and may override single fields.
+Every command takes ``--gripper FILE`` and may override single fields; the default is the package's
+``model/grippers/default.toml`` (:func:`model.grippers.default_gripper_file`), the gripper the sample
+scenes were made for.
 """
 
 from __future__ import annotations

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -20,10 +18,11 @@ from model.collision import (
     turned_approaches,
 )
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from store.errors import ConfigError
 from tests.model.synthetic import camera, scene_from_depth
 
-GRIPPER = Gripper.load(Path(__file__).resolve().parents[2] / "sample_scenes" / "gripper.toml")
+GRIPPER = Gripper.load(default_gripper_file())
 CHECK = CollisionCheckConfig()
 CAM = camera(640, 480, f=1200.0)  # 0.83 mm per pixel at 1 m
 FLOOR_M = 1.0

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from store.errors import ConfigError, NotFoundError
 
-SAMPLE = Path(__file__).resolve().parents[2] / "sample_scenes" / "gripper.toml"
+SAMPLE = default_gripper_file()
 
 
 def test_sample_gripper_loads_and_overrides_are_validated():

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from model.approach import clamp_tilt
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.guards import (
     GuardConfig,
     filter_candidates,
@@ -198,7 +199,7 @@ def test_a_synthetic_heap_keeps_its_top_and_its_feasible_grasps_under_the_defaul
     samples = Path(__file__).resolve().parents[2] / "sample_scenes"
     scene = read_scene(samples / "tee-00000.tif")
     assert is_synthetic_heap(scene)
-    gripper = Gripper.load(samples / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     guarded, _, report = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig())
     bare, _, _ = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig(enabled=False))
     assert report.height_range_m[1] == SYNTHETIC_HEAP_HEIGHT_M

@@ -11,6 +11,7 @@ import torch
 from model.checkpoint import Checkpoint, read_meta, save_checkpoint
 from model.crops import CropConfig
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.inference import DEFAULT_MODEL, approach_for, load_model, predict_scene, rank, score_candidates
 from model.net import NetConfig, build_net
 from model.sampling import SamplerConfig, sample_candidates
@@ -18,7 +19,7 @@ from store.errors import NotFoundError
 from tests.model.synthetic import boxes_scene
 
 ROOT = Path(__file__).resolve().parents[2]
-GRIPPER = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+GRIPPER = Gripper.load(default_gripper_file())
 TINY = NetConfig(crop_size=16, widths=(4, 8, 8, 16), dense=(32, 16))
 
 

@@ -8,12 +8,13 @@ import pytest
 
 from cli.main import main as binpick
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.rectangles import read_cornell
 from store.errors import ConfigError, SceneFormatError
 from tests.conftest import ROOT
 from tests.model.synthetic import boxes_scene
 
-GRIPPER_TOML = ROOT / "sample_scenes" / "gripper.toml"
+GRIPPER_TOML = default_gripper_file()
 
 
 @pytest.fixture

@@ -17,9 +17,10 @@ import pytest
 
 from cli.main import main as binpick
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.sampling import RegionOfInterest, SamplerConfig, sample_candidates
 from store.read import read_scene
-from tests.conftest import ENSENSO_ZIP, ROOT, require_real
+from tests.conftest import ENSENSO_ZIP, require_real
 
 pytestmark = pytest.mark.real_data
 
@@ -35,7 +36,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def gripper():
-    return Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    return Gripper.load(default_gripper_file())
 
 
 def _inside(uv, rect):

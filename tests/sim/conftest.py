@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from sim.bin import STANDARD_BIN
 from sim.camera import ENSENSO_N35_150457
 from sim.heap import HeapConfig
@@ -22,7 +23,7 @@ SMALL_HEAP = HeapConfig(count_min=8, count_max=8)
 
 @pytest.fixture(scope="session")
 def gripper() -> Gripper:
-    return Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    return Gripper.load(default_gripper_file())
 
 
 @pytest.fixture(scope="session")

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from model.sampling import candidates_from_contacts
 from sim.evaluate import (
     ARMS,
@@ -210,9 +211,7 @@ def test_with_its_own_order_the_four_dof_arm_tries_its_own_candidates_once_each(
 
 @pytest.mark.slow
 def test_a_small_heap_is_emptied_and_its_pick_log_validates_and_the_run_resumes(tmp_path):
-    from tests.sim.conftest import ROOT
-
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     config = EvaluateConfig(parts=("bracket",), heaps=1, count_min=3, count_max=3, max_attempts=4)
     rows_path, log = tmp_path / "rows.jsonl", tmp_path / "picks.jsonl"
     result = evaluate(config, gripper, progress=False, rows_path=rows_path, pick_log=log)
@@ -232,9 +231,8 @@ def test_a_small_heap_is_emptied_and_its_pick_log_validates_and_the_run_resumes(
 @pytest.mark.slow
 def test_with_the_collision_check_each_arm_tries_the_candidates_free_in_the_depth_first(tmp_path):
     from model.collision import CollisionCheckConfig
-    from tests.sim.conftest import ROOT
 
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     config = EvaluateConfig(parts=("bracket",), heaps=1, count_min=12, count_max=12, max_attempts=2, ceilings=False,
                             collision_check=True)  # fmt: skip
     run = HeapRun("bracket", 0, 0, config, cached_model(None), gripper)
@@ -299,11 +297,10 @@ def test_turning_the_approach_without_the_check_is_refused():
 def test_a_rows_file_of_other_check_settings_is_not_resumed(tmp_path):
     from model.collision import CollisionCheckConfig
     from store.errors import ConfigError
-    from tests.sim.conftest import ROOT
 
     assert "check" not in EvaluateConfig().run_key()  # without the check its settings do not matter
     assert EvaluateConfig(collision_check=True).run_key()["check"] == CollisionCheckConfig().to_dict()
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     rows = tmp_path / "rows.jsonl"
     first = EvaluateConfig(parts=("bracket",), heaps=1, collision_check=True)
     rows.write_text(
@@ -321,14 +318,13 @@ def _orders_on(depth_m: np.ndarray, v6: np.ndarray, score: float = 0.9, **config
     from types import SimpleNamespace
 
     from tests.model.synthetic import scene_from_depth
-    from tests.sim.conftest import ROOT
 
     cam = camera(640, 480, 1200.0)
     contacts = np.array([[[-0.01, 0.0, 0.98], [0.01, 0.0, 0.98]]])
     cands = candidates_from_contacts(contacts, cam, "s", 0.012)
     run = HeapRun.__new__(HeapRun)
     run.config = EvaluateConfig(parts=("tee",), collision_check=True, **config)
-    run.gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    run.gripper = Gripper.load(default_gripper_file())
     run.synth = SimpleNamespace(scene=scene_from_depth(depth_m.astype(np.float32), cam))
     row: dict = {}
     return run._model_orders(cands, np.array([score], np.float32), v6, row), row
@@ -387,9 +383,7 @@ def test_shaking_when_blocked_shakes_instead_of_trying_what_the_check_sees_colli
 
 @pytest.mark.slow
 def test_a_shake_rearranges_a_real_heap_and_captures_it_again():
-    from tests.sim.conftest import ROOT
-
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     config = EvaluateConfig(parts=("flange",), heaps=1, count_min=10, count_max=10, collision_check=True,
                             shake_when_blocked=True)  # fmt: skip
     run = HeapRun("flange", 2, 0, config, cached_model(None), gripper)

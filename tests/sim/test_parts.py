@@ -7,9 +7,9 @@ import pytest
 import trimesh
 
 from model.gripper import Gripper
+from model.grippers import default_gripper_file
 from sim.parts import PROCEDURAL, get_part, load_mesh_part
 from store.errors import ConfigError
-from tests.sim.conftest import ROOT
 
 
 @pytest.mark.parametrize("name", sorted(PROCEDURAL))
@@ -27,7 +27,7 @@ def test_procedural_parts_are_closed_metric_and_centred(name):
 def test_wide_parts_are_grasped_across_a_width_near_the_stroke_and_small_ones_across_far_less():
     # "wide" is the width the gripper closes across (sim.parts docstring): near the default 60 mm
     # stroke for the wide parts (so they can be grasped across it), at most 30 mm for the small ones
-    gripper = Gripper.load(ROOT / "sample_scenes" / "gripper.toml")
+    gripper = Gripper.load(default_gripper_file())
     for name in PROCEDURAL:
         part = PROCEDURAL[name]()
         width = part.meta["grasp_width_m"]
