@@ -20,7 +20,7 @@ Two named configurations per stage (:func:`named_config`):
   analytic direction (the crop centre, 23.5 px, in 56 % of the labels) half a pixel off in both
   axes, and on the frozen quality features the decoder stayed behind the analytic direction
   (4.81 vs 4.18 deg mean); the softmax loss fixes the first, the own extractor the second (see
-  model/default/README.md for the numbers).
+  models/default/README.md for the numbers).
 
 The loop that follows a recipe is :func:`model.train.train_stage` (one process) or
 :func:`model.distributed.train_stage1_ddp` (several).
