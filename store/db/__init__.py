@@ -24,7 +24,12 @@ threads, and several processes may use one file at once.
 
 JSON Lines fields of ``import_labels`` / ``export_labels``: see :mod:`store.db.labels_io`.
 Robot pick attempts (``import_picks``, ``pick_attempts``, ``set_pick_cause``, ``pick_stats``,
-``robot_agreement``): see :mod:`store.db.picks`; the log format is :mod:`store.picklog`.
+``robot_agreement``): see :mod:`store.db.picks` and its SQL :mod:`store.db.picks_sql`; the log
+format is :mod:`store.picklog`.
+
+``LabelStore`` is put together from one module per concern (scenes, candidates, labels, label
+reads, leases, predictions, queue, models, picks, exports, stats; the table in
+:mod:`store.db.store`). All of binpick's SQL lives in this package: other packages call methods.
 """
 
 from store.db.connection import BATCH_PATIENCE, OPERATOR_PATIENCE, WritePatience
