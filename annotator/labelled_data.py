@@ -120,29 +120,13 @@ class TrainingLabels:
 def training_labels(store: LabelStore, rule: LabelRule | None = None, scene_id: str | None = None) -> TrainingLabels:
     """The current labels of ``store`` under ``rule`` (optionally of one scene), one per candidate.
 
-    One query groups every operator's current label (the ``operator_labels`` view) per candidate.
+    One query groups every operator's current label (the ``operator_labels`` view) per candidate
+    (:meth:`store.db.LabelStore.label_votes`).
     """
     rule = rule or LabelRule()
     if scene_id is not None:
         store.scene(scene_id)  # NotFoundError naming the scene
-    marks = ", ".join("?" * len(rule.sources))
-    scene_filter = " AND c.scene_id = ?" if scene_id is not None else ""
-    params: list[Any] = [*rule.sources, *([scene_id] if scene_id is not None else [])]
-    # ordered subquery: group_concat then lists operators in name order (SQLite 3.40 has no
-    # ORDER BY inside group_concat)
-    sql = (
-        "SELECT candidate_id, scene_id, sum(label = 'feasible'), sum(label = 'infeasible'),"
-        " coalesce(group_concat(CASE WHEN label = 'feasible' THEN operator END, ','), ''),"
-        " coalesce(group_concat(CASE WHEN label = 'infeasible' THEN operator END, ','), ''),"
-        " coalesce(max(CASE WHEN label = 'feasible' THEN created_at END), ''),"
-        " coalesce(max(CASE WHEN label = 'infeasible' THEN created_at END), ''),"
-        " group_concat(DISTINCT source)"
-        " FROM (SELECT o.candidate_id, c.scene_id, o.operator, o.label, o.created_at, o.source"
-        "       FROM operator_labels o JOIN candidates c ON c.id = o.candidate_id"
-        f"      WHERE o.source IN ({marks}){scene_filter} ORDER BY o.candidate_id, o.operator)"
-        " GROUP BY candidate_id ORDER BY scene_id, candidate_id"
-    )
-    rows = store.db.execute(sql, params).fetchall()
+    rows = store.label_votes(rule.sources, scene_id)
     if not rows:
         empty = np.zeros(0, dtype=str)
         return TrainingLabels(

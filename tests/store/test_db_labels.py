@@ -164,3 +164,28 @@ def test_latest_events_of_a_scene(store):
     assert store.latest_events(a.scene_id, operator="ana")[int(a.ids[0])].label == "feasible"
     assert store.latest_events(b.scene_id) == {int(b.ids[0]): other}
     assert undone.id not in {e.id for e in store.latest_events(a.scene_id).values()}
+
+
+def test_label_votes_group_current_labels_of_the_chosen_sources_per_candidate(store):
+    first, second = seeded(store, 2, 2)
+    a, b = sorted([first, second], key=lambda c: c.scene_id)
+    store.append_label(int(a.ids[0]), "feasible", "bo")
+    store.append_label(int(a.ids[0]), "feasible", "ana")
+    store.append_label(int(a.ids[1]), "skip", "ana")
+    store.append_label(int(b.ids[0]), "infeasible", "ana", source="import")
+    store.append_labels(b.ids[1:], ["feasible"], "ground-truth", source="synthetic")
+    rows = store.label_votes(("human", "import"))
+    assert [r[0] for r in rows] == [*sorted(int(i) for i in a.ids[:2]), int(b.ids[0])]  # by scene, then id
+    votes = {r[0]: r[1:] for r in rows}
+    assert votes[int(a.ids[0])][:5] == (a.scene_id, 2, 0, "ana,bo", "")  # voters by name
+    assert votes[int(a.ids[1])][1:3] == (0, 0)  # only skipped: a row, no votes
+    assert votes[int(b.ids[0])][2] == 1 and votes[int(b.ids[0])][-1] == "import"
+    assert [r[0] for r in store.label_votes(("synthetic",), scene_id=b.scene_id)] == [int(b.ids[1])]
+
+
+def test_event_sources_name_every_source_appended(store, ids):
+    assert store.event_sources() == []
+    store.append_label(ids[0], "feasible", "ana")
+    store.append_labels([ids[1]], ["infeasible"], "ground-truth", source="synthetic")
+    store.undo_last("ana")
+    assert store.event_sources() == ["human", "synthetic"]
