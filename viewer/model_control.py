@@ -128,8 +128,7 @@ class ModelControl:
     def default_labels(self) -> str:
         """The Model tab's first choice of labels: people's, unless the database holds none of those
         but synthetic ground truth (``binpick db label-from-ground-truth``), then ``synthetic``."""
-        rows = self.app.book.store.db.execute("SELECT DISTINCT source FROM label_events").fetchall()
-        present = {r[0] for r in rows}
+        present = set(self.app.book.store.event_sources())
         if not present & {"human", "import"} and "synthetic" in present:
             return "synthetic"
         return "human + import"
