@@ -3,6 +3,7 @@ bootstrap interval, the summary, and one real emptied heap whose pick log the va
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -15,6 +16,7 @@ from sim.evaluate import (
     ARMS,
     EvaluateConfig,
     HeapRun,
+    StateRow,
     bootstrap_ci,
     bootstrap_lead_ci,
     cached_model,
@@ -56,7 +58,7 @@ def _fake_run(outcomes: dict[tuple[int, int], bool], parts: int = 3, candidates:
     scores = np.linspace(0.9, 0.1, candidates).astype(np.float32)  # the model ranks candidate 0 first
 
     def state(k):
-        return {"row": {"kind": "state", "part": "tee", "heap": 0, "state": k, "parts_in_bin": len(run.T_world_object)},
+        return {"row": StateRow(part="tee", heap=0, state=k, parts_in_bin=len(run.T_world_object), candidates=candidates),
                 "labeller": _Labeller(k), "candidates": _candidates(candidates), "scores": scores, "crops": None,
                 "six_order": np.arange(candidates), "approach_v": None,
                 "four_order": np.arange(candidates) if four_order is None else np.asarray(four_order)}  # fmt: skip
@@ -326,8 +328,8 @@ def _orders_on(depth_m: np.ndarray, v6: np.ndarray, score: float = 0.9, **config
     run.config = EvaluateConfig(parts=("tee",), collision_check=True, **config)
     run.gripper = Gripper.load(default_gripper_file())
     run.synth = SimpleNamespace(scene=scene_from_depth(depth_m.astype(np.float32), cam))
-    row: dict = {}
-    return run._model_orders(cands, np.array([score], np.float32), v6, row), row
+    row = StateRow(part="tee", heap=0, state=0, parts_in_bin=1, candidates=1)
+    return run._model_orders(cands, np.array([score], np.float32), v6, row), row.to_dict()
 
 
 def test_the_vertical_fallback_comes_straight_down_where_only_the_predicted_approach_is_blocked():
@@ -355,7 +357,7 @@ def _with_free(run, free: dict[int, tuple[int, int]]) -> None:
 
     def state(k):
         s, counts = fake_state(k), {"six": free[k][0], "four": free[k][1]}
-        return {**s, "free": counts, "row": {**s["row"], "observed_free": dict(counts)}}
+        return {**s, "free": counts, "row": dataclasses.replace(s["row"], observed_free=dict(counts))}
 
     run._state = state
 
