@@ -1,7 +1,9 @@
 """The one place the app writes labels through, and the in-memory view of current labels.
 
 :class:`LabelBook` wraps the SQLite :class:`store.db.LabelStore` (every write returns only after
-the commit) and keeps, per scene, arrays of the overall current label, every operator's current
+the commit): the app's labels and undos, the leases of the shared queue, the Picks tab's cause
+and note edits, and batch labels such as synthetic ground truth (``binpick db
+label-from-ground-truth``: :meth:`LabelBook.record_scene`, :meth:`LabelBook.label_many`). It keeps, per scene, arrays of the overall current label, every operator's current
 label and the latest label's source, so colouring, filtering and queueing stay vectorised and
 never query the database per frame. It is shared by every client of one server and is
 thread-safe (viser runs callbacks in a thread pool).
@@ -17,7 +19,7 @@ import numpy as np
 
 from annotator.queue import DISPUTED, FEASIBLE, INFEASIBLE, LABEL_CODES, NONE, SKIP
 from store.candidates import Candidates
-from store.db import LabelEvent, LabelStore
+from store.db import LabelEvent, LabelStore, PickAttempt
 from store.scene import Scene
 
 
@@ -117,6 +119,13 @@ class LabelBook:
         with self._lock:
             self.store.add_predictions(model_version=model_version, ids=ids, scores=scores)
 
+    def record_scene(self, scene: Scene, candidates: Candidates) -> None:
+        """Put a scene and its candidates in the database without opening it here (a batch labeller
+        such as ``label-from-ground-truth``: no label state is loaded; :meth:`register` opens one)."""
+        with self._lock:
+            self.store.add_scene(scene)
+            self.store.add_candidates(candidates)
+
     def earlier_candidates(self, scene: Scene, candidates: Candidates) -> Candidates | None:
         """The candidates stored for ``scene`` that are not among ``candidates`` (sampled before a
         change of sampler or guards; their labels stay attached), or None when there are none."""
@@ -194,6 +203,29 @@ class LabelBook:
                     state.sources[i], state.operators[i] = self.source, operator
             return _written(event)
 
+    def label_many(
+        self,
+        candidate_ids: np.ndarray,
+        labels: np.ndarray,
+        operator: str,
+        model_version: str | None = None,
+    ) -> int:
+        """Append one label event per candidate in one transaction (all or nothing), of this book's
+        source (``synthetic`` for ground truth, under operator ``ground-truth``).
+
+        candidate_ids: (N,) int64; labels: (N,) ``feasible`` / ``infeasible`` / ``skip``. The labels
+        of registered scenes among them are re-read. Returns N.
+        """
+        with self._lock:
+            written = self.store.append_labels(
+                candidate_ids, labels, operator, source=self.source, model_version=model_version
+            )
+            if self._scene_of:
+                ids = np.asarray(candidate_ids, np.int64).reshape(-1).tolist()
+                for scene_id in sorted({self._scene_of[c] for c in ids if c in self._scene_of}):
+                    self.refresh(scene_id)
+            return written
+
     def undo(self, operator: str) -> Written | None:
         """Undo the operator's last label (an undo event is appended); None when nothing to undo."""
         with self._lock:
@@ -233,6 +265,20 @@ class LabelBook:
 
     def release(self, holder: str) -> None:
         self.store.release(holder)
+
+    # robot pick attempts (the Picks tab) --------------------------------------------------------
+
+    def set_pick_cause(self, pick_id: int, cause: str | None, operator: str) -> PickAttempt:
+        """Set or correct the failure cause of attempt ``pick_id`` (by ``operator``); the robot's
+        label of its grasp follows (:meth:`store.db.LabelStore.set_pick_cause`). The caller re-reads
+        the labels of the attempt's scene."""
+        with self._lock:
+            return self.store.set_pick_cause(int(pick_id), cause, operator)
+
+    def set_pick_note(self, pick_id: int, note: str | None) -> PickAttempt:
+        """Replace the note of attempt ``pick_id`` (None or blank: no note)."""
+        with self._lock:
+            return self.store.set_pick_note(int(pick_id), note)
 
     # changes by other processes ---------------------------------------------------------------
 
