@@ -79,6 +79,7 @@ class PicksView:
 
     @property
     def store(self):
+        """The database, for reads; edits go through the app's :class:`annotator.labels.LabelBook`."""
         return self.view.app.book.store
 
     def scene_name(self, scene_id: str) -> str:
@@ -292,7 +293,7 @@ class PicksView:
         if a is None or a.success or cause == (a.failure_cause or NO_CAUSE):
             return
         try:
-            self.open = self.store.set_pick_cause(a.id, None if cause == NO_CAUSE else cause, view.who())
+            self.open = view.app.book.set_pick_cause(a.id, None if cause == NO_CAUSE else cause, view.who())
         except BinpickError as error:
             self.cause.value = a.failure_cause or NO_CAUSE
             view.write_failed("Cause not saved", error)
@@ -308,7 +309,7 @@ class PicksView:
             self.view.notify("Pick note", "open an attempt first", error=True)
             return
         try:
-            self.open = self.store.set_pick_note(self.open.id, text)
+            self.open = self.view.app.book.set_pick_note(self.open.id, text)
         except BinpickError as error:
             self.view.write_failed("Note not saved", error)
             return
