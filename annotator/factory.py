@@ -19,6 +19,7 @@ from model.sampling import RegionOfInterest, SamplerConfig
 from store.candidates import Candidates
 from store.read import ReadOptions, read_scene
 from store.scene import Scene
+from store.synthetic import heap_height_m
 
 
 def make_reader(options: ReadOptions | None = None) -> SceneReader:
@@ -35,7 +36,8 @@ def make_reader(options: ReadOptions | None = None) -> SceneReader:
 class GuardedSampler:
     """The candidate sampler of ``model.sampling`` behind the real-depth guards
     (:func:`model.guards.guarded_sample`): ``sampler(scene)`` gives the candidates,
-    :meth:`sample_with_report` also the guards' report (the working volume the app draws)."""
+    :meth:`sample_with_report` also the guards' report (the working volume the app draws). A scene
+    with a ground-truth sidecar gets a synthetic heap's height (:func:`store.synthetic.heap_height_m`)."""
 
     def __init__(
         self,
@@ -50,7 +52,8 @@ class GuardedSampler:
     def sample_with_report(self, scene: Scene) -> tuple[Candidates, GuardReport]:
         from model.guards import guard_line, guarded_sample
 
-        candidates, _, report = guarded_sample(scene, self.gripper, self.config, self.guards, self.roi)
+        guards = self.guards.with_heap_height(heap_height_m(scene.source.path))  # a synthetic heap's height
+        candidates, _, report = guarded_sample(scene, self.gripper, self.config, guards, self.roi)
         if self.warn is not None:
             self.warn(f"{scene.source.path}: {guard_line(report.to_dict())}")
         return candidates, report

@@ -94,6 +94,7 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     from model.inference import load_model, predict_scene
     from model.sampling import SamplerConfig
     from store.read import read_scene
+    from store.synthetic import heap_height_m
 
     if args.top < 1:
         raise ConfigError(f"--top must be at least 1, got {args.top}")
@@ -119,7 +120,8 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     if args.vertical_fallback and not args.collision_check:
         raise ConfigError("--vertical-fallback needs --collision-check (it falls back where the check finds a block)")
     check = args.check if args.collision_check else None
-    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi, guards=args.guards,
+    guards = args.guards.with_heap_height(heap_height_m(scene.source.path))  # a synthetic heap's height
+    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi, guards=guards,
                            collision_check=check, vertical_fallback=args.vertical_fallback)  # fmt: skip
     grasps = ranked.to_json()
     for row, approach in zip(grasps, ranked.approach.approach, strict=True):

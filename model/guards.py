@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -98,6 +97,14 @@ class GuardConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < 1:
                 fail(name, "a fraction in (0, 1)")
+
+    def with_heap_height(self, height_m: float | None) -> GuardConfig:
+        """These guards for a scene whose heap reaches ``height_m`` (m) above its support (a synthetic
+        heap's: :func:`store.synthetic.heap_height_m`): ``max_height_m`` set to it when none is given;
+        unchanged when one is, or when ``height_m`` is None (a real scene)."""
+        if self.max_height_m is not None or height_m is None:
+            return self
+        return replace(self, max_height_m=height_m)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -350,17 +357,6 @@ def tilt_deg(approach: np.ndarray) -> np.ndarray:
 # --- all together -------------------------------------------------------------------------------------
 
 
-#: working-volume height above the support plane for a synthetic heap (module docstring): up to
-#: 25 parts stacked about 150 mm above the table their bin stands on (the support plane found).
-SYNTHETIC_HEAP_HEIGHT_M = 0.2
-
-
-def is_synthetic_heap(scene: Scene) -> bool:
-    """True for a scene with a ground-truth sidecar (``<stem>.gt.json``, written by ``binpick synth``)."""
-    path = Path(scene.source.path)
-    return path.with_name(path.stem + ".gt.json").is_file()
-
-
 def guarded_sample(
     scene: Scene,
     gripper: Gripper,
@@ -373,12 +369,12 @@ def guarded_sample(
 
     The sampler's ``depth_min_m`` / ``depth_max_m`` are the given bounds of the working range
     (:func:`working_volume`); the region of interest, when given, is also where the support plane
-    is fitted. The candidates' ``sampler`` record gains ``"guards"`` (the configuration and the
-    working range), so a change of guard is a change of sampler parameters.
+    is fitted. ``guards.max_height_m`` is used as given: the caller, which knows where the scene
+    came from, sets a synthetic heap's (:meth:`GuardConfig.with_heap_height`). The candidates'
+    ``sampler`` record gains ``"guards"`` (the configuration and the working range), so a change
+    of guard is a change of sampler parameters.
     """
     roi_mask = roi.mask(scene) if roi is not None else None
-    if guards.max_height_m is None and is_synthetic_heap(scene):
-        guards = replace(guards, max_height_m=SYNTHETIC_HEAP_HEIGHT_M)
     working, report = working_volume(
         scene, guards, gripper.opening_max_m, sampler.depth_min_m, sampler.depth_max_m, roi_mask
     )

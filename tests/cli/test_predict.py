@@ -126,3 +126,19 @@ def test_the_vertical_fallback_comes_straight_down_only_where_the_predicted_appr
             assert g["approach"] == checked[g["candidate"]]["approach"]
     assert binpick(["predict", scene, "--vertical-fallback"]) == 2
     assert "--vertical-fallback needs --collision-check" in capsys.readouterr().err
+
+
+def test_a_synthetic_heap_gets_the_height_of_its_sidecar_and_a_copy_without_one_the_gripper_opening(capsys, tmp_path):
+    import shutil
+
+    from store.synthetic import SYNTHETIC_HEAP_HEIGHT_M
+
+    scene = SAMPLE_SCENES / "tee-00000.tif"
+    for name in ("tee-00000.tif", "tee-00000_calib.json", "tee-00000_left.png"):  # no tee-00000.gt.json
+        shutil.copy(SAMPLE_SCENES / name, tmp_path / name)
+    flags = ["--top", "1", "--no-bin-from-ground-truth"]
+    synthetic = _predict(capsys, str(scene), *flags)["guards"]
+    real = _predict(capsys, str(tmp_path / "tee-00000.tif"), *flags)["guards"]
+    assert synthetic["height_range_m"][1] == SYNTHETIC_HEAP_HEIGHT_M
+    assert real["height_range_m"][1] == 0.06  # the model's gripper's largest opening
+    assert synthetic["candidates_in"] > real["candidates_in"]  # the heap's top is sampled

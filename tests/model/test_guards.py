@@ -189,20 +189,37 @@ def test_guard_config_names_the_bad_field():
     assert GuardConfig.from_dict(GuardConfig().to_dict()) == GuardConfig()
 
 
-def test_a_synthetic_heap_keeps_its_top_and_its_feasible_grasps_under_the_default_guards():
+def test_a_synthetic_heap_keeps_its_top_and_its_feasible_grasps_under_its_heap_height():
     from pathlib import Path
 
-    from model.guards import SYNTHETIC_HEAP_HEIGHT_M, guarded_sample, is_synthetic_heap
-    from model.sampling import SamplerConfig
     from store.read import read_scene
+    from store.synthetic import SYNTHETIC_HEAP_HEIGHT_M, heap_height_m
 
     samples = Path(__file__).resolve().parents[2] / "sample_scenes"
     scene = read_scene(samples / "tee-00000.tif")
-    assert is_synthetic_heap(scene)
+    assert heap_height_m(scene.source.path) == SYNTHETIC_HEAP_HEIGHT_M  # it has a ground-truth sidecar
     gripper = Gripper.load(default_gripper_file())
-    guarded, _, report = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig())
+    guards = GuardConfig().with_heap_height(SYNTHETIC_HEAP_HEIGHT_M)
+    guarded, _, report = guarded_sample(scene, gripper, SamplerConfig(), guards)
     bare, _, _ = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig(enabled=False))
     assert report.height_range_m[1] == SYNTHETIC_HEAP_HEIGHT_M
+    assert guarded.sampler["guards"]["config"]["max_height_m"] == SYNTHETIC_HEAP_HEIGHT_M
     assert len(guarded) >= 0.9 * len(bare)
-    shallow, _, _ = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig(max_height_m=gripper.opening_max_m))
+    # the model layer looks at no file: without the height given, the gripper's opening, sidecar or not
+    shallow, _, shallow_report = guarded_sample(scene, gripper, SamplerConfig(), GuardConfig())
+    assert shallow_report.height_range_m[1] == gripper.opening_max_m
     assert len(shallow) < 0.5 * len(bare)  # what the gripper's opening as the height cut away
+
+
+def test_the_guards_use_the_heap_height_they_are_given_unless_max_height_is_set():
+    default = GuardConfig()
+    assert default.with_heap_height(None) is default  # a real scene: the gripper's opening
+    assert default.with_heap_height(0.2) == GuardConfig(max_height_m=0.2)
+    assert GuardConfig(max_height_m=0.05).with_heap_height(0.2).max_height_m == 0.05  # --guards.max-height-m wins
+    with pytest.raises(ConfigError, match="max_height_m"):
+        default.with_heap_height(-1.0)
+    scene = _outlier_scene()
+    _, given = working_volume(scene, default.with_heap_height(0.2), GRIPPER.opening_max_m)
+    _, opening = working_volume(scene, default.with_heap_height(None), GRIPPER.opening_max_m)
+    assert given.height_range_m == (-default.below_support_m, 0.2)
+    assert opening.height_range_m == (-default.below_support_m, GRIPPER.opening_max_m)

@@ -90,3 +90,15 @@ def test_missing_scene_is_one_line(tmp_path, capsys):
     assert binpick(["sample", str(tmp_path / "nothing.tiff")]) == 2
     err = capsys.readouterr().err.strip()
     assert "nothing.tiff" in err and "\n" not in err
+
+
+def test_a_ground_truth_sidecar_gives_the_guards_a_synthetic_heaps_height(scene_file, capsys):
+    from store.synthetic import SYNTHETIC_HEAP_HEIGHT_M, ground_truth_path
+
+    def height(*flags):
+        return _json(capsys, scene_file, *flags)["guards"]["height_range_m"][1]
+
+    assert height() == 0.06  # a real scene: the gripper's largest opening
+    ground_truth_path(scene_file).write_text("{}")
+    assert height() == SYNTHETIC_HEAP_HEIGHT_M
+    assert height("--guards.max-height-m", "0.05") == 0.05  # the flag wins over the sidecar
