@@ -3,25 +3,43 @@
 The paper's experiment in simulation (:mod:`sim.evaluate`): held-out synthetic heaps of each
 part emptied pick by pick, the 6-DoF arm (predicted approach) driving the heap, the 4-DoF arm
 (straight down) and the baselines (random, topmost, analytic) judged on the same heap states
-against ground truth. ``--json`` prints ``{"per_part": {NAME: {"six_dof", "four_dof",
-"four_dof_same", "attempts", "heaps", "wide", "six_dof_ci", "four_dof_ci", "lead", "lead_ci",
-"lead_same", "discordant", "clearance", "ceiling_six_dof", "ceiling_four_dof",
-"ceiling_six_dof_attempted", "six_dof_of_ceiling", "vertical_fails_share", "baselines", ...}},
-"config", "model", "seconds"}``;
-without it, one table per part.
+against ground truth. The experiment's flags are :class:`sim.evaluate.config.EvaluateConfig`'s
+fields (``--no-ceilings`` sets its ``ceilings`` off). ``--json`` prints ``{"per_part": {NAME:
+{"six_dof", "four_dof", "four_dof_same", "attempts", "heaps", "wide", "six_dof_ci",
+"four_dof_ci", "lead", "lead_ci", "lead_same", "discordant", "clearance", "ceiling_six_dof",
+"ceiling_four_dof", "ceiling_six_dof_attempted", "six_dof_of_ceiling", "vertical_fails_share",
+"baselines", ...}}, "config", "model", "seconds"}`` (:func:`sim.evaluate.summary.summarise`);
+without it, one table per part. ``--rows`` writes the rows whose keys
+:mod:`sim.evaluate.rows` defines (``docs/reference/evaluate-rows.md``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import tyro
 
-from model.collision import CollisionCheckConfig
+from sim.evaluate.config import EvaluateConfig
 from store.errors import ConfigError
+
+
+@dataclass
+class EvaluateSimRun:
+    """What this run skips, where it writes its rows and pick log, and its progress bar (the
+    flags after the experiment's; a group of its own only to keep the flags' order)."""
+
+    no_ceilings: bool = False
+    """Skip labelling every candidate of every state (no ceilings, no vertical_fails_share)."""
+    rows: Path | None = None
+    """Append every heap's per-attempt rows to this JSON-lines file; a run given an existing file resumes it."""
+    pick_log: Path | None = None
+    """Also write one pick-log line (store.picklog) per attempt and arm here, each state's scene in <stem>_scenes/ beside it."""
+    quiet: bool = False
+    """No progress bar."""
 
 
 @dataclass
@@ -34,40 +52,8 @@ class EvaluateSimArgs:
     """Checkpoint folder (default: the committed model/default/)."""
     gripper: Path | None = None
     """Gripper file; default: the gripper stored with the model."""
-    parts: tuple[str, ...] = ("tee", "bracket", "flange", "channel")
-    """Parts (sim.parts names or mesh files in metres). A part's held-out heaps depend on its place in this list (seed + 7919 x place): compare runs made with the same list."""
-    heaps: int = 12
-    """Held-out heaps per part (each emptied; the default run takes about 25 minutes on the 2-core machine)."""
-    max_failures: int = 3
-    """Consecutive failed picks that end a heap."""
-    max_attempts: int = 0
-    """Attempts per heap at most (0: until the bin is empty or --max-failures)."""
-    seed: int = 900_001
-    """Base seed of the held-out heaps (datasets are made with other seeds)."""
-    workers: int = 1
-    """Worker processes."""
-    no_ceilings: bool = False
-    """Skip labelling every candidate of every state (no ceilings, no vertical_fails_share)."""
-    collision_check: bool = False
-    """Both arms of the model try first the candidates whose gripper, on that arm's approach, hits nothing seen in the depth (model.collision)."""
-    turn_approach: bool = False
-    """With --collision-check: a predicted approach that hits something is turned about the stroke until it is free (6-DoF arm)."""
-    vertical_fallback: bool = False
-    """With --collision-check: where the predicted approach hits something seen in the depth and straight down does not, the 6-DoF arm comes straight down."""
-    shake_when_blocked: bool = False
-    """With --collision-check: when the 6-DoF arm has no candidate left that the check finds free, shake the bin (MuJoCo) and capture again instead of trying one it sees collide."""
-    max_shakes: int = 2
-    """With --shake-when-blocked: shakes in a row without a pick before the heap ends (stop "blocked")."""
-    min_score: float | None = None
-    """With --shake-when-blocked: both arms count a candidate scored below this (0-1) as not free, so the bin is shaken rather than trying it."""
-    check: CollisionCheckConfig = field(default_factory=CollisionCheckConfig)
-    """With --collision-check: its volume and tolerance (--check.tip-clearance-m, --check.max-hits, ...)."""
-    rows: Path | None = None
-    """Append every heap's per-attempt rows to this JSON-lines file; a run given an existing file resumes it."""
-    pick_log: Path | None = None
-    """Also write one pick-log line (store.picklog) per attempt and arm here, each state's scene in <stem>_scenes/ beside it."""
-    quiet: bool = False
-    """No progress bar."""
+    experiment: Annotated[EvaluateConfig, tyro.conf.arg(name="")] = field(default_factory=EvaluateConfig)
+    run: Annotated[EvaluateSimRun, tyro.conf.arg(name="")] = field(default_factory=EvaluateSimRun)
 
 
 def _pct(value: Any) -> str:
@@ -129,24 +115,19 @@ def table(name: str, row: dict[str, Any]) -> list[str]:
 def main(argv: list[str]) -> int:
     args = tyro.cli(EvaluateSimArgs, args=argv, prog="binpick evaluate-sim")
     from model.gripper import Gripper
-    from sim.evaluate import EvaluateConfig, cached_model, evaluate
+    from sim.evaluate import cached_model, evaluate
 
-    if args.pick_log is not None and args.pick_log.suffix != ".jsonl":
-        raise ConfigError(f"--pick-log: {args.pick_log}: expected a .jsonl file")
-    config = EvaluateConfig(
-        parts=tuple(args.parts), heaps=args.heaps, max_failures=args.max_failures, max_attempts=args.max_attempts,
-        seed=args.seed, workers=args.workers, ceilings=not args.no_ceilings, collision_check=args.collision_check,
-        turn_approach=args.turn_approach,
-        vertical_fallback=args.vertical_fallback, shake_when_blocked=args.shake_when_blocked,
-        max_shakes=args.max_shakes, min_score=args.min_score, check=args.check,
-    )  # fmt: skip
+    run = args.run
+    if run.pick_log is not None and run.pick_log.suffix != ".jsonl":
+        raise ConfigError(f"--pick-log: {run.pick_log}: expected a .jsonl file")
+    config = dataclasses.replace(args.experiment, ceilings=not run.no_ceilings)
     if args.gripper is not None:  # after the flags are checked: loading the model takes seconds
         gripper = Gripper.load(args.gripper)
     else:
         gripper = cached_model(args.model).gripper  # the same load the heaps use (one worker)
         if gripper is None:
             raise ConfigError("the model stores no complete gripper; pass --gripper FILE")
-    result = evaluate(config, gripper, args.model, progress=not args.quiet, rows_path=args.rows, pick_log=args.pick_log)
+    result = evaluate(config, gripper, args.model, progress=not run.quiet, rows_path=run.rows, pick_log=run.pick_log)
     if args.json:
         print(json.dumps(result))
         return 0
