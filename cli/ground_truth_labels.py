@@ -3,8 +3,13 @@
 Each scene is read as the app reads it, its candidates are sampled with the sampler and gripper
 the app uses (so the ids are the ones ``binpick serve`` shows), and every candidate is labelled
 feasible / infeasible by :class:`sim.labels.SceneLabeller` against the meshes and poses of its
-``<stem>.gt.json`` sidecar. The labels are written as source ``synthetic`` under the reserved
-operator name ``ground-truth``.
+``<stem>.gt.json`` sidecar. The labels are written through :class:`annotator.labels.LabelBook`
+(the one writer of labels) as source ``synthetic`` under the reserved operator name
+``ground-truth``.
+
+This module composes ``sim`` (the ground truth and its judge) with ``annotator`` (the failure
+report's causes, the label book), so it lives with the command line, above both: ``sim`` uses
+only ``store`` and ``model``, and ``annotator`` does not import ``sim``.
 
 Planted label errors (to try the report's confident learning, or a label-noise study): with
 ``flip_rate`` R each candidate of the chosen stratum has its label flipped with probability R.
@@ -28,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from annotator.failure_modes import CAUSES, grasp_causes
+from annotator.labels import LabelBook
 from model.gripper import Gripper
 from sim.ground_truth import gt_path_for, read_ground_truth
 from sim.labels import REASONS, LabelConfig, SceneLabeller
@@ -147,13 +153,14 @@ def label_scene(
 
 
 def write_labels(store: LabelStore, results: list[SceneResult]) -> int:
-    """Register every scene and its candidates, and append their labels; returns the events written."""
+    """Register every scene and its candidates, and append their labels (through a
+    :class:`LabelBook` of source ``synthetic``); returns the events written."""
+    book = LabelBook(store, source=SOURCE)
     written = 0
     for r in results:  # a loop over scenes
-        store.add_scene(r.scene)
-        store.add_candidates(r.candidates)
+        book.record_scene(r.scene, r.candidates)
         if len(r.candidates):
-            written += store.append_labels(r.candidates.ids, r.labels, OPERATOR, source=SOURCE)
+            written += book.label_many(r.candidates.ids, r.labels, OPERATOR)
     return written
 
 
