@@ -179,8 +179,8 @@ def run(quick: bool) -> dict[str, Any]:
             scene_ms, _ = _median_ms(lambda: queue("scene"), queries)
             labels_ms, _ = _median_ms(lambda: store.current_labels(), 5)
             stats_ms, _ = _median_ms(lambda: store.stats(), 5)
-            journal = store._read("PRAGMA journal_mode")[0][0]
-            synchronous = {0: "OFF", 1: "NORMAL", 2: "FULL", 3: "EXTRA"}[store._read("PRAGMA synchronous")[0][0]]
+            settings = store.durability()
+            journal, synchronous = settings["journal_mode"], settings["synchronous"]
         finally:
             store.close()
     return {

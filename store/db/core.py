@@ -143,6 +143,13 @@ class StoreCore:
         """``PRAGMA integrity_check``: ``"ok"`` for a sound file, else SQLite's first complaint."""
         return str(self._read("PRAGMA integrity_check")[0][0])
 
+    def durability(self) -> dict[str, str]:
+        """The connection's durability settings: ``journal_mode`` (``wal``; ``memory`` for
+        ``":memory:"``) and ``synchronous`` (``FULL`` or ``NORMAL``, see :meth:`open`)."""
+        journal = str(self._read("PRAGMA journal_mode")[0][0])
+        level = int(self._read("PRAGMA synchronous")[0][0])
+        return {"journal_mode": journal, "synchronous": {0: "OFF", 1: "NORMAL", 2: "FULL", 3: "EXTRA"}[level]}
+
     # ----------------------------------------------------------------------------- reads and writes
 
     def _read(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[tuple]:

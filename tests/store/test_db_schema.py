@@ -89,6 +89,9 @@ def test_pragmas_are_durable_wal(tmp_path):
         assert store.db.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
         assert store.db.execute("PRAGMA foreign_keys").fetchone()[0] == 1
         assert store.integrity_check() == "ok"
+        assert store.durability() == {"journal_mode": "wal", "synchronous": "FULL"}
+    with LabelStore.open(tmp_path / "b.db", synchronous="NORMAL") as store:
+        assert store.durability() == {"journal_mode": "wal", "synchronous": "NORMAL"}
 
 
 def test_label_events_are_append_only(tmp_path):
