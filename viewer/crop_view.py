@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from annotator.grasps import SceneGrasps, Scorer
 
 DISPLAY_PX = 192
 JAW_RGB = (40, 220, 80)
@@ -38,3 +43,21 @@ def render_crop(
         cv2.circle(img, (u, v), 6, DOT_RGB, -1)
         cv2.circle(img, (u, v), 6, (255, 255, 255), 1)
     return img
+
+
+def candidate_crop(grasps: SceneGrasps, index: int, scorer: Scorer) -> np.ndarray:
+    """Candidate ``index``'s crop as ``scorer`` sees it, with its jaws and (with a model) the
+    predicted dot: (DISPLAY_PX, DISPLAY_PX, 3) uint8; an (8, 8, 3) black image when the scorer takes
+    no crops (the sampler's quality)."""
+    c = grasps.candidates
+    detail = grasps.detail(index, scorer)
+    if detail.crops is None:
+        return np.zeros((8, 8, 3), np.uint8)
+    contacts = None
+    jaw = 0.0
+    if detail.image_to_crop is not None:
+        A = detail.image_to_crop[0]
+        contacts = c.contacts_uv[index].astype(np.float64) @ A[:, :2].T + A[:, 2]
+        jaw = float(c.finger_px[index]) * float(np.linalg.norm(A[:, 0]))
+    peak = None if detail.peak_crop is None else detail.peak_crop[0]
+    return render_crop(detail.crops[0], contacts, jaw, peak)

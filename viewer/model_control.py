@@ -30,7 +30,7 @@ from store.errors import BinpickError, ConfigError
 
 if TYPE_CHECKING:
     from annotator.grasps import Scorer
-    from viewer.app import BinpickApp
+    from viewer.model_host import ModelHost
 
 log = logging.getLogger("binpick.app")
 
@@ -84,7 +84,7 @@ def scorer_folder(scorer: Scorer) -> Path | None:
 class ModelControl:
     """Retrains and model switches of one app; tabs subscribe with :meth:`subscribe`."""
 
-    def __init__(self, app: BinpickApp, models_dir: Path | None = None) -> None:
+    def __init__(self, app: ModelHost, models_dir: Path | None = None) -> None:
         self.app = app
         db = Path(str(app.book.store.path))
         self.models_dir = models_dir or (db.parent / "models")
@@ -231,7 +231,7 @@ class ModelControl:
     def use(self, scorer: Scorer) -> None:
         """Score with ``scorer``: the open scenes' candidates are re-scored first (labelling goes on
         with the old scores meanwhile), then every tab takes the new scores and queue in place
-        (:meth:`viewer.app.ClientView.use_scorer`: the camera and the selection stay)."""
+        (:meth:`viewer.client_view.ClientView.use_scorer`: the camera and the selection stay)."""
         app = self.app
         old = app.scorer
         app.catalog.set_scorer(scorer)

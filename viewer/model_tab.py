@@ -12,7 +12,7 @@ from viewer.markup import text as md
 from viewer.model_control import LABEL_SOURCES, START_FROM, RetrainRequest
 
 if TYPE_CHECKING:
-    from viewer.app import ClientView
+    from viewer.protocols import LabellingView
 
 
 def _num(value: Any, digits: int = 3) -> str:
@@ -35,7 +35,7 @@ def epochs_table(history: list[dict[str, Any]]) -> str:
 class ModelTab:
     """The controls of the Model tab for ``view``; built inside the tab's container."""
 
-    def __init__(self, view: ClientView) -> None:
+    def __init__(self, view: LabellingView) -> None:
         self.view = view
         self.control = view.app.models
         gui = view.client.gui

@@ -1,6 +1,7 @@
 """The GUI panel of one client (tabs Label, Scenes, View, Queue, Picks, Model, Report) and its hotkeys.
 
-Every callback is one line calling a :class:`viewer.app.ClientView` method; the panel itself only
+Every callback is one line calling a :class:`viewer.client_view.ClientView` method (the panel sees it
+as a :class:`viewer.protocols.LabellingView`); the panel itself only
 shows what the view's state and session hold (:meth:`Panel.update_panel`).
 """
 
@@ -21,7 +22,7 @@ from viewer.report_tab import ReportTab
 from viewer.state import CLOUD_COLORS, COLOR_BY
 
 if TYPE_CHECKING:
-    from viewer.app import ClientView
+    from viewer.protocols import LabellingView
 
 SOURCES = (ANY, "human", "robot", "import", "synthetic")
 
@@ -42,7 +43,7 @@ def crop_caption(scorer: object) -> str:
 class Panel:
     """The controls of one client; each callback is one line calling a ClientView method."""
 
-    def __init__(self, view: ClientView) -> None:
+    def __init__(self, view: LabellingView) -> None:
         self.view = view
         gui, keys = view.client.gui, view.app.config.hotkeys
         self.gui = gui

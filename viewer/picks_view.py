@@ -23,7 +23,7 @@ from viewer.candidate_overlay import rectangle_segments
 if TYPE_CHECKING:
     import viser
 
-    from viewer.app import ClientView
+    from viewer.protocols import LabellingView
 
 ANY = "any"
 NO_ATTEMPT = "(choose an attempt)"
@@ -43,7 +43,7 @@ def attempt_option(a: PickAttempt) -> str:
 class PicksView:
     """The Picks tab's controls and the attempt open in this client."""
 
-    def __init__(self, view: ClientView, gui: viser.GuiApi) -> None:
+    def __init__(self, view: LabellingView, gui: viser.GuiApi) -> None:
         self.view = view
         self.gui = gui
         #: outcome, cause, model version, scene id filters (``any``: no filter)

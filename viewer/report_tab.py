@@ -18,7 +18,7 @@ from viewer.markup import text as md
 from viewer.model_control import LABEL_SOURCES
 
 if TYPE_CHECKING:
-    from viewer.app import ClientView
+    from viewer.protocols import LabellingView
 
 FIGURE_ORDER = ("pr", "roc", "reliability", "confusion", "strata")
 
@@ -51,7 +51,7 @@ def for_panel(figure: Any) -> Any:
 class ReportTab:
     """The controls of the Report tab for ``view``; built inside the tab (``tab``: its handle)."""
 
-    def __init__(self, view: ClientView, tab: Any) -> None:
+    def __init__(self, view: LabellingView, tab: Any) -> None:
         self.view = view
         self.tab = tab
         gui = view.client.gui

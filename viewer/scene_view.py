@@ -8,13 +8,8 @@ import numpy as np
 import viser
 
 from store.scene import Scene
+from viewer.config import DEFAULT_MAX_POINTS
 from viewer.frames import display_pose, turbo, wxyz_position
-
-#: points drawn by default (the display only: sampling, crops and hints use every point). A
-#: software-rendered browser (SwiftShader, 2 cores) draws a frame of 300k points in about a second
-#: and first renders them in ~25 s; at 80k, a few hundred ms and ~10-15 s. The View tab's "Full
-#: resolution cloud" (``serve --max-points``) draws more.
-DEFAULT_MAX_POINTS = 80_000
 
 
 @dataclass(frozen=True)

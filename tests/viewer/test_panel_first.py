@@ -50,9 +50,9 @@ def test_send_separately_reads_the_buffer_of_the_locked_viser(served):
 
 
 def test_labels_of_another_tab_recolour_with_this_tabs_own_next_3d_update(served, monkeypatch):
-    import viewer.app
+    import viewer.client_view
 
-    monkeypatch.setattr(viewer.app, "RECOLOUR_QUIET_S", 60.0)  # no quiet-time recolour in this test
+    monkeypatch.setattr(viewer.client_view, "RECOLOUR_QUIET_S", 60.0)  # no quiet-time recolour in this test
     browser = RecordingBrowser(served.server.get_port())
     served.browsers.append(browser)
     (a,) = wait_for_views(served.app, 1)
