@@ -13,6 +13,7 @@ import os
 import re
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -118,7 +119,10 @@ def on_files(files, config):
     from mkdocs.structure.files import File
 
     commands = _commands()
-    files.append(File.generated(config, "cli/index.md", content=index_page(commands)))
-    for name, (_, summary) in commands.items():
-        files.append(File.generated(config, f"cli/{name}.md", content=command_page(name, summary)))
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:  # each page waits on subprocesses
+        index = pool.submit(index_page, commands)
+        pages = {name: pool.submit(command_page, name, summary) for name, (_, summary) in commands.items()}
+        files.append(File.generated(config, "cli/index.md", content=index.result()))
+        for name, page in pages.items():
+            files.append(File.generated(config, f"cli/{name}.md", content=page.result()))
     return files
