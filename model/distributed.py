@@ -10,6 +10,8 @@ batch are left out). After each epoch every rank recomputes the batch-norm stati
 same crops (identical weights: identical statistics); rank 0 scores the validation scenes,
 keeps the best epoch, decides early stopping (``patience``, as ``train_stage``) and is the one
 that writes. ``max_minutes`` is checked at the end of each epoch (rank 0 decides, every rank stops).
+The loop is the one-process loop's (:func:`model.loop.run_epochs`); :func:`rank_steps` is what
+a rank does differently (its slice of a step, the reduce across ranks).
 
 Two ways in:
 
@@ -23,14 +25,12 @@ Two ways in:
 
 from __future__ import annotations
 
-import math
 import os
 import socket
 import tempfile
 import threading
-import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,26 +39,14 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from model.data import CropSet, split_by_scene
+from model.data import CropSet
 from model.device import pick_device, set_threads
-from model.epochs import (
-    describe_epoch,
-    epoch_order,
-    flip_batch,
-    lr_factor,
-    make_optimizer,
-    negative_share,
-    numeric_metrics,
-    patience_spent,
-    set_train_modes,
-    trainable_parameters,
-    validation_score,
-)
+from model.epochs import make_optimizer, trainable_parameters
+from model.loop import Steps, run_epochs, split_for_training
 from model.loss import quality_loss
 from model.net import GraspNet, NetConfig, build_net
-from model.train import StageResult
+from model.train import StageResult  # (also sets OMP_WAIT_POLICY before torch's first parallel region)
 from model.train_config import TrainConfig
-from model.validation import evaluate, recalibrate_batchnorm
 from store.errors import ConfigError
 
 
@@ -124,108 +112,42 @@ def train_stage1_ddp(
         raise ConfigError("distributed training: stage 1 with labelled crops only")
     if data.crop_size != net.config.crop_size:
         raise ConfigError(f"data crops are {data.crop_size} px, the network's crop_size is {net.config.crop_size}")
-    me, world = rank(), world_size()
+    world = world_size()
     dev = _device_for_rank(device)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     local = int(os.environ.get("LOCAL_WORLD_SIZE", world))
     set_threads(config.threads or max(1, cores // local))
     net.to(dev)
-    train_idx, val_idx = split_by_scene(data.scene, config.val_fraction, config.seed)
-    if len(train_idx) == 0:
-        raise ConfigError("no training crops after the split by scene (too few scenes?)")
-    train_set, val_set = data.subset(train_idx), data.subset(val_idx)
-    assert train_set.label is not None
-    split = {
-        "train": train_set.describe(),
-        "validation": val_set.describe(),
-        "validation_scenes": sorted(set(val_set.scene.tolist()))[:50],
-        "by": "scene",
-    }
+    split = split_for_training(data, config)
     params = trainable_parameters(net, 1)
     model = nn.parallel.DistributedDataParallel(
         _Quality(net), device_ids=[dev.index] if dev.type == "cuda" else None, broadcast_buffers=False
     )
     optimizer = make_optimizer(config, params)
-    share = negative_share(config, train_set.label)
-    n_pos = int((train_set.label > 0).sum())
-    epoch_size = len(train_set) if share >= 1.0 else n_pos + round(share * (len(train_set) - n_pos))
-    steps_per_epoch = math.ceil(epoch_size / config.batch_size)
-    labels = torch.from_numpy(train_set.label.astype(np.float32))
-    crops_all = torch.from_numpy(train_set.crops)
-    history: list[dict[str, Any]] = []
-    best_score, best_state = -math.inf, None
-    started = time.perf_counter()
-    finished, stopped_early = True, False
-    for epoch in range(config.epochs):
-        generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
-        order = epoch_order(config, labels, generator)
-        set_train_modes(net, config)
-        total, seen = 0.0, 0
-        for step in range(steps_per_epoch):
-            index = order[step * config.batch_size : (step + 1) * config.batch_size]
-            crops, targets = crops_all[index].float(), labels[index]
-            if config.augment_flips:
-                crops, _ = flip_batch(crops, None, generator)  # every rank draws the same flips
-            usable = len(index) - len(index) % world
-            if usable == 0:
-                continue
-            mine = torch.arange(me, usable, world)
-            factor = lr_factor(config, epoch * steps_per_epoch + step, steps_per_epoch)
-            for group in optimizer.param_groups:
-                group["lr"] = config.lr * factor
-            loss = quality_loss(model(crops[mine].to(dev)), targets[mine].to(dev), config.focal)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()  # DDP averages the gradients of the ranks' slices
-            optimizer.step()
-            total += float(loss.detach()) * len(mine)
-            seen += len(mine)
-        if config.batchnorm == "train":
-            recalibrate_batchnorm(net, train_set.crops, dev, seed=config.seed + epoch)
-        row: dict[str, Any] = {"epoch": epoch + 1, "train_loss": _mean_over_ranks(total, seen, dev)}
-        row["crops"] = seen * world
-        if me == 0:
-            metrics = evaluate(net, val_set, 1, dev, None, None)
-            row.update(numeric_metrics(metrics))
-            history.append(row)
-            score = validation_score(1, metrics)
-            improved = score > best_score or best_state is None
-            if improved:
-                best_score = score
-                best_state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-            row["best"] = float(improved)
-            if log:
-                log(describe_epoch(1, row))
-        out_of_time = config.max_minutes is not None and time.perf_counter() - started > config.max_minutes * 60
-        stalled = me == 0 and len(val_set) > 0 and patience_spent(history, config)
-        if _any_rank(stalled, dev):
-            stopped_early = True
-            if log:
-                log(f"stage 1: early stop after epoch {epoch + 1} ({config.patience} epochs without a better score)")
-            break
-        if _any_rank(out_of_time and epoch + 1 < config.epochs, dev):
-            finished = False
-            break
-    metrics: dict[str, Any] = {}
-    if me == 0:
-        if best_state is not None and len(val_set):
-            net.load_state_dict(best_state)
-        if share < 1.0:
-            with torch.no_grad():  # prior shift: the epochs saw only ``share`` of the infeasible crops
-                last = net.quality_head.mlp[-1]
-                assert isinstance(last, nn.Linear) and last.bias is not None
-                last.bias.add_(math.log(share))
-        metrics = evaluate(net, val_set, 1, dev, None, None)
-        if share < 1.0:
-            metrics["prior_correction_logit"] = math.log(share)
-    done = len(history) if me == 0 else epoch + 1
-    return StageResult(
-        metrics=metrics,
-        history=history,
-        split={**split, "processes": world},
-        epochs_done=done,
-        finished=finished and (done >= config.epochs or stopped_early),
-        seconds=time.perf_counter() - started,
-        stopped_early=stopped_early,
+    result = run_epochs(net, split, config, optimizer, rank_steps(model, config, dev), dev, log=log)
+    return replace(result, split={**result.split, "processes": world})
+
+
+def rank_steps(model: nn.Module, config: TrainConfig, device: torch.device) -> Steps:
+    """This rank's part of the shared loop: rows r, r + world, ... of each batch (cut to a multiple
+    of the number of processes) through the DDP-wrapped ``model`` (its backward averages the
+    gradients of the ranks' slices), the epoch's loss averaged over every rank's crops, rank 0's
+    stop decisions told to every rank, rank 0 scoring."""
+    me, world = rank(), world_size()
+
+    def rows(batch: int) -> torch.Tensor | None:
+        usable = batch - batch % world
+        return torch.arange(me, usable, world) if usable else None
+
+    return Steps(
+        loss=lambda crops, targets: quality_loss(model(crops.to(device)), targets.to(device), config.focal),
+        rows=rows,
+        reduce_loss=lambda total, seen: _mean_over_ranks(total, seen, device),
+        agree=lambda flag: _any_rank(flag, device),
+        processes=world,
+        scores=me == 0,
+        budget_each_step=False,
+        pose_extractor_in_stage1=False,
     )
 
 

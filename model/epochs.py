@@ -1,5 +1,6 @@
-"""The pieces of one training epoch that the one-process loop (:func:`model.train.train_stage`)
-and the DDP loop (:func:`model.distributed.train_stage1_ddp`) share, so both follow one recipe.
+"""The pieces of one training epoch, used by the one epoch loop (:func:`model.loop.run_epochs`)
+that one process (:func:`model.train.train_stage`) and a DDP rank
+(:func:`model.distributed.train_stage1_ddp`) share, and by their set-up.
 
 - what trains: :func:`trainable_parameters` (stage 1: extractor + quality head; stage 2: the pose
   decoder) and :func:`make_optimizer`;

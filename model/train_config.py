@@ -22,8 +22,9 @@ Two named configurations per stage (:func:`named_config`):
   (4.81 vs 4.18 deg mean); the softmax loss fixes the first, the own extractor the second (see
   models/default/README.md for the numbers).
 
-The loop that follows a recipe is :func:`model.train.train_stage` (one process) or
-:func:`model.distributed.train_stage1_ddp` (several).
+The loop that follows a recipe is :func:`model.loop.run_epochs`, set up by
+:func:`model.train.train_stage` (one process) or :func:`model.distributed.train_stage1_ddp` (one
+rank of several).
 """
 
 from __future__ import annotations

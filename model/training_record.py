@@ -10,7 +10,7 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from model.train import StageResult
+    from model.loop import StageResult
     from model.train_config import TrainConfig
 
 
@@ -19,7 +19,7 @@ class StageRecord:
     """One trained stage, as ``model.json`` keeps it (keys in this order).
 
     config: the resolved :class:`model.train_config.TrainConfig`; epochs_done / finished /
-    stopped_early: from :class:`model.train.StageResult`; seconds / minutes: training time (rounded
+    stopped_early: from :class:`model.loop.StageResult`; seconds / minutes: training time (rounded
     to 0.1); train_crops / validation_crops: crops on each side of the split by scene; device: the
     torch device (``cpu``, ``cuda:0``); machine: :func:`store.machine.machine_info`; history: one row
     per epoch; command: the command line that trained it; parent: when it went on from weights

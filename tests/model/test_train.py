@@ -199,10 +199,10 @@ def test_sub_pixel_targets_survive_the_dataset_and_mark_their_nearest_pixel(tmp_
 
 
 def test_early_stopping_stops_on_a_stalled_validation_score_and_keeps_the_best_epoch(tmp_path, monkeypatch):
-    import model.train as train_module
+    import model.loop as loop_module
 
     scores = iter([0.5, 0.7, 0.6, 0.65, 0.69, 0.9, 0.9])  # best at epoch 2, then 3 epochs without a better one
-    monkeypatch.setattr(train_module, "validation_score", lambda stage, metrics: next(scores))
+    monkeypatch.setattr(loop_module, "validation_score", lambda stage, metrics: next(scores))
     data = synthetic_crops(n=64, size=16)
     cfg = named_config("default", 1, threads=1, epochs=7, batch_size=32, patience=3)
     state = tmp_path / "train-stage1.pt"
