@@ -76,16 +76,26 @@ class Crops:
 
 
 def make_heaps(folder: Path, size: LoopSize, start_index: int, per_part: int) -> list[Path]:
-    """``per_part`` synthetic heaps of each part (``binpick synth``, indices from ``start_index``)."""
-    from cli.synth import main as synth_main
+    """``per_part`` synthetic heaps of each part, indices from ``start_index``: the scenes
+    ``binpick synth --seed SEED --start-index START --scenes PER_PART --part PARTS`` writes (its
+    default bin, heap, camera and view), made here with :mod:`sim.synth`."""
+    from sim.bin import STANDARD_BIN
+    from sim.camera import ENSENSO_N35_150457
+    from sim.heap import HeapConfig
+    from sim.synth import SynthJob, ViewConfig, part_seed, run_jobs
 
-    args = ["--out", str(folder), "--scenes", str(per_part), "--seed", str(size.seed), "--quiet"]
-    args += ["--start-index", str(start_index), "--part", *size.parts]
+    folder.mkdir(parents=True, exist_ok=True)
+    camera, heap, view = ENSENSO_N35_150457, HeapConfig(), ViewConfig()  # binpick synth's defaults
+    jobs = [
+        SynthJob(
+            part, "m", STANDARD_BIN, heap, camera, view, part_seed(size.seed, part), i, folder / f"{part}-{i:05d}.tif"
+        )
+        for part in size.parts
+        for i in range(start_index, start_index + per_part)
+    ]
     with contextlib.redirect_stdout(sys.stderr):
-        synth_main(args)
-    return sorted(
-        folder / f"{part}-{i:05d}.tif" for part in size.parts for i in range(start_index, start_index + per_part)
-    )
+        run_jobs(jobs, workers=1, progress=False)
+    return sorted(job.path for job in jobs)
 
 
 def labelled_crops(paths: list[Path]) -> Crops:

@@ -1,4 +1,4 @@
-"""Drive ``binpick serve`` in headless Chromium (the real-browser test, the benchmark, screenshots).
+"""Drive ``binpick serve`` in headless Chromium (the browser benchmark, the real-browser tests, tools.screenshot).
 
 Needs Debian's ``chromium`` (``/usr/bin/chromium``) and the ``playwright`` Python package (no
 browser download: the system Chromium is launched, with software WebGL through SwiftShader).

@@ -1,6 +1,6 @@
 """Write ``sample_scenes/picks.jsonl``: one made-up robot attempt on each sample scene, with causes.
 
-``python -m bench.sample_picks [OUT.jsonl]``. The scenes are read and sampled as ``binpick serve``
+``python -m tools.sample_picks [OUT.jsonl]``. The scenes are read and sampled as ``binpick serve``
 does (its reader, sampler and the default gripper), so the log's candidate ids are the app's. Per
 scene an outcome is chosen from :data:`PLAN`; a ``collision`` goes to the candidate (of the 30 best
 by sampler quality) whose straight-down approach sweeps the most cloud points, a ``success`` to

@@ -1,4 +1,4 @@
-"""``python -m bench.screenshot [--zoom-out=N] [--pan-px=N] OUT.png [SERVE ARGS...]``: a screenshot of ``binpick serve`` in headless Chromium.
+"""``python -m tools.screenshot [--zoom-out=N] [--pan-px=N] OUT.png [SERVE ARGS...]``: a screenshot of ``binpick serve`` in headless Chromium.
 
 Starts ``binpick serve SERVE ARGS`` (a temporary database unless ``--db`` is given), waits for the
 scene to render, closes the software-WebGL notice and saves the page. Used for
