@@ -145,7 +145,10 @@ def test_find_scenes_skips_sidecars_images_and_ground_truth(tmp_path):
 @pytest.mark.real_data
 def test_find_scenes_in_the_shared_real_data():
     found = [p.relative_to(REAL).as_posix() for p in find_scenes(require_real(REAL))]
-    assert found == [
+    assert found == [  # the colour and mask PNGs beside the ARC depth PNGs are no scenes (no sidecar of their own)
+        "arc/arc_pj_cam0.depth.png",
+        "arc/arc_pj_cam1.depth.png",
+        "arc/arc_suction_test.depth.png",
         "cornell/pcd0100d.tiff",
         "ensenso_n35_bins/13126031178767_150457.zip",
         "pcl/head_segment_unorganized.pcd",
