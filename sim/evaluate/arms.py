@@ -44,7 +44,7 @@ def grasp_of(candidates: Any, scores: np.ndarray, k: int) -> Grasp:
     from store.candidates import id_to_hex
 
     return Grasp(
-        candidate=id_to_hex(int(candidates.ids[k])), score=float(scores[k]), width_m=float(candidates.width_m[k]),
+        candidate=str(id_to_hex(int(candidates.ids[k]))), score=float(scores[k]), width_m=float(candidates.width_m[k]),
         center_m=np.round(candidates.center_m[k].astype(np.float64), 7).tolist(),
         closing=np.round(candidates.closing_m[k], 7).tolist(),
     )  # fmt: skip

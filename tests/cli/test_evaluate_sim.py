@@ -150,3 +150,40 @@ def test_a_minimum_score_without_shaking_is_refused_in_one_line(capsys):
     assert binpick(["evaluate-sim", "--quiet", "--parts", "tee", "--heaps", "1", "--min-score", "0.5"]) == 2
     err = capsys.readouterr().err.strip()
     assert "min_score needs shake_when_blocked" in err and len(err.splitlines()) == 1
+
+
+#: every flag of ``binpick evaluate-sim --help`` before the CLI parsed EvaluateConfig directly (1145273)
+FLAGS = (
+    "--check.clearance-m --check.grid-px --check.insertion-m --check.margin-m --check.max-hits --check.max-tilt-deg"
+    " --check.max-turn-deg --check.palm-thickness-m --check.tip-clearance-m --check.turn-step-deg --collision-check"
+    " --gripper --heaps --help --json --max-attempts --max-failures --max-shakes --min-score --model --no-ceilings"
+    " --no-collision-check --no-json --no-no-ceilings --no-quiet --no-shake-when-blocked --no-turn-approach"
+    " --no-vertical-fallback --parts --pick-log --quiet --rows --seed --shake-when-blocked --turn-approach"
+    " --vertical-fallback --workers"
+).split()
+
+
+def test_the_flags_are_those_the_command_always_had(capsys):
+    import re
+
+    with pytest.raises(SystemExit):
+        binpick(["evaluate-sim", "--help"])
+    text = capsys.readouterr().out
+    assert sorted(set(re.findall(r"(?<![\w-])--[a-z][a-z.-]*[a-z]", text))) == FLAGS
+
+
+def test_the_flags_are_the_experiment_config_itself():
+    import tyro
+
+    from cli.evaluate_sim import EvaluateSimArgs
+    from model.collision import CollisionCheckConfig
+
+    args = tyro.cli(EvaluateSimArgs, args=[], prog="binpick evaluate-sim")
+    assert args.experiment == EvaluateConfig() and not args.run.no_ceilings and args.run.rows is None
+    argv = ["--parts", "flange", "channel", "--heaps", "3", "--seed", "500001", "--collision-check",
+            "--shake-when-blocked", "--min-score", "0.5", "--check.max-hits", "2", "--no-ceilings", "--rows", "r.jsonl"]  # fmt: skip
+    args = tyro.cli(EvaluateSimArgs, args=argv, prog="binpick evaluate-sim")
+    assert args.experiment == EvaluateConfig(parts=("flange", "channel"), heaps=3, seed=500001, collision_check=True,
+                                             shake_when_blocked=True, min_score=0.5,
+                                             check=CollisionCheckConfig(max_hits=2))  # fmt: skip
+    assert args.run.no_ceilings and str(args.run.rows) == "r.jsonl"
