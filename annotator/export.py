@@ -55,6 +55,7 @@ from annotator.labelled_data import (
 )
 from model.crops import CropConfig, extract_crops
 from model.rectangles import rectangles_from_candidates, rectangles_to_cornell, write_cornell
+from model.shards import ShardWriter
 from store.candidates import id_to_hex
 from store.db import LabelStore
 from store.errors import BinpickError, ConfigError
@@ -131,8 +132,7 @@ def export_crops(
     _check_out(out)
     labels = _labels(store, rule, scene_id)
     with atomic_folder(out) as tmp:
-        (tmp / "stage1").mkdir()
-        writer = _ShardWriter(tmp / "stage1", shard_size, compress)
+        writer = ShardWriter(tmp / "stage1", shard_size, compress)
         scenes: list[dict[str, Any]] = []
         for item in labelled_scenes(store, labels):  # a loop over scenes
             cut = extract_crops(item.scene, item.candidates, crop)
@@ -160,7 +160,9 @@ def export_crops(
             scenes.append(_scene_entry(item.record, lab))
             if log:
                 log(f"{item.record.path}: {n} crops")
-        files = writer.close()
+        files = [
+            {"path": f"stage1/{path.name}", "sha256": sha256_file(path), "count": rows} for path, rows in writer.close()
+        ]
         meta = {
             "crop": crop.to_dict(),
             "gripper": gripper or {},
@@ -259,37 +261,6 @@ _ARRAYS = {
     "width_m": "float32 (N,) contact width, metres",
     "crop_to_image": "float64 (N, 2, 3) affine: crop pixel (col, row) -> image pixel",
 }
-
-
-class _ShardWriter:
-    """Buffers per-scene column dicts and writes ``shard-NNNNN.npz`` files of ``size`` rows."""
-
-    def __init__(self, folder: Path, size: int, compress: bool) -> None:
-        self.folder, self.size, self.compress = folder, size, compress
-        self.buffer: dict[str, list[np.ndarray]] = {}
-        self.rows = 0
-        self.files: list[dict[str, Any]] = []
-
-    def add(self, columns: dict[str, np.ndarray]) -> None:
-        for k, a in columns.items():
-            self.buffer.setdefault(k, []).append(a)
-        self.rows += len(columns["label"])
-        while self.rows >= self.size:
-            self._flush(self.size)
-
-    def _flush(self, n: int) -> None:
-        merged = {k: np.concatenate(v) for k, v in self.buffer.items()}
-        path = self.folder / f"shard-{len(self.files):05d}.npz"
-        save = np.savez_compressed if self.compress else np.savez
-        save(path, **{k: v[:n] for k, v in merged.items()})  # pyright: ignore[reportArgumentType]
-        self.files.append({"path": f"stage1/{path.name}", "sha256": sha256_file(path), "count": n})
-        self.buffer = {k: [v[n:]] for k, v in merged.items()}
-        self.rows -= n
-
-    def close(self) -> list[dict[str, Any]]:
-        if self.rows or not self.files:
-            self._flush(self.rows)
-        return self.files
 
 
 def _recorded(

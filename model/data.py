@@ -9,8 +9,9 @@ A dataset folder::
                                  of the approach label, sub-pixel (older datasets: int16, read as
                                  float32), scene, part
 
-Shards are concatenated in name order. Everything is held in memory (float16: 64x64 crops take
-8 KiB each, 100,000 crops 800 MiB).
+Shards are concatenated in name order; the shard format (its one writer and reader) is
+:mod:`model.shards`. Everything is held in memory (float16: 64x64 crops take 8 KiB each, 100,000
+crops 800 MiB).
 """
 
 from __future__ import annotations
@@ -21,13 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from model.shards import DatasetError, read_stage
 from store.candidates import hash_str64
-from store.errors import BinpickError
 from store.jsonio import read_json
-
-
-class DatasetError(BinpickError):
-    """A training dataset folder is missing, incomplete or inconsistent."""
 
 
 @dataclass(frozen=True)
@@ -169,31 +166,8 @@ def load_stages(folders: list[Path] | tuple[Path, ...], stage: int) -> CropSet:
 
 
 def load_stage(folder: Path | str, stage: int) -> CropSet:
-    """All shards of ``stage`` (1 or 2) of a dataset folder, concatenated."""
-    folder = Path(folder)
-    if stage not in (1, 2):
-        raise DatasetError(f"stage must be 1 or 2, got {stage!r}")
-    shards = sorted((folder / f"stage{stage}").glob("shard-*.npz"))
-    if not shards:
-        raise DatasetError(f"{folder / f'stage{stage}'}: no shard-*.npz files")
-    wanted = ("crops", "label") if stage == 1 else ("crops", "target_uv")
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in (*wanted, "scene", "part")}
-    for shard in shards:
-        try:
-            with np.load(shard, allow_pickle=False) as z:
-                missing = [k for k in columns if k not in z.files]
-                if missing:
-                    raise DatasetError(f"{shard}: missing array(s) {', '.join(missing)}")
-                arrays = {k: z[k] for k in columns}
-        except (OSError, ValueError) as error:
-            raise DatasetError(f"{shard}: cannot read ({error})") from None
-        _check_shard(shard, arrays, stage)
-        for k, a in arrays.items():
-            columns[k].append(a)
-    merged = {k: np.concatenate(v) for k, v in columns.items()}
-    sizes = {a.shape[1:] for a in columns["crops"]}
-    if len(sizes) != 1:
-        raise DatasetError(f"{folder}: shards of stage {stage} have different crop shapes {sorted(sizes)}")
+    """All shards of ``stage`` (1 or 2) of a dataset folder, concatenated (:func:`model.shards.read_stage`)."""
+    merged = read_stage(folder, stage)
     return CropSet(
         crops=merged["crops"].astype(np.float16, copy=False),
         scene=merged["scene"].astype(str),
@@ -201,29 +175,6 @@ def load_stage(folder: Path | str, stage: int) -> CropSet:
         label=merged["label"].astype(np.uint8) if stage == 1 else None,
         target_uv=merged["target_uv"].astype(np.float32) if stage == 2 else None,
     )
-
-
-def _check_shard(shard: Path, arrays: dict[str, np.ndarray], stage: int) -> None:
-    crops = arrays["crops"]
-    if crops.ndim != 4 or crops.shape[1] not in (1, 2) or crops.shape[2] != crops.shape[3]:
-        raise DatasetError(f"{shard}: crops must be (N, 1 or 2, S, S), got {crops.shape}")
-    n = len(crops)
-    for k, a in arrays.items():
-        if len(a) != n:
-            raise DatasetError(f"{shard}: {k} has {len(a)} rows, crops has {n}")
-    if stage == 1:
-        label = arrays["label"]
-        if label.ndim != 1 or not np.isin(label, (0, 1)).all():
-            raise DatasetError(f"{shard}: label must be (N,) of 0/1")
-    else:
-        uv = arrays["target_uv"]
-        s = crops.shape[-1]
-        if uv.ndim != 2 or uv.shape[1] != 2:
-            raise DatasetError(f"{shard}: target_uv must be (N, 2), got {uv.shape}")
-        if n and (uv.min() < -0.5 or uv.max() >= s - 0.5):  # the nearest pixel lies in the crop
-            raise DatasetError(f"{shard}: target_uv outside the {s}x{s} crop")
-    if not np.isfinite(crops.astype(np.float32)).all():
-        raise DatasetError(f"{shard}: crops contain NaN or infinity")
 
 
 def split_by_scene(scene: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

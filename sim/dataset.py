@@ -5,7 +5,7 @@ candidates with the grasp sampler inside the bin (the inner rim projected into t
 region of interest), label them from the ground truth (:mod:`sim.labels`), cut crops
 (:func:`model.crops.extract_crops`) and project the approach labels into them.
 
-The dataset folder (read by :mod:`model.data`)::
+The dataset folder (read by :mod:`model.data`; the shards written and read by :mod:`model.shards`)::
 
     meta.json              {"crop": CropConfig dict, "gripper": Gripper dict, "parts": [names],
                             "seed": sampler seed, "sampler": ..., "labels": LabelConfig dict,
@@ -41,6 +41,7 @@ from model.approach import CROP_ORTHOGRAPHIC, ApproachConfig, approach_dot_in_cr
 from model.crops import CropConfig, extract_crops
 from model.gripper import Gripper
 from model.sampling import RegionOfInterest, SamplerConfig, sample_candidates
+from model.shards import SHARD_GLOB, ShardWriter, shard_index
 from sim.ground_truth import GT_SUFFIX, GroundTruth, read_ground_truth
 from sim.labels import LabelConfig, SceneLabeller
 from sim.workers import map_in_processes
@@ -204,45 +205,6 @@ def label_scene(path: Path, config: DatasetConfig, preview: bool = False) -> dic
     return result
 
 
-class ShardWriter:
-    """Appends arrays and writes ``stage<k>/shard-NNNNN.npz`` files of ``shard_size`` rows."""
-
-    def __init__(self, folder: Path, shard_size: int = SHARD_SIZE) -> None:
-        self.folder, self.shard_size = folder, shard_size
-        self.pending: list[dict[str, np.ndarray]] = []
-        self.rows = 0
-        self.written = 0
-        self.total = 0
-        self.positives = 0
-        folder.mkdir(parents=True, exist_ok=True)
-
-    def add(self, arrays: dict[str, np.ndarray]) -> None:
-        if len(arrays["crops"]) == 0:
-            return
-        self.pending.append(arrays)
-        if "label" in arrays:
-            self.positives += int(arrays["label"].sum())
-        self.rows += len(arrays["crops"])
-        self.total += len(arrays["crops"])
-        while self.rows >= self.shard_size:
-            self._flush(self.shard_size)
-
-    def close(self) -> None:
-        while self.rows > 0:
-            self._flush(min(self.rows, self.shard_size))
-
-    def _flush(self, rows: int) -> None:
-        merged = {k: np.concatenate([p[k] for p in self.pending]) for k in self.pending[0]}
-        head = {k: v[:rows] for k, v in merged.items()}
-        rest = {k: v[rows:] for k, v in merged.items()}
-        path = self.folder / f"shard-{self.written:05d}.npz"
-        with atomic_file(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **head)  # pyright: ignore[reportArgumentType]
-        self.written += 1
-        self.rows -= rows
-        self.pending = [rest] if self.rows else []
-
-
 def _label_scene_job(job: tuple[Path, DatasetConfig, bool]) -> dict[str, Any]:
     return label_scene(*job)
 
@@ -323,8 +285,8 @@ def _restore(state_path: Path, paths: list[Path], config: DatasetConfig, writers
     for stage, writer in writers.items():
         record = saved.get("writers", {}).get(str(stage), {"written": 0, "total": 0, "positives": 0})
         writer.written, writer.total, writer.positives = record["written"], record["total"], record["positives"]
-        for shard in writer.folder.glob("shard-*.npz"):
-            if int(shard.stem.split("-")[1]) >= writer.written:
+        for shard in writer.folder.glob(SHARD_GLOB):
+            if shard_index(shard) >= writer.written:
                 shard.unlink()
     return saved
 
@@ -350,7 +312,7 @@ def _build(
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    writers = {1: ShardWriter(out / "stage1"), 2: ShardWriter(out / "stage2")}
+    writers = {1: ShardWriter(out / "stage1", SHARD_SIZE), 2: ShardWriter(out / "stage2", SHARD_SIZE)}
     saved: dict[str, Any] = {"scenes": [], "parts": [], "seconds": 0.0}
     if state_path is not None:
         saved = _restore(state_path, paths, config, writers)
