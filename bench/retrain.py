@@ -55,13 +55,13 @@ def _database(folder: Path, labels: int, seed: int = 0) -> tuple[Any, int]:
 
 def _parent(folder: Path) -> Path:
     from model.checkpoint import Checkpoint, save_checkpoint
-    from model.crops import CropConfig
+    from model.crops import TRAINING_CROP_MARGIN, CropConfig
     from model.gripper import Gripper
     from model.grippers import default_gripper_file
     from model.net import NetConfig, build_net
 
     gripper = Gripper.load(default_gripper_file())
-    crop = CropConfig.for_gripper(gripper.opening_max_m, size_px=48, margin=2.0)
+    crop = CropConfig.for_gripper(gripper.opening_max_m, size_px=48, margin=TRAINING_CROP_MARGIN)
     net = build_net(NetConfig(crop_size=48), seed=0)
     return save_checkpoint(
         Checkpoint(net=net, crop=crop.to_dict(), gripper=gripper.to_dict(), stages=[1, 2]), folder / "parent"

@@ -25,7 +25,7 @@ import numpy as np
 
 
 def _one_part(name: str, workdir: Path) -> dict[str, Any]:
-    from model.crops import CropConfig
+    from model.crops import CropConfig, gripper_crop_extent
     from model.gripper import Gripper
     from model.grippers import default_gripper_file
     from model.sampling import SamplerConfig
@@ -50,7 +50,7 @@ def _one_part(name: str, workdir: Path) -> dict[str, Any]:
     write_synth_scene(path, synth)
     t3 = time.perf_counter()
     config = DatasetConfig(
-        crop=CropConfig(size_px=64, extent=2.0 * gripper.opening_max_m),
+        crop=CropConfig(size_px=64, extent=gripper_crop_extent(gripper.opening_max_m)),
         gripper=gripper,
         sampler=SamplerConfig(),
         labels=LabelConfig(),

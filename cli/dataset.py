@@ -73,7 +73,7 @@ class DatasetArgs:
 
 def main(argv: list[str]) -> int:
     args = tyro.cli(DatasetArgs, args=argv, prog="binpick dataset")
-    from model.crops import CropConfig
+    from model.crops import CropConfig, gripper_crop_extent
     from model.gripper import Gripper
     from model.sampling import SamplerConfig
     from sim.dataset import DatasetConfig, build_dataset, find_synthetic_scenes
@@ -91,7 +91,7 @@ def main(argv: list[str]) -> int:
     if any(p.exists() and not p.is_dir() for p in args.out.parents):
         raise ConfigError(f"--out: a parent of {args.out} is not a folder")
     gripper = Gripper.load(args.gripper)
-    extent = args.crop_extent_m if args.crop_extent_m is not None else 2.0 * gripper.opening_max_m
+    extent = args.crop_extent_m if args.crop_extent_m is not None else gripper_crop_extent(gripper.opening_max_m)
     config = DatasetConfig(
         crop=CropConfig(
             size_px=args.crop_size,

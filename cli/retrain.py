@@ -79,7 +79,7 @@ def run(args: RetrainArgs) -> dict:
     from annotator.labelled_data import LabelRule
     from annotator.lineage import latest_parent
     from annotator.retrain import RetrainConfig, retrain, retrain_recipe, stderr_log
-    from model.crops import CropConfig
+    from model.crops import CropConfig, gripper_crop_extent
     from model.gripper import Gripper
     from store.db import LabelStore
 
@@ -90,7 +90,7 @@ def run(args: RetrainArgs) -> dict:
         if args.gripper is None:
             raise ConfigError("--scratch needs --gripper FILE (the gripper the new model is for)")
         gripper = Gripper.load(args.gripper)
-        extent = args.crop_extent_m or 2.0 * gripper.opening_max_m
+        extent = args.crop_extent_m or gripper_crop_extent(gripper.opening_max_m)
         crop = CropConfig(size_px=args.crop_size, extent=float(extent), scale="metric")
     recipe = retrain_recipe(
         args.scratch,

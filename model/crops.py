@@ -60,6 +60,22 @@ Method = Literal["remap", "grid_sample", "warp_affine"]
 _CV_MAX_ROWS = 32767
 
 
+#: What a metric crop spans, in multiples of the gripper's largest opening (:func:`gripper_crop_extent`).
+#: Training crops (``binpick dataset``, ``binpick retrain --scratch``, ``bench/sim.py``,
+#: ``bench/retrain.py``): twice the opening, so that approach dots tilted by up to about 30 degrees
+#: fall inside the crop (the stage-2 label is a dot in the crop).
+TRAINING_CROP_MARGIN = 2.0
+#: :meth:`CropConfig.for_gripper`'s default: the app's crops where no model gives one (the sampler
+#: stand-in's view crops, the Model tab's retrain from scratch), ``bench/sample.py``'s timings.
+APP_CROP_MARGIN = 1.5
+
+
+def gripper_crop_extent(opening_max_m: float, margin: float = TRAINING_CROP_MARGIN) -> float:
+    """Metres a metric crop spans at the grasp centre: ``margin`` x the gripper's largest opening
+    (``opening_max_m``, metres); by default the training crops' :data:`TRAINING_CROP_MARGIN`."""
+    return float(margin * opening_max_m)
+
+
 @dataclass(frozen=True)
 class CropConfig:
     """How grasp images are cut out and normalised; validated, serialisable (stored with a model).
@@ -118,9 +134,11 @@ class CropConfig:
         return cls(size_px=size_px, extent=float(extent), **{**values, **kwargs})
 
     @classmethod
-    def for_gripper(cls, opening_max_m: float, size_px: int = 64, margin: float = 1.5, **kwargs: Any) -> CropConfig:
-        """A metric crop spanning ``margin`` times the gripper's largest opening."""
-        return cls(size_px=size_px, extent=float(margin * opening_max_m), scale="metric", **kwargs)
+    def for_gripper(
+        cls, opening_max_m: float, size_px: int = 64, margin: float = APP_CROP_MARGIN, **kwargs: Any
+    ) -> CropConfig:
+        """A metric crop spanning ``margin`` times the gripper's largest opening (:func:`gripper_crop_extent`)."""
+        return cls(size_px=size_px, extent=gripper_crop_extent(opening_max_m, margin), scale="metric", **kwargs)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
