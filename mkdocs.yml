@@ -54,5 +54,16 @@ nav:
   - CLI reference:  # filled by docs/hooks/cli_reference.py: binpick, then one page per command
       - cli/index.md
   - Benchmarks: benchmarks.md
-  - Experiments: experiments/index.md
+  - Experiments:
+      - experiments/index.md
+      - The paper's experiment: experiments/paper-experiment.md
+      - The defaults compared: experiments/defaults-compared.md
+      - Crop encoding and size: experiments/crop-encoding.md
+      - The approach decoder: experiments/approach-decoder.md
+      - Stage-1 data scale: experiments/stage1-data-scale.md
+      - Collision check, fallback and shaking: experiments/collision-check.md
+      - The minimum score: experiments/min-score.md
+      - 6-DoF vs 4-DoF on wide parts: experiments/wide-part-lead.md
+      - The real N35 capture: experiments/n35-capture.md
+      - Tried and not adopted: experiments/not-adopted.md
   - Development: development.md
