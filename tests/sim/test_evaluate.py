@@ -239,7 +239,7 @@ def test_with_the_collision_check_each_arm_tries_the_candidates_free_in_the_dept
                             collision_check=True)  # fmt: skip
     run = HeapRun("bracket", 0, 0, config, cached_model(None), gripper)
     s = run._state(0)
-    free = s["row"]["observed_free"]
+    free = s["row"].observed_free
     assert 0 < free["six"] < len(s["candidates"]) and 0 < free["four"] < len(s["candidates"])  # a heap has both
     scores = s["scores"][s["six_order"]]
     assert np.all(np.diff(scores[: free["six"]]) <= 0) and np.all(np.diff(scores[free["six"] :]) <= 0)
