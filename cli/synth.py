@@ -15,10 +15,41 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import tyro
 
+from sim.heap import HeapConfig
+from sim.synth import ViewConfig
 from store.errors import ConfigError
+
+
+@dataclass
+class BinOverrides:
+    """The bin's size where it differs from ``sim.bin.STANDARD_BIN``."""
+
+    bin_length_m: float | None = None
+    """Inside length of the bin (default 0.40)."""
+    bin_width_m: float | None = None
+    """Inside width of the bin (default 0.30)."""
+    base_rise_m: float | None = None
+    """How far the bin floor rises from its centre to the walls (default 0.025; 0 = flat)."""
+
+
+@dataclass
+class SynthOutput:
+    """What is written besides the scenes, and what is printed."""
+
+    telecentric_pixel_m: float | None = None
+    """Also write a telecentric top view of each capture (<stem>_top.tif, Ensenso RenderPointMap style)
+    with this pixel size in metres (e.g. 0.0005)."""
+    json: bool = False
+    """Print a JSON summary instead of a line per part."""
+    quiet: bool = False
+    """No progress bar."""
+    resume: bool = False
+    """Skip scenes already written (their ground-truth sidecar, written last, exists): a stopped run
+    given the same arguments goes on where it stopped, with the same scenes."""
 
 
 @dataclass
@@ -41,38 +72,19 @@ class SynthArgs:
     """Index of the first scene (to add scenes to a folder without overwriting)."""
     camera: str = "ensenso-n35-150457"
     """Camera preset (intrinsics, baseline and artefacts)."""
-    count_min: int = 20
-    """Fewest parts dropped per heap."""
-    count_max: int = 25
-    """Most parts dropped per heap."""
-    distance_m: float = 0.75
-    """Camera distance above the bin floor's centre, metres."""
-    tilt_max_deg: float = 4.0
-    """Largest random camera tilt from straight down, degrees."""
-    bin_length_m: float | None = None
-    """Inside length of the bin (default 0.40)."""
-    bin_width_m: float | None = None
-    """Inside width of the bin (default 0.30)."""
-    base_rise_m: float | None = None
-    """How far the bin floor rises from its centre to the walls (default 0.025; 0 = flat)."""
-    telecentric_pixel_m: float | None = None
-    """Also write a telecentric top view of each capture (<stem>_top.tif, Ensenso RenderPointMap style)
-    with this pixel size in metres (e.g. 0.0005)."""
-    json: bool = False
-    """Print a JSON summary instead of a line per part."""
-    quiet: bool = False
-    """No progress bar."""
-    resume: bool = False
-    """Skip scenes already written (their ground-truth sidecar, written last, exists): a stopped run
-    given the same arguments goes on where it stopped, with the same scenes."""
+    # the domain configs parsed directly, flattened (--count-min, --distance-m, ...); the groups
+    # after them keep the flags in their order
+    heap: Annotated[HeapConfig, tyro.conf.arg(name="")] = field(default_factory=HeapConfig)
+    view: Annotated[ViewConfig, tyro.conf.arg(name="")] = field(default_factory=ViewConfig)
+    bin: Annotated[BinOverrides, tyro.conf.arg(name="")] = field(default_factory=BinOverrides)
+    output: Annotated[SynthOutput, tyro.conf.arg(name="")] = field(default_factory=SynthOutput)
 
 
 def build_jobs(args: SynthArgs) -> list:
     from sim.bin import STANDARD_BIN
     from sim.camera import get_camera
-    from sim.heap import HeapConfig
     from sim.parts import MESH_UNITS, PROCEDURAL
-    from sim.synth import SynthJob, ViewConfig, part_seed
+    from sim.synth import SynthJob, part_seed
 
     if not args.part:
         raise ConfigError(f"--part: give at least one of {', '.join(PROCEDURAL)} or a mesh file")
@@ -80,8 +92,9 @@ def build_jobs(args: SynthArgs) -> list:
         raise ConfigError(f"--scenes must be at least 1, got {args.scenes}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
-    if args.telecentric_pixel_m is not None and not args.telecentric_pixel_m > 0:
-        raise ConfigError(f"--telecentric-pixel-m must be positive, got {args.telecentric_pixel_m}")
+    telecentric = args.output.telecentric_pixel_m
+    if telecentric is not None and not telecentric > 0:
+        raise ConfigError(f"--telecentric-pixel-m must be positive, got {telecentric}")
     if args.start_index < 0:
         raise ConfigError(f"--start-index must be >= 0, got {args.start_index}")
     if args.seed < 0:
@@ -90,13 +103,12 @@ def build_jobs(args: SynthArgs) -> list:
         raise ConfigError(f"--units: expected one of {', '.join(MESH_UNITS)}, got {args.units!r}")
     camera = get_camera(args.camera)
     overrides = {
-        "inner_length_m": args.bin_length_m,
-        "inner_width_m": args.bin_width_m,
-        "base_rise_m": args.base_rise_m,
+        "inner_length_m": args.bin.bin_length_m,
+        "inner_width_m": args.bin.bin_width_m,
+        "base_rise_m": args.bin.base_rise_m,
     }
     bin_config = dataclasses.replace(STANDARD_BIN, **{k: v for k, v in overrides.items() if v is not None})
-    heap = HeapConfig(count_min=args.count_min, count_max=args.count_max)
-    view = ViewConfig(distance_m=args.distance_m, tilt_max_deg=args.tilt_max_deg)
+    heap, view = args.heap, args.view
     jobs = []
     for spec in args.part:  # a few parts
         is_mesh = spec not in PROCEDURAL
@@ -113,9 +125,7 @@ def build_jobs(args: SynthArgs) -> list:
         seed = part_seed(args.seed, name)
         for index in range(args.start_index, args.start_index + args.scenes):
             path = args.out / f"{name}-{index:05d}.tif"
-            jobs.append(
-                SynthJob(spec, units, bin_config, heap, camera, view, seed, index, path, args.telecentric_pixel_m)
-            )
+            jobs.append(SynthJob(spec, units, bin_config, heap, camera, view, seed, index, path, telecentric))
     return jobs
 
 
@@ -144,13 +154,13 @@ def main(argv: list[str]) -> int:
 
     jobs = build_jobs(args)
     prepare_out(args.out)
-    if args.resume:
+    if args.output.resume:
         jobs = pending_jobs(jobs)
     try:
-        results = run_jobs(jobs, args.workers, progress=not args.quiet)
+        results = run_jobs(jobs, args.workers, progress=not args.output.quiet)
     except OSError as error:
         raise ConfigError(f"--out: cannot write into {args.out} ({error.strerror or error})") from None
-    if args.json:
+    if args.output.json:
         print(json.dumps({"out": str(args.out), "scenes": results}))
     else:
         for r in results:

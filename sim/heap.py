@@ -9,9 +9,10 @@ heap: MuJoCo is deterministic on one thread.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+import tyro
 from scipy.spatial.transform import Rotation
 
 from sim.bin import BinConfig
@@ -31,14 +32,17 @@ class HeapConfig:
     """
 
     count_min: int = 20
+    """Fewest parts dropped per heap."""
     count_max: int = 25
-    per_wave: int = 3
-    wave_interval_s: float = 0.35
-    settle_time_s: float = 4.0
-    rest_speed_m_s: float = 0.005
-    rest_spin_rad_s: float = 0.05
-    timestep_s: float = 0.002
-    friction: float = 0.6
+    """Most parts dropped per heap."""
+    # the physics' settings have no flag (``binpick synth`` parses this class)
+    per_wave: Annotated[int, tyro.conf.Suppress] = 3
+    wave_interval_s: Annotated[float, tyro.conf.Suppress] = 0.35
+    settle_time_s: Annotated[float, tyro.conf.Suppress] = 4.0
+    rest_speed_m_s: Annotated[float, tyro.conf.Suppress] = 0.005
+    rest_spin_rad_s: Annotated[float, tyro.conf.Suppress] = 0.05
+    timestep_s: Annotated[float, tyro.conf.Suppress] = 0.002
+    friction: Annotated[float, tyro.conf.Suppress] = 0.6
 
     def __post_init__(self) -> None:
         if not 1 <= self.count_min <= self.count_max:

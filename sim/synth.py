@@ -43,7 +43,9 @@ class ViewConfig:
     centre is put at the middle of the region both stereo cameras see."""
 
     distance_m: float = 0.75
+    """Camera distance above the bin floor's centre, metres."""
     tilt_max_deg: float = 4.0
+    """Largest random camera tilt from straight down, degrees."""
 
     def __post_init__(self) -> None:
         if not self.distance_m > 0:
