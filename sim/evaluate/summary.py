@@ -145,7 +145,19 @@ def _ceilings(labelled: list[Row], attempts: list[Row]) -> dict[str, Any]:
 
 def summarise(rows: list[Row], wide: dict[str, bool], resamples: int = 2000) -> dict[str, Any]:
     """Per-part table from the rows of :func:`sim.evaluate.heap_run.evaluate_heap` (see
-    :func:`sim.evaluate.run.evaluate`)."""
+    :func:`sim.evaluate.run.evaluate`): ``{NAME: {...}}`` with ``attempts``, ``heaps``, ``wide``;
+    per model arm its rate, ``*_ci`` (95 %, bootstrap over heaps), ``*_successes`` (and
+    ``*_attempts`` where it was judged on fewer: it abstained); ``baselines: {NAME: {rate, ci,
+    successes, attempts}}``; ``lead`` (6-DoF rate minus 4-DoF rate) and ``lead_ci`` (both arms
+    resampled on the same heaps), ``discordant: {six_only, four_only}`` (and the same with
+    ``_same`` against the 6-DoF arm's own grasp straight down); ``clearance: {parts_removed_share,
+    picks_per_heap, stops, [shakes, shakes_per_pick, shakes_with_four_free]}``; with ceilings
+    ``ceiling_six_dof`` / ``ceiling_four_dof`` (share of states where some candidate succeeds with
+    its best approach / straight down, shaken states too), ``states``, ``vertical_fails_share``,
+    ``ceiling_six_dof_attempted`` / ``six_dof_of_ceiling`` (:func:`attempted_ceiling`),
+    ``chosen_feasible`` (the share of attempts whose candidate is feasible at all) and
+    ``approach_error_deg`` (:func:`approach_error_summary`); ``outcomes_six_dof`` /
+    ``outcomes_four_dof`` (attempts per reason), ``vertical_fallback_share``, ``median_tilt_deg``."""
     per_part: dict[str, Any] = {}
     for name in dict.fromkeys(r["part"] for r in rows if "part" in r):
         mine = [r for r in rows if r.get("part") == name]
