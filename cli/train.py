@@ -14,13 +14,25 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import tyro
 
+from model.train_overrides import RecipeOverrides
 from store.errors import ConfigError
+
+
+@dataclass
+class TrainRun:
+    """Where this run trains and what it prints (the flags after the recipe's; a group of its own
+    only to keep the flags' order)."""
+
+    device: str | None = None
+    """Torch device (default: cuda when available, else cpu)."""
+    quiet: bool = False
+    """No progress bars."""
 
 
 @dataclass
@@ -43,27 +55,8 @@ class TrainArgs:
     stage-1 weights (default: --out)."""
     widths: tuple[int, int, int, int] | None = None
     """Stage 1: channels of the 4 extractor stages (default: NetConfig's)."""
-    epochs: int | None = None
-    """Override the recipe's number of epochs."""
-    batch_size: int | None = None
-    """Override the recipe's batch size."""
-    lr: float | None = None
-    """Override the recipe's learning rate."""
-    max_minutes: float | None = None
-    """Stop (resumably) after this many minutes of training."""
-    patience: int | None = None
-    """Early stopping: stop when this many epochs in a row bring no better validation score
-    (stage 1 AP, stage 2 mean approach error); the best epoch's weights are kept (default: the recipe's)."""
-    seed: int | None = None
-    """Seed for weights, shuffling, augmentation and the split by scene (default 0)."""
-    val_fraction: float | None = None
-    """Share of scenes held out for validation (default 0.15)."""
-    threads: int | None = None
-    """Torch CPU threads (default: every core this process may use)."""
-    device: str | None = None
-    """Torch device (default: cuda when available, else cpu)."""
-    quiet: bool = False
-    """No progress bars."""
+    recipe: Annotated[RecipeOverrides, tyro.conf.arg(name="")] = field(default_factory=RecipeOverrides)
+    run: Annotated[TrainRun, tyro.conf.arg(name="")] = field(default_factory=TrainRun)
 
 
 def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
@@ -76,7 +69,6 @@ def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
     from model.device import pick_device
     from model.net import NetConfig, build_net
     from model.train import train_stage
-    from model.train_config import named_config
     from model.training_record import StageRecord
     from store.machine import machine_info
 
@@ -85,18 +77,7 @@ def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
     meta = read_metas(args.data)
     where = ", ".join(map(str, args.data))
     crop = CropConfig.from_dict(meta.crop)
-    config = named_config(
-        args.config,
-        args.stage,
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        max_minutes=args.max_minutes,
-        patience=args.patience,
-        seed=args.seed,
-        val_fraction=args.val_fraction,
-        threads=args.threads,
-    )
+    config = args.recipe.recipe(args.config, args.stage)
     data = load_stages(args.data, args.stage)
     if data.crop_size != crop.size_px:
         raise ConfigError(f"{where}: crops are {data.crop_size} px but meta.json says crop.size_px {crop.size_px}")
@@ -139,8 +120,8 @@ def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
     else:
         metres_per_px = crop.extent / crop.size_px if crop.scale == "metric" else None
     length = meta.gripper.get("approach_length_m")
-    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    device = pick_device(args.device)  # CUDA when there is a GPU, else the CPU: the same code
+    log = None if args.run.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    device = pick_device(args.run.device)  # CUDA when there is a GPU, else the CPU: the same code
     result = train_stage(
         net,
         data,
@@ -148,7 +129,7 @@ def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
         state_path=args.out / f"train-stage{args.stage}.pt",
         resume=args.resume,
         device=device,
-        progress=not args.quiet,
+        progress=not args.run.quiet,
         metres_per_px=metres_per_px,
         length_m=length,
         log=log,

@@ -108,3 +108,17 @@ def test_stage1_fine_tuning_drops_a_decoder_that_reads_the_retrained_extractor(t
     assert after.stages == [1] and "stage2" not in after.training and "stage2" not in after.metrics
     with pytest.raises(ConfigError, match="--widths and --init exclude each other"):
         train.main(["--stage", "1", *common, "--out", str(out), "--init", str(parent), "--widths", "4", "8", "8", "16"])
+
+
+def test_the_recipe_flags_parse_into_the_recipe_overrides():
+    import tyro
+
+    from cli.train import TrainArgs
+    from model.train_config import named_config
+    from model.train_overrides import RecipeOverrides
+
+    argv = ["--stage", "1", "--data", "d", "--out", "o", "--epochs", "3", "--seed", "2", "--quiet"]
+    args = tyro.cli(TrainArgs, args=argv)
+    assert args.recipe == RecipeOverrides(epochs=3, seed=2) and args.run.quiet
+    assert args.recipe.recipe("paper", 2) == named_config("paper", 2, epochs=3, seed=2)
+    assert RecipeOverrides().recipe("default", 1) == named_config("default", 1)
