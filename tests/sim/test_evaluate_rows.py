@@ -79,3 +79,23 @@ def test_the_schema_page_has_a_table_per_kind_naming_every_field_with_its_meanin
             _key, kind_of, meaning = (cell.strip() for cell in line.strip("|").split(" | "))
             assert kind_of and len(meaning) > 3, line
     assert "| `four_dof` | boolean or null |" in page and "| `shakes` | integer, optional |" in page
+
+
+def test_the_config_row_holds_every_run_key_of_the_config_in_its_order():
+    from model.collision import CollisionCheckConfig
+    from sim.evaluate.config import EvaluateConfig
+
+    for config in (EvaluateConfig(), EvaluateConfig(collision_check=True, turn_approach=True, vertical_fallback=True,
+                                                    shake_when_blocked=True, min_score=0.5,
+                                                    check=CollisionCheckConfig(max_hits=1))):  # fmt: skip
+        header = {"kind": "config", **config.run_key(), "model": "model/default", "gripper": "g"}
+        assert list(ConfigRow.from_dict(header).to_dict().items()) == list(header.items())
+
+
+def test_a_heap_run_writes_its_rows_through_the_records():
+    from tests.sim.test_evaluate import _fake_run
+
+    run, _, _ = _fake_run({(0, 2): True, (1, 0): True})
+    rows = run.run()
+    assert {r["kind"] for r in rows} == {"state", "attempt", "heap"}
+    assert [list(parse_row(r).to_dict().items()) for r in rows] == [list(r.items()) for r in rows]
