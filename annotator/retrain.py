@@ -37,7 +37,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +45,10 @@ import numpy as np
 
 from annotator.labelled_data import LabelRule, TrainingLabels, labelled_crops, read_db_scene, training_labels
 from annotator.lineage import ensure_registered
+from annotator.retrain_recipe import retrain_recipe
 from model.crops import CropConfig
 from model.gripper import Gripper
-from model.train_config import TrainConfig, named_config
+from model.train_config import TrainConfig
 from store.db import LabelStore, ModelRecord
 from store.errors import BinpickError, ConfigError, SceneFormatError
 from store.jsonio import json_safe
@@ -56,8 +57,6 @@ from store.write import atomic_folder
 
 #: labelled scenes a retrain with validation needs: one held out, one to train on (model.data.split_by_scene)
 MIN_SCENES = 2
-#: learning rates of a retrain: small steps when fine-tuning keep what the parent knew
-FINE_TUNE_LR, SCRATCH_LR = 5e-4, 2e-3
 
 Event = dict[str, Any]
 
@@ -74,30 +73,13 @@ class RetrainCancelled(BaseException):
 # --- the configuration and the record -----------------------------------------------------------
 
 
-def retrain_recipe(scratch: bool = False, **overrides: Any) -> TrainConfig:
-    """The stage-1 training recipe of a retrain: :func:`model.train_config.named_config` ``default``
-    with 10 epochs, 20 % of the scenes held out, every labelled crop every epoch (operators'
-    labels are far less unbalanced than synthetic ones: no negative subsampling) and lr 5e-4
-    (2e-3 from ``scratch``). A fine-tune keeps the parent's batch-norm statistics (``batchnorm``
-    "frozen"): a few hundred labelled crops picked by the queue (the most uncertain first) are no
-    sample of the scenes the model scores, and normalising by them sank held-out AP to chance in
-    the active-learning benchmark. ``overrides`` replace any field (``lr=None``: that default)."""
-    lr = overrides.pop("lr", None) or (SCRATCH_LR if scratch else FINE_TUNE_LR)
-    base = replace(named_config("default", 1), name="retrain", epochs=10, lr=lr, val_fraction=0.2)
-    base = replace(base, batchnorm="train" if scratch else "frozen")
-    base = replace(base, negatives_per_positive=None)
-    try:
-        return replace(base, **overrides)
-    except TypeError as error:
-        raise ConfigError(f"retrain: {error}") from None
-
-
 @dataclass(frozen=True)
 class RetrainConfig:
     """How a retrain runs.
 
-    train: the stage-1 recipe (:func:`retrain_recipe`; its ``val_fraction`` and ``seed`` fix the
-        split by scene, its ``threads`` the torch CPU threads per process).
+    train: the stage-1 recipe (:func:`annotator.retrain_recipe.retrain_recipe`; its
+        ``val_fraction`` and ``seed`` fix the split by scene, its ``threads`` the torch CPU
+        threads per process).
     labels: which labels count (:class:`LabelRule`).
     scratch: train fresh weights instead of fine-tuning; then ``crop`` and ``gripper`` are
         required and ``widths`` picks the network's channels.

@@ -11,13 +11,34 @@ stores its scores of every candidate as predictions of the new version.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated
 
 import tyro
 
+from annotator.retrain_recipe import RetrainRecipe
+from cli.label_flags import LabelRuleFlags
 from store.errors import ConfigError
+
+
+@dataclass
+class RetrainRun:
+    """Where this run trains, how it scores and what it prints (the flags after the label rule's;
+    a group of its own only to keep the flags' order)."""
+
+    device: str | None = None
+    """Torch device (default: cuda when available, else cpu)."""
+    nproc: int = 1
+    """Training processes on this machine (PyTorch DistributedDataParallel: gloo on CPU, NCCL with
+    one GPU per process); the split, seed and steps are those of one process. Several machines:
+    run 'torchrun ... -m cli.main retrain ...' (docs in the README)."""
+    no_score: bool = False
+    """Do not store the new model's scores of every candidate."""
+    json: bool = False
+    """Print one JSON object."""
+    quiet: bool = False
+    """No per-epoch lines on stderr."""
 
 
 @dataclass
@@ -40,45 +61,14 @@ class RetrainArgs:
     """--scratch: metres the crop spans at the grasp centre (default 2 x the gripper's largest opening)."""
     widths: tuple[int, int, int, int] | None = None
     """--scratch: channels of the 4 extractor stages."""
-    epochs: int = 10
-    """Passes over the training split."""
-    batch_size: int = 64
-    """Crops per step."""
-    lr: float | None = None
-    """Learning rate (default 5e-4 fine-tuning, 2e-3 from scratch)."""
-    negatives_per_positive: float | None = None
-    """Each epoch: every feasible crop and a fresh draw of at most this many infeasible ones per
-    feasible (probabilities corrected back to the full class balance); default: all crops."""
-    val_fraction: float = 0.2
-    """Share of scenes held out for validation (whole scenes)."""
-    seed: int = 0
-    """Seed of the split, shuffling, augmentation and fresh weights."""
-    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human", "import")
-    """Label sources that count."""
-    disagreements: Literal["exclude", "majority"] = "exclude"
-    """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""
-    max_minutes: float | None = None
-    """Stop training after this many minutes (the best epoch so far is kept)."""
-    threads: int | None = None
-    """Torch CPU threads (default: every core this process may use)."""
-    device: str | None = None
-    """Torch device (default: cuda when available, else cpu)."""
-    nproc: int = 1
-    """Training processes on this machine (PyTorch DistributedDataParallel: gloo on CPU, NCCL with
-    one GPU per process); the split, seed and steps are those of one process. Several machines:
-    run 'torchrun ... -m cli.main retrain ...' (docs in the README)."""
-    no_score: bool = False
-    """Do not store the new model's scores of every candidate."""
-    json: bool = False
-    """Print one JSON object."""
-    quiet: bool = False
-    """No per-epoch lines on stderr."""
+    recipe: Annotated[RetrainRecipe, tyro.conf.arg(name="")] = field(default_factory=RetrainRecipe)
+    labels: Annotated[LabelRuleFlags, tyro.conf.arg(name="")] = field(default_factory=LabelRuleFlags)
+    run: Annotated[RetrainRun, tyro.conf.arg(name="")] = field(default_factory=RetrainRun)
 
 
 def run(args: RetrainArgs) -> dict:
-    from annotator.labelled_data import LabelRule
     from annotator.lineage import latest_parent
-    from annotator.retrain import RetrainConfig, retrain, retrain_recipe, stderr_log
+    from annotator.retrain import RetrainConfig, retrain, stderr_log
     from model.crops import CropConfig, gripper_crop_extent
     from model.gripper import Gripper
     from store.db import LabelStore
@@ -92,30 +82,20 @@ def run(args: RetrainArgs) -> dict:
         gripper = Gripper.load(args.gripper)
         extent = args.crop_extent_m or gripper_crop_extent(gripper.opening_max_m)
         crop = CropConfig(size_px=args.crop_size, extent=float(extent), scale="metric")
-    recipe = retrain_recipe(
-        args.scratch,
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        negatives_per_positive=args.negatives_per_positive,
-        val_fraction=args.val_fraction,
-        seed=args.seed,
-        max_minutes=args.max_minutes,
-        threads=args.threads,
-    )
+    run = args.run
     config = RetrainConfig(
-        train=recipe,
-        device=args.device,
-        nproc=args.nproc,
-        labels=LabelRule(sources=tuple(args.source), disagreements=args.disagreements),
+        train=args.recipe.train_config(args.scratch),
+        device=run.device,
+        nproc=run.nproc,
+        labels=args.labels.rule(),
         scratch=args.scratch,
         crop=crop,
         gripper=gripper,
         widths=args.widths,
-        score_all=not args.no_score,
-        progress=not args.quiet and not args.json,
+        score_all=not run.no_score,
+        progress=not run.quiet and not run.json,
     )
-    log = None if args.quiet else stderr_log
+    log = None if run.quiet else stderr_log
     with LabelStore.open(args.db, create=False) as store:
         parent = args.parent
         if parent is None and not args.scratch:
@@ -157,5 +137,5 @@ def _text(summary: dict) -> str:
 def main(argv: list[str]) -> int:
     args = tyro.cli(RetrainArgs, args=argv, prog="binpick retrain")
     summary = run(args)
-    print(json.dumps(summary, indent=2) if args.json else _text(summary))
+    print(json.dumps(summary, indent=2) if args.run.json else _text(summary))
     return 0

@@ -145,3 +145,15 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, trained, capsys, argv, messa
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
     assert not (tmp_path / "m").exists() and not (tmp_path / "x").exists()
+
+
+def test_the_recipe_and_label_flags_parse_into_their_configs():
+    from annotator.labelled_data import LabelRule
+    from annotator.retrain_recipe import RetrainRecipe, retrain_recipe
+
+    argv = ["--db", "x.db", "--out", "o", "--epochs", "3", "--lr", "0.01", "--source", "robot", "--json"]
+    args = cli.retrain.tyro.cli(cli.retrain.RetrainArgs, args=argv)
+    assert args.recipe == RetrainRecipe(epochs=3, lr=0.01) and args.run.json
+    assert args.labels.rule() == LabelRule(sources=("robot",))
+    assert args.recipe.train_config(scratch=True) == retrain_recipe(True, epochs=3, lr=0.01)
+    assert RetrainRecipe().train_config() == retrain_recipe()
