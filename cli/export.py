@@ -11,12 +11,13 @@ recorded in the database's ``exports`` table.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import tyro
 
+from cli.label_flags import LabelRuleFlags
 from store.errors import ConfigError
 
 
@@ -38,10 +39,6 @@ class ExportArgs:
     """npz: crop side in pixels, instead of a model's (with --crop-extent-m)."""
     crop_extent_m: float | None = None
     """npz: metres the crop spans at the grasp centre, instead of a model's (with --crop-size)."""
-    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human", "import")
-    """Label sources that count."""
-    disagreements: Literal["exclude", "majority"] = "exclude"
-    """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""
     shard_size: int = 10000
     """npz: crops per shard file."""
     compress: bool = False
@@ -50,17 +47,17 @@ class ExportArgs:
     """cornell: write only the feasible grasps (cpos), no cneg files."""
     json: bool = False
     """Print one JSON object."""
+    labels: Annotated[LabelRuleFlags, tyro.conf.arg(name="")] = field(default_factory=LabelRuleFlags)
 
 
 def run(args: ExportArgs) -> dict[str, Any]:
     from annotator.export import export_cornell, export_crops
-    from annotator.labelled_data import LabelRule
     from annotator.lineage import latest_parent
     from model.checkpoint import read_meta
     from model.crops import CropConfig
     from store.db import LabelStore
 
-    rule = LabelRule(sources=tuple(args.source), disagreements=args.disagreements)
+    rule = args.labels.rule()
     with LabelStore.open(args.db, create=False) as store:
         scene = None if args.scene is None else resolve_scene(store, args.scene)
         if args.format == "cornell":

@@ -12,12 +12,13 @@ report as one object.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any
 
 import tyro
 
+from cli.label_flags import LabelRuleFlags
 from store.errors import ConfigError
 
 
@@ -35,10 +36,6 @@ class ReportArgs:
     """Judge every labelled candidate, also those of the model's training scenes."""
     threshold: float = 0.5
     """Score at and above which a grasp counts as predicted feasible."""
-    source: tuple[Literal["human", "robot", "import", "synthetic"], ...] = ("human", "import")
-    """Label sources that count."""
-    disagreements: Literal["exclude", "majority"] = "exclude"
-    """Candidates whose operators disagree: leave out, or take the majority (ties left out)."""
     gripper: Path | None = None
     """Gripper file for the geometric causes (default: the model's)."""
     folds: int = 0
@@ -63,11 +60,11 @@ class ReportArgs:
     """How far past the contacts the finger pads must reach (surfaces above that level obstruct)."""
     html: Path | None = None
     """Also write the report as one self-contained HTML file (plots, crops of the worst cases; opens offline)."""
+    labels: Annotated[LabelRuleFlags, tyro.conf.arg(name="")] = field(default_factory=LabelRuleFlags)
 
 
 def run(args: ReportArgs) -> dict[str, Any]:
     from annotator.failure_modes import CauseThresholds, failure_report
-    from annotator.labelled_data import LabelRule
     from annotator.retrain import stderr_log
     from model.gripper import Gripper
     from store.db import LabelStore
@@ -83,7 +80,7 @@ def run(args: ReportArgs) -> dict[str, Any]:
     gripper = Gripper.load(args.gripper) if args.gripper else None
     if args.html is not None and (args.html.is_dir() or args.html.suffix.lower() not in (".html", ".htm")):
         raise ConfigError(f"--html {args.html}: expected a file name ending in .html")
-    rule = LabelRule(sources=tuple(args.source), disagreements=args.disagreements)
+    rule = args.labels.rule()
     with LabelStore.open(args.db, create=False) as store:
         report = failure_report(
             store,
