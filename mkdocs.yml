@@ -17,6 +17,7 @@ theme:
 
 hooks:
   - docs/hooks/cli_reference.py
+  - docs/hooks/reference_pages.py
 
 markdown_extensions:
   - admonition
@@ -51,6 +52,7 @@ nav:
       - Pick logs: formats/pick-logs.md
       - Exports and datasets: formats/exports.md
       - The database: formats/database.md
+      - evaluate-sim rows: reference/evaluate-rows.md
   - CLI reference:  # filled by docs/hooks/cli_reference.py: binpick, then one page per command
       - cli/index.md
   - Benchmarks: benchmarks.md
