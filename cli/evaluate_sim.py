@@ -49,7 +49,7 @@ class EvaluateSimArgs:
     json: bool = False
     """Print one JSON object instead of the tables."""
     model: Path | None = None
-    """Checkpoint folder (default: the committed model/default/)."""
+    """Checkpoint folder (default: the committed models/default/)."""
     gripper: Path | None = None
     """Gripper file; default: the gripper stored with the model."""
     experiment: Annotated[EvaluateConfig, tyro.conf.arg(name="")] = field(default_factory=EvaluateConfig)

@@ -61,7 +61,7 @@ class PredictArgs:
     preview: Path | None = None
     """Write a PNG of the depth image with the K grasps and their approach dots."""
     model: Path | None = None
-    """Checkpoint folder (default: the committed model/default/)."""
+    """Checkpoint folder (default: the committed models/default/)."""
     gripper: Path | None = None
     """Gripper file (TOML/JSON); default: the gripper stored with the model."""
     max_candidates: int | None = None

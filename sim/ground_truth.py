@@ -34,11 +34,12 @@ from sim.bin import BinConfig
 from sim.camera import StereoCameraConfig
 from store.errors import SceneFormatError
 from store.jsonio import read_json
+from store.synthetic import GROUND_TRUTH_SUFFIX, ground_truth_path
 from store.write import atomic_paths
 
 FORMAT = "binpick-synthetic-ground-truth"
 VERSION = 1
-GT_SUFFIX = ".gt.json"
+GT_SUFFIX = GROUND_TRUTH_SUFFIX  # the sidecar's name is store.synthetic's rule
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,8 +90,8 @@ class GroundTruth:
 
 
 def gt_path_for(scene_path: Path) -> Path:
-    """``dir/stem.tif`` -> ``dir/stem.gt.json``."""
-    return scene_path.with_name(scene_path.stem + GT_SUFFIX)
+    """``dir/stem.tif`` -> ``dir/stem.gt.json`` (:func:`store.synthetic.ground_truth_path`)."""
+    return ground_truth_path(scene_path)
 
 
 def write_ground_truth(path: Path, gt: GroundTruth) -> Path:

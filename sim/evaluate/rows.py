@@ -101,7 +101,7 @@ class ConfigRow(Record):
     check: dict[str, Any] | None = None
     """With the check: its settings (:class:`model.collision.CollisionCheckConfig`, lengths in metres)."""
     model: str
-    """The checkpoint folder (``model/default`` without ``--model``)."""
+    """The checkpoint folder (the label ``model/default`` for the committed default without ``--model``)."""
     gripper: str
     """The gripper's name."""
 
