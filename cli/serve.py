@@ -16,7 +16,7 @@ import math
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated
 
@@ -37,6 +37,7 @@ from store.db.connection import OPERATOR_PATIENCE, WritePatience
 from store.errors import ConfigError, NotFoundError
 from store.operators import check_operator
 from store.read import capture_names, find_scenes
+from viewer.config import AppConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_SCENES = ROOT / "sample_scenes"
@@ -55,28 +56,21 @@ class ServeArgs:
     """A model checkpoint folder (default: the committed default model, model/default/)."""
     no_model: bool = False
     """Show the sampler's quality instead of a CNN's score (no model is loaded)."""
-    operator: str = ""
-    """Operator name given to each browser tab at first (default: none, each tab must enter one)."""
+    # what every browser tab starts with: --operator, --target, --order, --max-points, --models-dir
+    # (viewer.config.AppConfig's own fields; --hotkeys, --guide, --write-patience-s and --picks fill in the rest)
+    app: Annotated[AppConfig, tyro.conf.arg(name="")] = field(default_factory=AppConfig)
     host: str = "127.0.0.1"
     """Address to bind; anything but localhost lets others on the network label."""
     port: int = 8080
     """Port to serve on (0: any free port); a busy port is an error."""
     guide: Path | None = None
     """A markdown file with the labelling rules (what counts as feasible), shown in a Guide tab."""
-    models_dir: Path | None = None
-    """Where retrains started in the Model tab write their checkpoints (default: models/ beside --db)."""
     allow_origin: list[str] = field(default_factory=list)
     """More page origins allowed to connect (e.g. http://cell-7:8080 behind a proxy); by default only the printed addresses."""
     gripper: Path = DEFAULT_GRIPPER
     """The gripper file (TOML or JSON)."""
     hotkeys: Path | None = None
     """A TOML file remapping the hotkeys ([hotkeys] feasible = "F", ...)."""
-    order: str = "uncertain"
-    """Queue order: uncertain (score nearest 0.5 first), score, random or scene."""
-    target: int = 24_000
-    """Number of labels aimed for (progress bar)."""
-    max_points: int = 80_000  # viewer.scene_view.DEFAULT_MAX_POINTS (not imported here: no viser at start-up)
-    """Points of a scene drawn in the browser by default (display only; full resolution on request in the app)."""
     write_patience_s: float = OPERATOR_PATIENCE.seconds
     """Seconds a label waits for another process's write lock (an import) before the operator is told it was not saved."""
     depth_min_m: float | None = None
@@ -136,13 +130,14 @@ def _warn(message: str) -> None:
 
 def main(argv: list[str]) -> int:
     args = tyro.cli(ServeArgs, args=argv, prog="binpick serve")
-    if args.order not in ORDERS:
-        raise ConfigError(f"--order {args.order!r}: choose one of {', '.join(ORDERS)}")
+    chosen = args.app
+    if chosen.order not in ORDERS:
+        raise ConfigError(f"--order {chosen.order!r}: choose one of {', '.join(ORDERS)}")
     if not 0 <= args.port <= 65535:
         raise ConfigError(f"--port {args.port}: expected 0..65535")
-    if args.max_points <= 0:
-        raise ConfigError(f"--max-points {args.max_points}: must be positive")
-    operator = check_operator(args.operator) if args.operator.strip() else ""
+    if chosen.max_points <= 0:
+        raise ConfigError(f"--max-points {chosen.max_points}: must be positive")
+    operator = check_operator(chosen.operator) if chosen.operator.strip() else ""
     if not (math.isfinite(args.write_patience_s) and args.write_patience_s > 0):
         raise ConfigError(f"--write-patience-s {args.write_patience_s}: must be a finite number of seconds > 0")
     write_patience = WritePatience(args.write_patience_s)
@@ -158,7 +153,7 @@ def main(argv: list[str]) -> int:
     sampler = make_sampler(gripper, sampler_config, guards=args.guards, roi=roi, warn=_warn)
 
     from store.db import LabelStore
-    from viewer.app import AppConfig, BinpickApp
+    from viewer.app import BinpickApp
     from viewer.server import start_server
 
     reader = make_reader(options)
@@ -175,15 +170,12 @@ def main(argv: list[str]) -> int:
     catalog.get(0)  # the first scene is ready before anyone connects
     served = start_server(args.host, args.port, args.allow_origin)
     server = served.server
-    config = AppConfig(
+    config = replace(
+        chosen,
         operator=operator,
         hotkeys=hotkeys,
-        target=args.target,
-        order=args.order,
-        max_points=args.max_points,
         guide=guide,
         picks_first=args.picks is not None,
-        models_dir=args.models_dir,
         write_patience=write_patience,
     )
     app = BinpickApp(server, catalog, config)

@@ -116,4 +116,26 @@ def test_serve_draws_the_viewers_display_budget_of_points_by_default():
     from cli.serve import ServeArgs
     from viewer.scene_view import DEFAULT_MAX_POINTS
 
-    assert ServeArgs().max_points == DEFAULT_MAX_POINTS
+    assert ServeArgs().app.max_points == DEFAULT_MAX_POINTS
+
+
+def test_serve_parses_the_app_config_itself_with_the_same_flags():
+    """--operator, --order, --target, --max-points and --models-dir are AppConfig's own fields (no
+    copy in ServeArgs); the fields the command fills in from its own flags have none."""
+    import dataclasses
+    from pathlib import Path
+
+    import tyro
+
+    from cli.serve import ServeArgs
+    from viewer.config import AppConfig
+
+    argv = ["--operator", "ana", "--order", "scene", "--target", "5", "--max-points", "7", "--models-dir", "m"]
+    args = tyro.cli(ServeArgs, args=argv)
+    assert args.app == AppConfig(operator="ana", order="scene", target=5, max_points=7, models_dir=Path("m"))
+    assert tyro.cli(ServeArgs, args=[]).app == AppConfig()
+    flagged = {"operator", "order", "target", "max_points", "models_dir"}
+    assert not flagged & {f.name for f in dataclasses.fields(ServeArgs)}  # not repeated
+    for flag in ("--picks-first", "--write-patience", "--hotkeys.feasible", "--feasible"):
+        with pytest.raises(SystemExit):
+            tyro.cli(ServeArgs, args=[flag, "1"])
