@@ -101,11 +101,11 @@ def make_heaps(folder: Path, size: LoopSize, start_index: int, per_part: int) ->
 def labelled_crops(paths: list[Path]) -> Crops:
     """Every candidate of the heaps (the app's sampler), judged by the ground truth, cut as crops."""
     from annotator.factory import make_reader, make_sampler
-    from cli.ground_truth_labels import label_scenes
     from model.crops import extract_crops
     from model.gripper import Gripper
     from model.grippers import default_gripper_file
     from model.inference import DEFAULT_MODEL, load_model
+    from sim.ground_truth_labels import label_scenes
 
     gripper = Gripper.load(default_gripper_file())
     crop = load_model(DEFAULT_MODEL).crop

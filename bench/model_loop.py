@@ -33,10 +33,10 @@ def _labelled_samples(db_path: Path) -> tuple[Any, list[Any]]:
     """The sample scenes labelled from their ground truth (all but the first: the app labels
     there) into a new database at ``db_path``."""
     from annotator.factory import make_reader, make_sampler
-    from cli.ground_truth_labels import label_scenes, write_labels
     from model.gripper import Gripper
     from model.grippers import default_gripper_file
     from sim.ground_truth import gt_path_for
+    from sim.ground_truth_labels import label_scenes, write_labels
     from store.db import LabelStore
     from store.read import find_scenes
 

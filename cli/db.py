@@ -10,7 +10,7 @@
   JSON Lines (``-``: stdout).
 - ``label-from-ground-truth SCENES...``: register synthetic scenes with the app's sampler and
   gripper and label every candidate from the ground-truth sidecar (source ``synthetic``,
-  operator ``ground-truth``), optionally with planted label errors (:mod:`cli.ground_truth_labels`).
+  operator ``ground-truth``), optionally with planted label errors (:mod:`sim.ground_truth_labels`).
 """
 
 from __future__ import annotations
@@ -204,11 +204,11 @@ def synthetic_scene_files(paths: list[Path]) -> list[Path]:
 def label_from_ground_truth(args: LabelFromGroundTruth) -> dict:
     """Run ``label-from-ground-truth``: every scene is labelled in memory before the database is opened."""
     from annotator.factory import make_reader, make_sampler
-    from cli.ground_truth_labels import FlipConfig, label_scenes
-    from cli.ground_truth_labels import label_from_ground_truth as write
     from cli.scene_args import SceneArgs
     from cli.serve import DEFAULT_GRIPPER
     from model.gripper import Gripper
+    from sim.ground_truth_labels import FlipConfig, label_scenes
+    from sim.ground_truth_labels import label_from_ground_truth as write
 
     flips = FlipConfig(rate=args.flip_rate, where=args.flip_where, seed=args.seed)
     if args.flip_where != "any" and args.flip_rate == 0.0:

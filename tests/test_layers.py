@@ -17,7 +17,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 #: the packages that ship (``pyproject.toml``), bottom layer first
-PRODUCT = ("store", "model", "annotator", "viewer", "sim", "cli", "bench")
+PRODUCT = ("store", "models", "model", "annotator", "viewer", "sim", "cli", "bench")
 #: folders on top of everything that no product module may import
 ABOVE_PRODUCT = ("tests", "tools")
 

@@ -11,11 +11,11 @@ import pytest
 
 import cli.db
 from annotator.factory import make_sampler
-from cli.ground_truth_labels import OPERATOR, REASONS, SOURCE, FlipConfig, plant_flips, scene_rng, stratum_mask
 from cli.main import main
 from cli.serve import DEFAULT_GRIPPER
 from model.gripper import Gripper
 from sim.ground_truth import read_ground_truth
+from sim.ground_truth_labels import OPERATOR, REASONS, SOURCE, FlipConfig, plant_flips, scene_rng, stratum_mask
 from sim.labels import LabelConfig, SceneLabeller
 from store.candidates import hex_to_id
 from store.db import LabelStore

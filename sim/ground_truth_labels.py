@@ -7,9 +7,10 @@ feasible / infeasible by :class:`sim.labels.SceneLabeller` against the meshes an
 (the one writer of labels) as source ``synthetic`` under the reserved operator name
 ``ground-truth``.
 
-This module composes ``sim`` (the ground truth and its judge) with ``annotator`` (the failure
-report's causes, the label book), so it lives with the command line, above both: ``sim`` uses
-only ``store`` and ``model``, and ``annotator`` does not import ``sim``.
+This module is where ``sim`` meets ``annotator``: it judges with ``sim``'s ground truth and writes
+with ``annotator``'s label book (and strata by its failure report's causes). ``sim`` stands above
+``annotator`` (``annotator`` never imports ``sim``), so both ``binpick db`` and the benchmarks
+(``bench`` may not import ``cli``) use it.
 
 Planted label errors (to try the report's confident learning, or a label-noise study): with
 ``flip_rate`` R each candidate of the chosen stratum has its label flipped with probability R.
