@@ -34,7 +34,7 @@ class ExportArgs:
     scene: str | None = None
     """Only this scene: its id (or a unique start of it), or the path of its file."""
     model: Path | None = None
-    """npz: checkpoint whose crop configuration to use (default: newest registered, else model/default/)."""
+    """npz: checkpoint whose crop configuration to use (default: newest registered, else models/default/)."""
     crop_size: int | None = None
     """npz: crop side in pixels, instead of a model's (with --crop-extent-m)."""
     crop_extent_m: float | None = None

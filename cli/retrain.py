@@ -50,7 +50,7 @@ class RetrainArgs:
     out: Path
     """New checkpoint folder (must not exist yet, or be empty)."""
     parent: Path | None = None
-    """Checkpoint to fine-tune (default: the newest registered model, else model/default/)."""
+    """Checkpoint to fine-tune (default: the newest registered model, else models/default/)."""
     scratch: bool = False
     """Train fresh weights instead of fine-tuning (needs --gripper)."""
     gripper: Path | None = None
@@ -102,7 +102,7 @@ def run(args: RetrainArgs) -> dict:
             parent = latest_parent(store)
             if parent is None:
                 raise ConfigError(
-                    f"{args.db}: no parent model (none registered, no model/default/); give --parent CKPT "
+                    f"{args.db}: no parent model (none registered, no models/default/); give --parent CKPT "
                     "or --scratch --gripper FILE"
                 )
             if log:

@@ -53,7 +53,7 @@ class ServeArgs:
     db: Path = Path("var/binpick.db")
     """The label database (created when missing)."""
     model: Path | None = None
-    """A model checkpoint folder (default: the committed default model, model/default/)."""
+    """A model checkpoint folder (default: the committed default model, models/default/)."""
     no_model: bool = False
     """Show the sampler's quality instead of a CNN's score (no model is loaded)."""
     # what every browser tab starts with: --operator, --target, --order, --max-points, --models-dir

@@ -161,10 +161,11 @@ def dump(root: Path, scenes: Path, with_json: bool) -> dict[str, Any]:
         if with_json:
             for name, argv in json_scenarios(scenes):
                 done = run_cli(root, [a.replace("{tmp}", tmp) for a in argv], Path(tmp))
+                out = done.stdout.replace(tmp, "{tmp}").replace(str(root), "<root>")  # keys may be paths
                 try:
-                    tree = key_tree(json.loads(done.stdout)) if done.stdout.strip() else None
+                    tree = key_tree(json.loads(out)) if out.strip() else None
                 except json.JSONDecodeError:
-                    tree = "not json: " + done.stdout[:200]
+                    tree = "not json: " + out[:200]
                 surface["json"][name] = {"rc": done.returncode, "tree": tree, "stderr": done.stderr[-300:]}
     return surface
 
