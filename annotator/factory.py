@@ -1,7 +1,9 @@
 """The composition root of the app: the reader, sampler, scorer and scene catalog built from options.
 
 ``binpick serve``, the app benchmark and the viewer tests build what they serve here, so the
-wiring (which sampler, which model, what to do when there is none) is written once.
+wiring (which sampler, which model, what to do when there is none) is written once. How a scene
+is sampled (:class:`SceneSampling`) is shared with ``binpick predict`` and ``binpick picks
+import``: the same scene and gripper get the same candidate ids in all three.
 """
 
 from __future__ import annotations
@@ -31,6 +33,54 @@ def make_reader(options: ReadOptions | None = None) -> SceneReader:
         return read_scene(path, base if capture is None else dataclasses.replace(base, capture=capture))
 
     return reader
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneSampling:
+    """How a scene's candidates are sampled: the one configuration of ``binpick serve`` (the app),
+    ``binpick predict`` and ``binpick picks import``, so the same scene and gripper give the same
+    candidate ids in all three (an operator's labels, the ids predict prints and a robot's pick
+    log all name the same candidates).
+
+    config: the sampler (:class:`model.sampling.SamplerConfig`); guards: the real-depth guards
+    (:class:`model.guards.GuardConfig`; a scene with a ground-truth sidecar gets its synthetic
+    heap's height, :func:`store.synthetic.heap_height_m`); roi: contacts only inside this region
+    (None: the whole image). The defaults are the app's with no flags, which is how ``picks
+    import`` samples a scene new to the database.
+    """
+
+    config: SamplerConfig = dataclasses.field(default_factory=SamplerConfig)
+    guards: GuardConfig = dataclasses.field(default_factory=GuardConfig)
+    roi: RegionOfInterest | None = None
+
+    @classmethod
+    def from_flags(
+        cls,
+        depth_min_m: float | None = None,
+        depth_max_m: float | None = None,
+        guards: GuardConfig | None = None,
+        roi: RegionOfInterest | None = None,
+        max_candidates: int | None = None,
+    ) -> SceneSampling:
+        """The sampling the shared flags ask for: ``--depth-min-m`` / ``--depth-max-m`` (metres,
+        None: estimated per scene), ``--guards.*``, ``--roi-*`` and ``--max-candidates`` (None:
+        the sampler's default)."""
+        config = SamplerConfig(depth_min_m=depth_min_m, depth_max_m=depth_max_m)
+        if max_candidates is not None:
+            config = dataclasses.replace(config, max_candidates=max_candidates)
+        return cls(config, guards if guards is not None else GuardConfig(), roi)
+
+    def is_the_apps_default(self) -> bool:
+        """True when this samples as the app with no flags does (and ``picks import`` a new scene):
+        the candidate ids are then the app's. The approach-tilt limit (``max_tilt_deg``) turns
+        predicted approaches, not candidates, so it does not count."""
+        default = SceneSampling()
+        guards = dataclasses.replace(self.guards, max_tilt_deg=default.guards.max_tilt_deg)
+        return self.roi is None and self.config == default.config and guards == default.guards
+
+    def sampler(self, gripper: Gripper, warn: Callable[[str], None] | None = None) -> GuardedSampler:
+        """The sampler of this configuration for ``gripper``; ``warn`` is told each scene's guard report."""
+        return GuardedSampler(gripper, self.config, self.guards, self.roi, warn)
 
 
 class GuardedSampler:
@@ -71,10 +121,9 @@ def make_sampler(
 ) -> GuardedSampler:
     """The candidate sampler of ``model.sampling`` for this gripper (default :class:`SamplerConfig`),
     behind the real-depth guards (default :class:`GuardConfig`, on), inside ``roi`` when given;
-    ``warn`` is told each scene's guard report."""
-    return GuardedSampler(
-        gripper, config or SamplerConfig(), guards if guards is not None else GuardConfig(), roi, warn
-    )
+    ``warn`` is told each scene's guard report. All defaults: the app's (:class:`SceneSampling`)."""
+    sampling = SceneSampling(config or SamplerConfig(), guards if guards is not None else GuardConfig(), roi)
+    return sampling.sampler(gripper, warn)
 
 
 def make_scorer(

@@ -4,7 +4,8 @@ Samples the scene's antipodal candidates, crops and scores all of them with the 
 head, runs the pose decoder on the best K, lifts each heatmap peak to a 3D approach and prints
 the K grasps as 6-DoF poses. ``--json`` prints one object::
 
-    {"path", "scene_id", "model", "gripper", "candidates": N, "roi", "guards", "seconds": {"read", "sample", "score", "approach"},
+    {"path", "scene_id", "model", "gripper", "candidates": N, "roi", "sampling", "guards",
+     "seconds": {"read", "sample", "score", "approach"},
      "collision_check",
      "grasps": [{"rank", "candidate" (16 hex id), "score", "T_camera_gripper" (4x4, camera frame, m),
                  "approach" (unit, the direction the gripper moves in), "closing" (unit),
@@ -23,9 +24,17 @@ turns them off, ``--guards.max-height-m``, ``--guards.max-tilt-deg``, ... tune t
 ``--preview`` draws the depth image with the K grasp rectangles (the best in green, the others in
 yellow, numbered by rank; the jaws drawn thick) and each approach dot in red with a line from the
 rectangle's centre, like the paper's Fig. 10. The gripper is ``--gripper FILE`` or else the one
-stored with the model. ``--roi-polygon`` / ``--roi-box-min --roi-box-max`` (as ``binpick sample``)
-keep contacts inside a region; a synthetic scene with a ground-truth sidecar is sampled inside
-its bin by default, as the training data was.
+stored with the model.
+
+The scene is sampled as the app samples it (:class:`annotator.factory.SceneSampling`, shared
+with ``binpick serve`` and ``binpick picks import``), so each grasp's ``candidate`` id is one the
+app shows and a robot's pick log may name (``"sampling": "app"``). A synthetic scene with a
+ground-truth sidecar ranks only those of the app's candidates whose contacts lie inside its bin's
+rim (``"roi": "ground-truth bin"``, as the training data was sampled; ``--no-bin-from-ground-truth``
+ranks them all). ``--max-candidates``, ``--depth-min-m`` / ``--depth-max-m``, ``--roi-polygon`` /
+``--roi-box-min --roi-box-max`` and the sampling ``--guards.*`` flags sample differently
+(``"sampling": "flags"``): the ids are then those of ``binpick serve`` given the same flags, and
+``binpick picks import`` knows them only for a scene the app stored so.
 """
 
 from __future__ import annotations
@@ -46,6 +55,12 @@ from model.collision import CollisionCheckConfig
 from model.guards import GuardConfig, guard_line
 from store.errors import ConfigError
 from store.write import atomic_file
+
+#: what the text output says of candidate ids sampled with other flags than the app's defaults
+FLAGS_SAMPLING = (
+    "sampled with these flags, not the app's defaults: binpick picks import knows them only for a scene "
+    "binpick serve stored with the same flags (log the pose instead)"
+)
 
 
 @dataclass
@@ -69,8 +84,8 @@ class PredictArgs:
     device: str | None = None
     """Torch device (default: cuda when available, else cpu)."""
     bin_from_ground_truth: bool = True
-    """Synthetic scenes with a ground-truth sidecar (<stem>.gt.json) and no --roi flag: sample inside its bin's rim
-    (as the training data was sampled); --no-bin-from-ground-truth samples the whole image."""
+    """Synthetic scenes with a ground-truth sidecar (<stem>.gt.json) and no --roi flag: rank only the candidates inside
+    its bin's rim (as the training data was sampled); --no-bin-from-ground-truth ranks all of the app's candidates."""
     depth_min_m: float | None = None
     """Nearest depth (m) of the working range (default: estimated from the scene, see --guards.*)."""
     depth_max_m: float | None = None
@@ -88,13 +103,8 @@ class PredictArgs:
 
 
 def predict(args: PredictArgs) -> dict[str, Any]:
-    from dataclasses import replace
-
-    from model.gripper import Gripper
     from model.inference import load_model, predict_scene
-    from model.sampling import SamplerConfig
     from store.read import read_scene
-    from store.synthetic import heap_height_m
 
     if args.top < 1:
         raise ConfigError(f"--top must be at least 1, got {args.top}")
@@ -103,29 +113,27 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     t0 = time.perf_counter()
     scene = read_scene(args.path, options)
     read_s = time.perf_counter() - t0
-    if args.gripper is not None:
-        gripper = Gripper.load(args.gripper)
-    else:
-        gripper = model.gripper
-        if gripper is None:
-            raise ConfigError(f"{model.checkpoint.path}: the model stores no complete gripper; pass --gripper FILE")
-    sampler = SamplerConfig(depth_min_m=args.depth_min_m, depth_max_m=args.depth_max_m)
-    if args.max_candidates is not None:
-        sampler = replace(sampler, max_candidates=args.max_candidates)
-    roi = args.roi.region()
-    roi_source = "flags" if roi is not None else None
-    if roi is None and args.bin_from_ground_truth:
-        roi = _bin_roi_from_ground_truth(args.path)
-        roi_source = "ground-truth bin" if roi is not None else None
+    gripper = _gripper(args, model)
+    sampling = _sampling(args)
     if args.vertical_fallback and not args.collision_check:
         raise ConfigError("--vertical-fallback needs --collision-check (it falls back where the check finds a block)")
     check = args.check if args.collision_check else None
-    guards = args.guards.with_heap_height(heap_height_m(scene.source.path))  # a synthetic heap's height
-    ranked = predict_scene(scene, model, gripper, sampler, top_k=args.top, roi=roi, guards=guards,
+    t1 = time.perf_counter()
+    candidates, report = sampling.sampler(gripper).sample_with_report(scene)  # the app's candidates
+    roi_source = "flags" if sampling.roi is not None else None
+    if sampling.roi is None and args.bin_from_ground_truth:
+        bin_roi = _bin_roi_from_ground_truth(args.path)
+        if bin_roi is not None:
+            candidates, roi_source = inside_region(candidates, bin_roi.mask(scene)), "ground-truth bin"
+    sample_s = time.perf_counter() - t1
+    ranked = predict_scene(scene, model, gripper, top_k=args.top, candidates=candidates, guards=args.guards,
                            collision_check=check, vertical_fallback=args.vertical_fallback)  # fmt: skip
+    if ranked.approach.tilt_clamped is not None:
+        report.tilt_clamped = int(ranked.approach.tilt_clamped.sum())
     grasps = ranked.to_json()
     for row, approach in zip(grasps, ranked.approach.approach, strict=True):
         row["tilt_deg"] = round(float(np.degrees(np.arccos(np.clip(approach[2], -1.0, 1.0)))), 2)
+    seconds = {"read": read_s, **ranked.seconds, "sample": sample_s}
     result = {
         "path": str(args.path),
         "scene_id": scene.scene_id,
@@ -133,15 +141,47 @@ def predict(args: PredictArgs) -> dict[str, Any]:
         "gripper": gripper.name,
         "candidates": len(ranked.candidates),
         "roi": roi_source,
-        "guards": ranked.guards.to_dict() if ranked.guards is not None else None,
+        "sampling": "app" if sampling.is_the_apps_default() else "flags",
+        "guards": report.to_dict(),
         "collision_check": check.to_dict() if check is not None else None,
-        "seconds": {"read": round(read_s, 4), **{k: round(v, 4) for k, v in ranked.seconds.items()}},
+        "seconds": {k: round(v, 4) for k, v in seconds.items()},
         "grasps": grasps,
     }
     if args.preview is not None:
         write_preview(args.preview, scene, ranked)
         result["preview"] = str(args.preview)
     return result
+
+
+def _gripper(args: PredictArgs, model):
+    """``--gripper FILE``, else the gripper stored with the model."""
+    from model.gripper import Gripper
+
+    if args.gripper is not None:
+        return Gripper.load(args.gripper)
+    if model.gripper is None:
+        raise ConfigError(f"{model.checkpoint.path}: the model stores no complete gripper; pass --gripper FILE")
+    return model.gripper
+
+
+def _sampling(args: PredictArgs):
+    """How the scene is sampled: the app's configuration (:class:`annotator.factory.SceneSampling`)
+    with predict's sampling flags (none given: the app's default, whose ids ``picks import`` knows)."""
+    from annotator.factory import SceneSampling
+
+    return SceneSampling.from_flags(
+        args.depth_min_m, args.depth_max_m, args.guards, args.roi.region(), args.max_candidates
+    )
+
+
+def inside_region(candidates, mask: np.ndarray):
+    """The candidates whose two contacts both lie where the (H, W) bool ``mask`` is True (as the
+    sampler's region of interest keeps contacts), in their order; their ids are unchanged."""
+    h, w = mask.shape
+    uv = np.round(candidates.contacts_uv).astype(np.int64)  # (N, 2, 2) pixels
+    u, v = np.clip(uv[..., 0], 0, w - 1), np.clip(uv[..., 1], 0, h - 1)
+    on_image = np.all((uv[..., 0] >= 0) & (uv[..., 0] < w) & (uv[..., 1] >= 0) & (uv[..., 1] < h), axis=1)
+    return candidates.subset(on_image & np.all(mask[v, u], axis=1))
 
 
 def _bin_roi_from_ground_truth(path: Path):
@@ -225,6 +265,8 @@ def _text(result: dict[str, Any]) -> str:
     ]
     if result.get("guards"):
         lines.append("  " + guard_line(result["guards"]))
+    if result["sampling"] != "app":
+        lines.append(f"  candidate ids: {FLAGS_SAMPLING}")
     for g in result["grasps"]:
         t = np.asarray(g["T_camera_gripper"])[:3, 3]
         lines.append(
