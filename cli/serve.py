@@ -23,7 +23,7 @@ from typing import Annotated
 import tyro
 
 from annotator.catalog import SceneEntry
-from annotator.factory import make_catalog, make_reader, make_sampler, make_scorer
+from annotator.factory import SceneSampling, make_catalog, make_reader, make_scorer
 from annotator.hotkeys import Hotkeys
 from annotator.labels import LabelBook
 from annotator.queue import ORDERS
@@ -32,7 +32,6 @@ from cli.scene_args import SceneArgs
 from model.gripper import Gripper
 from model.grippers import default_gripper_file
 from model.guards import GuardConfig
-from model.sampling import SamplerConfig
 from store.db.connection import OPERATOR_PATIENCE, WritePatience
 from store.errors import ConfigError, NotFoundError
 from store.operators import check_operator
@@ -149,8 +148,8 @@ def main(argv: list[str]) -> int:
     roi = args.roi.region()  # a bad flag fails before anything is read
     max_tilt = math.radians(args.guards.max_tilt_deg) if args.guards.enabled else None
     scorer = make_scorer(gripper, args.model, use_model=not args.no_model, warn=_warn, max_tilt_rad=max_tilt)
-    sampler_config = SamplerConfig(depth_min_m=args.depth_min_m, depth_max_m=args.depth_max_m)
-    sampler = make_sampler(gripper, sampler_config, guards=args.guards, roi=roi, warn=_warn)
+    sampling = SceneSampling.from_flags(args.depth_min_m, args.depth_max_m, args.guards, roi)  # as predict's
+    sampler = sampling.sampler(gripper, warn=_warn)
 
     from store.db import LabelStore
     from viewer.app import BinpickApp
