@@ -24,6 +24,7 @@ import tyro
 
 from store.db import LabelStore
 from store.errors import ConfigError, NotFoundError, printable
+from store.outputs import Output, check_outputs, leave_no_database, scene_inputs
 
 
 @dataclass
@@ -124,8 +125,22 @@ def _table(stats: dict, prefix: str = "") -> list[str]:
     return lines
 
 
+def check_paths(args: object) -> None:
+    """The one output rule (:mod:`store.outputs`) for the subcommand's files, before anything is read."""
+    if isinstance(args, Init):
+        check_outputs([Output("--db", args.db, "database", "update")])
+    elif isinstance(args, ImportLabels):
+        check_outputs([Output("--db", args.db, "database", "update")], inputs=[args.file])
+    elif isinstance(args, ExportLabels):
+        check_outputs([Output("FILE", args.file, "jsonl", "replace")], databases=[args.db])
+    elif isinstance(args, LabelFromGroundTruth):
+        inputs = [*scene_inputs(args.scenes, search=True), args.gripper]
+        check_outputs([Output("--db", args.db, "database", "update")], inputs=inputs)
+
+
 def run(args: object) -> int:
     """Execute one parsed subcommand."""
+    check_paths(args)
     if isinstance(args, Init):
         with LabelStore.open(args.db, init_empty=True) as store:
             print(f"{args.db}: schema version {store.schema_version} (of {store.latest_schema_version()})")
@@ -222,8 +237,7 @@ def label_from_ground_truth(args: LabelFromGroundTruth) -> dict:
     reader, sampler = make_reader(SceneArgs().read_options()), make_sampler(gripper)
     log = None if args.json else (lambda line: print(printable(line), file=sys.stderr))
     results = label_scenes(files, reader, sampler, gripper, flips, log=log)
-    args.db.parent.mkdir(parents=True, exist_ok=True)
-    with LabelStore.open(args.db) as store:
+    with leave_no_database(args.db), LabelStore.open(args.db) as store:
         return write(store, results, flips)
 
 

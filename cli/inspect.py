@@ -23,7 +23,8 @@ import numpy as np
 import tyro
 
 from cli.scene_args import SceneArgs
-from store.errors import BinpickError, ConfigError, NotFoundError, SceneFormatError, printable
+from store.errors import BinpickError, ConfigError, SceneFormatError, printable
+from store.outputs import Output, check_outputs, scene_inputs
 from store.read import ReadOptions, find_scenes, read_scenes
 from store.readers.ensenso import is_file_camera_folder
 from store.scene import Scene
@@ -39,7 +40,7 @@ class InspectArgs:
     json: bool = False
     """One JSON object per scene per line instead of text."""
     preview: Path | None = None
-    """Write a colourised depth image (PNG) here; with several scenes, OUT-0.png, OUT-1.png, ... (one per scene, in report order)."""
+    """Write a colourised depth image (PNG) here; with several scenes, OUT-0.png, OUT-1.png, ... (one per scene, in report order); PNGs already there are replaced."""
     scene: Annotated[SceneArgs, tyro.conf.OmitArgPrefixes] = field(default_factory=SceneArgs)
 
 
@@ -107,6 +108,13 @@ def _write_png_atomic(path: Path, image: np.ndarray) -> None:
         raise ConfigError(f"--preview: cannot write {path} ({error.strerror or error})") from None
 
 
+def check_previews(previews: list[Path], paths: list[Path]) -> None:
+    """The one output rule (:mod:`store.outputs`): no preview lands on a scene or a sidecar read."""
+    if previews:
+        outputs = [Output("--preview", path, "png", make_parents=False) for path in previews]
+        check_outputs(outputs, inputs=scene_inputs(paths, search=True))
+
+
 def _expand(path: Path) -> list[Path]:
     if path.is_dir() and not is_file_camera_folder(path):
         found = find_scenes(path)
@@ -141,11 +149,7 @@ def main(argv: list[str]) -> int:
     if not args.paths:
         raise ConfigError("give at least one PATH (a scene file, an Ensenso file camera or a folder)")
     options = args.scene.read_options()
-    if args.preview is not None:
-        if args.preview.suffix.lower() != ".png":
-            raise ConfigError(f"--preview: {args.preview} must end in .png")
-        if not args.preview.parent.is_dir():
-            raise NotFoundError(f"--preview: folder {args.preview.parent} does not exist")
+    check_previews([] if args.preview is None else [args.preview], args.paths)
     scenes, errors = collect(args.paths, options)
     for scene in scenes:
         r = report(scene)
@@ -155,6 +159,8 @@ def main(argv: list[str]) -> int:
     if errors:
         return 2
     if args.preview is not None:
-        for scene, out in zip(scenes, _preview_paths(args.preview, len(scenes)), strict=True):
+        previews = _preview_paths(args.preview, len(scenes))
+        check_previews(previews, args.paths)  # OUT-0.png, ...: once the number of scenes is known
+        for scene, out in zip(scenes, previews, strict=True):
             _write_png_atomic(out, depth_preview(scene))
     return 0

@@ -54,6 +54,7 @@ from cli.scene_args import SceneArgs
 from model.collision import CollisionCheckConfig
 from model.guards import GuardConfig, guard_line
 from store.errors import ConfigError
+from store.outputs import Output, check_outputs, scene_inputs
 from store.write import atomic_file
 
 #: what the text output says of candidate ids sampled with other flags than the app's defaults
@@ -74,7 +75,7 @@ class PredictArgs:
     top: int = 5
     """How many grasps to print (K)."""
     preview: Path | None = None
-    """Write a PNG of the depth image with the K grasps and their approach dots."""
+    """Write a PNG of the depth image with the K grasps and their approach dots (a PNG already there is replaced)."""
     model: Path | None = None
     """Checkpoint folder (default: the committed models/default/)."""
     gripper: Path | None = None
@@ -108,6 +109,10 @@ def predict(args: PredictArgs) -> dict[str, Any]:
 
     if args.top < 1:
         raise ConfigError(f"--top must be at least 1, got {args.top}")
+    check_outputs(  # the one output rule (store.outputs), before the model or the scene is read
+        [None if args.preview is None else Output("--preview", args.preview, "png")],
+        inputs=[*scene_inputs([args.path]), args.gripper, args.model],
+    )
     options = args.scene.read_options()
     model = load_model(args.model, device=args.device)  # a bad --model fails before the scene is read
     t0 = time.perf_counter()
@@ -249,7 +254,7 @@ def write_preview(path: Path, scene, ranked) -> None:
         cv2.line(image, centre, dot, (0, 0, 255), thick)
         cv2.circle(image, dot, 3 * thick, (0, 0, 255), -1)
         cv2.putText(image, str(rank + 1), tuple(p[2] + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * thick, colour, thick)
-    ok, encoded = cv2.imencode(path.suffix, image)
+    ok, encoded = cv2.imencode(".png", image)
     if not ok:
         raise ConfigError(f"{path}: cannot write the preview")
     with atomic_file(path) as tmp:

@@ -48,7 +48,8 @@ from model.sampling import (
     nearest_pixel,
 )
 from store.candidates import Candidates, id_to_hex
-from store.errors import ConfigError, NotFoundError
+from store.errors import ConfigError
+from store.outputs import Output, check_outputs, scene_inputs
 from store.read import read_scene
 from store.scene import Scene
 from store.synthetic import heap_height_m
@@ -119,9 +120,9 @@ class SampleArgs:
     json: bool = False
     """Print one JSON object instead of a line of text."""
     preview: Path | None = None
-    """Write the depth image with edges and candidates (PNG) here."""
+    """Write the depth image with edges and candidates (PNG) here (a PNG already there is replaced)."""
     save: Path | None = None
-    """Write the candidates (npz) here."""
+    """Write the candidates (npz) here (an npz already there is replaced)."""
     gripper: Path = DEFAULT_GRIPPER
     """Gripper file (TOML or JSON)."""
     overrides: Annotated[GripperOverrides, tyro.conf.OmitArgPrefixes] = field(default_factory=GripperOverrides)
@@ -200,12 +201,8 @@ def render_preview(
 
 def _write_atomic(flag: str, path: Path, write: Callable[[IO[bytes]], object]) -> None:
     """Write ``path`` through ``write`` into a temporary file renamed into place; one-line
-    :class:`ConfigError` naming ``flag`` and the path on any file-system error, nothing left behind."""
-    folder = path.resolve().parent
-    if not folder.is_dir():
-        raise NotFoundError(f"{flag}: folder {folder} does not exist")
-    if path.is_dir():
-        raise ConfigError(f"{flag}: {path} is a folder; give a file name")
+    :class:`ConfigError` naming ``flag`` and the path on any file-system error, nothing left behind.
+    The place was checked first (:func:`outputs`)."""
     try:
         with atomic_paths([path]) as (temp,), open(temp, "wb") as fh:
             write(fh)
@@ -215,8 +212,6 @@ def _write_atomic(flag: str, path: Path, write: Callable[[IO[bytes]], object]) -
 
 def write_png(path: Path, image: np.ndarray) -> None:
     """Write ``image`` to ``path`` as PNG, atomically (a temporary file renamed into place)."""
-    if path.suffix.lower() != ".png" and not path.is_dir():  # a folder gets its own message below
-        raise ConfigError(f"--preview: {path} must end in .png (the preview is a PNG image)")
     ok, data = cv2.imencode(".png", image)
     if not ok:
         raise ConfigError(f"--preview: cannot encode {path}")
@@ -231,8 +226,21 @@ def save_npz(path: Path, candidates: Candidates) -> None:
     _write_atomic("--save", path, lambda fh: np.savez(fh, **arrays))
 
 
+def outputs(args: SampleArgs) -> None:
+    """The one output rule (:mod:`store.outputs`): --preview and --save never land on the scene,
+    its sidecars or the gripper file, nor on a file of another kind; checked before anything is read."""
+    check_outputs(
+        [
+            None if args.preview is None else Output("--preview", args.preview, "png", make_parents=False),
+            None if args.save is None else Output("--save", args.save, "npz", make_parents=False),
+        ],
+        inputs=[*scene_inputs([args.path]), args.gripper],
+    )
+
+
 def main(argv: list[str]) -> int:
     args = tyro.cli(SampleArgs, args=argv, prog="binpick sample")
+    outputs(args)
     overrides = {k: v for k, v in vars(args.overrides).items() if v is not None}
     gripper = Gripper.load(args.gripper).with_overrides(**overrides)
     roi = args.roi.region()
