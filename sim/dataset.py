@@ -9,6 +9,7 @@ The dataset folder (read by :mod:`model.data`; the shards written and read by :m
 
     meta.json              {"crop": CropConfig dict, "gripper": Gripper dict, "parts": [names],
                             "seed": sampler seed, "sampler": ..., "labels": LabelConfig dict,
+                            "gt_candidates", "gt_in_stage1" (GroundTruthCandidates),
                             "scenes": [...], "counts": {...}}
     stage1/shard-00000.npz crops float16 (N, C, S, S) (C = crop.channels: 1 height, 2 height + validity), label uint8 (N,) (1 = feasible),
                            scene <U64 (N,), part <U32 (N,); also reason uint8 (N,) (index into
@@ -31,7 +32,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -55,20 +56,30 @@ SHARD_SIZE = 8192
 
 
 @dataclass(frozen=True)
-class DatasetConfig:
-    """Everything that decides a dataset's content (stored in its meta.json).
+class GroundTruthCandidates:
+    """The candidates a dataset adds to the sampler's per scene: antipodal grasps sampled on the
+    part's mesh (:mod:`sim.gt_grasps`, the paper's stage-2 source). Their feasible ones join stage 2,
+    and stage 1 too when ``gt_in_stage1``. The field names are ``binpick dataset``'s flags
+    (``--gt-candidates``, ``--gt-in-stage1``; the docstrings their help) and meta.json's keys."""
 
-    gt_candidates: per scene, this many extra candidates from antipodal grasps sampled on the mesh
-    (:mod:`sim.gt_grasps`, the paper's stage-2 source); their feasible ones join stage 2, and
-    stage 1 too when ``gt_in_stage1``.
-    """
+    gt_candidates: int = 300
+    """Extra candidates per scene from antipodal grasps sampled on the part's mesh (stage 2; 0 = none)."""
+    gt_in_stage1: bool = False
+    """Put those extra candidates into stage 1 as well (by default stage 1 holds the sampler's only)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """Everything that decides a dataset's content (stored in its meta.json)."""
 
     crop: CropConfig
     gripper: Gripper
     sampler: SamplerConfig
     labels: LabelConfig
-    gt_candidates: int = 300
-    gt_in_stage1: bool = False
+    ground_truth: GroundTruthCandidates = field(default_factory=GroundTruthCandidates)
     approach: ApproachConfig | None = None
     """What the stage-2 dot means (stored in meta.json, then with the model trained on it); None:
     crop-orthographic, scaled to the crop and the gripper's approach length (:meth:`ApproachConfig.for_crop`)."""
@@ -169,14 +180,14 @@ def label_scene(path: Path, config: DatasetConfig, preview: bool = False) -> dic
     labeller = SceneLabeller(gt, config.gripper, config.labels)
     labels = labeller.label(candidates)
     rng = np.random.default_rng(np.random.SeedSequence([config.sampler.seed, hash_str64(scene.scene_id)]))
-    extra = scene_candidates(scene, gt, labeller.image, config.gripper, config.gt_candidates, rng)
+    extra = scene_candidates(scene, gt, labeller.image, config.gripper, config.ground_truth.gt_candidates, rng)
     extra_labels = labeller.label(extra)
     t2 = time.perf_counter()
     name = f"{path.stem}@{scene.scene_id[:8]}"
     part = str(gt.part["name"])
     s1, s2, outside = _crop_arrays(scene, candidates, labels, config, name, part, "sampler")
     e1, e2, e_outside = _crop_arrays(scene, extra, extra_labels, config, name, part, "ground-truth")
-    stage1 = _concat(s1, e1) if config.gt_in_stage1 else s1
+    stage1 = _concat(s1, e1) if config.ground_truth.gt_in_stage1 else s1
     stage2 = _concat(s2, e2)
     t3 = time.perf_counter()
     stats = {
@@ -262,8 +273,7 @@ def build_dataset(
 def _config_record(config: DatasetConfig) -> dict[str, Any]:
     return json.loads(json.dumps({"crop": config.crop.to_dict(), "gripper": config.gripper.to_dict(),
                                   "approach": config.approach_config.to_dict(), "sampler": config.sampler.to_dict(),
-                                  "labels": config.labels.to_dict(), "gt_candidates": config.gt_candidates,
-                                  "gt_in_stage1": config.gt_in_stage1}))  # fmt: skip
+                                  "labels": config.labels.to_dict(), **config.ground_truth.to_dict()}))  # fmt: skip
 
 
 def _restore(state_path: Path, paths: list[Path], config: DatasetConfig, writers: dict[int, ShardWriter]) -> dict:
@@ -348,8 +358,7 @@ def _build(
         "seed": config.sampler.seed,
         "sampler": config.sampler.to_dict(),
         "labels": config.labels.to_dict(),
-        "gt_candidates": config.gt_candidates,
-        "gt_in_stage1": config.gt_in_stage1,
+        **config.ground_truth.to_dict(),  # "gt_candidates", "gt_in_stage1"
         "counts": {
             "scenes": len(scenes),
             "stage1": stage1,

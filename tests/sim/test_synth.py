@@ -107,12 +107,12 @@ def test_dataset_resume_goes_on_after_a_failure_and_matches_a_build_in_one_go(tm
     from model.crops import CropConfig
     from model.data import load_stage
     from model.sampling import SamplerConfig
-    from sim.dataset import DatasetConfig, build_dataset, find_synthetic_scenes, partial_folder
+    from sim.dataset import DatasetConfig, GroundTruthCandidates, build_dataset, find_synthetic_scenes, partial_folder
     from sim.labels import LabelConfig
     from store.errors import BinpickError
 
     config = DatasetConfig(CropConfig.version2(32, 0.12), gripper, SamplerConfig(max_candidates=150), LabelConfig(),
-                           gt_candidates=20)  # fmt: skip
+                           GroundTruthCandidates(gt_candidates=20))  # fmt: skip
     scenes = [
         p for p in find_synthetic_scenes(ROOT / "sample_scenes") if p.stem.split("-")[0] in ("tee", "flange", "bracket")
     ]
