@@ -70,13 +70,17 @@ class SceneSampling:
             config = dataclasses.replace(config, max_candidates=max_candidates)
         return cls(config, guards if guards is not None else GuardConfig(), roi)
 
-    def is_the_apps_default(self) -> bool:
-        """True when this samples as the app with no flags does (and ``picks import`` a new scene):
-        the candidate ids are then the app's. The approach-tilt limit (``max_tilt_deg``) turns
-        predicted approaches, not candidates, so it does not count."""
+    def gives_the_apps_ids(self) -> bool:
+        """True when every candidate this samples is one the app with no flags samples too (so
+        ``picks import`` knows its id on a scene new to the database): the app's configuration, or
+        one with a lower ``max_candidates`` (the sampler keeps its best first, the guards then drop
+        candidates one by one). The approach-tilt limit (``max_tilt_deg``) turns predicted
+        approaches, not candidates, so it does not count."""
         default = SceneSampling()
+        config = dataclasses.replace(self.config, max_candidates=default.config.max_candidates)
         guards = dataclasses.replace(self.guards, max_tilt_deg=default.guards.max_tilt_deg)
-        return self.roi is None and self.config == default.config and guards == default.guards
+        fewer = self.config.max_candidates <= default.config.max_candidates
+        return self.roi is None and fewer and config == default.config and guards == default.guards
 
     def sampler(self, gripper: Gripper, warn: Callable[[str], None] | None = None) -> GuardedSampler:
         """The sampler of this configuration for ``gripper``; ``warn`` is told each scene's guard report."""

@@ -29,12 +29,14 @@ stored with the model.
 The scene is sampled as the app samples it (:class:`annotator.factory.SceneSampling`, shared
 with ``binpick serve`` and ``binpick picks import``), so each grasp's ``candidate`` id is one the
 app shows and a robot's pick log may name (``"sampling": "app"``). A synthetic scene with a
-ground-truth sidecar ranks only those of the app's candidates whose contacts lie inside its bin's
-rim (``"roi": "ground-truth bin"``, as the training data was sampled; ``--no-bin-from-ground-truth``
-ranks them all). ``--max-candidates``, ``--depth-min-m`` / ``--depth-max-m``, ``--roi-polygon`` /
-``--roi-box-min --roi-box-max`` and the sampling ``--guards.*`` flags sample differently
-(``"sampling": "flags"``): the ids are then those of ``binpick serve`` given the same flags, and
-``binpick picks import`` knows them only for a scene the app stored so.
+ground-truth sidecar ranks only those of the app's candidates that sampling inside its bin's rim
+would keep (contacts inside the rim, none on the bin's floor: the guards are fitted inside it;
+``"roi": "ground-truth bin"``, as the training data was sampled; ``--no-bin-from-ground-truth``
+ranks them all; ``--max-candidates`` below the sampler's 2000 keeps the best of the app's).
+``--depth-min-m`` / ``--depth-max-m``, ``--roi-polygon`` / ``--roi-box-min --roi-box-max``, a
+larger ``--max-candidates`` and the ``--guards.*`` flags but ``--guards.max-tilt-deg`` sample
+differently (``"sampling": "flags"``): the ids are then those of ``binpick serve`` given the same
+flags, and ``binpick picks import`` knows them only for a scene the app stored so.
 """
 
 from __future__ import annotations
@@ -129,7 +131,8 @@ def predict(args: PredictArgs) -> dict[str, Any]:
     if sampling.roi is None and args.bin_from_ground_truth:
         bin_roi = _bin_roi_from_ground_truth(args.path)
         if bin_roi is not None:
-            candidates, roi_source = inside_region(candidates, bin_roi.mask(scene)), "ground-truth bin"
+            candidates, report = in_bin(scene, candidates, bin_roi.mask(scene), sampling, gripper)
+            roi_source = "ground-truth bin"
     sample_s = time.perf_counter() - t1
     ranked = predict_scene(scene, model, gripper, top_k=args.top, candidates=candidates, guards=args.guards,
                            collision_check=check, vertical_fallback=args.vertical_fallback)  # fmt: skip
@@ -146,7 +149,7 @@ def predict(args: PredictArgs) -> dict[str, Any]:
         "gripper": gripper.name,
         "candidates": len(ranked.candidates),
         "roi": roi_source,
-        "sampling": "app" if sampling.is_the_apps_default() else "flags",
+        "sampling": "app" if sampling.gives_the_apps_ids() else "flags",
         "guards": report.to_dict(),
         "collision_check": check.to_dict() if check is not None else None,
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
@@ -177,6 +180,20 @@ def _sampling(args: PredictArgs):
     return SceneSampling.from_flags(
         args.depth_min_m, args.depth_max_m, args.guards, args.roi.region(), args.max_candidates
     )
+
+
+def in_bin(scene, candidates, rim: np.ndarray, sampling, gripper):
+    """Those of the app's ``candidates`` that sampling inside the bin would keep, and the guards'
+    report of the bin: both contacts inside the (H, W) bool ``rim`` mask and in the working volume
+    the guards estimate there, none on the bin's floor (:mod:`model.guards`, fitted inside the rim)."""
+    from model.guards import filter_candidates, working_volume
+    from store.synthetic import heap_height_m
+
+    guards = sampling.guards.with_heap_height(heap_height_m(scene.source.path))  # a synthetic heap's height
+    low, high = sampling.config.depth_min_m, sampling.config.depth_max_m
+    working, report = working_volume(scene, guards, gripper.opening_max_m, low, high, rim)
+    inside = inside_region(candidates, rim if working is None else rim & working)
+    return filter_candidates(inside, guards, report), report
 
 
 def inside_region(candidates, mask: np.ndarray):

@@ -37,12 +37,15 @@ def _import(capsys, log: Path, db: Path) -> tuple[int, dict]:
     return status, (json.loads(captured.out) if status == 0 else {"error": captured.err})
 
 
-@pytest.mark.parametrize("stem", ["bracket-00000", "bracket-00000_top"])
-def test_a_pick_log_of_predicts_candidate_ids_imports_with_every_line_matched(capsys, tmp_path, stem):
-    scene = _copy_scene(stem, "bracket", tmp_path)
-    result = _predict(capsys, scene)
+@pytest.mark.parametrize(
+    ("stem", "flags"),
+    [("bracket-00000", ()), ("bracket-00000_top", ()), ("channel-00000", ("--max-candidates", "100"))],
+)
+def test_a_pick_log_of_predicts_candidate_ids_imports_with_every_line_matched(capsys, tmp_path, stem, flags):
+    scene = _copy_scene(stem, stem.split("-")[0], tmp_path)
+    result = _predict(capsys, scene, *flags)  # fewer candidates: the best of the app's
     assert result["sampling"] == "app" and len(result["grasps"]) == 3
-    if stem == "bracket-00000":  # the synthetic heap: only grasps inside its bin are ranked
+    if "_top" not in stem:  # a synthetic heap: only grasps inside its bin are ranked
         assert result["roi"] == "ground-truth bin"
     lines = [
         {"scene": scene.name, "candidate_id": g["candidate"], "outcome": "success", "model_version": "default"}
@@ -59,7 +62,7 @@ def test_a_pick_log_of_predicts_candidate_ids_imports_with_every_line_matched(ca
 def test_sampling_flags_are_named_in_the_output(capsys, tmp_path):
     scene = _copy_scene("bracket-00000", "bracket", tmp_path)
     assert _predict(capsys, scene, "--guards.max-tilt-deg", "30")["sampling"] == "app"  # the approach, not the sampling
-    assert _predict(capsys, scene, "--max-candidates", "50")["sampling"] == "flags"
+    assert _predict(capsys, scene, "--max-candidates", "5000")["sampling"] == "flags"
     assert _predict(capsys, scene, "--depth-max-m", "0.75")["sampling"] == "flags"
     assert binpick(["predict", str(scene), "--top", "1", "--depth-max-m", "0.75"]) == 0
     assert "binpick picks import" in capsys.readouterr().out
