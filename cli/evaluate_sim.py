@@ -25,6 +25,7 @@ import tyro
 
 from sim.evaluate.config import EvaluateConfig
 from store.errors import ConfigError
+from store.outputs import Output, check_outputs
 
 
 @dataclass
@@ -112,6 +113,20 @@ def table(name: str, row: dict[str, Any]) -> list[str]:
     return lines
 
 
+def outputs(run: EvaluateSimRun) -> list[Output | None]:
+    """What the run writes (:mod:`store.outputs`): the rows and the pick log, appended to JSON Lines
+    files already there, and the pick log's scene folder ``<stem>_scenes/`` beside it."""
+    if run.pick_log is None:
+        scenes = None
+    else:
+        scenes = Output("--pick-log", run.pick_log.parent / f"{run.pick_log.stem}_scenes", "folder", "into")
+    return [
+        None if run.rows is None else Output("--rows", run.rows, "jsonl", "append"),
+        None if run.pick_log is None else Output("--pick-log", run.pick_log, "jsonl", "append"),
+        scenes,
+    ]
+
+
 def main(argv: list[str]) -> int:
     args = tyro.cli(EvaluateSimArgs, args=argv, prog="binpick evaluate-sim")
     from model.gripper import Gripper
@@ -120,6 +135,7 @@ def main(argv: list[str]) -> int:
     run = args.run
     if run.pick_log is not None and run.pick_log.suffix != ".jsonl":
         raise ConfigError(f"--pick-log: {run.pick_log}: expected a .jsonl file")
+    check_outputs(outputs(run), inputs=[args.model, args.gripper, *map(Path, args.experiment.parts)])
     config = dataclasses.replace(args.experiment, ceilings=not run.no_ceilings)
     if args.gripper is not None:  # after the flags are checked: loading the model takes seconds
         gripper = Gripper.load(args.gripper)

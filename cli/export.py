@@ -19,6 +19,7 @@ import tyro
 
 from cli.label_flags import LabelRuleFlags
 from store.errors import ConfigError
+from store.outputs import Output, check_outputs
 
 
 @dataclass
@@ -58,6 +59,9 @@ def run(args: ExportArgs) -> dict[str, Any]:
     from store.db import LabelStore
 
     rule = args.labels.rule()
+    check_outputs(  # the one output rule (store.outputs), before the database is opened
+        [Output("--out", args.out, "folder", "empty", make_parents=False)], inputs=[args.model], databases=[args.db]
+    )
     with LabelStore.open(args.db, create=False) as store:
         scene = None if args.scene is None else resolve_scene(store, args.scene)
         if args.format == "cornell":

@@ -23,6 +23,7 @@ import tyro
 
 from store.db import LabelStore
 from store.errors import printable
+from store.outputs import Output, check_outputs, leave_no_database
 
 
 @dataclass
@@ -67,19 +68,13 @@ def import_log(args: Import):
     from cli.serve import DEFAULT_GRIPPER
     from model.gripper import Gripper
 
+    check_outputs([Output("--db", args.db, "database", "update")], inputs=[args.log, args.gripper])
     match = MatchConfig(position_m=args.position_tolerance_m, angle_deg=args.angle_tolerance_deg)
     gripper = Gripper.load(args.gripper or DEFAULT_GRIPPER)
     reader, sampler = make_reader(SceneArgs().read_options()), make_sampler(gripper)
-    args.db.parent.mkdir(parents=True, exist_ok=True)
-    created = not args.db.exists()
-    try:
-        with LabelStore.open(args.db) as store:
-            return PickLogImporter(store, reader, sampler, gripper, match).run(args.log, skip_bad=args.skip_bad)
-    except BaseException:
-        if created:  # a refused import leaves no database behind that it made
-            for path in (args.db, args.db.with_name(args.db.name + "-wal"), args.db.with_name(args.db.name + "-shm")):
-                path.unlink(missing_ok=True)
-        raise
+    # a refused import leaves no database, companion or folder behind that it made
+    with leave_no_database(args.db), LabelStore.open(args.db) as store:
+        return PickLogImporter(store, reader, sampler, gripper, match).run(args.log, skip_bad=args.skip_bad)
 
 
 def _stats_table(stats: dict, agreement: dict) -> list[str]:

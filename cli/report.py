@@ -19,7 +19,7 @@ from typing import Annotated, Any
 import tyro
 
 from cli.label_flags import LabelRuleFlags
-from store.errors import ConfigError
+from store.outputs import Output, check_outputs
 
 
 @dataclass
@@ -59,7 +59,8 @@ class ReportArgs:
     insertion_mm: float = 5.0
     """How far past the contacts the finger pads must reach (surfaces above that level obstruct)."""
     html: Path | None = None
-    """Also write the report as one self-contained HTML file (plots, crops of the worst cases; opens offline)."""
+    """Also write the report as one self-contained HTML file (plots, crops of the worst cases; opens offline);
+    an HTML file already there is replaced."""
     labels: Annotated[LabelRuleFlags, tyro.conf.arg(name="")] = field(default_factory=LabelRuleFlags)
 
 
@@ -77,9 +78,12 @@ def run(args: ReportArgs) -> dict[str, Any]:
         width_margin_m=args.width_margin_mm / 1000,
         insertion_m=args.insertion_mm / 1000,
     )
+    check_outputs(  # the one output rule (store.outputs), before anything is read
+        [None if args.html is None else Output("--html", args.html, "html")],
+        inputs=[args.model, args.gripper],
+        databases=[args.db],
+    )
     gripper = Gripper.load(args.gripper) if args.gripper else None
-    if args.html is not None and (args.html.is_dir() or args.html.suffix.lower() not in (".html", ".htm")):
-        raise ConfigError(f"--html {args.html}: expected a file name ending in .html")
     rule = args.labels.rule()
     with LabelStore.open(args.db, create=False) as store:
         report = failure_report(

@@ -11,6 +11,7 @@ stores its scores of every candidate as predictions of the new version.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
@@ -20,6 +21,7 @@ import tyro
 from annotator.retrain_recipe import RetrainRecipe
 from cli.label_flags import LabelRuleFlags
 from store.errors import ConfigError
+from store.outputs import Output, check_outputs
 
 
 @dataclass
@@ -75,6 +77,9 @@ def run(args: RetrainArgs) -> dict:
 
     if args.scratch and args.parent is not None:
         raise ConfigError("--scratch and --parent exclude each other")
+    check_outputs(  # the one output rule (store.outputs), before anything is read
+        [Output("--out", args.out, "folder", "empty")], inputs=[args.parent, args.gripper], databases=[args.db]
+    )
     crop = gripper = None
     if args.scratch:
         if args.gripper is None:
@@ -106,9 +111,22 @@ def run(args: RetrainArgs) -> dict:
                     "or --scratch --gripper FILE"
                 )
             if log:
-                log(f"fine-tuning {parent}")
+                log = first_saying(f"fine-tuning {parent}", log)
         result = retrain(store, args.out, parent, config, log=log)
     return result.to_dict()
+
+
+def first_saying(line: str, log: Callable[[str], None]) -> Callable[[str], None]:
+    """``log`` that writes ``line`` before its first line: a retrain refused before it logs
+    anything prints its one error line alone."""
+    pending = [line]
+
+    def say(text: str) -> None:
+        while pending:
+            log(pending.pop())
+        log(text)
+
+    return say
 
 
 def _text(summary: dict) -> str:

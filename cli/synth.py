@@ -22,6 +22,7 @@ import tyro
 from sim.heap import HeapConfig
 from sim.synth import ViewConfig
 from store.errors import ConfigError
+from store.outputs import Output, OutputError, check_outputs
 
 
 @dataclass
@@ -57,7 +58,7 @@ class SynthArgs:
     """Generate synthetic Ensenso-like bins with ground truth."""
 
     out: Path
-    """Folder to write the scenes into (created if missing)."""
+    """Folder to write the scenes into (created if missing; scenes already there are never replaced)."""
     part: list[str] = field(default_factory=list)
     """Part(s): tee, bracket, flange, channel, or a mesh file (.stl/.obj/.ply, needs --units)."""
     scenes: int = 1
@@ -136,6 +137,28 @@ def pending_jobs(jobs: list) -> list:
     return [job for job in jobs if not gt_path_for(job.path).is_file()]
 
 
+def check_scenes(args: SynthArgs, jobs: list) -> None:
+    """The one output rule (:mod:`store.outputs`) for --out and every scene a job writes: never a
+    mesh given as --part, and, without --resume, never a scene already there (synth does not replace
+    scenes: a --start-index past them adds scenes beside them, --resume goes on where a run stopped)."""
+    from sim.ground_truth import gt_path_for
+
+    meshes = [Path(spec) for spec in args.part if Path(spec).suffix.lower() in (".stl", ".obj", ".ply")]
+    check_outputs([Output("--out", args.out, "folder", "into")], inputs=meshes)
+    real_meshes = {os.path.realpath(mesh) for mesh in meshes}
+    for job in jobs:
+        if os.path.realpath(job.path) in real_meshes:
+            raise OutputError(f"--out: {job.path} is the mesh given as --part; binpick never writes over what it reads")
+    if args.output.resume:
+        return
+    taken = [job.path for job in jobs if job.path.exists() or gt_path_for(job.path).exists()]
+    if taken:
+        raise OutputError(
+            f"--out: {taken[0]} exists ({len(taken)} of the {len(jobs)} scenes are there); synth never replaces a"
+            " scene: give a --start-index past them, another --out, or --resume"
+        )
+
+
 def prepare_out(out: Path) -> None:
     """Create ``out`` (and its parents) or raise a one-line :class:`ConfigError` saying why not."""
     if out.exists() and not out.is_dir():
@@ -153,6 +176,7 @@ def main(argv: list[str]) -> int:
     from sim.synth import run_jobs
 
     jobs = build_jobs(args)
+    check_scenes(args, jobs)
     prepare_out(args.out)
     if args.output.resume:
         jobs = pending_jobs(jobs)

@@ -22,6 +22,7 @@ import tyro
 
 from model.train_overrides import RecipeOverrides
 from store.errors import ConfigError
+from store.outputs import Output, check_outputs
 
 
 @dataclass
@@ -74,6 +75,7 @@ def train(args: TrainArgs, argv: list[str] | None = None) -> dict[str, Any]:
 
     if args.stage not in (1, 2):
         raise ConfigError(f"--stage must be 1 or 2, got {args.stage}")
+    check_outputs([Output("--out", args.out, "folder", "into")], inputs=args.data)  # store.outputs' rule
     meta = read_metas(args.data)
     where = ", ".join(map(str, args.data))
     crop = CropConfig.from_dict(meta.crop)
