@@ -77,11 +77,14 @@ def test_every_command_gets_a_generated_page_from_its_own_help():
     config = load_config(str(ROOT / "mkdocs.yml"))
     files = config.plugins.on_files(Files([]), config=config)  # the hook, as mkdocs calls it
     generated = {file.src_uri: file.content_string for file in files}
-    assert sorted(generated) == sorted(["cli/index.md", *(f"cli/{name}.md" for name in COMMANDS)])
+    pages = ["cli/index.md", *(f"cli/{name}.md" for name in COMMANDS), "reference/evaluate-rows.md"]
+    assert sorted(generated) == sorted(pages)
     for name in COMMANDS:
         assert f"$ binpick {name} --help\nusage: binpick {name} " in generated[f"cli/{name}.md"]
     assert "\n## binpick picks import\n" in generated["cli/picks.md"]
     assert all(str(ROOT) not in text for text in generated.values())
+    rows = generated["reference/evaluate-rows.md"]  # the row schema, from the row records
+    assert "## `attempt`" in rows and "| `chosen_feasible` |" in rows
 
 
 def test_run_tests_builds_the_docs_strictly_before_pytest():
