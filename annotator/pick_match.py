@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from model.gripper import Gripper
 from model.sampling import candidates_from_contacts
+from store.camera import Camera
 from store.candidates import Candidates
 from store.errors import ConfigError
-from store.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,19 @@ def match_poses(candidates: Candidates, T_camera_gripper: np.ndarray, config: Ma
     )
 
 
+class SceneView(Protocol):
+    """What :func:`candidates_from_poses` needs of a scene: its id and camera (a
+    :class:`store.scene.Scene`, or a pick import's record of one without its pixels)."""
+
+    @property
+    def scene_id(self) -> str: ...
+
+    @property
+    def camera(self) -> Camera: ...
+
+
 def candidates_from_poses(
-    scene: Scene, T_camera_gripper: np.ndarray, width_m: np.ndarray, gripper: Gripper
+    scene: SceneView, T_camera_gripper: np.ndarray, width_m: np.ndarray, gripper: Gripper
 ) -> Candidates:
     """Candidates for K logged poses that matched none: contacts at the centre ± half the width
     along the closing axis, projected through the scene's camera; quality 0 (not sampled).

@@ -1,17 +1,22 @@
-"""Importing a robot's pick log (:mod:`store.picklog`) into the database.
+"""Importing a robot's pick log (:mod:`store.picklog`) into the database, streamed.
 
-Every line is checked, its scene found (a file relative to the log, or a content hash of a
-scene in the database) and its grasp resolved before anything is written: a candidate id must
-be a candidate of its scene; a logged pose (``T_camera_gripper``, or ``T_world_gripper``
-through the scene's ``T_world_camera``) is matched to the nearest candidate within the
-tolerances of :class:`annotator.pick_match.MatchConfig`, else a candidate of source ``pick``
-is made for it. A scene not yet in the database is read and sampled with the reader and
-sampler ``binpick serve`` uses (:mod:`annotator.factory`), so the app shows the same
-candidate ids. Then one transaction stores the scenes, candidates, attempts and the robot's
-label events (:meth:`store.db.LabelStore.import_picks`).
+The log is read twice, line by line, never whole (:func:`store.picklog.read_lines`: a regular file
+within the stated bounds). The first pass checks every line and collects the log's scenes (a
+file relative to the log, or a content hash of a scene in the database); each scene is then read
+and sampled once (only its id, camera, pose and candidates are kept, not its pixels). The second
+pass, inside one transaction (:meth:`store.db.LabelStore.import_picks`), resolves the lines'
+grasps batch by batch (:data:`BATCH_LINES` lines at a time, vectorised per scene) and writes
+them: a candidate id must be a candidate of its scene; a logged pose (``T_camera_gripper``, or
+``T_world_gripper`` through the scene's ``T_world_camera``) is matched to the nearest candidate
+within the tolerances of :class:`annotator.pick_match.MatchConfig`, else a candidate of source
+``pick`` is made for it. A scene not yet in the database is read and sampled with the reader and
+sampler ``binpick serve`` uses (:mod:`annotator.factory`), so the app shows the same candidate
+ids. What the import holds across the log is per scene (its candidates), never per line; a
+re-imported line is found by the database's unique import key.
 
-By default one bad line refuses the whole log (:class:`PickImportError` names every bad line);
-with ``skip_bad`` the good lines are imported and the bad ones returned.
+By default one bad line refuses the whole log (:class:`PickImportError` names every bad line;
+the transaction is rolled back, nothing is written); with ``skip_bad`` the good lines are
+imported and the bad ones returned. A log changed between the two passes is refused.
 """
 
 from __future__ import annotations
@@ -19,25 +24,38 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from annotator.pick_match import MatchConfig, candidates_from_poses, match_poses
 from model.gripper import Gripper
+from store.camera import Camera
 from store.candidates import Candidates, hex_to_id
-from store.db import LabelStore, NewPick, NotFoundError
+from store.db import LabelStore, NewPick, NotFoundError, PickBatch
 from store.db.connection import utc_now
+from store.db.scenes import scene_row
 from store.errors import BinpickError
-from store.picklog import PickLogError, PickRecord, check_lines, robot_label
+from store.picklog import (
+    PickLogError,
+    PickLogRefused,
+    PickRecord,
+    open_pick_log,
+    parse_line,
+    read_lines,
+    robot_label,
+)
 from store.scene import Scene
 
 #: threads reading and sampling the log's scenes
 WORKERS = min(4, os.cpu_count() or 1)
+#: lines resolved and written together in the second pass (a line holds at most
+#: :data:`store.picklog.MAX_LINE_BYTES`; a batch's poses are matched against a scene's candidates at once)
+BATCH_LINES = 512
 
 SceneReader = Callable[..., Scene]
 Sampler = Callable[[Scene], Candidates]
@@ -83,11 +101,42 @@ class PickImport:
 
 @dataclass
 class _SceneWork:
-    """One scene of the log: the scene, the candidates poses are matched against, whether it is new."""
+    """One scene of the log without its pixels: ``scene_id``, ``camera`` and ``T_world_camera``
+    (what resolving a grasp needs), ``row`` (its ``scenes`` row, for a new one), the
+    ``candidates`` poses are matched against, whether it is ``new``; during the second pass
+    whether it was ``written`` and the ids of the candidates ``made`` from its poses."""
 
-    scene: Scene
+    scene_id: str
+    camera: Camera
+    T_world_camera: np.ndarray
+    row: tuple
     candidates: Candidates
     new: bool
+    written: bool = False
+    made: set[int] = field(default_factory=set)
+
+    @classmethod
+    def of(cls, scene: Scene, candidates: Candidates, new: bool) -> _SceneWork:
+        return cls(scene.scene_id, scene.camera, scene.T_world_camera, scene_row(scene), candidates, new)
+
+
+@dataclass
+class _Scan:
+    """What the first pass keeps: the first line of each scene (by :meth:`PickLogImporter._scene_key`),
+    the bad lines, and the bytes read with their sha256 (the second pass reads the same)."""
+
+    first: dict[str, PickRecord] = field(default_factory=dict)
+    bad: list[PickLogError] = field(default_factory=list)
+    end: int = 0
+    digest: str = ""
+
+
+@dataclass
+class _Tally:
+    """Counts of the second pass besides the database's: candidates made, scenes added."""
+
+    created: int = 0
+    scenes_added: int = 0
 
 
 def import_key(scene_id: str, record: PickRecord) -> str:
@@ -100,15 +149,6 @@ def import_key(scene_id: str, record: PickRecord) -> str:
     return hashlib.sha256(json.dumps(basis, sort_keys=True, ensure_ascii=False).encode()).hexdigest()
 
 
-def _read_log(path: Path) -> list[bytes]:
-    try:
-        return path.read_bytes().splitlines()
-    except FileNotFoundError:
-        raise NotFoundError(f"{path}: no such pick log") from None
-    except OSError as error:
-        raise BinpickError(f"{path}: cannot read the pick log ({error.strerror})") from None
-
-
 class PickLogImporter:
     """Imports pick logs into ``store``, reading and sampling new scenes as ``binpick serve`` does."""
 
@@ -118,49 +158,75 @@ class PickLogImporter:
         self.store, self.reader, self.sampler, self.gripper, self.match = store, reader, sampler, gripper, match
 
     def run(self, log: Path | str, skip_bad: bool = False) -> PickImport:
-        """Import ``log``; raises :class:`PickImportError` for bad lines unless ``skip_bad``."""
+        """Import ``log``; raises :class:`PickImportError` for bad lines unless ``skip_bad``
+        (module docstring: two streamed passes, one transaction)."""
         log = Path(log)
         name = str(log)
-        good, bad = check_lines(_read_log(log), name)
-        first: dict[str, PickRecord] = {}
-        for _, record in good:
-            first.setdefault(self._scene_key(record, log), record)
-        # scenes are read and sampled in parallel (OpenCV and numpy release the GIL)
-        with ThreadPoolExecutor(max_workers=min(WORKERS, max(len(first), 1))) as pool:
-            resolved = pool.map(lambda r: self._resolve_scene(r, log), first.values())
-            scenes: dict[str, _SceneWork | str] = dict(zip(first, resolved, strict=True))
+        with open_pick_log(log) as fh:
+            scan = self._scan(fh, log)
+            # scenes are read and sampled in parallel (OpenCV and numpy release the GIL)
+            with ThreadPoolExecutor(max_workers=min(WORKERS, max(len(scan.first), 1))) as pool:
+                resolved = pool.map(lambda r: self._resolve_scene(r, log), scan.first.values())
+                scenes: dict[str, _SceneWork | str] = dict(zip(scan.first, resolved, strict=True))
+            second = _SecondPass(self, fh, log, scan, scenes, refuse=not skip_bad)
+            if scan.bad and not skip_bad:  # refused already: the second pass, without the database,
+                for _ in second():  # only names the other bad lines, and ends in PickImportError
+                    pass
+            imported, duplicates, matched = self.store.import_picks(second)
+        tally = second.tally
+        return PickImport(name, imported, matched, tally.created, duplicates, second.bad, tally.scenes_added)
+
+    def _scan(self, fh: IO[bytes], log: Path) -> _Scan:
+        """The first pass: every line checked, the first line of each scene kept, nothing else."""
+        scan, name, digest = _Scan(), str(log), hashlib.sha256()
+        for number, line in enumerate(read_lines(fh, name, digest=digest), start=1):
+            try:
+                record = parse_line(line, number, name)
+            except PickLogError as error:
+                scan.bad.append(error)
+                continue
+            if record is not None:
+                scan.first.setdefault(self.scene_key(record, log), record)
+        scan.end, scan.digest = fh.tell(), digest.hexdigest()
+        return scan
+
+    def batch(
+        self,
+        lines: list[tuple[int, PickRecord]],
+        scenes: dict[str, _SceneWork | str],
+        log: Path,
+        bad: list[PickLogError],
+        tally: _Tally,
+    ) -> PickBatch:
+        """Good lines of known scenes resolved, grouped by scene: what to write for them (the
+        scenes and sampled candidates of new scenes on their first good line, candidates made from
+        poses once per import)."""
         by_scene: dict[str, list[tuple[int, PickRecord]]] = {}
-        for number, record in good:
-            key = self._scene_key(record, log)
-            work = scenes[key]
-            if isinstance(work, str):
-                bad.append(PickLogError(name, number, "scene", work))
-            else:
-                by_scene.setdefault(key, []).append((number, record))
+        for number, record in lines:
+            by_scene.setdefault(self.scene_key(record, log), []).append((number, record))
+        rows, sampled, made = [], [], []
         picks: list[tuple[int, NewPick]] = []
-        made: list[Candidates] = []
-        for key, lines in by_scene.items():
+        for key, group in by_scene.items():
             work = scenes[key]
             assert isinstance(work, _SceneWork)
-            resolved, created, errors = self._resolve_grasps(work, lines, name, str(log))
+            resolved, created, errors = self._resolve_grasps(work, group, str(log), str(log))
+            bad.extend(errors)
+            if resolved and work.new and not work.written:
+                rows.append(work.row)
+                sampled.append(work.candidates)
+                tally.scenes_added += 1
+            work.written = work.written or bool(resolved)
+            fresh = np.flatnonzero(~np.isin(created.ids, np.fromiter(work.made, np.int64, len(work.made))))
+            if len(fresh):
+                made.append(created.subset(fresh))
+                work.made.update(created.ids[fresh].tolist())
+                tally.created += len(fresh)
             picks += resolved
-            bad += errors
-            if len(created):
-                made.append(created)
-        bad.sort(key=lambda e: e.line)
-        if bad and not skip_bad:
-            raise PickImportError(name, bad)
         picks.sort(key=lambda p: p[0])
-        works = [w for w in scenes.values() if isinstance(w, _SceneWork) and w.new]
-        used = {p.scene_id for _, p in picks}
-        works = [w for w in works if w.scene.scene_id in used]
-        imported, duplicates, matched = self.store.import_picks(
-            [w.scene for w in works], [w.candidates for w in works], made, [p for _, p in picks]
-        )
-        return PickImport(name, imported, matched, sum(len(c) for c in made), duplicates, bad, len(works))
+        return PickBatch(rows, sampled, made, [p for _, p in picks])
 
     @staticmethod
-    def _scene_key(record: PickRecord, log: Path) -> str:
+    def scene_key(record: PickRecord, log: Path) -> str:
         path = record.scene_path(log)
         return record.scene if path is None else str(path.absolute())
 
@@ -185,14 +251,14 @@ class PickLogImporter:
         except NotFoundError:
             stored = None
         if stored is not None and len(stored):
-            return _SceneWork(scene, stored, new=False)
-        return _SceneWork(scene, self.sampler(scene), new=True)
+            return _SceneWork.of(scene, stored, new=False)
+        return _SceneWork.of(scene, self.sampler(scene), new=True)
 
     def _resolve_grasps(
         self, work: _SceneWork, lines: list[tuple[int, PickRecord]], name: str, log: str
     ) -> tuple[list[tuple[int, NewPick]], Candidates, list[PickLogError]]:
         """Each line's executed candidate: named, matched by pose, or made (vectorised per scene)."""
-        scene, cands = work.scene, work.candidates
+        scene, cands = work, work.candidates
         ids = cands.ids
         order = np.argsort(ids)
         errors: list[PickLogError] = []
@@ -236,7 +302,7 @@ class PickLogImporter:
         return out, created, errors
 
     @staticmethod
-    def _camera_pose(scene: Scene, record: PickRecord) -> np.ndarray:
+    def _camera_pose(scene: _SceneWork, record: PickRecord) -> np.ndarray:
         """(4, 4) T_camera_gripper of a line with a pose (the robot's base frame converted)."""
         if record.T_camera_gripper is not None:
             return record.T_camera_gripper
@@ -245,7 +311,7 @@ class PickLogImporter:
 
     @staticmethod
     def _new_pick(
-        scene: Scene,
+        scene: _SceneWork,
         record: PickRecord,
         candidate_id: int,
         pose: list[float] | None,
@@ -274,6 +340,63 @@ class PickLogImporter:
             log_line=line,
             robot_label=robot_label(success, record.failure_cause),
         )
+
+
+class _SecondPass:
+    """The second pass over a log (:meth:`PickLogImporter.run`), as the batches
+    :meth:`store.db.LabelStore.import_picks` writes; each call starts it afresh (a retried
+    transaction). ``bad``: every bad line, by line number; ``tally``: what it made."""
+
+    def __init__(
+        self,
+        importer: PickLogImporter,
+        fh: IO[bytes],
+        log: Path,
+        scan: _Scan,
+        scenes: dict[str, _SceneWork | str],
+        refuse: bool,
+    ) -> None:
+        self.importer, self.fh, self.log, self.scan, self.scenes, self.refuse = importer, fh, log, scan, scenes, refuse
+        self.bad: list[PickLogError] = []
+        self.tally = _Tally()
+
+    def __call__(self) -> Iterator[PickBatch]:
+        """The same bytes as the first pass again, :data:`BATCH_LINES` good lines at a time resolved
+        into a :class:`store.db.PickBatch`; ends in :class:`PickImportError` when ``refuse`` and a
+        line is bad (the caller's transaction rolls back), in :class:`store.picklog.PickLogRefused`
+        when the log changed between the passes."""
+        name, importer = str(self.log), self.importer
+        self.bad, self.tally = list(self.scan.bad), _Tally()
+        for work in self.scenes.values():
+            if isinstance(work, _SceneWork):
+                work.written, work.made = False, set()
+        self.fh.seek(0)
+        digest = hashlib.sha256()
+        pending: list[tuple[int, PickRecord]] = []
+        for number, line in enumerate(read_lines(self.fh, name, end=self.scan.end, digest=digest), start=1):
+            try:
+                record = parse_line(line, number, name)
+            except PickLogError:
+                continue  # named by the first pass
+            if record is None:
+                continue
+            work = self.scenes.get(importer.scene_key(record, self.log))
+            if work is None:
+                raise PickLogRefused(f"{name}: changed while it was imported (a new scene on line {number}); retry")
+            if isinstance(work, str):
+                self.bad.append(PickLogError(name, number, "scene", work))
+                continue
+            pending.append((number, record))
+            if len(pending) >= BATCH_LINES:
+                yield importer.batch(pending, self.scenes, self.log, self.bad, self.tally)
+                pending = []
+        if pending:
+            yield importer.batch(pending, self.scenes, self.log, self.bad, self.tally)
+        if digest.hexdigest() != self.scan.digest:
+            raise PickLogRefused(f"{name}: changed while it was imported; retry")
+        self.bad.sort(key=lambda e: e.line)
+        if self.bad and self.refuse:
+            raise PickImportError(name, self.bad)
 
 
 __all__ = ["PickImport", "PickImportError", "PickLogImporter", "import_key"]

@@ -24,6 +24,15 @@ it). Fields of a line:
   non-empty string), or null.
 - any other key is kept as it is (:attr:`PickRecord.extra`).
 
+Every JSON number is checked wherever it sits (extra keys too): a float must be finite (``1e400``
+overflows to infinity and is refused) and an integer within the 64-bit range (±(2^63 - 1)).
+
+Bounds, checked while reading (:func:`open_pick_log`, :func:`read_lines`): a log is a regular file
+(a FIFO, a device, a socket or a folder is refused before it is opened, by the scene readers' rule
+:func:`store.readers.common.check_regular_file`) of at most :data:`MAX_LOG_BYTES` bytes and
+:data:`MAX_LOG_LINES` lines, read in blocks, never whole; a line holds at most
+:data:`MAX_LINE_BYTES` bytes (a longer one is a bad line, its bytes skipped unread into memory).
+
 A bad line is one :class:`PickLogError` naming the file, the line number and the field. Blank
 lines are skipped. :func:`read_pick_log` is all or nothing; :func:`check_lines` returns the good
 records and every bad line, for an import that skips bad lines.
@@ -32,17 +41,31 @@ records and every bad line, for an import that skips bad lines.
 from __future__ import annotations
 
 import json
+import math
+import os
 import re
-from collections.abc import Iterable, Sequence
+import stat
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from store.db.connection import parse_time
 from store.db.labels_io import YEARS
-from store.errors import BinpickError
+from store.errors import BinpickError, NotFoundError, SceneFormatError
+from store.readers.common import MAX_FILE_BYTES, check_regular_file
+
+#: the longest line of a pick log, in bytes (its line break not counted); a line is a few hundred
+MAX_LINE_BYTES = 64 * 1024
+#: the most lines (blank ones counted) and bytes one pick log may have; the bytes as the scene readers'
+MAX_LOG_LINES = 1_000_000
+MAX_LOG_BYTES = MAX_FILE_BYTES
+#: the largest integer magnitude a line may hold anywhere (64-bit signed, as SQLite's integers)
+MAX_INT = 2**63 - 1
+#: bytes read at a time
+BLOCK_BYTES = 1024 * 1024
 
 OUTCOMES = ("success", "failure")
 APPROACHES = ("6dof", "4dof")
@@ -266,7 +289,83 @@ def parse_record(record: Any) -> PickRecord:
     return PickRecord(**values, extra=extra)
 
 
-def _decode(line: str | bytes, number: int) -> str:
+class PickLogRefused(BinpickError):
+    """A pick log refused whole: not a regular file, over :data:`MAX_LOG_BYTES` or
+    :data:`MAX_LOG_LINES`, changed while read; one line naming the file."""
+
+
+def open_pick_log(path: Path | str) -> IO[bytes]:
+    """The pick log at ``path`` opened for reading (binary), never blocking: a FIFO, device, socket
+    or folder is refused before it is opened (:func:`store.readers.common.check_regular_file`, the
+    scene readers' rule, with :data:`MAX_LOG_BYTES`), and the opened file is checked again
+    (opened with ``O_NONBLOCK``: a path swapped for a FIFO in between does not block either).
+
+    Raises :class:`store.errors.NotFoundError` for a missing file, else :class:`PickLogRefused`."""
+    path = Path(path)
+    try:
+        check_regular_file(path, MAX_LOG_BYTES)
+    except SceneFormatError as error:
+        if not path.exists():
+            raise NotFoundError(f"{path}: no such pick log") from None
+        raise PickLogRefused(str(error)) from None
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as error:
+        raise PickLogRefused(f"{path}: cannot read the pick log ({error.strerror})") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise PickLogRefused(f"{path}: is no longer a regular file (replaced while being opened)")
+    return os.fdopen(fd, "rb")
+
+
+_BREAK = re.compile(rb"\r\n|\r|\n")
+
+
+def read_lines(fh: IO[bytes], name: str, end: int | None = None, digest: Any = None) -> Iterator[bytes | None]:
+    """The lines of an open log, as ``bytes.splitlines`` splits them (``\\n``, ``\\r\\n``, ``\\r``),
+    read in blocks of :data:`BLOCK_BYTES`; a line over :data:`MAX_LINE_BYTES` comes as None (its
+    bytes skipped, never held). Stops after ``end`` bytes when given; ``digest`` (a ``hashlib``
+    object) is fed every byte read. Over :data:`MAX_LOG_BYTES` bytes or :data:`MAX_LOG_LINES`
+    lines: :class:`PickLogRefused`."""
+    total = lines = 0
+    held = b""
+    too_long = False  # the line being read is over the cap: its bytes are dropped
+    while True:
+        want = BLOCK_BYTES if end is None else min(BLOCK_BYTES, end - total)
+        block = fh.read(want) if want > 0 else b""
+        total += len(block)
+        if total > MAX_LOG_BYTES:
+            raise PickLogRefused(f"{name}: more than the {MAX_LOG_BYTES:,} bytes binpick reads from one pick log")
+        if digest is not None:
+            digest.update(block)
+        held += block
+        start = 0
+        for found in _BREAK.finditer(held):
+            if block and found.end() == len(held) and found.group() == b"\r":
+                break  # a \r ending the block may be half of a \r\n: wait for the next block
+            lines += 1
+            if lines > MAX_LOG_LINES:
+                raise PickLogRefused(f"{name}: more than the {MAX_LOG_LINES:,} lines binpick reads from one pick log")
+            line = held[start : found.start()]
+            yield None if too_long or len(line) > MAX_LINE_BYTES else line
+            too_long, start = False, found.end()
+        held = held[start:]
+        waiting = held.endswith(b"\r")  # a trailing \r is the line's break: kept
+        if len(held) - waiting > MAX_LINE_BYTES:
+            too_long, held = True, held[-1:] if waiting else b""
+        if not block:
+            if held or too_long:
+                if lines + 1 > MAX_LOG_LINES:
+                    raise PickLogRefused(
+                        f"{name}: more than the {MAX_LOG_LINES:,} lines binpick reads from one pick log"
+                    )
+                yield None if too_long else held
+            return
+
+
+def _decode(line: str | bytes | None, number: int) -> str:
+    if line is None:
+        raise _Bad(None, f"longer than {MAX_LINE_BYTES:,} bytes, the most a pick-log line may have")
     if isinstance(line, bytes):
         try:
             return line.decode("utf-8-sig" if number == 1 else "utf-8")
@@ -275,16 +374,69 @@ def _decode(line: str | bytes, number: int) -> str:
     return line
 
 
-def _parse_line(line: str | bytes, number: int) -> PickRecord | None:
+class _OutOfRange:
+    """A number a line holds that no float64 / int64 holds (its JSON text kept for the message)."""
+
+    def __init__(self, text: str, problem: str) -> None:
+        self.text, self.problem = text, problem
+
+
+def _int(text: str) -> int | _OutOfRange:
+    digits = len(text.lstrip("-"))
+    if digits > 19 or abs(value := int(text)) > MAX_INT:  # never converts Python's over-4300-digit ints
+        shown = text if digits <= 24 else f"an integer of {digits:,} digits"
+        return _OutOfRange(text, f"{shown} is outside the 64-bit integer range (±{MAX_INT})")
+    return value
+
+
+def _float(text: str) -> float | _OutOfRange:
+    value = float(text)
+    if not math.isfinite(value):
+        shown = text if len(text) <= 24 else f"a {len(text):,}-character number"
+        return _OutOfRange(text, f"{shown} is not a finite number (it overflows a 64-bit float)")
+    return value
+
+
+def _first_out_of_range(decoded: Any) -> tuple[str | None, _OutOfRange] | None:
+    """(the key path, e.g. ``sizes[2].x``, and the number) of the first out-of-range number that
+    ``decoded`` keeps (depth first, in the line's order), or None; never recursive."""
+    stack: list[tuple[str | None, Any]] = [(None, decoded)]
+    while stack:
+        where, value = stack.pop()
+        if isinstance(value, _OutOfRange):
+            return where, value
+        if isinstance(value, dict):
+            items = [(k if where is None else f"{where}.{k}", v) for k, v in value.items()]
+        elif isinstance(value, list):
+            items = [(f"{where or ''}[{i}]", v) for i, v in enumerate(value)]
+        else:
+            continue
+        stack.extend(reversed(items))
+    return None
+
+
+def parse_line(line: str | bytes | None, number: int, name: str) -> PickRecord | None:
+    """One line of a log (None: a line over :data:`MAX_LINE_BYTES`) checked: its record, None for
+    a blank line; raises :class:`PickLogError` naming ``name``, the line and the field."""
+    try:
+        return _parse_line(line, number)
+    except _Bad as error:
+        raise PickLogError(name, number, error.field, error.problem) from None
+
+
+def _parse_line(line: str | bytes | None, number: int) -> PickRecord | None:
     text = _decode(line, number)
     if not text.strip():
         return None
     try:
-        decoded = json.loads(text, parse_constant=_reject_constant)
+        decoded = json.loads(text, parse_constant=_reject_constant, parse_int=_int, parse_float=_float)
     except json.JSONDecodeError as error:
         raise _Bad(None, f"not valid JSON ({error.msg} at column {error.colno})") from None
     except RecursionError:
         raise _Bad(None, "not valid JSON (nested too deeply)") from None
+    found = _first_out_of_range(decoded)
+    if found is not None:  # a number overwritten by a repeated key is not kept, and not found here
+        raise _Bad(found[0], found[1].problem)
     return parse_record(decoded)
 
 
@@ -293,43 +445,33 @@ def _reject_constant(name: str) -> Any:
 
 
 def check_lines(
-    lines: Iterable[str] | Iterable[bytes], name: str
+    lines: Iterable[str] | Iterable[bytes] | Iterable[bytes | None], name: str
 ) -> tuple[list[tuple[int, PickRecord]], list[PickLogError]]:
     """Every line checked: (the good records with their line numbers, one error per bad line)."""
     good: list[tuple[int, PickRecord]] = []
     bad: list[PickLogError] = []
     for number, line in enumerate(lines, start=1):
         try:
-            record = _parse_line(line, number)
-        except _Bad as error:
-            bad.append(PickLogError(name, number, error.field, error.problem))
+            record = parse_line(line, number, name)
+        except PickLogError as error:
+            bad.append(error)
             continue
         if record is not None:
             good.append((number, record))
     return good, bad
 
 
-def parse_lines(lines: Iterable[str] | Iterable[bytes], name: str) -> list[PickRecord]:
+def parse_lines(lines: Iterable[str] | Iterable[bytes] | Iterable[bytes | None], name: str) -> list[PickRecord]:
     """All records, or :class:`PickLogError` for the first bad line (all or nothing)."""
-    records: list[PickRecord] = []
-    for number, line in enumerate(lines, start=1):
-        try:
-            record = _parse_line(line, number)
-        except _Bad as error:
-            raise PickLogError(name, number, error.field, error.problem) from None
-        if record is not None:
-            records.append(record)
-    return records
+    records = (parse_line(line, number, name) for number, line in enumerate(lines, start=1))
+    return [r for r in records if r is not None]
 
 
 def read_pick_log(path: Path | str) -> list[PickRecord]:
-    """Every record of the log at ``path`` (all or nothing)."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as error:
-        raise PickLogError(str(path), 0, None, f"cannot read ({error.strerror})") from None
-    return parse_lines(data.splitlines(), str(path))
+    """Every record of the log at ``path`` (all or nothing), read by :func:`open_pick_log` and
+    :func:`read_lines` (regular files within the bounds only)."""
+    with open_pick_log(path) as fh:
+        return parse_lines(read_lines(fh, str(path)), str(path))
 
 
 def write_pick_log(path: Path | str, records: Sequence[PickRecord]) -> None:

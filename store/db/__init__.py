@@ -42,6 +42,7 @@ from store.db.errors import (
     StoreError,
     StoreFullError,
 )
+from store.db.picks import PickBatch
 from store.db.records import (
     DISPUTED,
     LABELS,
@@ -82,6 +83,7 @@ __all__ = [
     "NewPick",
     "NotFoundError",
     "PickAttempt",
+    "PickBatch",
     "PickRecord",
     "QueueOrder",
     "RelinkResult",

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import json
 import sqlite3
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from store.candidates import Candidates
@@ -18,9 +19,37 @@ from store.db.connection import utc_now
 from store.db.core import StoreCore, where_equal
 from store.db.errors import LabelError, NotFoundError
 from store.db.records import NewPick, PickAttempt, PickRecord
-from store.db.scenes import scene_row, upsert_scene
+from store.db.scenes import upsert_scene
 from store.operators import operator_problem
-from store.scene import Scene
+
+
+@dataclass(frozen=True)
+class PickBatch:
+    """Part of a pick log for :meth:`PickMixin.import_picks`: ``scenes``, rows
+    (:func:`store.db.scenes.scene_row`) of scenes not yet stored, with ``candidates``, their sampled
+    candidates; ``made``: candidates made from logged poses (source ``pick``); ``picks``."""
+
+    scenes: Sequence[tuple] = ()
+    candidates: Sequence[Candidates] = ()
+    made: Sequence[Candidates] = ()
+    picks: Sequence[NewPick] = ()
+
+
+def _insert_batch(conn: sqlite3.Connection, batch: PickBatch, path: object) -> tuple[int, int, int]:
+    """One :class:`PickBatch` inside the caller's transaction: (inserted, duplicates, matched)."""
+    for row in batch.scenes:
+        upsert_scene(conn, row)
+    writes = [candidate_upsert(c) for c in batch.candidates if len(c)]
+    writes += [candidate_upsert(c, "pick") for c in batch.made if len(c)]
+    for upsert in writes:
+        upsert(conn)
+    wanted = {p.candidate_id for p in batch.picks}
+    known = conn.execute(
+        "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?))", (json.dumps(sorted(wanted)),)
+    ).fetchone()[0]
+    if known != len(wanted):
+        raise NotFoundError(f"import_picks: an attempt's candidate is not in {path}")
+    return picks_sql.insert_picks(conn, batch.picks)
 
 
 class PickMixin(StoreCore):
@@ -65,33 +94,21 @@ class PickMixin(StoreCore):
         )
         return [PickRecord(r[0], r[1], r[2], bool(r[3]), r[4], r[5], r[6]) for r in rows]
 
-    def import_picks(
-        self,
-        scenes: Sequence[Scene],
-        candidates: Sequence[Candidates],
-        pick_candidates: Sequence[Candidates],
-        picks: Sequence[NewPick],
-    ) -> tuple[int, int, int]:
-        """Store a pick log in one transaction: the ``scenes`` not yet known with their sampled
-        ``candidates``, the ``pick_candidates`` made from logged poses (source ``pick``), the
-        ``picks`` and their robot label events (:mod:`store.db.picks_sql`). All or nothing; returns
-        (attempts inserted, duplicates: attempts stored already, inserted ones on a stored candidate)."""
-        rows = [scene_row(s) for s in scenes]
-        writes = [candidate_upsert(c) for c in candidates if len(c)]
-        writes += [candidate_upsert(c, "pick") for c in pick_candidates if len(c)]
+    def import_picks(self, batches: Callable[[], Iterable[PickBatch]]) -> tuple[int, int, int]:
+        """Store a pick log in one transaction, batch by batch as ``batches()`` yields them (a log
+        is streamed: one batch at a time in memory; called again from the start when the
+        transaction is retried): per batch the scenes not yet known with their sampled
+        candidates, the candidates made from logged poses (source ``pick``), the picks and their
+        robot label events (:mod:`store.db.picks_sql`). All or nothing: an exception from the
+        batches (a bad line found late) rolls every batch back. Returns (attempts inserted,
+        duplicates: attempts stored already, inserted ones on a stored candidate)."""
 
         def insert(conn: sqlite3.Connection) -> tuple[int, int, int]:
-            for row in rows:
-                upsert_scene(conn, row)
-            for upsert in writes:
-                upsert(conn)
-            known = conn.execute(
-                "SELECT count(*) FROM candidates WHERE id IN (SELECT value FROM json_each(?))",
-                (json.dumps(sorted({p.candidate_id for p in picks})),),
-            ).fetchone()[0]
-            if known != len({p.candidate_id for p in picks}):
-                raise NotFoundError(f"import_picks: an attempt's candidate is not in {self.path}")
-            return picks_sql.insert_picks(conn, picks)
+            inserted = duplicates = matched = 0
+            for batch in batches():
+                counts = _insert_batch(conn, batch, self.path)
+                inserted, duplicates, matched = inserted + counts[0], duplicates + counts[1], matched + counts[2]
+            return inserted, duplicates, matched
 
         return self._write(insert)
 
