@@ -137,18 +137,18 @@ def pending_jobs(jobs: list) -> list:
     return [job for job in jobs if not gt_path_for(job.path).is_file()]
 
 
-def check_scenes(args: SynthArgs, jobs: list) -> None:
-    """The one output rule (:mod:`store.outputs`) for --out and every scene a job writes: never a
-    mesh given as --part, and, without --resume, never a scene already there (synth does not replace
-    scenes: a --start-index past them adds scenes beside them, --resume goes on where a run stopped)."""
-    from sim.ground_truth import gt_path_for
-
+def check_out(args: SynthArgs) -> None:
+    """The one output rule (:mod:`store.outputs`) for --out, before a mesh is read: a folder, never
+    a mesh given as --part."""
     meshes = [Path(spec) for spec in args.part if Path(spec).suffix.lower() in (".stl", ".obj", ".ply")]
     check_outputs([Output("--out", args.out, "folder", "into")], inputs=meshes)
-    real_meshes = {os.path.realpath(mesh) for mesh in meshes}
-    for job in jobs:
-        if os.path.realpath(job.path) in real_meshes:
-            raise OutputError(f"--out: {job.path} is the mesh given as --part; binpick never writes over what it reads")
+
+
+def check_scenes(args: SynthArgs, jobs: list) -> None:
+    """Without --resume, refuse when a scene a job writes is already there: synth never replaces a
+    scene (a --start-index past them adds scenes beside them, --resume goes on where a run stopped)."""
+    from sim.ground_truth import gt_path_for
+
     if args.output.resume:
         return
     taken = [job.path for job in jobs if job.path.exists() or gt_path_for(job.path).exists()]
@@ -175,6 +175,7 @@ def main(argv: list[str]) -> int:
     args = tyro.cli(SynthArgs, args=argv, prog="binpick synth")
     from sim.synth import run_jobs
 
+    check_out(args)
     jobs = build_jobs(args)
     check_scenes(args, jobs)
     prepare_out(args.out)

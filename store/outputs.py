@@ -7,7 +7,8 @@ anything. The check refuses, with one :class:`OutputError` line naming the flag 
 
 - an output that is an input or a database: the same path, a symbolic link to it, a hard link
   (same ``st_dev`` / ``st_ino``), or one of SQLite's companions ``-wal`` / ``-shm`` / ``-journal``
-  of a database involved (an output database's own companions count as written too);
+  of a database involved (an output database's own companions count as written too) or of any
+  SQLite database beside it (``X-wal`` next to a database ``X``);
 - two outputs naming the same file;
 - a name the kind needs a suffix for (``.png`` previews, ``.html`` reports);
 - a place that cannot hold it: under a file, a missing folder where the command makes none, a
@@ -174,10 +175,32 @@ def check_outputs(
                     raise OutputError(
                         f"{output.flag}: {output.path} is {shown}; binpick never writes over what it reads"
                     )
+        owner = _database_owning(output.path)
+        if owner is not None:
+            raise OutputError(
+                f"{output.flag}: {output.path} is the {output.path.name[len(owner.name) :]} file of the database {owner}"
+                "; binpick never writes over a database"
+            )
         for other in given[:index]:
             if any(_same_file(a, b) for a in output.written() for b in other.written()):
                 raise OutputError(f"{output.flag}: {output.path} is also {other.flag}; give two different paths")
         _check_existing(output)
+
+
+def _database_owning(path: Path) -> Path | None:
+    """The existing SQLite database whose companion ``path`` is by its name (``X-wal`` ...), or None."""
+    for suffix in SQLITE_COMPANIONS:
+        if path.name.endswith(suffix) and len(path.name) > len(suffix):
+            base = path.with_name(path.name[: -len(suffix)])
+            try:
+                if not stat.S_ISREG(os.stat(base).st_mode):  # never open a FIFO (it would block)
+                    continue
+                with open(base, "rb") as fh:
+                    if fh.read(16) == SQLITE_MAGIC:
+                        return base
+            except OSError:
+                pass
+    return None
 
 
 def _same_file(a: Path, b: Path) -> bool:
