@@ -8,13 +8,22 @@ Candidates are sampled behind the real-depth guards (:mod:`model.guards`, as in 
 and ``predict``: ``--depth-min-m`` / ``--depth-max-m``, ``--roi-polygon`` /
 ``--roi-box-min --roi-box-max``, ``--guards.*``); each scene's guard report goes to stderr, and
 the predicted approach is limited to ``--guards.max-tilt-deg``.
+
+Every flag is checked before anything is created (:func:`check_flags`: the values, the
+``--allow-origin`` URLs, ``--db`` against what is read, the files, the ``--picks`` log, the port);
+a refusal is one line on stderr (exit status 2) and leaves no database, folder or file behind,
+also when it comes later in the start-up (:func:`store.outputs.leave_no_database`). The lines
+of the start-up (guard reports, the import) are held back until the app serves (:class:`StartupLog`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
+import stat
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -35,7 +44,9 @@ from model.guards import GuardConfig
 from store.db.connection import OPERATOR_PATIENCE, WritePatience
 from store.errors import ConfigError, NotFoundError
 from store.operators import check_operator
-from store.read import capture_names, find_scenes
+from store.outputs import Output, check_outputs, leave_no_database, scene_inputs
+from store.picklog import PickLogError
+from store.read import ReadOptions, capture_names, find_scenes
 from viewer.config import AppConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -127,8 +138,49 @@ def _warn(message: str) -> None:
     print(f"binpick serve: {message}", file=sys.stderr)
 
 
-def main(argv: list[str]) -> int:
-    args = tyro.cli(ServeArgs, args=argv, prog="binpick serve")
+class StartupLog:
+    """``binpick serve``'s lines for stderr (``log(message)``), held back while it starts so that a
+    refusal is the only line it prints; :meth:`release` prints them and lets later ones through."""
+
+    def __init__(self) -> None:
+        self._held: list[str] = []
+        self._live = False
+        self._lock = threading.Lock()
+
+    def __call__(self, message: str) -> None:
+        with self._lock:
+            if not self._live:
+                self._held.append(message)
+                return
+        _warn(message)
+
+    def release(self) -> None:
+        with self._lock:
+            held, self._held, self._live = self._held, [], True
+        for message in held:
+            _warn(message)
+
+
+@dataclass(frozen=True)
+class CheckedFlags:
+    """``binpick serve``'s flags once every one is checked (nothing is created or opened to write
+    before): the app's configuration, the gripper, how scenes are read and sampled, the scenes."""
+
+    config: AppConfig
+    gripper: Gripper
+    options: ReadOptions
+    sampling: SceneSampling
+    entries: list[SceneEntry]
+    allow_origins: list[str]
+
+
+def check_flags(args: ServeArgs) -> CheckedFlags:
+    """Every flag checked, its files read, nothing written: a :class:`store.errors.BinpickError`
+    names the first bad one (the values, ``--db`` against what is read (:mod:`store.outputs`), the
+    files, the ``--picks`` log, then the port)."""
+    from viewer.origins import allowed_origins
+    from viewer.server import check_port
+
     chosen = args.app
     if chosen.order not in ORDERS:
         raise ConfigError(f"--order {chosen.order!r}: choose one of {', '.join(ORDERS)}")
@@ -136,86 +188,138 @@ def main(argv: list[str]) -> int:
         raise ConfigError(f"--port {args.port}: expected 0..65535")
     if chosen.max_points <= 0:
         raise ConfigError(f"--max-points {chosen.max_points}: must be positive")
+    if chosen.target <= 0:
+        raise ConfigError(f"--target {chosen.target}: must be a positive number of labels")
     operator = check_operator(chosen.operator) if chosen.operator.strip() else ""
     if not (math.isfinite(args.write_patience_s) and args.write_patience_s > 0):
         raise ConfigError(f"--write-patience-s {args.write_patience_s}: must be a finite number of seconds > 0")
-    write_patience = WritePatience(args.write_patience_s)
+    origins = allowed_origins(args.allow_origin)
+    read = [*scene_inputs(args.scenes or [SAMPLE_SCENES], search=True), args.picks, args.hotkeys, args.guide]
+    check_outputs([Output("--db", args.db, "database", existing="update")], inputs=[*read, args.gripper])
     hotkeys = Hotkeys.load(args.hotkeys) if args.hotkeys else Hotkeys()
     guide = read_guide(args.guide) if args.guide else None
     gripper = Gripper.load(args.gripper)
     options = args.scene.read_options()
     entries = scene_entries(args.scenes, options.capture)
     roi = args.roi.region()  # a bad flag fails before anything is read
-    max_tilt = math.radians(args.guards.max_tilt_deg) if args.guards.enabled else None
-    scorer = make_scorer(gripper, args.model, use_model=not args.no_model, warn=_warn, max_tilt_rad=max_tilt)
     sampling = SceneSampling.from_flags(args.depth_min_m, args.depth_max_m, args.guards, roi)  # as predict's
-    sampler = sampling.sampler(gripper, warn=_warn)
-
-    from store.db import LabelStore
-    from viewer.app import BinpickApp
-    from viewer.server import start_server
-
-    reader = make_reader(options)
     if args.picks is not None:
-        entries = import_picks(args, entries if args.scenes else [], reader, sampler, gripper)
-    head = entries[0]  # a bad first file fails before the database exists
-    first = None if head.path is None else reader(head.path, head.capture)
-    args.db.parent.mkdir(parents=True, exist_ok=True)
-    store = LabelStore.open(args.db)
-    book = LabelBook(store)
-    catalog = make_catalog(
-        entries, gripper, book, reader=_first_read_once(reader, first), sampler=sampler, scorer=scorer
-    )
-    catalog.get(0)  # the first scene is ready before anyone connects
-    served = start_server(args.host, args.port, args.allow_origin)
-    server = served.server
+        check_pick_log(args.picks)
+    check_port(args.host, args.port)
     config = replace(
         chosen,
         operator=operator,
         hotkeys=hotkeys,
         guide=guide,
         picks_first=args.picks is not None,
-        write_patience=write_patience,
+        write_patience=WritePatience(args.write_patience_s),
     )
-    app = BinpickApp(server, catalog, config)
-    port = server.get_port()
+    return CheckedFlags(config, gripper, options, sampling, entries, origins)
+
+
+def check_pick_log(path: Path) -> None:
+    """``--picks``: a regular file whose every line is a pick-log line (:func:`store.picklog.read_pick_log`),
+    else a :class:`store.errors.BinpickError` naming it; a FIFO or device is refused unopened."""
+    from store.picklog import read_pick_log
+
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise NotFoundError(f"--picks {path}: no such file") from None
+    except OSError as error:
+        raise ConfigError(f"--picks {path}: cannot read it ({error.strerror or error})") from None
+    if not stat.S_ISREG(mode):
+        what = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "not a regular file"
+        raise ConfigError(f"--picks {path}: is {what}; a pick log is a regular JSON Lines file")
+    try:
+        read_pick_log(path)
+    except PickLogError as error:
+        raise ConfigError(f"--picks {error}") from None
+
+
+def main(argv: list[str]) -> int:
+    args = tyro.cli(ServeArgs, args=argv, prog="binpick serve")
+    log = StartupLog()
+    checked = check_flags(args)
+    gripper = checked.gripper
+    max_tilt = math.radians(args.guards.max_tilt_deg) if args.guards.enabled else None
+    scorer = make_scorer(gripper, args.model, use_model=not args.no_model, warn=log, max_tilt_rad=max_tilt)
+    sampler = checked.sampling.sampler(gripper, warn=log)
+    reader = make_reader(checked.options)
+    entries = checked.entries
+    first = None if args.picks is not None else _read_first(reader, entries)  # before the database exists
+    with leave_no_database(args.db):  # a refusal from here on leaves no database or folder behind
+        if args.picks is not None:
+            entries = import_picks(args, entries if args.scenes else [], reader, sampler, gripper, log)
+            first = _read_first(reader, entries)
+        running, served = _start(args, checked, entries, _first_read_once(reader, first), sampler, scorer)
+    log.release()
     model = scorer.version or "none (sampler quality)"
     print(f"binpick serve: {served.addresses[0]}  ({len(entries)} scene(s), db {args.db}, model {model})", flush=True)
     for address in served.addresses[1:]:
         print(f"binpick serve: also at {address}", flush=True)
-    warning = exposure_warning(args.host, port)
+    warning = exposure_warning(args.host, served.port)
     if warning:
         print(warning, file=sys.stderr, flush=True)
     signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.close()
-        server.stop()
-        store.close()
+    with running:  # the app, the server and the database are closed in this order
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
     return 0
 
 
-def import_picks(args: ServeArgs, entries: list[SceneEntry], reader, sampler, gripper: Gripper) -> list[SceneEntry]:
+def _read_first(reader, entries: list[SceneEntry]):
+    """The first scene, read (None for an entry without a file): a bad first file fails early."""
+    head = entries[0]
+    return None if head.path is None else reader(head.path, head.capture)
+
+
+def _start(args: ServeArgs, checked: CheckedFlags, entries: list[SceneEntry], reader, sampler, scorer):
+    """Open the database, ready the first scene and start the server with the app on it; returns what
+    closes them (a :class:`contextlib.ExitStack`) and the started server. A failure closes what was
+    opened before it is raised."""
+    from store.db import LabelStore
+    from viewer.app import BinpickApp
+    from viewer.server import start_server
+
+    undo = contextlib.ExitStack()
+    try:
+        store = undo.enter_context(LabelStore.open(args.db))
+        catalog = make_catalog(
+            entries, checked.gripper, LabelBook(store), reader=reader, sampler=sampler, scorer=scorer
+        )
+        catalog.get(0)  # the first scene is ready before anyone connects
+        served = start_server(args.host, args.port, checked.allow_origins)
+        undo.callback(served.server.stop)
+        undo.callback(BinpickApp(served.server, catalog, checked.config).close)
+    except BaseException:
+        undo.close()
+        raise
+    return undo, served
+
+
+def import_picks(
+    args: ServeArgs, entries: list[SceneEntry], reader, sampler, gripper: Gripper, log=_warn
+) -> list[SceneEntry]:
     """Import ``--picks`` into ``--db`` (all or nothing: a bad line is exit status 2, nothing
     written) with the reader and sampler the app uses; returns ``entries`` followed by the scenes
-    of the database's attempts that are not among them."""
+    of the database's attempts that are not among them. ``log`` is told what was imported."""
     from annotator.pick_match import MatchConfig
-    from annotator.picks import PickLogImporter
+    from annotator.picks import PickImportError, PickLogImporter
     from store.db import LabelStore
 
     assert args.picks is not None
-    args.db.parent.mkdir(parents=True, exist_ok=True)
     with LabelStore.open(args.db) as store:
-        result = PickLogImporter(store, reader, sampler, gripper, MatchConfig()).run(args.picks)
+        try:
+            result = PickLogImporter(store, reader, sampler, gripper, MatchConfig()).run(args.picks)
+        except PickImportError as error:  # one line: the first bad line, and how many more
+            more = f" (and {len(error.errors) - 1} more bad line(s))" if len(error.errors) > 1 else ""
+            raise ConfigError(f"--picks {error.errors[0]}{more}; nothing imported") from None
         records = {a.scene_id: store.scene(a.scene_id) for a in store.pick_attempts() if a.scene_id}
-    print(
-        f"binpick serve: {args.picks}: imported {result.imported} attempts ({result.duplicates} already present)",
-        file=sys.stderr,
-    )
+    log(f"{args.picks}: imported {result.imported} attempts ({result.duplicates} already present)")
     served = {(e.path.resolve(), e.capture) for e in entries if e.path is not None}
     out = list(entries)
     for record in records.values():
