@@ -32,6 +32,7 @@ from model.sampling import SamplerConfig
 from sim.dataset import GroundTruthCandidates
 from sim.labels import LabelConfig
 from store.errors import ConfigError
+from store.outputs import Output, check_outputs
 
 DEFAULT_GRIPPER = default_gripper_file()
 
@@ -143,6 +144,7 @@ def main(argv: list[str]) -> int:
         raise ConfigError(f"--out: {args.out} exists and is not a folder")
     if any(p.exists() and not p.is_dir() for p in args.out.parents):
         raise ConfigError(f"--out: a parent of {args.out} is not a folder")
+    check_outputs([Output("--out", args.out, "folder", "empty")], inputs=[args.scenes, args.gripper])  # store.outputs
     gripper = Gripper.load(args.gripper)
     extent = args.crop_extent_m if args.crop_extent_m is not None else gripper_crop_extent(gripper.opening_max_m)
     config = DatasetConfig(

@@ -86,6 +86,9 @@ COMMANDS: dict[str, Command] = {
         lambda r, out, bad: ["evaluate-sim", "--gripper", r / ("bad.toml" if bad else "gripper.toml"), "--pick-log",
                              out, "--quiet"],
         "gripper.toml", ".jsonl"),
+    "dataset --out": Command(
+        lambda r, out, bad: ["dataset", "--scenes", r / ("noscenes" if bad else "scenes"), "--out", out, "--quiet"],
+        "scenes", ""),
     "picks import": Command(
         lambda r, out, bad: ["picks", "import", r / ("bad.jsonl" if bad else "log.jsonl"), "--db", out],
         "log.jsonl", ".db", writes_database=True),
@@ -116,7 +119,7 @@ CASES = [
     for name in COMMANDS
     for kind in HOSTILE
     if not (COMMANDS[name].input is None and kind in ("input", "symlink", "hardlink"))
-    and not (kind == "hardlink" and COMMANDS[name].input == "data")
+    and not (kind == "hardlink" and COMMANDS[name].input in ("data", "scenes"))
     and not (kind == "database" and COMMANDS[name].writes_database)
 ]
 
