@@ -74,7 +74,7 @@ class ExportLabels:
     """Write the effective label events as JSON Lines."""
 
     file: tyro.conf.Positional[Path]
-    """The JSON Lines file; - for standard input / output."""
+    """The JSON Lines file (an export already there is replaced); - for standard output."""
     db: Path
     """The database file."""
     operator: str | None = None

@@ -38,7 +38,7 @@ class EvaluateSimRun:
     rows: Path | None = None
     """Append every heap's per-attempt rows to this JSON-lines file; a run given an existing file resumes it."""
     pick_log: Path | None = None
-    """Also write one pick-log line (store.picklog) per attempt and arm here, each state's scene in <stem>_scenes/ beside it."""
+    """Also write one pick-log line (store.picklog) per attempt and arm here (appended to a log already there), each state's scene in <stem>_scenes/ beside it."""
     quiet: bool = False
     """No progress bar."""
 
