@@ -32,7 +32,7 @@ from model.sampling import SamplerConfig
 from sim.dataset import GroundTruthCandidates
 from sim.labels import LabelConfig
 from store.errors import ConfigError
-from store.outputs import Output, check_outputs
+from store.outputs import Output, check_outputs, made_folders
 
 DEFAULT_GRIPPER = default_gripper_file()
 
@@ -168,15 +168,16 @@ def main(argv: list[str]) -> int:
     if run.limit is not None:
         paths = paths[: run.limit]
     try:
-        meta = build_dataset(
-            paths,
-            args.out,
-            config,
-            workers=run.workers,
-            progress=not run.quiet,
-            previews=run.previews,
-            resume=run.resume,
-        )
+        with made_folders(args.out):  # a refused build leaves no folder it made
+            meta = build_dataset(
+                paths,
+                args.out,
+                config,
+                workers=run.workers,
+                progress=not run.quiet,
+                previews=run.previews,
+                resume=run.resume,
+            )
     except OSError as error:
         raise ConfigError(f"--out: cannot write {args.out} ({error.strerror or error})") from None
     counts = meta["counts"]

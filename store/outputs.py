@@ -20,8 +20,9 @@ anything. The check refuses, with one :class:`OutputError` line naming the flag 
 
 :func:`scene_inputs` lists what reading scenes may open (each scene's sidecars beside it, the
 files of an Ensenso file-camera folder), so a preview written as ``<stem>_left.png`` or an npz
-written as ``<stem>_calib.json`` is refused as well. :func:`leave_no_database` makes a new
-database's missing folders and removes everything it made when the command fails afterwards.
+written as ``<stem>_calib.json`` is refused as well. :func:`made_folders` makes an output's
+missing folders and removes them again when the command fails afterwards; :func:`leave_no_database`
+does the same for a new database and its files.
 """
 
 from __future__ import annotations
@@ -323,33 +324,39 @@ def _describe(head: bytes, path: Path) -> str:
 
 
 @contextlib.contextmanager
+def made_folders(path: Path, flag: str = "--out") -> Iterator[None]:
+    """Make ``path``'s missing parent folders; when the block fails, remove the ones made here again
+    (deepest first; a folder someone else filled meanwhile stays)."""
+    made: list[Path] = []
+    try:
+        for parent in reversed(Path(path).parents):
+            if not parent.exists():
+                try:
+                    parent.mkdir()
+                except OSError as error:
+                    raise OutputError(f"{flag}: cannot create {parent} ({error.strerror or error})") from None
+                made.append(parent)
+        yield
+    except BaseException:
+        for folder in reversed(made):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+
+
+@contextlib.contextmanager
 def leave_no_database(database: Path) -> Iterator[None]:
     """Make ``database``'s missing parent folders; when the block fails, remove the database (and
     its companions) if it did not exist before, and the folders made here, so a refused command
     leaves nothing behind."""
     database = Path(database)
     existed = database.exists()
-    made: list[Path] = []
-    for parent in reversed(database.parents):
-        if not parent.exists():
-            try:
-                parent.mkdir()
-            except OSError as error:
-                _remove_folders(made)
-                raise OutputError(f"--db: cannot create {parent} ({error.strerror or error})") from None
-            made.append(parent)
-    try:
-        yield
-    except BaseException:
-        if not existed:
-            for path in (database, *companions(database)):
-                with contextlib.suppress(FileNotFoundError):
-                    path.unlink()
-        _remove_folders(made)
-        raise
-
-
-def _remove_folders(made: list[Path]) -> None:
-    for folder in reversed(made):  # deepest first; a folder someone else filled meanwhile stays
-        with contextlib.suppress(OSError):
-            folder.rmdir()
+    with made_folders(database, "--db"):
+        try:
+            yield
+        except BaseException:
+            if not existed:
+                for path in (database, *companions(database)):
+                    with contextlib.suppress(FileNotFoundError):
+                        path.unlink()
+            raise

@@ -162,3 +162,14 @@ def test_two_outputs_of_one_command_may_not_name_the_same_file(scene, tmp_path, 
     out = tmp_path / "both.png"
     assert "give two different paths" in refused(capsys, "sample", scene, "--preview", out, "--save", out)
     assert not out.exists()
+
+
+def test_dataset_of_a_broken_scene_leaves_no_folder_it_made(tmp_path, capsys):
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    shutil.copy(SAMPLES / "channel-00000.gt.json", scenes / "channel-00000.gt.json")
+    (scenes / "channel-00000.tif").write_bytes(b"not a tiff")
+    assert "channel-00000.tif" in refused(
+        capsys, "dataset", "--scenes", scenes, "--out", tmp_path / "new/a/ds", "--quiet"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scenes"]
