@@ -143,9 +143,7 @@ class HeapGrid:
         owner = np.repeat(np.arange(n), len(solid))
         ok = np.all((idx >= 0) & (idx < shape), axis=1)
         flat = np.ravel_multi_index(idx[ok].T, tuple(shape))
-        pairs = np.unique(np.stack([flat, owner[ok]], axis=1), axis=0)
-        cells, first, counts = np.unique(pairs[:, 0], return_index=True, return_counts=True)
-        values = np.where(counts > 1, SHARED_VOXEL, pairs[first, 1]).astype(np.int8)
+        cells, values = _cell_owners(flat, owner[ok], n)
         flat_labels = labels.reshape(-1)
         current = flat_labels[cells]
         flat_labels[cells] = np.where(current == FREE, values, SHARED_VOXEL)
@@ -167,6 +165,20 @@ class HeapGrid:
         return np.where(points_t[..., 2, :] < self.table_z, np.int8(BIN_VOXEL), out)
 
 
+def _cell_owners(flat: np.ndarray, owner: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The voxels instances fill and who fills them: flat voxel indices (P,) and their owners (P,)
+    (0..count-1)  ->  (cells (C,) sorted, distinct; values (C,) int8: the one owner, or
+    :data:`SHARED_VOXEL` where several instances fill the cell).
+
+    One sort of the 1-D keys ``cell * count + owner`` (the lexicographic order of the pairs)."""
+    keys = np.unique(flat.astype(np.int64) * max(count, 1) + owner)
+    cell, who = np.divmod(keys, max(count, 1))
+    starts = np.flatnonzero(np.concatenate([[True], cell[1:] != cell[:-1]])) if len(cell) else np.zeros(0, np.int64)
+    counts = np.diff(np.append(starts, len(cell)))
+    values = np.where(counts > 1, SHARED_VOXEL, who[starts]).astype(np.int8)
+    return cell[starts], values
+
+
 def _fill_bin(labels: np.ndarray, lo: np.ndarray, voxel_m: float, bin_config: BinConfig) -> None:
     """Mark the bin: below the floor surface inside it, below the wall top over the walls, and
     below the table top elsewhere."""
@@ -186,21 +198,28 @@ def _fill_bin(labels: np.ndarray, lo: np.ndarray, voxel_m: float, bin_config: Bi
 
 def _dilate_labels(labels: np.ndarray) -> np.ndarray:
     """Grow every solid by one voxel (3x3x3); where two different solids grow into one voxel it
-    becomes :data:`SHARED_VOXEL`."""
-    out = labels
+    becomes :data:`SHARED_VOXEL`.
+
+    A voxel's result depends only on the set of labels in its 3x3x3 neighbourhood: free where all
+    are free, the one solid's label where one solid is there, shared where two or more are. That is
+    a separable maximum (int8: free = -1 is the least) and minimum (as uint8: free = 255 is the
+    greatest) of the neighbourhood: the two agree exactly when a single solid is there."""
+    high = labels.copy()
+    low = labels.view(np.uint8).copy()
     for axis in range(3):
-        grown = out.copy()
-        for src, dst in ((slice(1, None), slice(0, -1)), (slice(0, -1), slice(1, None))):
-            s = [slice(None)] * 3
-            d = [slice(None)] * 3
-            s[axis], d[axis] = src, dst
-            neighbour = out[tuple(s)]
-            mine = grown[tuple(d)]
-            merged = np.where(
-                neighbour == FREE,
-                mine,
-                np.where((mine == FREE) | (mine == neighbour), neighbour, np.int8(SHARED_VOXEL)),
-            )
-            grown[tuple(d)] = merged
-        out = grown
-    return out
+        for grid, grow in ((high, np.maximum), (low, np.minimum)):
+            _grow_along(grid, axis, grow)
+    single = low == high.view(np.uint8)
+    return np.where(high == FREE, np.int8(FREE), np.where(single, high, np.int8(SHARED_VOXEL)))
+
+
+def _grow_along(grid: np.ndarray, axis: int, grow: np.ufunc) -> None:
+    """In place: each voxel of ``grid`` becomes ``grow`` (np.maximum / np.minimum) of itself and its two
+    neighbours along ``axis`` (the neighbours as they were before)."""
+    before = grid.copy()
+    s_lo = [slice(None)] * 3
+    s_hi = [slice(None)] * 3
+    s_lo[axis], s_hi[axis] = slice(0, -1), slice(1, None)
+    lo, hi = tuple(s_lo), tuple(s_hi)
+    grow(grid[lo], before[hi], out=grid[lo])
+    grow(grid[hi], before[lo], out=grid[hi])

@@ -42,21 +42,26 @@ class SceneGeometry:
     """
 
     def __init__(self, instance_meshes: list[trimesh.Trimesh], bin_mesh: trimesh.Trimesh | None) -> None:
+        meshes = [*instance_meshes, *([bin_mesh] if bin_mesh is not None else [])]
+        self._add([(m.vertices, m.faces) for m in meshes], len(instance_meshes), bin_mesh is not None)
+
+    def _add(self, meshes: list[tuple[np.ndarray, np.ndarray]], count: int, with_bin: bool) -> None:
+        """Fill a new ray-casting scene with (vertices, faces) meshes: ``count`` instances, then the bin."""
         o3d = open3d()
         self.scene = o3d.t.geometry.RaycastingScene()
-        self.count = len(instance_meshes)
+        self.count = count
         ids = []
-        for mesh in [*instance_meshes, *([bin_mesh] if bin_mesh is not None else [])]:  # one per mesh
+        for vertices, faces in meshes:  # one per mesh
             ids.append(
                 self.scene.add_triangles(
-                    o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-                    o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+                    o3d.core.Tensor(np.asarray(vertices, dtype=np.float32)),
+                    o3d.core.Tensor(np.asarray(faces, dtype=np.uint32)),
                 )
             )
         # open3d's geometry id -> our instance id (BIN_ID for the bin)
         self._id_map = np.full(max(ids) + 2, NO_HIT, dtype=np.int16)
         self._id_map[ids[: self.count]] = np.arange(self.count)
-        if bin_mesh is not None:
+        if with_bin:
             self._id_map[ids[-1]] = BIN_ID
 
     @classmethod
@@ -64,18 +69,42 @@ class SceneGeometry:
         cls, mesh: trimesh.Trimesh, T_camera_object: np.ndarray, bin_mesh_camera: trimesh.Trimesh | None
     ) -> SceneGeometry:
         """One ``mesh`` (object frame) placed at each of the (N, 4, 4) poses."""
-        meshes = [mesh.copy().apply_transform(T) for T in T_camera_object]  # one per instance
-        return cls(meshes, bin_mesh_camera)
+        faces = np.asarray(mesh.faces, dtype=np.uint32)
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        placed = []
+        for T in np.asarray(T_camera_object, dtype=np.float64).reshape(-1, 4, 4):  # one per instance
+            if trimesh.util.allclose(T, np.eye(4), 1e-8) or trimesh.transformations.flips_winding(T):  # trimesh's own
+                m = mesh.copy().apply_transform(T)
+                placed.append((np.asarray(m.vertices), np.asarray(m.faces, dtype=np.uint32)))
+            else:  # what Trimesh.apply_transform computes for the vertices, without copying the mesh
+                placed.append((trimesh.transformations.transform_points(vertices, T), faces))
+        bin_part = None if bin_mesh_camera is None else (np.asarray(bin_mesh_camera.vertices), bin_mesh_camera.faces)
+        return cls.from_arrays(placed, bin_part)
+
+    @classmethod
+    def from_arrays(
+        cls, instances: list[tuple[np.ndarray, np.ndarray]], bin_part: tuple[np.ndarray, np.ndarray] | None
+    ) -> SceneGeometry:
+        """Like the constructor from (vertices (V, 3), faces (F, 3)) pairs, camera frame, metres."""
+        geometry = cls.__new__(cls)
+        geometry._add([*instances, *([bin_part] if bin_part is not None else [])], len(instances), bin_part is not None)
+        return geometry
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """First hits of rays (..., 3) + (..., 3) -> (t (...) in units of |direction|, inf if none;
         instance id (...) int16; triangle normal (..., 3) float32)."""
+        shape = np.broadcast_shapes(np.shape(origins), np.shape(directions))
+        rays = np.empty((*shape[:-1], 6), np.float32)  # each coordinate rounded to float32 as astype would
+        rays[..., :3] = origins
+        rays[..., 3:] = directions
+        return self.cast_rays(rays)
+
+    def cast_rays(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`cast` of rays given as one (..., 6) float32 array (origin, direction)."""
         o3d = open3d()
-        rays = np.concatenate([origins, directions], axis=-1).astype(np.float32)
-        hit = self.scene.cast_rays(o3d.core.Tensor(rays))
+        hit = self.scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays, dtype=np.float32)))
         t = hit["t_hit"].numpy()
-        gid = hit["geometry_ids"].numpy().astype(np.int64)
-        gid = np.where(gid < len(self._id_map) - 1, gid, len(self._id_map) - 1)  # INVALID_ID -> NO_HIT slot
+        gid = np.minimum(hit["geometry_ids"].numpy(), len(self._id_map) - 1)  # INVALID_ID -> NO_HIT slot
         return t, self._id_map[gid], hit["primitive_normals"].numpy()
 
     def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,15 +117,45 @@ class SceneGeometry:
         return res["points"].numpy(), self._id_map[gid], res["primitive_normals"].numpy()
 
 
+_PIXEL_RAYS: dict[PinholeCamera, dict[str, np.ndarray]] = {}
+
+
+def pixel_rays(camera: PinholeCamera) -> dict[str, np.ndarray]:
+    """Every pixel centre's ray of ``camera``, computed once per camera in this process (read-only):
+    ``x``, ``y`` (H, W) float64, :meth:`PinholeCamera.lift`'s factors of the depth
+    (``(u - cx) / fx``, ``(v - cy) / fy``); ``cast`` (H, W, 6) float32, rays from the centre through
+    each pixel at z = 1 (:meth:`SceneGeometry.cast_rays`); ``unit`` (H, W, 3) float64, their unit directions."""
+    if camera not in _PIXEL_RAYS:
+        if len(_PIXEL_RAYS) > 4:
+            _PIXEL_RAYS.clear()
+        uv = pixel_grid(camera.width, camera.height)
+        directions = camera.lift(uv, np.ones(uv.shape[:2]))
+        cast = np.zeros((camera.height, camera.width, 6), np.float32)
+        cast[..., 3:] = directions
+        unit = directions / np.linalg.norm(directions, axis=-1, keepdims=True)
+        rays = {"x": (uv[..., 0] - camera.cx) / camera.fx, "y": (uv[..., 1] - camera.cy) / camera.fy, "cast": cast,
+                "unit": unit}  # fmt: skip
+        for array in rays.values():
+            array.flags.writeable = False
+        _PIXEL_RAYS[camera] = rays
+    return _PIXEL_RAYS[camera]
+
+
+def lift_pixels(camera: PinholeCamera, depth: np.ndarray) -> np.ndarray:
+    """(H, W) depth (metres along z) of every pixel -> (H, W, 3) camera-frame points, exactly
+    :meth:`PinholeCamera.lift` of the pixel grid (its factors kept per camera)."""
+    rays = pixel_rays(camera)
+    z = np.asarray(depth, dtype=np.float64)
+    return np.stack(np.broadcast_arrays(rays["x"] * z, rays["y"] * z, z), axis=-1)
+
+
 def render_ground_truth(geometry: SceneGeometry, camera: PinholeCamera | TelecentricCamera) -> GroundTruthImage:
     """Ray-cast every pixel centre of ``camera`` into ``geometry``."""
-    uv = pixel_grid(camera.width, camera.height)
     if isinstance(camera, PinholeCamera):
-        directions = camera.lift(uv, np.ones(uv.shape[:2]))  # z = 1, so t is the depth
-        origins = np.zeros_like(directions)
-        t, inst, normal = geometry.cast(origins, directions)
+        t, inst, normal = geometry.cast_rays(pixel_rays(camera)["cast"])  # z = 1, so t is the depth
         depth = t
     else:
+        uv = pixel_grid(camera.width, camera.height)
         origins, directions = camera.rays(uv)
         origins[..., 2] = -10.0  # start well above anything
         t, inst, normal = geometry.cast(origins, directions)
@@ -126,13 +185,14 @@ def stereo_visible(
     left = config.left
     hit = np.isfinite(gt.depth)
     z = np.where(hit, gt.depth, 1.0).astype(np.float64)
-    X = left.lift(pixel_grid(left.width, left.height), z)
+    X = lift_pixels(left, z)
     o_r = config.right_origin
     rel = X - o_r
     u_r = config.right.fx * rel[..., 0] / rel[..., 2] + config.right_cx
     in_right = hit & (u_r >= -0.5) & (u_r < left.width - 0.5)
     dist = np.linalg.norm(rel, axis=-1)
-    t, _, _ = geometry.cast(np.broadcast_to(o_r, rel.shape), rel / dist[..., None])
+    rel /= dist[..., None]  # the unit directions from the right camera
+    t, _, _ = geometry.cast(o_r, rel)
     unshadowed = hit & (np.abs(t - dist) < config.shadow_tolerance_m)
     return in_right, unshadowed
 
@@ -144,9 +204,7 @@ def simulate_stereo(
     left = config.left
     hit = np.isfinite(gt.depth)
     in_right, unshadowed = stereo_visible(geometry, config, gt)
-    uv = pixel_grid(left.width, left.height)
-    rays = left.lift(uv, np.ones(uv.shape[:2]))
-    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    rays = pixel_rays(left)["unit"]
     cos_view = np.abs(np.sum(rays * gt.normal, axis=-1))
     not_grazing = cos_view > np.cos(np.deg2rad(config.grazing_limit_deg))
     holes = _random_holes(left.height, left.width, config, rng)
@@ -158,7 +216,7 @@ def simulate_stereo(
     disparity = np.round(disparity / config.disparity_step_px) * config.disparity_step_px
     z = np.where(valid, fb / disparity, 0.0).astype(np.float32)
     # 1/32 mm steps (far below the noise) keep the point-map TIFF compressible
-    points = (np.round(left.lift(uv, z) * 32000.0) / 32000.0).astype(np.float32)
+    points = (np.round(lift_pixels(left, z) * 32000.0) / 32000.0).astype(np.float32)
     points[~valid] = np.nan
     z = np.where(valid, points[..., 2], 0.0).astype(np.float32)
     reasons = {
