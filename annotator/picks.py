@@ -66,6 +66,9 @@ class PickImportError(BinpickError):
 
     def __init__(self, name: str, errors: list[PickLogError]) -> None:
         self.errors = errors
+        if len(errors) == 1:  # one line
+            super().__init__(f"{errors[0]} (nothing imported; --skip-bad imports the good lines)")
+            return
         lines = "\n".join(f"  {e}" for e in errors)
         super().__init__(
             f"{name}: {len(errors)} bad line(s), nothing imported (--skip-bad imports the good ones):\n{lines}"
@@ -156,6 +159,7 @@ class PickLogImporter:
         self, store: LabelStore, reader: SceneReader, sampler: Sampler, gripper: Gripper, match: MatchConfig
     ) -> None:
         self.store, self.reader, self.sampler, self.gripper, self.match = store, reader, sampler, gripper, match
+        self._keys: dict[tuple[str, Path], str] = {}
 
     def run(self, log: Path | str, skip_bad: bool = False) -> PickImport:
         """Import ``log``; raises :class:`PickImportError` for bad lines unless ``skip_bad``
@@ -192,18 +196,18 @@ class PickLogImporter:
 
     def batch(
         self,
-        lines: list[tuple[int, PickRecord]],
+        lines: list[tuple[int, str, PickRecord]],
         scenes: dict[str, _SceneWork | str],
         log: Path,
         bad: list[PickLogError],
         tally: _Tally,
     ) -> PickBatch:
-        """Good lines of known scenes resolved, grouped by scene: what to write for them (the
+        """Good lines (number, scene key, record) of known scenes resolved, grouped by scene: what to write for them (the
         scenes and sampled candidates of new scenes on their first good line, candidates made from
         poses once per import)."""
         by_scene: dict[str, list[tuple[int, PickRecord]]] = {}
-        for number, record in lines:
-            by_scene.setdefault(self.scene_key(record, log), []).append((number, record))
+        for number, key, record in lines:
+            by_scene.setdefault(key, []).append((number, record))
         rows, sampled, made = [], [], []
         picks: list[tuple[int, NewPick]] = []
         for key, group in by_scene.items():
@@ -225,10 +229,14 @@ class PickLogImporter:
         picks.sort(key=lambda p: p[0])
         return PickBatch(rows, sampled, made, [p for _, p in picks])
 
-    @staticmethod
-    def scene_key(record: PickRecord, log: Path) -> str:
-        path = record.scene_path(log)
-        return record.scene if path is None else str(path.absolute())
+    def scene_key(self, record: PickRecord, log: Path) -> str:
+        """The scene a line names: its content hash, or its file's absolute path (remembered per
+        ``scene`` text: one entry per scene of the log)."""
+        key = self._keys.get((record.scene, log))
+        if key is None:
+            path = record.scene_path(log)
+            key = self._keys[record.scene, log] = record.scene if path is None else str(path.absolute())
+        return key
 
     def _resolve_scene(self, record: PickRecord, log: Path) -> _SceneWork | str:
         """The scene of a line, read (and sampled when new); a string says why it cannot be."""
@@ -372,7 +380,7 @@ class _SecondPass:
                 work.written, work.made = False, set()
         self.fh.seek(0)
         digest = hashlib.sha256()
-        pending: list[tuple[int, PickRecord]] = []
+        pending: list[tuple[int, str, PickRecord]] = []
         for number, line in enumerate(read_lines(self.fh, name, end=self.scan.end, digest=digest), start=1):
             try:
                 record = parse_line(line, number, name)
@@ -380,13 +388,14 @@ class _SecondPass:
                 continue  # named by the first pass
             if record is None:
                 continue
-            work = self.scenes.get(importer.scene_key(record, self.log))
+            key = importer.scene_key(record, self.log)
+            work = self.scenes.get(key)
             if work is None:
                 raise PickLogRefused(f"{name}: changed while it was imported (a new scene on line {number}); retry")
             if isinstance(work, str):
                 self.bad.append(PickLogError(name, number, "scene", work))
                 continue
-            pending.append((number, record))
+            pending.append((number, key, record))
             if len(pending) >= BATCH_LINES:
                 yield importer.batch(pending, self.scenes, self.log, self.bad, self.tally)
                 pending = []

@@ -214,8 +214,8 @@ def _pose(value: Any, key: str) -> np.ndarray:
     if np.abs(T[3] - _LAST_ROW).max() > 1e-9:
         raise _Bad(key, f"last row must be 0 0 0 1, got {T[3].tolist()}")
     R = T[:3, :3]
-    # orthonormal, and right-handed: the third column is the cross product of the first two
-    if np.abs(R.T @ R - _EYE3).max() > 1e-4 or float(np.cross(R[:, 0], R[:, 1]) @ R[:, 2]) <= 0:
+    # orthonormal, and right-handed: the third column is the cross product of the first two (det +1)
+    if np.abs(R.T @ R - _EYE3).max() > 1e-4 or float(np.linalg.det(R)) <= 0:
         raise _Bad(key, "the rotation part is not a rotation (orthonormal, determinant +1)")
     if np.abs(T[:3, 3]).max() > 100.0:
         raise _Bad(key, f"translation {T[:3, 3].tolist()} is over 100 m (millimetres instead of metres?)")
@@ -375,10 +375,14 @@ def _decode(line: str | bytes | None, number: int) -> str:
 
 
 class _OutOfRange:
-    """A number a line holds that no float64 / int64 holds (its JSON text kept for the message)."""
+    """A number a line holds that no float64 / int64 holds (its JSON text kept for the message);
+    ``made`` counts them, so a line is searched for one only when its decoding made one."""
+
+    made = 0
 
     def __init__(self, text: str, problem: str) -> None:
         self.text, self.problem = text, problem
+        _OutOfRange.made += 1
 
 
 def _int(text: str) -> int | _OutOfRange:
@@ -428,13 +432,14 @@ def _parse_line(line: str | bytes | None, number: int) -> PickRecord | None:
     text = _decode(line, number)
     if not text.strip():
         return None
+    made = _OutOfRange.made
     try:
-        decoded = json.loads(text, parse_constant=_reject_constant, parse_int=_int, parse_float=_float)
+        decoded = _DECODER.decode(text)
     except json.JSONDecodeError as error:
         raise _Bad(None, f"not valid JSON ({error.msg} at column {error.colno})") from None
     except RecursionError:
         raise _Bad(None, "not valid JSON (nested too deeply)") from None
-    found = _first_out_of_range(decoded)
+    found = _first_out_of_range(decoded) if _OutOfRange.made != made else None
     if found is not None:  # a number overwritten by a repeated key is not kept, and not found here
         raise _Bad(found[0], found[1].problem)
     return parse_record(decoded)
@@ -442,6 +447,9 @@ def _parse_line(line: str | bytes | None, number: int) -> PickRecord | None:
 
 def _reject_constant(name: str) -> Any:
     raise _Bad(None, f"not valid JSON ({name} is not a JSON number)")
+
+
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant, parse_int=_int, parse_float=_float)
 
 
 def check_lines(
