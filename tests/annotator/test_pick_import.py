@@ -236,3 +236,50 @@ def test_retrain_and_report_take_the_robots_labels_with_source_robot(tmp_path, s
     robot = training_labels(store, LabelRule(sources=("robot",)))
     assert dict(zip(robot.ids.tolist(), robot.label.tolist(), strict=True)) == {ids[0]: 1, ids[1]: 0}
     assert set(robot.operators.tolist()) == {"robot"}
+
+
+def test_a_bad_line_after_batches_already_written_rolls_the_whole_log_back(tmp_path, scene_file, store, monkeypatch):
+    import annotator.picks
+
+    monkeypatch.setattr(annotator.picks, "BATCH_LINES", 2)  # lines 1-4 are written in two batches first
+    c = sampled(scene_file)
+    lines: list[object] = [candidate_line(int(c.ids[k]), i=k) for k in range(4)]
+    lines.append(candidate_line(int(c.ids[0]) ^ 1, i=5))  # not a candidate: found in the last batch
+    with pytest.raises(PickImportError, match=r":5: candidate_id: .* is not a candidate"):
+        importer(store).run(write_log(tmp_path / "p.jsonl", lines))
+    assert store.pick_attempts() == [] and store.scenes() == [] and store.events() == []
+    assert store.stats()["candidates"] == 0
+
+
+def test_a_log_changed_between_the_two_passes_is_refused_and_nothing_written(tmp_path, scene_file, store):
+    from store.picklog import PickLogRefused
+
+    c = sampled(scene_file)
+    log = write_log(tmp_path / "p.jsonl", [candidate_line(int(c.ids[0]), "failure", i=1)])
+    base = make_reader()
+
+    def reader(path, *capture):  # the robot rewrites the log while its scenes are read
+        log.write_text(log.read_text().replace('"failure"', '"success"'))
+        return base(path, *capture)
+
+    with pytest.raises(PickLogRefused, match="changed while it was imported"):
+        importer(store, reader).run(log)
+    assert store.pick_attempts() == [] and store.scenes() == []
+
+
+def test_a_retried_transaction_reads_the_second_pass_again_from_the_start(tmp_path, scene_file, store, monkeypatch):
+    c = sampled(scene_file)
+    T = four_dof_poses(c.center_m[:1].astype(np.float64), c.closing_m[:1])[0]
+    T[:3, 3] -= T[:3, 2] * 0.012  # no candidate there: one is made
+    log = write_log(tmp_path / "p.jsonl", [candidate_line(int(c.ids[0]), i=1), pose_line(T, 0.03, i=2)])
+    original = LabelStore.import_picks
+
+    def busy_once(self, batches):  # as connection.write does when a transaction meets a busy database
+        for _ in batches():
+            pass
+        return original(self, batches)
+
+    monkeypatch.setattr(LabelStore, "import_picks", busy_once)
+    result = importer(store).run(log)
+    assert (result.imported, result.created, result.scenes_added, result.skipped) == (2, 1, 1, [])
+    assert len(store.pick_attempts()) == 2 and len(store.scenes()) == 1
