@@ -17,6 +17,7 @@ from annotator.queue import ANY, LABEL_FILTERS, ORDERS
 from annotator.session import SKIP_LABELLED_BY
 from viewer import markup
 from viewer.candidate_overlay import LABEL_NAMES
+from viewer.keyboard import keyboard_html
 from viewer.model_tab import ModelTab
 from viewer.report_tab import ReportTab
 from viewer.state import CLOUD_COLORS, COLOR_BY
@@ -48,12 +49,19 @@ class Panel:
         gui, keys = view.client.gui, view.app.config.hotkeys
         self.gui = gui
         self._register_hotkeys(keys)
+        gui.add_html(keyboard_html(keys))  # Enter / Escape give the keys back (viewer.keyboard)
         tabs = gui.add_tab_group()
         if view.app.config.picks_first:  # serve --picks: the first tab is the one shown
             self._add_picks_tab(tabs)
         with tabs.add_tab("Label"):
-            self.operator = gui.add_text("Operator", initial_value=view.state.operator)
-            self.operator.on_update(lambda e: view.set_operator(e.target.value))
+            with gui.add_form(None) as operator_form:  # Enter in the field submits it
+                self.operator = gui.add_text(
+                    "Operator", initial_value=view.state.operator, hint="your name; Enter or 'Use name' to label as it"
+                )
+                gui.add_button("Use name").on_click(lambda _e: view.set_operator(self.operator.value))
+            operator_form.on_submit(lambda _e: view.set_operator(self.operator.value))
+            self.operator.on_update(lambda _e: self.show_operator())
+            self.operator_status = gui.add_markdown("")
             self.progress = gui.add_progress_bar(0.0)
             self.summary = gui.add_markdown("")
             buttons = gui.add_button_group(
@@ -205,6 +213,16 @@ class Panel:
             text = f"*{stray:,} points of stray depth shown*"
         self.stray_count.content = text
 
+    def show_operator(self) -> None:
+        """Under the Operator field: the name labels are written under, and a typed name not in use yet."""
+        committed = self.view.session.operator
+        typed = self.operator.value.strip()
+        line = f"labelling as **{markup.text(committed)}**" if committed else "⚠ **no operator: labels are refused**"
+        if typed != committed:
+            line += f"  \n*typed {markup.text(typed) if typed else 'nothing'}: Enter or* Use name *to label as it*"
+        if self.operator_status.content != line:
+            self.operator_status.content = line
+
     def show_crop(self, image: np.ndarray) -> None:
         self.crop.image = image
 
@@ -214,6 +232,7 @@ class Panel:
         p = view.app.progress(view.session)
         self.progress.value = min(100.0, 100.0 * p.total_labelled / max(p.target, 1))
         prompt = "" if view.session.operator else "⚠ **Enter your name in *Operator* to label.**  \n"
+        self.show_operator()
         self.summary.content = prompt + markup.headline(p, view.session.operator, s.scene_index)
         self.scene_table.content = markup.scenes_table(p, s.scene_index)
         self.operators_table.content = markup.operators_table(p)

@@ -8,6 +8,7 @@ from annotator.catalog import SceneEntry
 from bench.fake_browser import wait_for_views
 from tests.annotator.synthetic import box_scene
 from tests.viewer.recording_browser import RecordingBrowser, markup_strings, text_strings
+from viewer.keyboard import keyboard_html
 
 SCENE = '<iframe srcdoc="<script>parent.x=1</script>">.tif'
 OPERATOR = "<img src=x onerror=alert(1)>"
@@ -36,7 +37,8 @@ def test_html_in_scene_and_operator_names_is_sent_as_text(make_served):
     view.refresh_labels()
     _wait_for(lambda: any("&lt;img" in s for s in markup_strings(browser.snapshot())))
     messages = browser.snapshot()
-    markup = markup_strings(messages)
+    own = keyboard_html(served.app.config.hotkeys)  # the app's own page script (viewer.keyboard), no name in it
+    markup = [s for s in markup_strings(messages) if s != own]
     assert markup, "no markdown reached the page"
     for s in markup:
         assert "<iframe" not in s and "<script" not in s and "<img" not in s, s
