@@ -108,7 +108,7 @@ def companions(database: Path) -> list[Path]:
     return paths
 
 
-def scene_inputs(paths: Iterable[Path], search: bool = False) -> list[Path]:
+def scene_inputs(paths: Iterable[Path], search: bool = False) -> list[Path | tuple[Path, str]]:
     """What reading the scenes ``paths`` may open: each path, the sidecars beside a scene file
     (existing files named ``<stem>.*`` or ``<stem>_*``, and the folder's ``intrinsics.*`` /
     ``camera_info.*`` / ``camera.*``), every file of an Ensenso file-camera folder.
@@ -123,16 +123,20 @@ def scene_inputs(paths: Iterable[Path], search: bool = False) -> list[Path]:
                 scenes += find_scenes(path)
         else:
             scenes.append(path)
-    found = list(scenes)
-    stems_by_folder: dict[Path, set[str]] = {}
+    found: list[Path | tuple[Path, str]] = list(scenes)
+    by_folder: dict[Path, dict[str, Path]] = {}
     for scene in scenes:
+        read_with = f"a file read with the scene {scene}"
         if scene.is_dir():
-            found += _files_in(scene)
+            found += [(p, read_with) for p in _files_in(scene)]
         elif scene.suffix.lower() in SCENE_EXTENSIONS:
-            stems_by_folder.setdefault(scene.parent, set()).add(scene.stem)
-            found += [p for p in sidecar.candidates(scene) if p.exists()]
-    for folder, stems in stems_by_folder.items():
-        found += [folder / name for name in _names_in(folder) if _stem_of(name, stems)]
+            by_folder.setdefault(scene.parent, {})[scene.stem] = scene
+            found += [(p, read_with) for p in sidecar.candidates(scene) if p.exists()]
+    for folder, stems in by_folder.items():
+        for name in _names_in(folder):
+            stem = _stem_of(name, stems)
+            if stem is not None:
+                found.append((folder / name, f"named after the scene {stems[stem]} (one of its files)"))
     return found
 
 
@@ -150,19 +154,27 @@ def _names_in(folder: Path) -> list[str]:
         return []
 
 
-def _stem_of(name: str, stems: set[str]) -> bool:
-    """Whether ``name`` is ``<stem>.<...>`` or ``<stem>_<...>`` for one of ``stems``."""
-    return any(ch in "._" and name[:i] in stems for i, ch in enumerate(name))
+def _stem_of(name: str, stems: dict[str, Path]) -> str | None:
+    """The one of ``stems`` that ``name`` is ``<stem>.<...>`` or ``<stem>_<...>`` of, or None."""
+    return next((name[:i] for i, ch in enumerate(name) if ch in "._" and name[:i] in stems), None)
 
 
 def check_outputs(
-    outputs: Sequence[Output | None], inputs: Iterable[Path | None] = (), databases: Iterable[Path | None] = ()
+    outputs: Sequence[Output | None],
+    inputs: Iterable[Path | tuple[Path, str] | None] = (),
+    databases: Iterable[Path | None] = (),
 ) -> None:
-    """Refuse (:class:`OutputError`, one line) every output the module docstring lists; ``None``
-    entries (flags not given) and ``-`` (standard output) are skipped. Reads nothing but the
+    """Refuse (:class:`OutputError`, one line) every output the module docstring lists.
+
+    inputs: paths, or (path, what it is) as :func:`scene_inputs` gives them. ``None`` entries
+    (flags not given) and ``-`` (standard input / output) are skipped. Reads nothing but the
     outputs' places and the first bytes of an existing output file."""
     given = [o for o in outputs if o is not None and str(o.path) != "-"]
-    protected: list[tuple[Path, str]] = [(Path(p), "the input") for p in inputs if p is not None and str(p) != "-"]
+    protected: list[tuple[Path, str]] = []
+    for entry in inputs:
+        path, what = entry if isinstance(entry, tuple) else (entry, "the input")
+        if path is not None and str(path) != "-":
+            protected.append((Path(path), what))
     for database in (Path(d) for d in databases if d is not None):
         protected.append((database, "the database"))
         protected += [(c, f"the database's {c.name[len(database.name) :]} file") for c in companions(database)]
@@ -172,7 +184,7 @@ def check_outputs(
         for written in output.written():
             for path, what in protected:
                 if _same_file(written, path):
-                    shown = what if path == written else f"{what} {path}"
+                    shown = what if path == written or what[:4] != "the " else f"{what} {path}"
                     raise OutputError(
                         f"{output.flag}: {output.path} is {shown}; binpick never writes over what it reads"
                     )

@@ -84,7 +84,7 @@ def test_a_preview_onto_a_sidecar_of_the_scene_is_refused(scene, capsys):
     left = scene.with_name("channel-00000_left.png")
     before = left.read_bytes()
     for command in ("sample", "inspect"):
-        assert "is the input" in refused(capsys, command, scene, "--preview", left)
+        assert f"the scene {scene}" in refused(capsys, command, scene, "--preview", left)
     assert left.read_bytes() == before
 
 
