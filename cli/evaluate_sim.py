@@ -135,7 +135,8 @@ def main(argv: list[str]) -> int:
     run = args.run
     if run.pick_log is not None and run.pick_log.suffix != ".jsonl":
         raise ConfigError(f"--pick-log: {run.pick_log}: expected a .jsonl file")
-    check_outputs(outputs(run), inputs=[args.model, args.gripper, *map(Path, args.experiment.parts)])
+    meshes = [Path(part) for part in args.experiment.parts if Path(part).suffix.lower() in (".stl", ".obj", ".ply")]
+    check_outputs(outputs(run), inputs=[args.model, args.gripper, *meshes])
     config = dataclasses.replace(args.experiment, ceilings=not run.no_ceilings)
     if args.gripper is not None:  # after the flags are checked: loading the model takes seconds
         gripper = Gripper.load(args.gripper)
