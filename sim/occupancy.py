@@ -79,20 +79,29 @@ class ObjectGrid:
     def hits_t(self, points_t: np.ndarray) -> np.ndarray:
         """Like :meth:`hits` for points stored as (..., 3, M) (coordinates on axis -2) -> (..., M)."""
         index, inside = _flat_index(points_t, self.origin, self.voxel_m, self.occupied.shape)
-        return inside & np.take(self.occupied.reshape(-1), index)
+        return inside & np.take(self.occupied.reshape(-1), index, mode="clip")
 
 
 def _flat_index(
     points_t: np.ndarray, origin: np.ndarray, voxel_m: float, shape: tuple[int, ...]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Points (..., 3, M) -> (flat voxel index (..., M), inside the grid (..., M))."""
+    """Points (..., 3, M) -> (flat voxel index (..., M), inside the grid (..., M)).
+
+    The voxel coordinates are rounded in float32 (the points' own precision) and tested against the
+    grid there: an integral float compares as its integer does, NaN and infinities fall outside.
+    Outside the grid the index is some voxel's (look it up with ``mode="clip"``, then mask)."""
     inv = np.float32(1.0 / voxel_m)
-    index = np.zeros(points_t.shape[:-2] + points_t.shape[-1:], np.int64)
+    index = np.zeros(points_t.shape[:-2] + points_t.shape[-1:], np.intp)
     inside = np.ones(index.shape, bool)
     for axis in range(3):  # three coordinates
-        i = np.rint((points_t[..., axis, :] - np.float32(origin[axis])) * inv).astype(np.int64)
-        inside &= (i >= 0) & (i < shape[axis])
-        index = index * shape[axis] + np.clip(i, 0, shape[axis] - 1)
+        f = points_t[..., axis, :] - np.float32(origin[axis])
+        f *= inv
+        np.rint(f, out=f)
+        inside &= f >= 0
+        inside &= f < shape[axis]
+        np.clip(f, 0, shape[axis] - 1, out=f)
+        index *= shape[axis]
+        index += f.astype(np.intp)
     return index, inside
 
 
@@ -161,7 +170,7 @@ class HeapGrid:
     def lookup_t(self, points_t: np.ndarray) -> np.ndarray:
         """Like :meth:`lookup` for points stored as (..., 3, M) -> (..., M) int8."""
         index, inside = _flat_index(points_t, self.origin, self.voxel_m, self.labels.shape)
-        out = np.where(inside, np.take(self.labels.reshape(-1), index), np.int8(FREE))
+        out = np.where(inside, np.take(self.labels.reshape(-1), index, mode="clip"), np.int8(FREE))
         return np.where(points_t[..., 2, :] < self.table_z, np.int8(BIN_VOXEL), out)
 
 
