@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import math
 import signal
-import stat
 import sys
 import threading
 import time
@@ -42,10 +41,9 @@ from model.gripper import Gripper
 from model.grippers import default_gripper_file
 from model.guards import GuardConfig
 from store.db.connection import OPERATOR_PATIENCE, WritePatience
-from store.errors import ConfigError, NotFoundError
+from store.errors import BinpickError, ConfigError, NotFoundError
 from store.operators import check_operator
 from store.outputs import Output, check_outputs, leave_no_database, scene_inputs
-from store.picklog import PickLogError
 from store.read import ReadOptions, capture_names, find_scenes
 from viewer.config import AppConfig
 
@@ -76,7 +74,7 @@ class ServeArgs:
     guide: Path | None = None
     """A markdown file with the labelling rules (what counts as feasible), shown in a Guide tab."""
     allow_origin: list[str] = field(default_factory=list)
-    """More page origins allowed to connect (e.g. http://cell-7:8080 behind a proxy); by default only the printed addresses."""
+    """More page origins allowed to connect, each http(s)://host[:port] with no path (e.g. http://cell-7:8080 behind a proxy); by default only the printed addresses."""
     gripper: Path = DEFAULT_GRIPPER
     """The gripper file (TOML or JSON)."""
     hotkeys: Path | None = None
@@ -218,22 +216,18 @@ def check_flags(args: ServeArgs) -> CheckedFlags:
 
 
 def check_pick_log(path: Path) -> None:
-    """``--picks``: a regular file whose every line is a pick-log line (:func:`store.picklog.read_pick_log`),
-    else a :class:`store.errors.BinpickError` naming it; a FIFO or device is refused unopened."""
-    from store.picklog import read_pick_log
+    """``--picks``: a regular file whose every line is a pick-log line, read as ``binpick picks
+    import`` reads it (:func:`store.picklog.open_pick_log`: a FIFO or device is refused unopened;
+    line by line, nothing kept), else a :class:`store.errors.BinpickError` naming it."""
+    from store.picklog import open_pick_log, parse_line, read_lines
 
     try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise NotFoundError(f"--picks {path}: no such file") from None
-    except OSError as error:
-        raise ConfigError(f"--picks {path}: cannot read it ({error.strerror or error})") from None
-    if not stat.S_ISREG(mode):
-        what = "a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "not a regular file"
-        raise ConfigError(f"--picks {path}: is {what}; a pick log is a regular JSON Lines file")
-    try:
-        read_pick_log(path)
-    except PickLogError as error:
+        with open_pick_log(path) as fh:
+            for number, line in enumerate(read_lines(fh, str(path)), start=1):
+                parse_line(line, number, str(path))
+    except NotFoundError as error:
+        raise NotFoundError(f"--picks {error}") from None
+    except BinpickError as error:  # a bad line (FILE:LINE: field: problem), or the log refused whole
         raise ConfigError(f"--picks {error}") from None
 
 

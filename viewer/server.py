@@ -214,7 +214,7 @@ class _HandshakeLog(logging.Filter):
         error = record.exc_info[1] if record.exc_info else None
         server = getattr(getattr(record, "websocket", None), "server", None)  # the connection's Server
         guard = self.guards.get(server) if server is not None else None
-        if guard is None or not isinstance(error, InvalidMessage):
+        if guard is None or error is None or not isinstance(error, InvalidMessage):
             return True
         guard.not_http(error)
         return False

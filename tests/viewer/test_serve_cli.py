@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from cli.main import main as binpick
@@ -89,14 +95,17 @@ def test_a_busy_port_is_an_error_naming_it(tmp_path, capsys):
 
     scene = tmp_path / "b.tiff"
     write_point_map_tiff(scene, box_scene(0))
+    before = _tree(tmp_path)
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        args = ["serve", str(scene), "--db", str(tmp_path / "x.db"), "--no-model", "--port", str(port)]
+        args = ["serve", str(scene), "--db", str(tmp_path / "var" / "x.db"), "--no-model", "--port", str(port)]
         assert binpick(args) == 2
     err = capsys.readouterr().err
     assert f"--port {port}: already in use" in err and "Traceback" not in err
+    assert err.count("\n") == 1  # the refusal alone: no guard report of the first scene before it
+    assert _tree(tmp_path) == before  # no database, no folder
 
 
 def test_every_capture_of_a_multi_capture_archive_is_a_scene(tmp_path):
@@ -139,3 +148,150 @@ def test_serve_parses_the_app_config_itself_with_the_same_flags():
     for flag in ("--picks-first", "--write-patience", "--hotkeys.feasible", "--feasible"):
         with pytest.raises(SystemExit):
             tyro.cli(ServeArgs, args=[flag, "1"])
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def busy_port():
+    """A port something listens on: a serve that gets past its flag checks stops there (exit 2)."""
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        yield busy.getsockname()[1]
+
+
+def _tree(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        '{"scene": "b.tiff"',  # not JSON
+        '{"scene": "b.tiff", "outcome": "success"}',  # no grasp
+        '{"scene": "b.tiff", "candidate_id": "0123456789abcdef", "outcome": "success"}',  # not a candidate of it
+    ],
+)
+def test_a_refused_pick_log_leaves_no_database_or_folder_and_is_the_only_line(tmp_path, capsys, line):
+    write_point_map_tiff(tmp_path / "b.tiff", box_scene(0))
+    log = tmp_path / "bad.jsonl"
+    log.write_text(line + "\n")
+    before = _tree(tmp_path)
+    assert binpick(["serve", "--picks", str(log), "--db", str(tmp_path / "new" / "dirs" / "x.db"), "--no-model"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"binpick serve: error: --picks {log}:1: ") and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    assert _tree(tmp_path) == before
+
+
+def test_a_fifo_as_pick_log_is_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "picks.jsonl"
+    os.mkfifo(fifo)
+    command = [sys.executable, "-m", "cli.main", "serve", "--picks", str(fifo), "--db", str(tmp_path / "x.db")]
+    run = subprocess.run([*command, "--no-model"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2
+    assert _tree(tmp_path) == ["picks.jsonl"]  # no database made before the log was looked at
+    assert run.stderr.startswith(f"binpick serve: error: --picks {fifo}: ") and run.stderr.count("\n") == 1
+    assert "FIFO" in run.stderr
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        "not a url",
+        "cell-7:8080",
+        "ftp://cell-7",
+        "http://cell-7:8080/app",
+        "http://cell-7?x=1",
+        "http://ana@cell-7",
+        "http://cell-7:0",
+        "http://cell-7:99999",
+        "http://999.0.0.1",
+        "http://",
+    ],
+)
+def test_an_allow_origin_that_is_not_an_origin_is_refused_naming_it(tmp_path, capsys, busy_port, value):
+    scene = tmp_path / "b.tiff"
+    write_point_map_tiff(scene, box_scene(0))
+    before = _tree(tmp_path)
+    args = ["serve", str(scene), "--db", str(tmp_path / "x.db"), "--no-model", "--port", str(busy_port)]
+    assert binpick([*args, "--allow-origin", "http://cell-7:8080", value]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"binpick serve: error: --allow-origin '{value}': ") and err.count("\n") == 1, err
+    assert _tree(tmp_path) == before
+
+
+@pytest.mark.parametrize(("flags", "message"), [(["--target", "0"], "--target 0"), (["--target", "-5"], "--target -5")])
+def test_flags_refused_before_the_port_is_tried(tmp_path, capsys, busy_port, flags, message):
+    scene = tmp_path / "b.tiff"
+    write_point_map_tiff(scene, box_scene(0))
+    args = ["serve", str(scene), "--db", str(tmp_path / "x.db"), "--no-model", "--port", str(busy_port)]
+    assert binpick([*args, *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"binpick serve: error: {message}: ") and err.count("\n") == 1, err
+
+
+def _status_line(port: int, request: bytes) -> bytes:
+    """The status line a handcrafted request is answered with (b"" when the server closes without one)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=30) as conn:
+        conn.sendall(request)
+        reply = b""
+        while b"\r\n" not in reply:
+            chunk = conn.recv(4096)
+            if not chunk:
+                break
+            reply += chunk
+    return reply.split(b"\r\n", 1)[0]
+
+
+def _upgrade(port: int, *extra: str) -> bytes:
+    """A websocket upgrade request with viser's subprotocol, and ``extra`` header lines."""
+    import viser
+
+    lines = [
+        "GET / HTTP/1.1",
+        f"Host: 127.0.0.1:{port}",
+        "Upgrade: websocket",
+        "Connection: Upgrade",
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
+        "Sec-WebSocket-Version: 13",
+        f"Sec-WebSocket-Protocol: viser-v{viser.__version__}",
+        *extra,
+    ]
+    return ("\r\n".join(lines) + "\r\n\r\n").encode()
+
+
+def test_malformed_handshakes_get_400_and_one_line_each_and_serving_goes_on(tmp_path):
+    import viser
+    from websockets.sync.client import connect
+
+    from bench.browser import serve_subprocess
+
+    scene = tmp_path / "b.tiff"
+    write_point_map_tiff(scene, box_scene(0))
+    with serve_subprocess([str(scene), "--db", str(tmp_path / "x.db"), "--no-model"]) as served:
+        port, own = int(served.url.rsplit(":", 1)[1]), served.url
+        bad = b"HTTP/1.1 400 Bad Request"
+        assert _status_line(port, _upgrade(port, f"Origin: {own}", f"Origin: {own}")) == bad
+        assert _status_line(port, _upgrade(port, "Origin: not a url")) == bad
+        assert _status_line(port, _upgrade(port, f"Origin: {own}", f"Host: 127.0.0.1:{port}")) == bad
+        assert (
+            _status_line(port, _upgrade(port, f"Origin: {own}", "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==")) == bad
+        )
+        assert _status_line(port, b"HELLO\x1b[31m\r\n\r\n") == b""  # not HTTP: closed unanswered
+        socket.create_connection(("127.0.0.1", port), timeout=30).close()  # a preconnect: nothing to say
+        assert _status_line(port, _upgrade(port, f"Origin: {own}")) == b"HTTP/1.1 101 Switching Protocols"
+        subprotocols = [f"viser-v{viser.__version__}"]
+        with connect(f"ws://127.0.0.1:{port}", origin=own, subprotocols=subprotocols, open_timeout=30) as ws:
+            assert ws.recv(timeout=30)  # still serving: viser sends the scene state
+    assert served.process.stdout is not None
+    output = [*served.output, *served.process.stdout.read().splitlines()]
+    refused = [line for line in output if line.startswith("binpick serve: refused ")]
+    assert "Traceback" not in "\n".join(output)
+    assert len(refused) == 5, refused
+    assert "with 2 Origin headers (one expected): answered 400" in refused[0]
+    assert "an Origin that is not an origin ('not a url'" in refused[1]
+    assert "2 Host headers" in refused[2] and "2 Sec-WebSocket-Key headers" in refused[3]
+    assert refused[4].startswith("binpick serve: refused a request that is not valid HTTP (") and "\\x1b" in refused[4]

@@ -83,3 +83,90 @@ def test_printed_addresses():
     wildcard = printed_addresses("0.0.0.0", 80)
     assert "http://0.0.0.0:80" not in wildcard and "http://127.0.0.1:80" in wildcard
     assert printed_addresses("10.1.2.3", 80) == ["http://10.1.2.3:80"]
+
+
+def test_allowed_origins_are_compared_as_browsers_send_them():
+    """Scheme and host in any case, the default port and a trailing / written or not: one origin."""
+    served = start_server("127.0.0.1", 0, allow_origins=["HTTP://Cell-7.Example:80/"], on_refused=None)
+    try:
+        ws = _open(served.port, "http://cell-7.example")
+        assert ws.recv(timeout=10)
+        ws.close()
+    finally:
+        served.server.stop()
+
+
+def test_an_allow_origin_that_is_not_an_origin_is_refused_before_serving():
+    with pytest.raises(ConfigError, match="--allow-origin 'http://cell-7/app': an origin has no path"):
+        start_server("127.0.0.1", 0, allow_origins=["http://cell-7/app"])
+
+
+@pytest.mark.parametrize(
+    ("headers", "problem"),
+    [
+        (["Origin: {own}", "Origin: {own}"], "2 Origin headers (one expected)"),
+        (["Origin: http://evil.example", "Origin: {own}"], "2 Origin headers (one expected)"),
+        (["Origin: {own}", "Host: 127.0.0.1"], "2 Host headers (one expected)"),
+        (["Upgrade: websocket"], "2 Upgrade headers (one expected)"),
+        (["Sec-WebSocket-Version: 13"], "2 Sec-WebSocket-Version headers (one expected)"),
+        (["Origin: http://cell-7.example:9000/path"], "an Origin that is not an origin ("),
+        (["Origin: javascript:alert(1)"], "an Origin that is not an origin ("),
+    ],
+)
+def test_a_malformed_handshake_is_answered_400_and_reported_once(headers, problem):
+    malformed: list[str] = []
+    served = start_server("127.0.0.1", 0, on_refused=None, on_malformed=malformed.append)
+    try:
+        own = served.addresses[0]
+        request = _upgrade(served.port, *(h.format(own=own) for h in headers))
+        assert _status_line(served.port, request) == b"HTTP/1.1 400 Bad Request"
+        assert len(malformed) == 1 and problem in malformed[0] and malformed[0].endswith("answered 400")
+        assert served.server.get_clients() == {}
+        ws = _open(served.port, own)  # and the server goes on serving
+        assert ws.recv(timeout=10)
+        ws.close()
+    finally:
+        served.server.stop()
+
+
+def test_a_request_that_is_not_http_is_one_line_and_a_bare_connection_none():
+    malformed: list[str] = []
+    served = start_server("127.0.0.1", 0, on_refused=None, on_malformed=malformed.append)
+    try:
+        socket.create_connection(("127.0.0.1", served.port), timeout=10).close()
+        assert _status_line(served.port, b"HELLO \x1b[2J\r\n\r\n") == b""  # closed unanswered
+        ws = _open(served.port, None)  # by now both connections above are handled
+        ws.close()
+        assert malformed == [
+            "a request that is not valid HTTP (invalid HTTP request line: HELLO \\x1b[2J): connection closed"
+        ]
+    finally:
+        served.server.stop()
+
+
+def _status_line(port: int, request: bytes) -> bytes:
+    """The status line a handcrafted request is answered with (b"" when the server closes without one)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as conn:
+        conn.sendall(request)
+        reply = b""
+        while b"\r\n" not in reply:
+            chunk = conn.recv(4096)
+            if not chunk:
+                break
+            reply += chunk
+    return reply.split(b"\r\n", 1)[0]
+
+
+def _upgrade(port: int, *extra: str) -> bytes:
+    """A websocket upgrade request for viser, with ``extra`` header lines."""
+    lines = [
+        "GET / HTTP/1.1",
+        f"Host: 127.0.0.1:{port}",
+        "Upgrade: websocket",
+        "Connection: Upgrade",
+        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
+        "Sec-WebSocket-Version: 13",
+        f"Sec-WebSocket-Protocol: viser-v{viser.__version__}",
+        *extra,
+    ]
+    return ("\r\n".join(lines) + "\r\n\r\n").encode()
