@@ -2,8 +2,8 @@
 
 A table of the commands that write a file, a folder or a database, each given a set of hostile
 output paths: the command's input itself, a symbolic link and a hard link to it, the database's
-``-wal`` / ``-shm`` / ``-journal``, an existing database, an existing scene, a path under a file,
-and a missing deep folder together with a bad input. Each run must exit with status 2 and one line
+``-wal`` / ``-shm`` / ``-journal``, an existing database, an existing scene, a FIFO, a path under a
+file, and a missing deep folder together with a bad input. Each run must exit with status 2 and one line
 on stderr, and the tree (paths, link targets, modes, bytes) must be as it was before.
 """
 
@@ -94,7 +94,8 @@ COMMANDS: dict[str, Command] = {
         "log.jsonl", ".db", writes_database=True),
 }  # fmt: skip
 
-HOSTILE = ("input", "symlink", "hardlink", "-wal", "-shm", "-journal", "database", "scene", "under a file", "deep+bad")
+HOSTILE = ("input", "symlink", "hardlink", "-wal", "-shm", "-journal", "database", "scene", "fifo", "under a file",
+           "deep+bad")  # fmt: skip
 
 
 def hostile_path(root: Path, command: Command, kind: str) -> Path | None:
@@ -109,6 +110,8 @@ def hostile_path(root: Path, command: Command, kind: str) -> Path | None:
         return None if command.writes_database else root / "other.db"  # updating a database is its job
     if kind == "scene":
         return root / "other.tif"
+    if kind == "fifo":
+        return root / f"fifo{command.suffix}"  # writing to (or reading) it would block
     if kind == "under a file":
         return root / "afile" / f"out{command.suffix}"
     return root / "new" / "a" / "b" / f"out{command.suffix}"
@@ -143,6 +146,8 @@ def root(tmp_path_factory) -> Path:
     (root / "bad.db").write_bytes(b"not a database, not empty")
     (root / "bad.toml").write_text("this is = = not toml\n")
     (root / "afile").write_text("a file, not a folder\n")
+    for suffix in {command.suffix for command in COMMANDS.values()}:
+        os.mkfifo(root / f"fifo{suffix}")
     for name in ("labels.db", "other.db"):
         assert main(["db", "init", "--db", str(root / name)]) == 0
     for command in COMMANDS.values():
@@ -170,6 +175,8 @@ def snapshot(root: Path) -> dict[str, tuple]:
                 tree[key] = ("link", os.readlink(path))
             elif stat.S_ISDIR(info.st_mode):
                 tree[key] = ("folder", stat.S_IMODE(info.st_mode))
+            elif stat.S_ISFIFO(info.st_mode):
+                tree[key] = ("fifo", stat.S_IMODE(info.st_mode))  # never opened: it would block
             else:
                 tree[key] = ("file", stat.S_IMODE(info.st_mode), path.read_bytes())
     return tree
