@@ -179,8 +179,6 @@ def check_outputs(
         protected.append((database, "the database"))
         protected += [(c, f"the database's {c.name[len(database.name) :]} file") for c in companions(database)]
     for index, output in enumerate(given):
-        _check_suffix(output)
-        _check_place(output)
         for written in output.written():
             for path, what in protected:
                 if _same_file(written, path):
@@ -197,6 +195,8 @@ def check_outputs(
         for other in given[:index]:
             if any(_same_file(a, b) for a in output.written() for b in other.written()):
                 raise OutputError(f"{output.flag}: {output.path} is also {other.flag}; give two different paths")
+        _check_suffix(output)
+        _check_place(output)
         _check_existing(output)
 
 

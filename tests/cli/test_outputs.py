@@ -91,7 +91,7 @@ def test_a_preview_onto_a_sidecar_of_the_scene_is_refused(scene, capsys):
 def test_predict_preview_onto_the_scene_is_refused_before_the_model_is_loaded(scene, capsys):
     before = scene.read_bytes()
     err = refused(capsys, "predict", scene, "--preview", scene)
-    assert "--preview" in err and ".png" in err
+    assert "--preview" in err and "is the input" in err
     assert scene.read_bytes() == before
 
 
