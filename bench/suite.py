@@ -26,6 +26,7 @@ SECTIONS: dict[str, str] = {
     "model": "bench.model_loop",
     "app": "bench.app",
     "picks": "bench.picks",
+    "picks-memory": "bench.picks_memory",
 }
 #: sections that run only when named with ``--only`` (long)
 OPTIONAL: dict[str, str] = {"active-learning": "bench.active_learning"}

@@ -20,8 +20,8 @@ class BenchArgs:
     json: bool = False
     """Print one JSON object instead of a table."""
     only: list[str] = field(default_factory=list)
-    """Run only these sections (of: load, matcher, store, sample, cnn, sim, retrain, model, app, picks;
-    and active-learning, which runs only when named here)."""
+    """Run only these sections (of: load, matcher, store, sample, cnn, sim, retrain, model, app, picks,
+    picks-memory; and active-learning, which runs only when named here)."""
     quick: bool = False
     """Fewer repetitions (for smoke tests; the numbers are noisier)."""
 
