@@ -318,6 +318,14 @@ def open_pick_log(path: Path | str) -> IO[bytes]:
     return os.fdopen(fd, "rb")
 
 
+def check_pick_log(path: Path | str) -> None:
+    """Refuse ``path`` as a pick log unless :func:`open_pick_log` would open it (a regular file
+    within :data:`MAX_LOG_BYTES`), reading nothing: for a command that checks its inputs before it
+    creates anything (``serve --picks``, ``picks import``)."""
+    with open_pick_log(path):
+        pass
+
+
 _BREAK = re.compile(rb"\r\n|\r|\n")
 
 

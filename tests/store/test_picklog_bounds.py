@@ -14,7 +14,15 @@ from hypothesis import strategies as st
 
 from store import picklog
 from store.errors import NotFoundError
-from store.picklog import PickLogError, PickLogRefused, open_pick_log, parse_line, read_lines, read_pick_log
+from store.picklog import (
+    PickLogError,
+    PickLogRefused,
+    check_pick_log,
+    open_pick_log,
+    parse_line,
+    read_lines,
+    read_pick_log,
+)
 
 GOOD = {"scene": "a.tif", "candidate_id": "00000000000000ab", "outcome": "success"}
 
@@ -56,8 +64,11 @@ def test_folders_fifos_devices_and_missing_files_are_refused_before_reading(tmp_
     for path, problem in ((tmp_path, "is a folder"), (fifo, "is a FIFO"), (Path("/dev/zero"), "is a device")):
         with pytest.raises(PickLogRefused, match=problem):
             open_pick_log(path)
+        with pytest.raises(PickLogRefused, match=problem):
+            check_pick_log(path)
     with pytest.raises(NotFoundError, match="no such pick log"):
         open_pick_log(tmp_path / "none.jsonl")
+    check_pick_log(Path(__file__))  # a regular file: nothing to say
 
 
 @pytest.mark.parametrize(
