@@ -8,21 +8,30 @@ documented in the README (*Counts*); ``tests/viewer/test_counts.py`` checks that
   candidates against the target;
 - an operator's **labels** are the candidates on which their current label is ``feasible`` or
   ``infeasible``; their **skips** the candidates on which it is ``skip`` (undone labels never count);
-- a candidate is **done** for the queue once anyone has a current label on it, skips included.
+- a candidate is **done** for the queue once anyone has a current label on it, skips included;
+- a session's (a browser tab's) **decisions** are the candidates on which the current label it
+  wrote is still current (a relabel replaces one, an undo removes one), split into labels and
+  skips as above; the label events themselves (relabels and undos included) are only the history.
+
+A scene the app has open is counted from its labels in memory (:class:`annotator.labels.LabelBook`,
+the same definitions); a scene it has not opened, from the database (:class:`StoredCounts`), so
+every scene of the list has its counts from the start.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from annotator.queue import DISPUTED, FEASIBLE, INFEASIBLE, NONE, SKIP
+from store.db.stats import SceneCounts
 
 if TYPE_CHECKING:
-    from annotator.catalog import SceneCatalog
+    from annotator.catalog import SceneCatalog, SceneEntry
     from annotator.labels import LabelBook
     from annotator.session import LabellingSession
 
@@ -31,8 +40,9 @@ DEFAULT_TARGET = 24_000
 
 @dataclass(frozen=True)
 class SceneProgress:
-    """name; labelled: labelled candidates (above); candidates: None until the scene is loaded;
-    done: candidates anyone has a current label on, skips included."""
+    """name; labelled: labelled candidates (above); candidates: None while the scene is neither
+    loaded nor in the database (never sampled); done: candidates anyone has a current label on,
+    skips included."""
 
     name: str
     labelled: int
@@ -49,7 +59,9 @@ class Progress:
     scenes: list[SceneProgress]
     operators: dict[str, int]
     skips: dict[str, int] = field(default_factory=dict)
+    #: this session's decisions (module docstring): labels, skips
     session_labels: int = 0
+    session_skips: int = 0
     rate_per_hour: float = 0.0
     extra: dict[str, int] = field(default_factory=dict)
 
@@ -69,10 +81,52 @@ def labelled_count(codes: np.ndarray) -> int:
     return int(np.isin(codes, (FEASIBLE, INFEASIBLE, DISPUTED)).sum())
 
 
+class StoredCounts:
+    """The database's :class:`store.db.stats.SceneCounts`, found by a catalog entry's file and
+    capture: the counts of the scenes the app has not opened. Read once and again when labels
+    change elsewhere (:meth:`read`); the app's own labels are in scenes it has open."""
+
+    def __init__(self, counts: list[SceneCounts] | None = None) -> None:
+        self.by_scene = {c.scene_id: c for c in counts or []}
+        self._by_file: dict[tuple[str, str | None], list[SceneCounts]] = {}
+        for c in counts or []:
+            self._by_file.setdefault((_resolved(c.path), c.capture), []).append(c)
+        self._by_path: dict[str, list[SceneCounts]] = {}
+        for c in counts or []:
+            self._by_path.setdefault(_resolved(c.path), []).append(c)
+
+    @classmethod
+    def read(cls, book: LabelBook) -> StoredCounts:
+        return cls(book.store.scene_counts())
+
+    def of_entry(self, entry: SceneEntry) -> SceneCounts | None:
+        """The counts of the scene ``entry`` names (its file and capture; a file of one scene when
+        the entry names no capture); None when the database has no such scene (or several)."""
+        if entry.path is None:
+            return None
+        path = _resolved(entry.path)
+        found = self._by_file.get((path, entry.capture))
+        if not found and entry.capture is None:
+            found = self._by_path.get(path)
+        return found[0] if found and len(found) == 1 else None
+
+
+def _resolved(path: Path) -> str:
+    try:
+        return str(Path(path).resolve())
+    except OSError:
+        return str(path)
+
+
 def progress_summary(
-    catalog: SceneCatalog, book: LabelBook, target: int, session: LabellingSession | None = None
+    catalog: SceneCatalog,
+    book: LabelBook,
+    target: int,
+    session: LabellingSession | None = None,
+    stored: StoredCounts | None = None,
 ) -> Progress:
-    """Progress of every scene in the catalog (loaded scenes counted from their current labels)."""
+    """Progress of every scene in the catalog: loaded scenes counted from their current labels,
+    the others from ``stored`` (the database's counts; without it they count nothing)."""
     scenes = []
     operators: Counter[str] = Counter()
     skips: Counter[str] = Counter()
@@ -83,7 +137,14 @@ def progress_summary(
         except KeyError:
             state = None
         if state is None:
-            scenes.append(SceneProgress(name, 0, catalog.sizes.get(i), error=catalog.errors.get(i)))
+            counts = None if stored is None else stored.of_entry(catalog.entries[i])
+            error = catalog.errors.get(i)
+            if counts is None:
+                scenes.append(SceneProgress(name, 0, catalog.sizes.get(i), error=error))
+                continue
+            scenes.append(SceneProgress(name, counts.labelled, counts.candidates, counts.done, error))
+            operators.update(counts.labels)
+            skips.update(counts.skips)
             continue
         scenes.append(
             SceneProgress(name, labelled_count(state.codes), len(state.ids), int((state.codes != NONE).sum()))
@@ -96,6 +157,7 @@ def progress_summary(
         scenes=scenes,
         operators={k: v for k, v in operators.items() if v},
         skips={k: v for k, v in skips.items() if v},
-        session_labels=session.labels_given if session else 0,
+        session_labels=session.decisions().labels if session else 0,
+        session_skips=session.decisions().skips if session else 0,
         rate_per_hour=session.rate_per_hour() if session else 0.0,
     )

@@ -23,6 +23,10 @@ from store.operators import check_operator
 log = logging.getLogger("binpick.session")
 
 RECENT = 10
+#: the labelling rate is shown once this session has this many labels, spread over this long (s):
+#: fewer, or a quick burst, say nothing about an hour's work
+RATE_MIN_LABELS = 20
+RATE_MIN_SPAN_S = 120.0
 #: "anyone": the queue moves past candidates somebody labelled (operators split the work);
 #: "me": only past my own labels (several operators label the same grasps, for agreement)
 SKIP_LABELLED_BY = ("anyone", "me")
@@ -35,6 +39,15 @@ class NoOperatorError(ConfigError):
 
 class NothingToUndo(ConfigError):
     """This session has no label of its own left to undo."""
+
+
+@dataclass(frozen=True)
+class Decisions:
+    """A session's decisions (:mod:`annotator.progress`): candidates whose current label it wrote,
+    feasible / infeasible (``labels``) or skip (``skips``)."""
+
+    labels: int = 0
+    skips: int = 0
 
 
 @dataclass(frozen=True)
@@ -84,6 +97,8 @@ class LabellingSession:
         self.labels_given = 0
         #: ids of the label events this session wrote, oldest first (undo walks them back)
         self.written: list[int] = []
+        #: event id -> (candidate id, label) of the events in ``written``
+        self._written_labels: dict[int, tuple[int, str]] = {}
 
     # scene and queue -----------------------------------------------------------------------------
 
@@ -282,6 +297,7 @@ class LabellingSession:
         candidate_id = int(self.grasps.candidates.ids[index])
         written = self.book.label(candidate_id, label, operator, model_version=self.grasps.model_version, note=note)
         self.written.append(written.event_id)
+        self._written_labels[written.event_id] = (candidate_id, label)
         flag = self.grasps.hints(index, self.scorer).contradiction(label)
         decision = Decision(
             written.event_id, candidate_id, self.grasps.scene_id, index, label, written.created_at, time.time(), flag
@@ -328,11 +344,27 @@ class LabellingSession:
         return written
 
     def _remember(self, decision: Decision) -> None:
+        """The newest decision first; an earlier one of the same candidate is superseded: gone."""
+        for old in [d for d in self.recent if d.candidate_id == decision.candidate_id]:
+            self.recent.remove(old)
         self.recent.appendleft(decision)
 
+    def decisions(self) -> Decisions:
+        """This session's decisions: per candidate, the newest label it wrote that is not undone."""
+        current: dict[int, str] = {}
+        for event_id in self.written:
+            entry = self._written_labels.get(event_id)
+            if entry is not None:
+                current[entry[0]] = entry[1]
+        skips = sum(1 for label in current.values() if label == "skip")
+        return Decisions(len(current) - skips, skips)
+
     def rate_per_hour(self) -> float:
-        """Labels per hour over this session's recent labels (0 before the second label)."""
-        if len(self.label_times) < 2:
+        """Labels per hour over this session's recent labels; 0 (not known) before RATE_MIN_LABELS
+        labels spread over RATE_MIN_SPAN_S."""
+        if len(self.label_times) < RATE_MIN_LABELS:
+            return 0.0
+        if self.label_times[-1] - self.label_times[0] < RATE_MIN_SPAN_S:
             return 0.0
         span = self.label_times[-1] - self.label_times[0]
         return 3600.0 * (len(self.label_times) - 1) / span if span > 0 else 0.0

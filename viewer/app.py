@@ -21,7 +21,7 @@ from annotator.catalog import SceneCatalog
 from annotator.grasps import SceneGrasps, Scorer
 from annotator.labels import LabelBook
 from annotator.prefetch import Prefetcher
-from annotator.progress import Progress, progress_summary
+from annotator.progress import Progress, StoredCounts, progress_summary
 from annotator.session import LabellingSession
 from store.errors import BinpickError
 from viewer.client_view import ClientView
@@ -60,6 +60,8 @@ class BinpickApp:
         self.models = ModelControl(self, self.config.models_dir)
         #: computes the next candidates' details and hints before the key press that shows them
         self.prefetcher = Prefetcher()
+        #: the database's counts of the scenes not opened here (read again when labels change elsewhere)
+        self.stored_counts = StoredCounts.read(self.book)
         server.gui.configure_theme(control_width="large", dark_mode=True, show_share_button=False)
         server.scene.set_up_direction("+z")
         # no shadow maps (each would render the scene again per frame) and no environment map (its
@@ -91,6 +93,7 @@ class BinpickApp:
             try:
                 if self.book.changed_elsewhere():
                     self.book.refresh_all()
+                    self.stored_counts = StoredCounts.read(self.book)
                     with self._lock:
                         views = list(self.clients.values())
                     for view in views:
@@ -149,4 +152,4 @@ class BinpickApp:
             self._refresh_pool.submit(view.refresh_labels)
 
     def progress(self, session: LabellingSession | None = None) -> Progress:
-        return progress_summary(self.catalog, self.book, self.config.target, session)
+        return progress_summary(self.catalog, self.book, self.config.target, session, self.stored_counts)

@@ -10,6 +10,7 @@ fields, notifications, button labels) show their strings as text and need no esc
 from __future__ import annotations
 
 from annotator.progress import Progress
+from annotator.session import RATE_MIN_LABELS, RATE_MIN_SPAN_S
 
 _HTML = {"<": "&lt;", ">": "&gt;", "&": "&amp;", '"': "&quot;", "'": "&#39;"}
 _PUNCTUATION = set("!#$%()*+,-./:;=?@[\\]^_`{|}~")
@@ -37,9 +38,14 @@ def markdown_without_html(source: str) -> str:
 
 
 def headline(p: Progress, operator: str, scene: int | None = None) -> str:
-    """Progress against the target, this scene, and this session's count and rate."""
+    """Progress against the target, this scene, and this session's decisions and rate (the rate
+    once it is known: ``annotator.session.RATE_MIN_LABELS`` labels over ``RATE_MIN_SPAN_S``)."""
     left = p.hours_left()
-    eta = f" · {left:.1f} h to go at this rate" if left is not None else ""
+    if p.rate_per_hour > 0:
+        rate = f"{p.rate_per_hour:.0f} / h" + (f" · {left:.1f} h to go at this rate" if left is not None else "")
+    else:
+        rate = f"rate after {RATE_MIN_LABELS} labels over {RATE_MIN_SPAN_S / 60:.0f} min"
+    skips = f" + {p.session_skips} skips" if p.session_skips else ""
     here = ""
     if scene is not None and p.scenes[scene].candidates is not None:
         s = p.scenes[scene]
@@ -48,16 +54,20 @@ def headline(p: Progress, operator: str, scene: int | None = None) -> str:
     share = 100 * p.total_labelled / max(p.target, 1)
     return (
         f"**{p.total_labelled:,} / {p.target:,}** labelled ({share:.1f} %){here}  \n"
-        f"{who}: {p.session_labels} this session · {p.rate_per_hour:.0f} / h{eta}"
+        f"{who}: {p.session_labels} labels{skips} this session · {rate}"
     )
 
 
 def scenes_table(p: Progress, current: int | None = None) -> str:
     rows = ["| | scene | labelled |", "|---|---|---|"]
     for i, s in enumerate(p.scenes):
-        total = "?" if s.candidates is None else f"{s.candidates}"
         mark = "▶" if i == current else ""
-        done = "⚠ cannot load" if s.error is not None else f"{s.labelled} / {total}"
+        if s.error is not None:
+            done = "⚠ cannot load"
+        elif s.candidates is None:
+            done = "not sampled yet"
+        else:
+            done = f"{s.labelled} / {s.candidates}"
         rows.append(f"| {mark} | {text(s.name)} | {done} |")
     return "\n".join(rows)
 

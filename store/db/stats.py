@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from store.db import picks_sql
@@ -9,8 +11,65 @@ from store.db.core import StoreCore
 from store.db.records import DISPUTED
 
 
+@dataclass(frozen=True)
+class SceneCounts:
+    """One scene's counts by the definitions of ``binpick db stats`` (:mod:`annotator.progress`).
+
+    scene_id, path (as recorded), capture; candidates: its candidates (every sampling); labelled:
+    candidates with a current feasible / infeasible label (disputed included); done: candidates with
+    any current label (skips included); labels, skips: operator -> candidates on which their current
+    label is feasible / infeasible, or skip.
+    """
+
+    scene_id: str
+    path: Path
+    capture: str | None
+    candidates: int
+    labelled: int = 0
+    done: int = 0
+    labels: dict[str, int] = field(default_factory=dict)
+    skips: dict[str, int] = field(default_factory=dict)
+
+
 class StatsMixin(StoreCore):
     """:class:`store.db.LabelStore`'s statistics."""
+
+    def scene_counts(self) -> list[SceneCounts]:
+        """Every scene's :class:`SceneCounts`, in the order the scenes were added: what the app shows
+        for a scene it has not opened (read from the views ``db stats`` reads, three queries)."""
+        with self._lock:
+            scenes = self._conn.execute(
+                "SELECT s.scene_id, s.path, s.capture, count(c.id) FROM scenes s"
+                " LEFT JOIN candidates c ON c.scene_id = s.scene_id GROUP BY s.scene_id ORDER BY s.added_at, s.scene_id"
+            ).fetchall()
+            overall = self._conn.execute(
+                "SELECT c.scene_id, sum(l.label != 'skip'), count(*) FROM candidate_labels l"
+                " JOIN candidates c ON c.id = l.candidate_id GROUP BY c.scene_id"
+            ).fetchall()
+            mine = self._conn.execute(
+                "SELECT c.scene_id, o.operator, sum(o.label != 'skip'), sum(o.label = 'skip') FROM operator_labels o"
+                " JOIN candidates c ON c.id = o.candidate_id GROUP BY c.scene_id, o.operator"
+            ).fetchall()
+        labelled = {scene: (int(n), int(done)) for scene, n, done in overall}
+        labels: dict[str, dict[str, int]] = {}
+        skips: dict[str, dict[str, int]] = {}
+        for scene, operator, n, skipped in mine:
+            if n:
+                labels.setdefault(scene, {})[operator] = int(n)
+            if skipped:
+                skips.setdefault(scene, {})[operator] = int(skipped)
+        return [
+            SceneCounts(
+                scene_id,
+                Path(path),
+                capture,
+                int(n),
+                *labelled.get(scene_id, (0, 0)),
+                labels.get(scene_id, {}),
+                skips.get(scene_id, {}),
+            )
+            for scene_id, path, capture, n in scenes
+        ]
 
     def stats(self, target: int = 24000) -> dict[str, Any]:
         """Counts for ``binpick db stats``.

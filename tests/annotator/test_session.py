@@ -8,7 +8,7 @@ from annotator.grasps import SamplerQualityScorer
 from annotator.labels import LabelBook
 from annotator.progress import progress_summary
 from annotator.queue import DISPUTED, FEASIBLE, INFEASIBLE, NONE, CandidateFilter
-from annotator.session import LabellingSession
+from annotator.session import RATE_MIN_LABELS, Decisions, LabellingSession
 from store.db import LabelStore
 from store.errors import BinpickError, ConfigError
 from store.operators import check_operator
@@ -89,11 +89,49 @@ def test_rate_and_progress(catalog):
     s = session(catalog)
     for _ in range(3):
         s.label("feasible")
-    assert s.rate_per_hour() > 0
+    assert s.rate_per_hour() == 0.0  # three labels say nothing about an hour's work
     p = progress_summary(catalog, catalog.book, 100, s)
     assert p.total_labelled == 3 and p.operators == {"ana": 3}
     assert p.scenes[0].labelled == 3 and p.scenes[0].candidates == 12 and p.scenes[1].candidates is None
-    assert p.hours_left() is not None and p.session_labels == 3
+    assert p.hours_left() is None and p.session_labels == 3
+    s.label_times.clear()
+    s.label_times.extend(1000.0 + 10.0 * k for k in range(RATE_MIN_LABELS - 1))  # 19 labels over 180 s
+    assert s.rate_per_hour() == 0.0
+    s.label_times.append(1000.0 + 10.0 * (RATE_MIN_LABELS - 1))  # the 20th, 190 s after the first
+    assert s.rate_per_hour() == pytest.approx(3600.0 * (RATE_MIN_LABELS - 1) / 190.0)
+    s.label_times.clear()
+    s.label_times.extend(1000.0 + k for k in range(RATE_MIN_LABELS))  # 20 labels in 19 s: a burst
+    assert s.rate_per_hour() == 0.0
+    s.label_times.clear()
+    s.label_times.extend(1000.0 + 10.0 * k for k in range(RATE_MIN_LABELS))
+    p = progress_summary(catalog, catalog.book, 100, s)
+    assert p.hours_left() is not None
+
+
+def test_this_session_counts_decisions_not_events(catalog):
+    s = session(catalog)
+    first = s.label("feasible")
+    s.label("skip")
+    s.relabel(first.event_id, "infeasible")  # the same candidate: one decision
+    s.next()
+    s.label("feasible")
+    s.undo()  # gone, and its candidate selected again
+    s.label("feasible")
+    assert len(s.written) == 4  # events: feasible, skip, infeasible, feasible (the undone one popped)
+    assert s.decisions() == Decisions(labels=2, skips=1)
+    p = progress_summary(catalog, catalog.book, 100, s)
+    assert (p.session_labels, p.session_skips) == (2, 1)
+    assert (p.operators, p.skips) == ({"ana": 2}, {"ana": 1})
+
+
+def test_the_recent_list_holds_only_current_labels(catalog):
+    s = session(catalog)
+    first = s.label("feasible")
+    s.label("skip")
+    s.select(first.index)
+    s.label("infeasible")  # labels the first candidate again: its earlier decision is superseded
+    assert [d.label for d in s.recent] == ["infeasible", "skip"]
+    assert len({d.candidate_id for d in s.recent}) == len(s.recent)
 
 
 def test_progress_survives_the_cache_dropping_a_scene(catalog):

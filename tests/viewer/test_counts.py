@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import pytest
+
 from annotator.progress import progress_summary
+
+SAMPLE_SCENES = Path(__file__).resolve().parents[2] / "sample_scenes"
 
 
 def test_the_app_and_db_stats_count_alike(served):
@@ -23,3 +29,88 @@ def test_the_app_and_db_stats_count_alike(served):
     assert p.skips == stats["skipped_by_operator"] == {"ana": 1, "ben": 1}
     a.refresh_labels()
     assert "| ben | 2 | 1 |" in a.gui.operators_table.content and "| ana | 1 | 1 |" in a.gui.operators_table.content
+
+
+def _stats_of_served(app) -> dict:
+    """What the app's panels show, as numbers: the Label tab's total, the Scenes tab's rows and
+    operators table (read back from the GUI's markdown)."""
+    import re
+
+    view = next(iter(app.clients.values()))
+    view.gui.update_panel()
+    total = re.search(r"\*\*([\d,]+) / ([\d,]+)\*\*", view.gui.summary.content)
+    assert total is not None, view.gui.summary.content
+    rows = re.findall(r"\| ▶? \| (.+?) \| (.+?) \|", view.gui.scene_table.content)
+    operators = dict(re.findall(r"\| ((?:\\.|\w)+) \| (\d+) \| \d+ \|", view.gui.operators_table.content))
+    return {
+        "labelled": int(total.group(1).replace(",", "")),
+        "scenes": {k.replace("\\", ""): v for k, v in rows},
+        "operators": {k.replace("\\", ""): int(v) for k, v in operators.items()},  # names unescaped
+    }
+
+
+@pytest.mark.slow
+def test_every_panel_counts_a_ground_truth_database_as_db_stats_does(tmp_path):
+    """A database labelled from ground truth (its scenes never opened in the app): the Label tab's
+    total, every scene's row of the Scenes tab (no "?") and the operators equal ``db stats``."""
+    import sqlite3
+
+    import tyro
+    import viser
+
+    from annotator.factory import make_catalog, make_reader, make_scorer
+    from annotator.labels import LabelBook
+    from bench.fake_browser import FakeBrowser, wait_for_views
+    from cli.main import main
+    from cli.serve import ServeArgs, check_flags
+    from store.db import LabelStore
+    from store.read import find_scenes
+    from viewer.app import BinpickApp
+
+    scenes = [p for p in find_scenes(SAMPLE_SCENES) if p.with_suffix(".gt.json").exists()]
+    if len(scenes) < 2:
+        pytest.skip("sample_scenes/ has fewer than two scenes with ground truth")
+    db = tmp_path / "gt.db"
+    assert main(["db", "label-from-ground-truth", str(SAMPLE_SCENES), "--db", str(db)]) == 0
+    with sqlite3.connect(db) as conn:
+        per_scene = dict(
+            conn.execute(
+                "SELECT s.path, count(*) FROM candidate_labels l JOIN candidates c ON c.id = l.candidate_id"
+                " JOIN scenes s ON s.scene_id = c.scene_id WHERE l.label != 'skip' GROUP BY s.path"
+            ).fetchall()
+        )
+        sizes = dict(
+            conn.execute(
+                "SELECT s.path, count(*) FROM candidates c JOIN scenes s ON s.scene_id = c.scene_id GROUP BY s.path"
+            ).fetchall()
+        )
+    checked = check_flags(tyro.cli(ServeArgs, args=[*map(str, scenes), "--db", str(db), "--port", "0"]))
+    store = LabelStore.open(db)
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    catalog = make_catalog(
+        checked.entries,
+        checked.gripper,
+        LabelBook(store),
+        reader=make_reader(checked.options),
+        sampler=checked.sampling.sampler(checked.gripper),
+        scorer=make_scorer(checked.gripper, use_model=False),
+    )
+    app = BinpickApp(server, catalog, checked.config)
+    browser = FakeBrowser(server.get_port())
+    try:
+        wait_for_views(app, 1, timeout_s=120)
+        stats = store.stats()
+        shown = _stats_of_served(app)
+        assert shown["labelled"] == stats["labelled_candidates"] == stats["progress"]["labelled"]
+        assert shown["operators"] == stats["labelled_by_operator"]
+        expected = {}
+        for entry in catalog.entries:
+            assert entry.path is not None
+            path = str(entry.path.resolve())
+            expected[entry.name] = f"{per_scene[path]} / {sizes[path]}"
+        assert shown["scenes"] == expected  # every scene, opened or not
+    finally:
+        browser.close()
+        app.close()
+        server.stop()
+        store.close()
