@@ -267,6 +267,12 @@ class LabellingSession:
             return True
         return not bool(np.any(self.pending_codes()[self.queue] == NONE)) if len(self.queue) else True
 
+    @property
+    def scene_finished(self) -> bool:
+        """True when the queue serves unlabelled candidates and none is left in this scene (a review
+        queue of labelled candidates never finishes a scene)."""
+        return NONE in LABEL_FILTERS[self.filter.label] and self.finished
+
     def pending_codes(self) -> np.ndarray:
         """(N,) label codes that decide what is still to label: anyone's labels, or only mine."""
         s = self.labels

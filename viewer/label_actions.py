@@ -54,6 +54,8 @@ class LabelActions:
         @property
         def scene_id(self) -> str | None: ...
         def open_scene(self, index: int) -> bool: ...
+        def open_next_scene(self) -> None: ...
+        def next_scene_with_work(self) -> int | None: ...
         def show_selection(self, recolour: bool = False, move_view: bool = True) -> None: ...
         def redraw_candidates(self) -> None: ...
         def notify(self, title: str, body: str, error: bool = False) -> None: ...
@@ -65,6 +67,8 @@ class LabelActions:
         """Label the selected candidate (F / X / S) and move on to the next one."""
         with self._lock:
             if self.grasps is None or self.session.selected is None:
+                if self.grasps is not None and self.session.scene_finished:
+                    self.notify("Scene finished", self.finished_hint())
                 return
             try:
                 decision = self.session.label(label, note=self.gui.note.value.strip() or None)
@@ -76,9 +80,17 @@ class LabelActions:
             if decision.flag:
                 self.notify("Label contradicts physics", decision.flag, error=True)
             self.show_selection(recolour=True)  # the recolouring is cheap: colours of line segments
-            if self.session.finished:
-                self.notify("Scene done", "every candidate in this queue is labelled: press 'Next scene'")
+            if self.session.scene_finished:
+                self.notify("Scene finished", self.finished_hint())
         self.app.labels_changed(decision.scene_id, self)
+
+    def finished_hint(self) -> str:
+        """What to do on a finished scene: N and the scene it opens, or that every scene is done."""
+        index = self.next_scene_with_work()
+        if index is None:
+            return "every scene's candidates are labelled"
+        name = self.app.catalog.entries[index].name
+        return f"{self.app.config.hotkeys.next} for the next scene with work ({index + 1}. {name})"
 
     def undo(self) -> None:
         """Undo this tab's last label still in effect and go back to its candidate."""
@@ -185,7 +197,11 @@ class LabelActions:
         self.app.labels_changed(scene_id, self)
 
     def next(self) -> None:
+        """The next candidate of the queue; on a finished scene, the next scene with work (key N)."""
         with self._lock:
+            if self.grasps is not None and self.session.scene_finished:
+                self.open_next_scene()
+                return
             if self.session.next() is None and self.session.finished:
                 self.notify("Queue done", "nothing left to label in this scene with these filters")
             self.show_selection()

@@ -15,7 +15,7 @@ from annotator.grasps import STRAY_MARGIN_M
 from annotator.hotkeys import Hotkeys
 from annotator.queue import ANY, LABEL_FILTERS, ORDERS
 from annotator.session import SKIP_LABELLED_BY
-from viewer import markup
+from viewer import markup, navigation
 from viewer.candidate_overlay import LABEL_NAMES
 from viewer.keyboard import keyboard_html
 from viewer.model_tab import ModelTab
@@ -23,6 +23,7 @@ from viewer.report_tab import ReportTab
 from viewer.state import CLOUD_COLORS, COLOR_BY
 
 if TYPE_CHECKING:
+    from annotator.progress import Progress
     from viewer.protocols import LabellingView
 
 SOURCES = (ANY, "human", "robot", "import", "synthetic")
@@ -70,6 +71,9 @@ class Panel:
             buttons.on_click(lambda e: view.label(e.target.value.split()[1]))
             nav = gui.add_button_group("Move", [f"{keys.previous} prev", f"{keys.next} next", f"{keys.undo} undo"])
             nav.on_click(lambda e: self.navigate(e.target.value.split()[1]))
+            self.finished = gui.add_markdown("", visible=False)
+            self.next_scene = gui.add_button(f"Next scene with work ({keys.next})", visible=False)
+            self.next_scene.on_click(lambda _e: view.open_next_scene())
             self.note = gui.add_text("Note", initial_value="", hint="saved with your next label, then cleared")
             with gui.add_folder("More", expand_by_default=False):
                 gui.add_button("Next scene with work").on_click(lambda _e: view.open_next_scene())
@@ -213,6 +217,27 @@ class Panel:
             text = f"*{stray:,} points of stray depth shown*"
         self.stray_count.content = text
 
+    def show_finished(self, p: Progress) -> None:
+        """On a finished scene: that it is, and the next scene with work (its button, key N)."""
+        view = self.view
+        finished = view.grasps is not None and view.session.scene_finished
+        following = navigation.next_scene_with_work(view.app.catalog, p, view.state.scene_index) if finished else None
+        if finished:
+            keys = view.app.config.hotkeys
+            after = (
+                f"**{markup.text(keys.next)}** or the button: the next scene with work, "
+                f"{following + 1}. {markup.text(view.app.catalog.entries[following].name)}"
+                if following is not None
+                else "every scene's candidates are labelled"
+            )
+            text = f"✔ **Scene finished**: nothing left to label in this scene's queue.  \n{after}"
+            if self.finished.content != text:
+                self.finished.content = text
+        if self.finished.visible != finished:
+            self.finished.visible = finished
+        if self.next_scene.visible != (following is not None):
+            self.next_scene.visible = following is not None
+
     def show_operator(self) -> None:
         """Under the Operator field: the name labels are written under, and a typed name not in use yet."""
         committed = self.view.session.operator
@@ -239,6 +264,7 @@ class Panel:
         ops = (ANY, *view.app.book.operators())
         if tuple(self.operator_filter.options) != ops:
             self.operator_filter.options = ops
+        self.show_finished(p)
         g, index = view.grasps, s.selected
         if g is None or index is None:
             self.candidate.content = "*no candidate selected*"

@@ -186,7 +186,7 @@ def test_next_scene_with_work_and_other_clients_recoloured(served):
     a.select(int(a.session.queue[0]))
     for _ in range(len(a.session.queue)):
         a.label("feasible")
-    assert a.session.finished and a.state.status.startswith("Scene done")
+    assert a.session.finished and a.state.status.startswith("Scene finished: N for the next scene with work")
     a.open_next_scene()
     assert a.state.scene_index == 1
     deadline = time.monotonic() + 5
