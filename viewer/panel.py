@@ -174,7 +174,7 @@ class Panel:
             "infeasible": "infeasible, then the next",
             "skip": "skip (seen, no opinion), then the next",
             "undo": "undo this tab's last label and go back to it",
-            "next": "next candidate in the queue",
+            "next": "next candidate in the queue (on a finished scene: the next scene with work)",
             "previous": "previous candidate",
             "help": "this list",
             "centre": "turn the view to the selected candidate (it moves by itself only when the selection leaves the view)",
