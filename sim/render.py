@@ -9,9 +9,7 @@ step), and small random holes. Everything is in the left camera frame (OpenCV), 
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
@@ -168,89 +166,11 @@ def lift_pixels(camera: PinholeCamera, depth: np.ndarray) -> np.ndarray:
     return np.stack(np.broadcast_arrays(rays["x"] * z, rays["y"] * z, z), axis=-1)
 
 
-_BACKGROUNDS: dict[tuple[PinholeCamera, str], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
-
-
-def _background(camera: PinholeCamera, bin_part: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, ...]:
-    """Every pixel ray of ``camera`` cast at the bin alone (or at nothing), kept per camera and bin
-    pose in this process (read-only): (t (H, W) float32, id (H, W) int16, normal (H, W, 3) float32,
-    seams (H, W) bool). ``seams``: the pixels next to another triangle of the bin (or to no hit),
-    where a ray may meet two triangles at once and which one it reports depends on the scene."""
-    key = (camera, _bin_digest(bin_part))
-    if key not in _BACKGROUNDS:
-        if len(_BACKGROUNDS) > 4:
-            _BACKGROUNDS.clear()
-        shape = (camera.height, camera.width)
-        if bin_part is None:
-            cast = (np.full(shape, np.inf, np.float32), np.full(shape, NO_HIT, np.int16),
-                    np.zeros((*shape, 3), np.float32), np.zeros(shape, bool))  # fmt: skip
-        else:
-            t, ids, normal, triangle = SceneGeometry.from_arrays([], bin_part)._cast_rays(pixel_rays(camera)["cast"])
-            cast = (t, ids, normal, _seams(np.where(np.isfinite(t), triangle.astype(np.int64), -1)))
-        for array in cast:
-            array.flags.writeable = False
-        _BACKGROUNDS[key] = cast
-    return _BACKGROUNDS[key]
-
-
-def _bin_digest(bin_part: tuple[np.ndarray, np.ndarray] | None) -> str:
-    """A key for the bin's mesh as cast (float32 vertices, uint32 faces); "" for no bin."""
-    if bin_part is None:
-        return ""
-    vertices, faces = np.asarray(bin_part[0], np.float32), np.asarray(bin_part[1], np.uint32)
-    return hashlib.sha256(vertices.tobytes() + faces.tobytes()).hexdigest()
-
-
-def _seams(triangle: np.ndarray) -> np.ndarray:
-    """(H, W) bool: pixels with another value of ``triangle`` (H, W) in their 3x3 neighbourhood."""
-    h, w = triangle.shape
-    padded = np.pad(triangle, 1, mode="edge")
-    seams = np.zeros((h, w), bool)
-    for dv in (0, 1, 2):
-        for du in (0, 1, 2):
-            seams |= padded[dv : dv + h, du : du + w] != triangle
-    return seams
-
-
-def instance_footprint(camera: PinholeCamera, boxes: np.ndarray) -> np.ndarray:
-    """(H, W) bool: the pixels whose rays may meet one of the boxes, (N, 8, 3) camera-frame corners
-    (each box's projection lies inside the rectangle around its projected corners, widened by a
-    pixel; every pixel where a box reaches behind the camera)."""
-    mask = np.zeros((camera.height, camera.width), bool)
-    if not len(boxes):
-        return mask
-    if not (boxes[..., 2] > 1e-3).all():
-        mask[:] = True
-        return mask
-    uv = camera.project(boxes)  # (N, 8, 2)
-    lo = np.clip(np.floor(uv.min(axis=1)) - 1, 0, [camera.width, camera.height]).astype(np.int64)
-    hi = np.clip(np.ceil(uv.max(axis=1)) + 2, 0, [camera.width, camera.height]).astype(np.int64)
-    for (u0, v0), (u1, v1) in zip(lo, hi, strict=True):  # one rectangle per part
-        mask[v0:v1, u0:u1] = True
-    return mask
-
-
-def cast_pixels(geometry: SceneGeometry, camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:meth:`SceneGeometry.cast_rays` of every pixel ray of ``camera`` (:func:`pixel_rays`).
-
-    For a geometry from :meth:`SceneGeometry.from_poses` only the rays that may meet a part
-    (:func:`instance_footprint`) or may meet two of the bin's triangles at once are cast; every
-    other ray meets the bin alone, as in the bin's own render (:func:`_background`, cast once per
-    camera and bin pose)."""
-    rays = pixel_rays(camera)["cast"]
-    if geometry.instance_boxes is None:
-        return geometry.cast_rays(rays)
-    *background, seams = _background(camera, geometry.bin_part)
-    t, ids, normal = (np.array(a) for a in background)
-    mask = instance_footprint(camera, geometry.instance_boxes) | seams
-    if mask.any():
-        t[mask], ids[mask], normal[mask] = geometry.cast_rays(rays[mask])
-    return t, ids, normal
-
-
 def render_ground_truth(geometry: SceneGeometry, camera: PinholeCamera | TelecentricCamera) -> GroundTruthImage:
     """Ray-cast every pixel centre of ``camera`` into ``geometry``."""
     if isinstance(camera, PinholeCamera):
+        from sim.render_reuse import cast_pixels
+
         t, inst, normal = cast_pixels(geometry, camera)  # z = 1, so t is the depth
         depth = t
     else:
@@ -281,22 +201,35 @@ def stereo_visible(
     geometry: SceneGeometry, config: StereoCameraConfig, gt: GroundTruthImage
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which left-camera hits the right camera sees: (in its image (H, W) bool, not shadowed (H, W) bool)."""
-    left = config.left
-    hit = np.isfinite(gt.depth)
-    rays = _right_rays(config, gt.depth)
-    in_right = hit & (rays["u"] >= -0.5) & (rays["u"] < left.width - 0.5)
-    t = _shadow_hits(geometry, config, rays)
-    unshadowed = hit & (np.abs(t - rays["dist"]) < config.shadow_tolerance_m)
+    from sim.render_reuse import reused_stereo_terms
+
+    reused = reused_stereo_terms(geometry, config, gt)
+    if reused is not None:
+        return reused["in_right"], reused["unshadowed"]
+    return _visible(geometry, config, gt.depth, pixel_rays(config.left))
+
+
+def _visible(
+    geometry: SceneGeometry, config: StereoCameraConfig, depth: np.ndarray, rays: dict[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`stereo_visible` of pixels (...) with ``depth`` (...) and their rays' lift factors
+    ``rays["x"]``, ``rays["y"]`` (...) (:func:`pixel_rays`), every shadow ray cast."""
+    hit = np.isfinite(depth)
+    right = right_rays(config, depth, rays["x"], rays["y"])
+    in_right = hit & (right["u"] >= -0.5) & (right["u"] < config.left.width - 0.5)
+    t, _, _ = geometry.cast(config.right_origin, right["unit"])
+    unshadowed = hit & (np.abs(t - right["dist"]) < config.shadow_tolerance_m)
     return in_right, unshadowed
 
 
-def _right_rays(config: StereoCameraConfig, depth: np.ndarray) -> dict[str, np.ndarray]:
-    """The rays from the right camera's centre to each left-camera hit (at depth 1 where none):
-    ``unit`` (H, W, 3) directions, ``dist`` (H, W) distances, ``u`` / ``v`` (H, W) the right image's
+def right_rays(config: StereoCameraConfig, depth: np.ndarray, x: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
+    """The rays from the right camera's centre to the left-camera hits of pixels (...) at ``depth``
+    (...) (at depth 1 where none), ``x``, ``y`` (...) their lift factors (:func:`pixel_rays`):
+    ``unit`` (..., 3) directions, ``dist`` (...) distances, ``u`` / ``v`` (...) the right image's
     column / row they pass through."""
     hit = np.isfinite(depth)
     z = np.where(hit, depth, 1.0).astype(np.float64)
-    rel = lift_pixels(config.left, z) - config.right_origin
+    rel = np.stack(np.broadcast_arrays(x * z, y * z, z), axis=-1) - config.right_origin
     right = config.right
     u = right.fx * rel[..., 0] / rel[..., 2] + config.right_cx
     v = right.fy * rel[..., 1] / rel[..., 2] + right.cy
@@ -305,72 +238,32 @@ def _right_rays(config: StereoCameraConfig, depth: np.ndarray) -> dict[str, np.n
     return {"unit": rel, "dist": dist, "u": u, "v": v}
 
 
-_SHADOWS: dict[tuple[Any, ...], tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _shadow_background(
-    config: StereoCameraConfig, bin_part: tuple[np.ndarray, np.ndarray] | None
-) -> tuple[np.ndarray, ...]:
-    """The right camera's rays to the bin alone's hits (:func:`_background`) cast at the bin alone,
-    kept per camera and bin pose (read-only): (t (H, W) float32, seams (H, W) bool: next to a ray
-    that meets another triangle or nothing, or on a seam of the left render)."""
-    left = config.left
-    t_left, _, _, seams_left = _background(left, bin_part)
-    key = (left, config.right_cx, config.baseline_m, _bin_digest(bin_part))
-    if key not in _SHADOWS:
-        if len(_SHADOWS) > 4:
-            _SHADOWS.clear()
-        shape = (left.height, left.width)
-        if bin_part is None:
-            t, seams = np.full(shape, np.inf, np.float32), seams_left.copy()
-        else:
-            rays = _right_rays(config, t_left)
-            o_r = np.broadcast_to(config.right_origin, rays["unit"].shape)
-            buffer = np.empty((*shape, 6), np.float32)
-            buffer[..., :3], buffer[..., 3:] = o_r, rays["unit"]
-            t, _, _, triangle = SceneGeometry.from_arrays([], bin_part)._cast_rays(buffer)
-            seams = _seams(np.where(np.isfinite(t), triangle.astype(np.int64), -1)) | seams_left
-        for array in (t, seams):
-            array.flags.writeable = False
-        _SHADOWS[key] = (t, seams)
-    return _SHADOWS[key]
-
-
-def _shadow_hits(geometry: SceneGeometry, config: StereoCameraConfig, rays: dict[str, np.ndarray]) -> np.ndarray:
-    """(H, W) the first hit along each ray from the right camera (:func:`_right_rays`), in metres.
-
-    For a geometry from :meth:`SceneGeometry.from_poses` only the rays that may meet a part (from
-    a left pixel that may, or through the right image where a part may be) or two triangles at
-    once are cast; the others meet the bin alone, as in :func:`_shadow_background`."""
-    o_r = config.right_origin
-    if geometry.instance_boxes is None:
-        return geometry.cast(o_r, rays["unit"])[0]
-    left, right = config.left, config.right
-    t_bin, seams = _shadow_background(config, geometry.bin_part)
-    boxes = geometry.instance_boxes
-    cast = instance_footprint(left, boxes) | seams
-    right_mask = instance_footprint(right, boxes - o_r)
-    col, row = np.rint(rays["u"]), np.rint(rays["v"])
-    in_image = (col >= 0) & (col < right.width) & (row >= 0) & (row < right.height)
-    col = np.where(in_image, col, 0).astype(np.int64)
-    row = np.where(in_image, row, 0).astype(np.int64)
-    cast |= ~in_image | right_mask[row, col]
-    t = np.array(t_bin)
-    if cast.any():
-        t[cast] = geometry.cast(o_r, rays["unit"][cast])[0]
-    return t
+def surface_terms(
+    config: StereoCameraConfig, depth: np.ndarray, instance: np.ndarray, normal: np.ndarray, unit: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """What the surface seen at pixels (...) gives each, from its ground truth (``depth``,
+    ``instance`` (...), ``normal`` (..., 3)) and its ray's unit direction ``unit`` (..., 3):
+    (not seen at a grazing angle (...) bool, the grey level (...) uint8 of :func:`_shade`)."""
+    cos_view = np.abs(np.sum(unit * normal, axis=-1))
+    not_grazing = cos_view > np.cos(np.deg2rad(config.grazing_limit_deg))
+    return not_grazing, _shade(GroundTruthImage(depth, instance, normal), unit, config)
 
 
 def simulate_stereo(
     geometry: SceneGeometry, config: StereoCameraConfig, gt: GroundTruthImage, rng: np.random.Generator
 ) -> StereoImage:
     """Turn a ground-truth render into what an Ensenso-like stereo camera measures."""
+    from sim.render_reuse import reused_stereo_terms
+
     left = config.left
     hit = np.isfinite(gt.depth)
-    in_right, unshadowed = stereo_visible(geometry, config, gt)
-    rays = pixel_rays(left)["unit"]
-    cos_view = np.abs(np.sum(rays * gt.normal, axis=-1))
-    not_grazing = cos_view > np.cos(np.deg2rad(config.grazing_limit_deg))
+    rays = pixel_rays(left)
+    terms = reused_stereo_terms(geometry, config, gt)
+    if terms is None:  # every pixel's own
+        in_right, unshadowed = _visible(geometry, config, gt.depth, rays)
+        not_grazing, grey = surface_terms(config, gt.depth, gt.instance, gt.normal, rays["unit"])
+    else:
+        in_right, unshadowed, not_grazing, grey = (terms[k] for k in ("in_right", "unshadowed", "not_grazing", "grey"))
     holes = _random_holes(left.height, left.width, config, rng)
     valid = hit & in_right & unshadowed & not_grazing & ~holes
 
@@ -390,7 +283,7 @@ def simulate_stereo(
         "grazing": int((hit & in_right & unshadowed & ~not_grazing).sum()),
         "holes": int((hit & in_right & unshadowed & not_grazing & holes).sum()),
     }
-    return StereoImage(z, valid, points, _shade(gt, rays, config), reasons)
+    return StereoImage(z, valid, points, grey, reasons)
 
 
 def _random_holes(height: int, width: int, config: StereoCameraConfig, rng: np.random.Generator) -> np.ndarray:

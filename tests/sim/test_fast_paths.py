@@ -13,14 +13,8 @@ import numpy as np
 import pytest
 
 from sim.occupancy import FREE, SHARED_VOXEL, HeapGrid, ObjectGrid, _cell_owners, _dilate_labels
-from sim.render import (
-    SceneGeometry,
-    cast_pixels,
-    instance_footprint,
-    pixel_rays,
-    render_ground_truth,
-    stereo_visible,
-)
+from sim.render import SceneGeometry, lift_pixels, pixel_rays, render_ground_truth, simulate_stereo, stereo_visible
+from sim.render_reuse import cast_pixels, instance_footprint, reused_stereo_terms
 from store.camera import pixel_grid
 
 
@@ -133,8 +127,19 @@ def test_masked_stereo_visibility_is_the_full_cast(tee_scene, geometry):
     for a, b in zip((image.depth, image.instance, image.normal), (image_plain.depth, image_plain.instance,
                                                                    image_plain.normal), strict=True):  # fmt: skip
         np.testing.assert_array_equal(a, b)
-    for a, b in zip(stereo_visible(geometry, config, image), stereo_visible(plain, config, image), strict=True):
-        np.testing.assert_array_equal(a, b)
+    for _ in range(2):  # the bin's own terms made, then reused
+        assert reused_stereo_terms(geometry, config, image) is not None
+        for a, b in zip(stereo_visible(geometry, config, image), stereo_visible(plain, config, image), strict=True):
+            np.testing.assert_array_equal(a, b)
+        fast = simulate_stereo(geometry, config, image, np.random.default_rng(5))
+        slow = simulate_stereo(plain, config, image, np.random.default_rng(5))
+        for key in ("depth", "valid", "points", "intensity"):
+            np.testing.assert_array_equal(getattr(fast, key), getattr(slow, key))
+        assert fast.reasons == slow.reasons
+    assert reused_stereo_terms(plain, config, image) is None  # nothing known about the parts: all cast
+    other = render_ground_truth(_without_shortcuts(geometry), config.left)
+    moved = type(other)(other.depth + np.float32(0.001), other.instance, other.normal)
+    assert reused_stereo_terms(geometry, config, moved) is None  # not this geometry's render: all cast
 
 
 def test_pixel_rays_are_the_cameras_lift(tee_scene):
@@ -145,8 +150,6 @@ def test_pixel_rays_are_the_cameras_lift(tee_scene):
     np.testing.assert_array_equal(rays["cast"][..., 3:], direction.astype(np.float32))
     np.testing.assert_array_equal(rays["unit"], direction / np.linalg.norm(direction, axis=-1, keepdims=True))
     z = np.random.default_rng(3).uniform(0.5, 1.0, uv.shape[:2]).astype(np.float32)
-    from sim.render import lift_pixels
-
     np.testing.assert_array_equal(lift_pixels(camera, z), camera.lift(uv, z))
 
 
