@@ -25,8 +25,8 @@ Crops (:func:`export_crops`), a folder that ``binpick train --stage 1 --data OUT
                              camera frame, m; angle_rad float32 (N,); width_m float32 (N,);
                              crop_to_image float64 (N, 2, 3) crop pixel -> image pixel affine
 
-Cornell rectangles (:func:`export_cornell`): per scene ``<scene>cpos.txt`` (feasible) and
-``<scene>cneg.txt`` (infeasible), 4 lines ``x y`` per rectangle (x = column, y = row, image
+Cornell rectangles (:func:`export_cornell`): per scene ``<scene>_cpos.txt`` (feasible) and
+``<scene>_cneg.txt`` (infeasible; ``<scene>`` is the file's stem and the scene id), 4 lines ``x y`` per rectangle (x = column, y = row, image
 pixels; vertex 0 -> 1 is the closing direction, length = opening width, 1 -> 2 the jaw, length =
 finger size; :mod:`model.rectangles`), and ``manifest.json`` mapping each file to its scene (path,
 content hash, image size, camera).
@@ -217,7 +217,7 @@ def export_cornell(
             entry.update({"width": record.width, "height": record.height, "camera": record.camera, "files": {}})
             kinds = [("cpos", feasible)] + ([("cneg", ~feasible)] if negatives else [])
             for kind, mask in kinds:  # positives and negatives
-                path = tmp / f"{name}{kind}.txt"
+                path = tmp / f"{name}_{kind}.txt"  # the scene's hash apart from the suffix
                 write_cornell(path, vertices[mask])
                 ids = list(id_to_hex(chosen.ids[mask])) if mask.any() else []
                 files.append({"path": path.name, "sha256": sha256_file(path), "count": int(mask.sum())})
@@ -295,6 +295,11 @@ def _labels(store: LabelStore, rule: LabelRule | None, scene_id: str | None) -> 
         raise ExportError(
             f"{store.path}: no labelled candidates in DB{where} (sources {', '.join(labels.rule.sources)}; "
             f"left out: {labels.left_out.get('disputed', 0)} disputed, {labels.left_out.get('skip_only', 0)} skipped only)"
+            + "".join(
+                f"; its {s} labels count with --source {s}"
+                for s in store.event_sources()
+                if s not in labels.rule.sources
+            )
         )
     return labels
 
