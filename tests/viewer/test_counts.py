@@ -31,6 +31,34 @@ def test_the_app_and_db_stats_count_alike(served):
     assert "| ben | 2 | 1 |" in a.gui.operators_table.content and "| ana | 1 | 1 |" in a.gui.operators_table.content
 
 
+def test_scenes_not_opened_are_counted_from_the_database(tmp_path):
+    """Scenes in the database that the app has not opened: their counts come from the store (as
+    ``db stats`` counts them), never "?"; a scene not in the database says it is not sampled yet."""
+    import numpy as np
+
+    from annotator.catalog import SceneCatalog, SceneEntry
+    from annotator.labels import LabelBook
+    from annotator.progress import StoredCounts
+    from tests.annotator.labelled_db import labelled_db
+    from tests.annotator.synthetic import GRIPPER, box_candidates
+    from viewer.markup import scenes_table
+
+    db = labelled_db(tmp_path / "db", scenes=2)
+    ids = db.candidates[1].ids
+    db.store.append_labels(ids[:3], np.array(["skip", "skip", "feasible"]), "ben", source="human")
+    entries = [SceneEntry(p.name, path=p) for p in db.scene_paths] + [SceneEntry("new", path=tmp_path / "new.png")]
+    catalog = SceneCatalog(entries, lambda path: None, box_candidates, None, GRIPPER, LabelBook(db.store))  # type: ignore[arg-type]
+    stored = StoredCounts.read(catalog.book)
+    p = progress_summary(catalog, catalog.book, 100, stored=stored)
+    stats = db.store.stats(target=100)
+    assert p.total_labelled == stats["labelled_candidates"] == 24
+    assert p.operators == stats["labelled_by_operator"] == {"ana": 24, "ben": 1}
+    assert p.skips == stats["skipped_by_operator"] == {"ben": 2}
+    assert [(s.labelled, s.candidates, s.done) for s in p.scenes] == [(12, 12, 12), (12, 12, 12), (0, None, 0)]
+    table = scenes_table(p)
+    assert "?" not in table and "12 / 12" in table and "not sampled yet" in table
+
+
 def _stats_of_served(app) -> dict:
     """What the app's panels show, as numbers: the Label tab's total, the Scenes tab's rows and
     operators table (read back from the GUI's markdown)."""
