@@ -125,11 +125,12 @@ class OriginGuard:
             return False
 
     def check(self, connection: Any, request: Any) -> Any:
-        """A ``websockets`` ``process_request`` step: ``400`` for a malformed websocket handshake
-        (a header of :data:`SINGLE_HEADERS` twice, an ``Origin`` that is not an origin), ``403`` for
-        one from a foreign origin, None (go on) otherwise."""
+        """A ``websockets`` ``process_request`` step for a request with an ``Upgrade`` header (a
+        websocket handshake): ``400`` when it is malformed (a header of :data:`SINGLE_HEADERS`
+        twice, an ``Origin`` that is not an origin), ``403`` from a foreign origin, None (go on)
+        otherwise."""
         headers = request.headers
-        if not any("websocket" in str(v).lower() for v in headers.get_all("Upgrade")):
+        if not headers.get_all("Upgrade"):  # a plain request (a page, a file): viser's
             return None
         problem = self.malformation(headers)
         if problem is not None:
@@ -204,7 +205,9 @@ def _websockets_server(server: viser.ViserServer) -> Any:
 class _HandshakeLog(logging.Filter):
     """On the ``websockets.server`` logger: the "opening handshake failed" record of a request that
     websockets cannot parse as HTTP (a traceback, the raw bytes in it) becomes the guard's one line
-    (:meth:`OriginGuard.not_http`); records of other servers and other errors pass unchanged."""
+    (:meth:`OriginGuard.not_http`); records of other servers and other errors pass unchanged (to
+    viser's own filter, which drops every "opening handshake failed" once a server has answered
+    its first request: before that they were tracebacks, after it nothing)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -228,9 +231,10 @@ def install_origin_guard(server: viser.ViserServer, guard: OriginGuard) -> None:
     and let it report the requests websockets cannot parse (:class:`_HandshakeLog`)."""
     inner = _websockets_server(server)
     _HANDSHAKE_LOG.guards[inner] = guard
-    logger = logging.getLogger("websockets.server")
-    if _HANDSHAKE_LOG not in logger.filters:
-        logger.addFilter(_HANDSHAKE_LOG)
+    filters = logging.getLogger("websockets.server").filters
+    if _HANDSHAKE_LOG in filters:
+        filters.remove(_HANDSHAKE_LOG)
+    filters.insert(0, _HANDSHAKE_LOG)  # before viser's, which drops every "opening handshake failed"
     original = inner.process_request
 
     def process_request(connection: Any, request: Any) -> Any:

@@ -264,6 +264,9 @@ def _upgrade(port: int, *extra: str) -> bytes:
 
 
 def test_malformed_handshakes_get_400_and_one_line_each_and_serving_goes_on(tmp_path):
+    import threading
+    import time
+
     import viser
     from websockets.sync.client import connect
 
@@ -272,22 +275,28 @@ def test_malformed_handshakes_get_400_and_one_line_each_and_serving_goes_on(tmp_
     scene = tmp_path / "b.tiff"
     write_point_map_tiff(scene, box_scene(0))
     with serve_subprocess([str(scene), "--db", str(tmp_path / "x.db"), "--no-model"]) as served:
+        output = list(served.output)
+        stdout = served.process.stdout
+        assert stdout is not None
+        reader = threading.Thread(target=lambda: output.extend(line.rstrip() for line in stdout), daemon=True)
+        reader.start()
         port, own = int(served.url.rsplit(":", 1)[1]), served.url
         bad = b"HTTP/1.1 400 Bad Request"
         assert _status_line(port, _upgrade(port, f"Origin: {own}", f"Origin: {own}")) == bad
         assert _status_line(port, _upgrade(port, "Origin: not a url")) == bad
         assert _status_line(port, _upgrade(port, f"Origin: {own}", f"Host: 127.0.0.1:{port}")) == bad
-        assert (
-            _status_line(port, _upgrade(port, f"Origin: {own}", "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==")) == bad
-        )
-        assert _status_line(port, b"HELLO\x1b[31m\r\n\r\n") == b""  # not HTTP: closed unanswered
+        twice = "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ=="
+        assert _status_line(port, _upgrade(port, f"Origin: {own}", twice)) == bad
         socket.create_connection(("127.0.0.1", port), timeout=30).close()  # a preconnect: nothing to say
+        assert _status_line(port, b"HELLO\x1b[31m\r\n\r\n") == b""  # not HTTP: closed unanswered
+        deadline = time.monotonic() + 60  # its line comes once the server sees the connection closed
+        while not any("not valid HTTP" in line for line in output) and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert _status_line(port, _upgrade(port, f"Origin: {own}")) == b"HTTP/1.1 101 Switching Protocols"
         subprotocols = [f"viser-v{viser.__version__}"]
         with connect(f"ws://127.0.0.1:{port}", origin=own, subprotocols=subprotocols, open_timeout=30) as ws:
             assert ws.recv(timeout=30)  # still serving: viser sends the scene state
-    assert served.process.stdout is not None
-    output = [*served.output, *served.process.stdout.read().splitlines()]
+    reader.join(timeout=30)
     refused = [line for line in output if line.startswith("binpick serve: refused ")]
     assert "Traceback" not in "\n".join(output)
     assert len(refused) == 5, refused

@@ -8,6 +8,7 @@ unguarded by accident.
 from __future__ import annotations
 
 import socket
+import time
 from pathlib import Path
 
 import pytest
@@ -135,11 +136,15 @@ def test_a_request_that_is_not_http_is_one_line_and_a_bare_connection_none():
     try:
         socket.create_connection(("127.0.0.1", served.port), timeout=10).close()
         assert _status_line(served.port, b"HELLO \x1b[2J\r\n\r\n") == b""  # closed unanswered
-        ws = _open(served.port, None)  # by now both connections above are handled
-        ws.close()
+        deadline = time.monotonic() + 60  # reported once the server sees the connection closed
+        while not malformed and time.monotonic() < deadline:
+            time.sleep(0.05)
         assert malformed == [
             "a request that is not valid HTTP (invalid HTTP request line: HELLO \\x1b[2J): connection closed"
         ]
+        ws = _open(served.port, None)  # and the server goes on serving
+        assert ws.recv(timeout=10)
+        ws.close()
     finally:
         served.server.stop()
 
