@@ -199,10 +199,9 @@ def reused_stereo_terms(
     if changed is None:
         return None
     bg, mask = changed
-    same = ~mask
     image = bg.image
-    if not (np.array_equal(gt.depth[same], image.depth[same]) and np.array_equal(gt.instance[same], image.instance[same])
-            and np.array_equal(gt.normal[same], image.normal[same])):  # fmt: skip
+    if not (((gt.depth == image.depth) | mask).all() and ((gt.instance == image.instance) | mask).all()
+            and ((gt.normal == image.normal).all(axis=-1) | mask).all()):  # fmt: skip
         return None
     stereo = stereo_background(config, geometry.bin_part)
     right_mask = instance_footprint(config.right, geometry.instance_boxes - config.right_origin).reshape(-1)
