@@ -94,6 +94,8 @@ class StoredCounts:
         self._by_path: dict[str, list[SceneCounts]] = {}
         for c in counts or []:
             self._by_path.setdefault(_resolved(c.path), []).append(c)
+        #: (entry path, capture) -> its counts: a panel update resolves no path twice
+        self._found: dict[tuple[Path, str | None], SceneCounts | None] = {}
 
     @classmethod
     def read(cls, book: LabelBook) -> StoredCounts:
@@ -104,11 +106,14 @@ class StoredCounts:
         the entry names no capture); None when the database has no such scene (or several)."""
         if entry.path is None:
             return None
-        path = _resolved(entry.path)
-        found = self._by_file.get((path, entry.capture))
-        if not found and entry.capture is None:
-            found = self._by_path.get(path)
-        return found[0] if found and len(found) == 1 else None
+        key = (entry.path, entry.capture)
+        if key not in self._found:
+            path = _resolved(entry.path)
+            found = self._by_file.get((path, entry.capture))
+            if not found and entry.capture is None:
+                found = self._by_path.get(path)
+            self._found[key] = found[0] if found and len(found) == 1 else None
+        return self._found[key]
 
 
 def _resolved(path: Path) -> str:
