@@ -44,8 +44,8 @@ def headline(p: Progress, operator: str, scene: int | None = None) -> str:
     if p.rate_per_hour > 0:
         rate = f"{p.rate_per_hour:.0f} / h" + (f" · {left:.1f} h to go at this rate" if left is not None else "")
     else:
-        rate = f"rate after {RATE_MIN_LABELS} labels over {RATE_MIN_SPAN_S / 60:.0f} min"
-    skips = f" + {p.session_skips} skips" if p.session_skips else ""
+        rate = f"rate after {RATE_MIN_LABELS} labels, {RATE_MIN_SPAN_S / 60:.0f} min"
+    skips = f" + {_count(p.session_skips, 'skip')}" if p.session_skips else ""
     here = ""
     if scene is not None and p.scenes[scene].candidates is not None:
         s = p.scenes[scene]
@@ -54,8 +54,13 @@ def headline(p: Progress, operator: str, scene: int | None = None) -> str:
     share = 100 * p.total_labelled / max(p.target, 1)
     return (
         f"**{p.total_labelled:,} / {p.target:,}** labelled ({share:.1f} %){here}  \n"
-        f"{who}: {p.session_labels} labels{skips} this session · {rate}"
+        f"{who}: {_count(p.session_labels, 'label')}{skips} this session · {rate}"
     )
+
+
+def _count(n: int, noun: str) -> str:
+    """``1 label``, ``2 labels``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def scenes_table(p: Progress, current: int | None = None) -> str:

@@ -33,7 +33,7 @@ def test_this_session_counts_decisions_and_the_rate_waits(served):
     assert len(served.store.events()) == 5  # feasible, skip, infeasible, feasible, its undo
     view.gui.update_panel()
     summary = view.gui.summary.content
-    assert "1 labels + 1 skips this session" in summary, summary
+    assert "1 label + 1 skip this session" in summary, summary
     assert "/ h" not in summary and f"rate after {RATE_MIN_LABELS} labels" in summary
     rows = [h.label for h in view.gui.recent if h.visible]
     assert [r.split()[0] for r in rows] == ["infeasible", "skip"], rows  # current labels only
