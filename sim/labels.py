@@ -366,7 +366,9 @@ class SceneLabeller:
             # object frame of the grasped part: R_oc (R p + o - t)
             R_obj = np.einsum("bji,bkjl->bkil", T_co[:, :3, :3], R).astype(np.float32)
             o_obj = np.einsum("bji,bj->bi", T_co[:, :3, :3], origin[sl] - T_co[:, :3, 3]).astype(np.float32)
-            pts = R_obj @ vol + R_obj[..., :, 0:1] * offset + o_obj[:, None, :, None]  # (B, K, 3, M)
+            pts = R_obj @ vol  # (B, K, 3, M), then the same sums in place
+            pts += R_obj[..., :, 0:1] * offset
+            pts += o_obj[:, None, :, None]
             hit_self = self.object_grid.hits_t(pts).any(axis=-1) & (inst >= 0)[:, None]
             # world frame for the heap, for the candidates whose approaches do not all hit their own part
             rows = np.flatnonzero(~hit_self.all(axis=1))
@@ -374,7 +376,9 @@ class SceneLabeller:
                 continue
             R_w = (T_wc[:3, :3] @ R).astype(np.float32)[rows]  # the same products as for every row
             o_w = (origin[sl] @ T_wc[:3, :3].T + T_wc[:3, 3]).astype(np.float32)[rows]
-            pts = R_w @ vol + R_w[..., :, 0:1] * offset[rows] + o_w[:, None, :, None]
+            pts = R_w @ vol
+            pts += R_w[..., :, 0:1] * offset[rows]
+            pts += o_w[:, None, :, None]
             label = self.heap_grid.lookup_t(pts)
             hit_other = ((label != FREE) & (label != inst[rows, None, None])).any(axis=-1)
             out[start + rows] = ~hit_self[rows] & ~hit_other
