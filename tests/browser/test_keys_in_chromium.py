@@ -94,3 +94,35 @@ def test_f_on_the_picks_attempt_list_labels_and_types_nothing(tmp_path):
         page.keyboard.press("f")  # the list is closed: the hotkey acts, nothing is typed
         assert wait_for(lambda: label_events(db) == [("feasible", "ana")]), label_events(db)
         assert chooser.input_value() == chosen
+
+
+@pytest.mark.browser
+@pytest.mark.slow
+def test_two_operators_each_type_a_name_and_label_under_it(tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    from bench.browser import CHROMIUM_ARGS, VIEWPORT
+
+    assert CHROMIUM.exists(), f"{CHROMIUM} missing: apt-get install -y chromium"
+    db = tmp_path / "labels.db"
+    scene = a_sample_scene(tmp_path)
+    with serve_subprocess([str(scene), "--db", str(db), "--no-model"]) as served, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            pages = [browser.new_context(viewport=VIEWPORT).new_page() for _ in range(2)]  # own localStorage each
+            for page in pages:
+                open_and_render(page, served.url)
+                close_notifications(page)
+            for page, name in zip(pages, ("ana", "ben"), strict=True):
+                page.get_by_label("Operator", exact=True).click()
+                page.keyboard.type(name)
+                page.keyboard.press("Enter")
+            for page in pages:
+                page.wait_for_timeout(500)
+                page.keyboard.press("f")
+                page.keyboard.press("x")
+            expected = {("feasible", "ana"), ("infeasible", "ana"), ("feasible", "ben"), ("infeasible", "ben")}
+            assert wait_for(lambda: set(label_events(db)) == expected and len(label_events(db)) == 4), label_events(db)
+            assert [p.get_by_label("Operator", exact=True).input_value() for p in pages] == ["ana", "ben"]
+        finally:
+            browser.close()
