@@ -47,6 +47,8 @@ class SceneGeometry:
     instance_boxes: np.ndarray | None = None
     #: the bin's (vertices, faces), camera frame, where known (:meth:`from_poses`)
     bin_part: tuple[np.ndarray, np.ndarray] | None = None
+    #: whether its renders reuse the bin's own (:func:`sim.render_reuse.cast_pixels` decides)
+    reuse_background: bool = False
 
     def __init__(self, instance_meshes: list[trimesh.Trimesh], bin_mesh: trimesh.Trimesh | None) -> None:
         meshes = [*instance_meshes, *([bin_mesh] if bin_mesh is not None else [])]

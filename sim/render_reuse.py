@@ -5,7 +5,8 @@ meet a part (outside the rectangle its box projects to, :func:`instance_footprin
 alone, so its ground truth is the bin's own render's (:func:`background`, cast once per camera and
 bin pose in a process); so are its right-camera ray (the stereo shadow test) unless that ray
 passes where a part may be in the right image, and every per-pixel term of the stereo capture
-(in the right image, not grazing, the grey level). Only the other pixels are cast and computed.
+(in the right image, not grazing, the grey level). Only the other pixels are cast and computed,
+from the second render of a view on (:func:`_reuse`; a view seen once is cast in full).
 
 Where a ray may meet two of the bin's triangles at once (next to a pixel that meets another
 triangle or nothing: a *seam*), which triangle it reports depends on the whole scene, so seams are
@@ -132,11 +133,33 @@ def instance_footprint(camera: PinholeCamera, boxes: np.ndarray) -> np.ndarray:
 
 def _changed(geometry: SceneGeometry, camera: PinholeCamera) -> tuple[Background, np.ndarray] | None:
     """The bin's background and the pixels (H, W) bool that may see more than it; None where the
-    geometry does not say where its parts are (not from :meth:`SceneGeometry.from_poses`)."""
-    if geometry.instance_boxes is None:
+    geometry does not say where its parts are (not from :meth:`SceneGeometry.from_poses`) or
+    where the view is not worth a background (:func:`_reuse`)."""
+    if geometry.instance_boxes is None or not geometry.reuse_background:
         return None
     bg = background(camera, geometry.bin_part)
     return bg, instance_footprint(camera, geometry.instance_boxes) | bg.seams
+
+
+_SEEN: set[tuple[Any, ...]] = set()
+
+
+def _reuse(geometry: SceneGeometry, camera: PinholeCamera) -> bool:
+    """Whether the renders of ``geometry`` (from ``camera``) go through the bin's background: from
+    the second render of the same view (camera and bin pose) in this process on. A view rendered
+    once (a synthetic scene of its own) is cast in full, with no background made for it; a heap
+    captured again and again (``evaluate-sim``) pays for its background once. The decision is kept
+    on the geometry (:attr:`SceneGeometry.reuse_background`), for its stereo terms too."""
+    if geometry.instance_boxes is None:
+        return False
+    key = (camera, _bin_digest(geometry.bin_part))
+    if key not in _BACKGROUNDS and key not in _SEEN:
+        if len(_SEEN) >= 64:
+            _SEEN.clear()
+        _SEEN.add(key)
+        return False
+    geometry.reuse_background = True
+    return True
 
 
 def cast_pixels(geometry: SceneGeometry, camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -144,7 +167,7 @@ def cast_pixels(geometry: SceneGeometry, camera: PinholeCamera) -> tuple[np.ndar
     (t (H, W) float32, id (H, W) int16, normal (H, W, 3) float32), only the rays that may see
     more than the bin cast (module docstring)."""
     rays = pixel_rays(camera)["cast"]
-    changed = _changed(geometry, camera)
+    changed = _changed(geometry, camera) if _reuse(geometry, camera) else None
     if changed is None:
         return geometry.cast_rays(rays)
     bg, mask = changed

@@ -181,3 +181,25 @@ def test_batched_judgement_is_the_per_candidate_one(tee_scene, gripper):
         for key in ("feasible", "reason", "feasible_4dof", "reason_4dof", "feasible_6dof", "instance"):
             assert getattr(single, key)[0] == getattr(labels, key)[i], (i, key)
         np.testing.assert_array_equal(single.approach_v[0], labels.approach_v[i])
+
+
+def test_a_view_rendered_once_makes_no_background(tee_scene):
+    """A synthetic scene of its own (its own camera pose) is cast in full; the second render of
+    the same view makes the bin's background and reuses it from then on."""
+    import sim.render_reuse as reuse
+
+    gt = tee_scene.gt
+    T_world_camera = gt.T_world_camera.copy()
+    T_world_camera[0, 3] += 0.01  # a view no other test renders
+    T_camera_world = np.linalg.inv(T_world_camera)
+    T_camera_object = T_camera_world @ (gt.T_world_camera @ gt.T_camera_object)
+    bin_mesh = gt.bin.mesh().apply_transform(T_camera_world)
+    before = len(reuse._BACKGROUNDS)
+    first = SceneGeometry.from_poses(gt.mesh, T_camera_object, bin_mesh)
+    image = render_ground_truth(first, gt.camera.left)
+    assert not first.reuse_background and len(reuse._BACKGROUNDS) == before
+    again = SceneGeometry.from_poses(gt.mesh, T_camera_object, bin_mesh)
+    image_again = render_ground_truth(again, gt.camera.left)
+    assert again.reuse_background and len(reuse._BACKGROUNDS) in (before + 1, 1)
+    np.testing.assert_array_equal(image.depth, image_again.depth)
+    np.testing.assert_array_equal(image.normal, image_again.normal)
