@@ -32,8 +32,8 @@ from sim.render import (
 )
 from store.camera import PinholeCamera
 
-#: at most this many cameras / bin poses are kept per process (a heap run uses one)
-KEPT = 4
+#: at most this many views (camera and bin pose) are kept per process (a heap run uses one; about 60 MB each)
+KEPT = 2
 
 
 @dataclass(frozen=True, eq=False)
