@@ -19,6 +19,7 @@ import hashlib
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
 from sim.camera import StereoCameraConfig
@@ -34,6 +35,9 @@ from store.camera import PinholeCamera
 
 #: at most this many views (camera and bin pose) are kept per process (a heap run uses one; about 60 MB each)
 KEPT = 2
+#: pixels the filled hull of a part's projected box is grown by (its rasterisation and the
+#: rounding of where a right-camera ray passes, well under a pixel each, stay inside it)
+FOOTPRINT_GROW_PX = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,20 +119,20 @@ def background(camera: PinholeCamera, bin_part: tuple[np.ndarray, np.ndarray] | 
 
 def instance_footprint(camera: PinholeCamera, boxes: np.ndarray) -> np.ndarray:
     """(H, W) bool: the pixels whose rays may meet one of the boxes, (N, 8, 3) corners in the
-    camera's frame (each box projects inside the rectangle around its projected corners, widened
-    here by a pixel; every pixel where a box reaches behind the camera)."""
-    mask = np.zeros((camera.height, camera.width), bool)
+    camera's frame: each box projects onto the convex hull of its projected corners, filled here
+    (in 1/16 px) and grown by :data:`FOOTPRINT_GROW_PX`; every pixel where a box reaches behind
+    the camera or projects far outside the image."""
+    h, w = camera.height, camera.width
     if not len(boxes):
-        return mask
-    if not (boxes[..., 2] > 1e-3).all():
-        mask[:] = True
-        return mask
-    uv = camera.project(boxes)  # (N, 8, 2)
-    lo = np.clip(np.floor(uv.min(axis=1)) - 1, 0, [camera.width, camera.height]).astype(np.int64)
-    hi = np.clip(np.ceil(uv.max(axis=1)) + 2, 0, [camera.width, camera.height]).astype(np.int64)
-    for (u0, v0), (u1, v1) in zip(lo, hi, strict=True):  # one rectangle per part
-        mask[v0:v1, u0:u1] = True
-    return mask
+        return np.zeros((h, w), bool)
+    uv = camera.project(boxes) if (boxes[..., 2] > 1e-3).all() else None  # (N, 8, 2)
+    if uv is None or not (np.abs(uv) < 1e5).all():
+        return np.ones((h, w), bool)
+    mask = np.zeros((h, w), np.uint8)
+    for corners in np.rint(uv * 16).astype(np.int32):  # one convex polygon per part
+        cv2.fillConvexPoly(mask, cv2.convexHull(corners), 1, lineType=cv2.LINE_8, shift=4)
+    size = 2 * FOOTPRINT_GROW_PX + 1
+    return cv2.dilate(mask, np.ones((size, size), np.uint8)).astype(bool)
 
 
 def _changed(geometry: SceneGeometry, camera: PinholeCamera) -> tuple[Background, np.ndarray] | None:
