@@ -14,6 +14,7 @@ from cli.main import main as binpick
 from cli.serve import SAMPLE_SCENES, exposure_warning, scene_entries
 from store.write import write_point_map_tiff
 from tests.annotator.synthetic import box_scene
+from tests.viewer.handshake import status_line, upgrade_request
 
 
 def test_scene_list_from_files_and_folders(tmp_path):
@@ -233,36 +234,6 @@ def test_flags_refused_before_the_port_is_tried(tmp_path, capsys, busy_port, fla
     assert err.startswith(f"binpick serve: error: {message}: ") and err.count("\n") == 1, err
 
 
-def _status_line(port: int, request: bytes) -> bytes:
-    """The status line a handcrafted request is answered with (b"" when the server closes without one)."""
-    with socket.create_connection(("127.0.0.1", port), timeout=30) as conn:
-        conn.sendall(request)
-        reply = b""
-        while b"\r\n" not in reply:
-            chunk = conn.recv(4096)
-            if not chunk:
-                break
-            reply += chunk
-    return reply.split(b"\r\n", 1)[0]
-
-
-def _upgrade(port: int, *extra: str) -> bytes:
-    """A websocket upgrade request with viser's subprotocol, and ``extra`` header lines."""
-    import viser
-
-    lines = [
-        "GET / HTTP/1.1",
-        f"Host: 127.0.0.1:{port}",
-        "Upgrade: websocket",
-        "Connection: Upgrade",
-        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
-        "Sec-WebSocket-Version: 13",
-        f"Sec-WebSocket-Protocol: viser-v{viser.__version__}",
-        *extra,
-    ]
-    return ("\r\n".join(lines) + "\r\n\r\n").encode()
-
-
 def test_malformed_handshakes_get_400_and_one_line_each_and_serving_goes_on(tmp_path):
     import threading
     import time
@@ -282,17 +253,17 @@ def test_malformed_handshakes_get_400_and_one_line_each_and_serving_goes_on(tmp_
         reader.start()
         port, own = int(served.url.rsplit(":", 1)[1]), served.url
         bad = b"HTTP/1.1 400 Bad Request"
-        assert _status_line(port, _upgrade(port, f"Origin: {own}", f"Origin: {own}")) == bad
-        assert _status_line(port, _upgrade(port, "Origin: not a url")) == bad
-        assert _status_line(port, _upgrade(port, f"Origin: {own}", f"Host: 127.0.0.1:{port}")) == bad
+        assert status_line(port, upgrade_request(port, f"Origin: {own}", f"Origin: {own}")) == bad
+        assert status_line(port, upgrade_request(port, "Origin: not a url")) == bad
+        assert status_line(port, upgrade_request(port, f"Origin: {own}", f"Host: 127.0.0.1:{port}")) == bad
         twice = "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ=="
-        assert _status_line(port, _upgrade(port, f"Origin: {own}", twice)) == bad
+        assert status_line(port, upgrade_request(port, f"Origin: {own}", twice)) == bad
         socket.create_connection(("127.0.0.1", port), timeout=30).close()  # a preconnect: nothing to say
-        assert _status_line(port, b"HELLO\x1b[31m\r\n\r\n") == b""  # not HTTP: closed unanswered
+        assert status_line(port, b"HELLO\x1b[31m\r\n\r\n") == b""  # not HTTP: closed unanswered
         deadline = time.monotonic() + 60  # its line comes once the server sees the connection closed
         while not any("not valid HTTP" in line for line in output) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert _status_line(port, _upgrade(port, f"Origin: {own}")) == b"HTTP/1.1 101 Switching Protocols"
+        assert status_line(port, upgrade_request(port, f"Origin: {own}")) == b"HTTP/1.1 101 Switching Protocols"
         subprotocols = [f"viser-v{viser.__version__}"]
         with connect(f"ws://127.0.0.1:{port}", origin=own, subprotocols=subprotocols, open_timeout=30) as ws:
             assert ws.recv(timeout=30)  # still serving: viser sends the scene state

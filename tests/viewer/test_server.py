@@ -17,6 +17,7 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from store.errors import ConfigError
+from tests.viewer.handshake import status_line, upgrade_request
 from viewer.server import VISER_VERSION, printed_addresses, start_server
 
 PYPROJECT = Path(__file__).resolve().parents[2] / "pyproject.toml"
@@ -119,8 +120,8 @@ def test_a_malformed_handshake_is_answered_400_and_reported_once(headers, proble
     served = start_server("127.0.0.1", 0, on_refused=None, on_malformed=malformed.append)
     try:
         own = served.addresses[0]
-        request = _upgrade(served.port, *(h.format(own=own) for h in headers))
-        assert _status_line(served.port, request) == b"HTTP/1.1 400 Bad Request"
+        request = upgrade_request(served.port, *(h.format(own=own) for h in headers))
+        assert status_line(served.port, request) == b"HTTP/1.1 400 Bad Request"
         assert len(malformed) == 1 and problem in malformed[0] and malformed[0].endswith("answered 400")
         assert served.server.get_clients() == {}
         ws = _open(served.port, own)  # and the server goes on serving
@@ -135,7 +136,7 @@ def test_a_request_that_is_not_http_is_one_line_and_a_bare_connection_none():
     served = start_server("127.0.0.1", 0, on_refused=None, on_malformed=malformed.append)
     try:
         socket.create_connection(("127.0.0.1", served.port), timeout=10).close()
-        assert _status_line(served.port, b"HELLO \x1b[2J\r\n\r\n") == b""  # closed unanswered
+        assert status_line(served.port, b"HELLO \x1b[2J\r\n\r\n") == b""  # closed unanswered
         deadline = time.monotonic() + 60  # reported once the server sees the connection closed
         while not malformed and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -147,31 +148,3 @@ def test_a_request_that_is_not_http_is_one_line_and_a_bare_connection_none():
         ws.close()
     finally:
         served.server.stop()
-
-
-def _status_line(port: int, request: bytes) -> bytes:
-    """The status line a handcrafted request is answered with (b"" when the server closes without one)."""
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as conn:
-        conn.sendall(request)
-        reply = b""
-        while b"\r\n" not in reply:
-            chunk = conn.recv(4096)
-            if not chunk:
-                break
-            reply += chunk
-    return reply.split(b"\r\n", 1)[0]
-
-
-def _upgrade(port: int, *extra: str) -> bytes:
-    """A websocket upgrade request for viser, with ``extra`` header lines."""
-    lines = [
-        "GET / HTTP/1.1",
-        f"Host: 127.0.0.1:{port}",
-        "Upgrade: websocket",
-        "Connection: Upgrade",
-        "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==",
-        "Sec-WebSocket-Version: 13",
-        f"Sec-WebSocket-Protocol: viser-v{viser.__version__}",
-        *extra,
-    ]
-    return ("\r\n".join(lines) + "\r\n\r\n").encode()
