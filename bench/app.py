@@ -12,6 +12,11 @@
   panel showing the next candidate's id, measured in the page, one operator and two at once
   (``bench/browser_latency.py``); ``browser_first_render``: the first visit's breakdown (page
   loaded, websocket connected, first panel, first non-blank canvas, seconds from navigation).
+- ``key_to_3d_ms`` / ``two_operators_key_to_3d_ms``: ``{"median", "p90", "presses",
+  "arrival_to_drawn_median"}``, key press (F) to the end of the first animation frame after the
+  message that moves the selection highlight arrived, in the page, one operator and two at once;
+  ``key_to_panel_ms`` / ``two_operators_key_to_panel_ms`` the same presses' panel figures beside
+  them, and ``browser_load_average`` the machine's load (1, 5, 15 min) before and after.
 
 Scenes: the sample scenes when there are 1280 x 1024 ones, else synthetic bins of boxes written
 as point-map TIFFs. Scores: the default model when there is one, else the sampler's quality.
@@ -171,10 +176,22 @@ def _browser_latency(scene_args: list[str], presses: int) -> dict[str, Any]:
     try:
         from bench.browser_latency import browser_benchmark
 
-        return browser_benchmark(scene_args, presses) or {}
+        out = browser_benchmark(scene_args, presses) or {}
     except Exception as error:  # a browser that did not start is a missing figure, not a failed bench
         print(f"bench app: browser latency not measured ({error})", file=sys.stderr)
         return {}
+    panel, in_3d = out.get("browser_key_to_next_ms"), out.pop("browser_key_to_3d_ms", None)
+    if isinstance(panel, dict) and isinstance(in_3d, dict):
+        out["key_to_panel_ms"], out["two_operators_key_to_panel_ms"] = panel.get("one"), panel.get("two")
+        out["key_to_3d_ms"], out["two_operators_key_to_3d_ms"] = in_3d.get("one"), in_3d.get("two")
+        load = out.get("browser_load_average", {})
+        print(
+            f"bench app: key -> panel {panel.get('one')} alone, {panel.get('two')} two operators; "
+            f"key -> 3D selection drawn {in_3d.get('one')} alone, {in_3d.get('two')} two operators; "
+            f"load average {load}",
+            file=sys.stderr,
+        )
+    return out
 
 
 def _browser_first_render(port: int) -> float | None:

@@ -4,10 +4,16 @@ Each operator is a page of its own browser context (its own localStorage, so its
 name) on one ``binpick serve``. A ``keydown`` listener and a ``MutationObserver`` in the page time
 the interval from the key press to the moment the panel shows another candidate id, with the
 page's own clock (``performance.now()``), so the figure is what the operator sees.
+
+The 3D figure (key press -> selection drawn) hooks the page's websocket worker (:data:`HOOK_3D`):
+the arrival of the message batch that moves the selection highlight (``.../candidates/selected``)
+is timed, and "drawn" is the first animation frame callback after it, registered after viser's own
+render loop asked for that frame, so it runs once that frame's scene is drawn.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from dataclasses import dataclass, field
@@ -33,6 +39,35 @@ OBSERVE = """
   }).observe(document.body, {subtree: true, childList: true, characterData: true});
 }
 """
+#: installed before the page's scripts (``add_init_script``): wraps ``Worker`` so each message batch
+#: moving the selection highlight records [arrival, drawn] (``performance.now()``) in window.__sel3d,
+#: and key press -> drawn in window.__lat3d (the first selection drawn after each key press)
+HOOK_3D = """
+(() => {
+  window.__sel3d = []; window.__lat3d = []; window.__k3d = null;
+  document.addEventListener('keydown', () => { window.__k3d = performance.now(); }, true);
+  const moves = (data) => data && data.type === 'message_batch' && data.messages.some(
+    (m) => typeof m.name === 'string' && m.name.endsWith('/candidates/selected'));
+  const Base = window.Worker;
+  window.Worker = class extends Base {
+    set onmessage(handler) {
+      super.onmessage = (event) => {
+        const arrived = performance.now();
+        handler(event);
+        if (!moves(event.data)) return;
+        const key = window.__k3d;
+        window.__k3d = null;
+        requestAnimationFrame(() => {
+          const drawn = performance.now();
+          window.__sel3d.push([arrived, drawn, key]);
+          if (key !== null) window.__lat3d.push(drawn - key);
+        });
+      };
+    }
+    get onmessage() { return super.onmessage; }
+  };
+})();
+"""
 HAS_CANDIDATE = "() => /candidate\\s+[0-9a-f]{16}/.test(document.body.innerText)"
 
 
@@ -44,6 +79,9 @@ class LatencyRun:
     latencies_ms: list[float]
     ids: dict[str, list[str]] = field(default_factory=dict)
     first_panel_s: float = 0.0
+    #: key press -> selection drawn in 3D, and that message's arrival -> drawn, every operator, ms
+    latencies_3d_ms: list[float] = field(default_factory=list)
+    arrival_to_drawn_ms: list[float] = field(default_factory=list)
 
     @property
     def median_ms(self) -> float | None:
@@ -51,10 +89,24 @@ class LatencyRun:
 
     @property
     def p90_ms(self) -> float | None:
-        if not self.latencies_ms:
-            return None
-        ordered = sorted(self.latencies_ms)
-        return round(ordered[int(0.9 * (len(ordered) - 1))], 1)
+        return p90(self.latencies_ms)
+
+
+def median(values: list[float]) -> float | None:
+    return round(statistics.median(values), 1) if values else None
+
+
+def p90(values: list[float]) -> float | None:
+    """The 90th percentile (the lower of the two values around it), ms; None without values."""
+    if not values:
+        return None
+    ordered = sorted(values)
+    return round(ordered[int(0.9 * (len(ordered) - 1))], 1)
+
+
+def summary(values: list[float]) -> dict[str, float | int | None]:
+    """``{"median", "p90", "presses"}`` of latencies in ms."""
+    return {"median": median(values), "p90": p90(values), "presses": len(values)}
 
 
 def key_to_next(browser, url: str, operators: list[str], presses: int, key: str = "f") -> LatencyRun:
@@ -65,6 +117,7 @@ def key_to_next(browser, url: str, operators: list[str], presses: int, key: str 
     for name in operators:
         context = browser.new_context(viewport={"width": 1280, "height": 800})
         context.add_init_script(f"localStorage.setItem('viser-user:binpick.operator', {name!r});")
+        context.add_init_script(HOOK_3D)
         page = context.new_page()
         page.goto(url)
         pages.append(page)
@@ -75,18 +128,24 @@ def key_to_next(browser, url: str, operators: list[str], presses: int, key: str 
     pages[0].wait_for_timeout(1500)  # the cloud finishes streaming in
     for page in pages:
         page.evaluate(OBSERVE)
+    for page in pages:
+        page.evaluate("() => { window.__lat3d.length = 0; window.__sel3d.length = 0; window.__k3d = null; }")
     for _ in range(presses):
-        counts = [page.evaluate("() => window.__lat.length") for page in pages]
+        counts = [page.evaluate("() => [window.__lat.length, window.__lat3d.length]") for page in pages]
         for page in pages:
             page.keyboard.press(key)
-        for page, n in zip(pages, counts, strict=True):
+        for page, (n, n3) in zip(pages, counts, strict=True):
             try:
-                page.wait_for_function(f"() => window.__lat.length > {n}", timeout=20_000)
+                page.wait_for_function(
+                    f"() => window.__lat.length > {n} && window.__lat3d.length > {n3}", timeout=20_000
+                )
             except Exception:  # the queue ran dry, or a press got lost: it has no latency
                 pass
     run = LatencyRun(list(operators), [], {}, first_panel_s)
     for page, name in zip(pages, operators, strict=True):
         run.latencies_ms += [float(x) for x in page.evaluate("() => window.__lat")]
+        run.latencies_3d_ms += [float(x) for x in page.evaluate("() => window.__lat3d")]
+        run.arrival_to_drawn_ms += [float(d - a) for a, d, k in page.evaluate("() => window.__sel3d") if k is not None]
         run.ids[name] = list(page.evaluate("() => window.__ids"))
         page.context.close()
     return run
@@ -143,7 +202,9 @@ def browser_benchmark(scene_args: list[str], presses: int = 20) -> dict[str, obj
     with tempfile.TemporaryDirectory() as tmp, sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:
-            latency: dict[str, dict[str, float | None]] = {}
+            latency: dict[str, dict[str, float | int | None]] = {}
+            latency_3d: dict[str, dict[str, float | int | None]] = {}
+            load = {"before": [round(x, 2) for x in os.getloadavg()]}
             for name, operators in (("one", ["ana"]), ("two", ["ana", "ben"])):
                 db = Path(tmp) / f"{name}.db"
                 with serve_subprocess([*scene_args, "--db", str(db)]) as served:
@@ -153,7 +214,14 @@ def browser_benchmark(scene_args: list[str], presses: int = 20) -> dict[str, obj
                         page.close()
                     run = key_to_next(browser, served.url, operators, presses)
                 latency[name] = {"median": run.median_ms, "p90": run.p90_ms, "presses": len(run.latencies_ms)}
+                latency_3d[name] = {
+                    **summary(run.latencies_3d_ms),
+                    "arrival_to_drawn_median": median(run.arrival_to_drawn_ms),
+                }
+            load["after"] = [round(x, 2) for x in os.getloadavg()]
             out["browser_key_to_next_ms"] = latency
+            out["browser_key_to_3d_ms"] = latency_3d
+            out["browser_load_average"] = load
         finally:
             browser.close()
     return out
