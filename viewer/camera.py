@@ -15,6 +15,9 @@ CAMERA_SETTLE_S = 3.0
 IN_VIEW_MARGIN = 0.8
 #: the view is pulled in to at most this distance from the selected candidate, metres
 VIEW_DISTANCE_M = 0.30
+#: turned to a candidate, the view looks down on it at most this far from the vertical (degrees),
+#: so it sees into the bin from above instead of through a wall
+MAX_TILT_DEG = 30.0
 
 
 def look_from(cam: viser.CameraHandle, position: np.ndarray, look_at: np.ndarray) -> None:
@@ -46,12 +49,26 @@ def in_view(cam: viser.CameraHandle, point_world: np.ndarray, margin: float = IN
     return abs(float(rel @ right)) / depth <= half_w and abs(float(rel @ up)) / depth <= half_h
 
 
+def from_above(offset: np.ndarray, max_tilt_deg: float = MAX_TILT_DEG) -> np.ndarray:
+    """(3,) unit direction from a point to the camera: ``offset``'s, tilted up to at most
+    ``max_tilt_deg`` from +z (the world's up) with its azimuth kept; straight up when level."""
+    d = np.asarray(offset, np.float64) / max(float(np.linalg.norm(offset)), 1e-12)
+    tilt = np.radians(max_tilt_deg)
+    if d[2] >= np.cos(tilt):
+        return d
+    horizontal = float(np.linalg.norm(d[:2]))
+    if horizontal < 1e-9:
+        return np.array([0.0, 0.0, 1.0])
+    return np.array([*(d[:2] / horizontal * np.sin(tilt)), np.cos(tilt)])
+
+
 def turn_to(cam: viser.CameraHandle, point_world: np.ndarray, max_distance_m: float = VIEW_DISTANCE_M) -> None:
-    """Turn ``cam`` to ``point_world`` (3,), pulled in to ``max_distance_m`` from it at most."""
-    offset = np.asarray(cam.position) - point_world
-    dist = float(np.linalg.norm(offset))
-    if dist > max_distance_m:
-        cam.position = point_world + offset * (max_distance_m / dist)
+    """Turn ``cam`` to ``point_world`` (3,) from above (:func:`from_above`), pulled in to
+    ``max_distance_m`` from it at most."""
+    offset = np.asarray(cam.position, np.float64) - point_world
+    dist = min(float(np.linalg.norm(offset)), max_distance_m)
+    cam.up_direction = (0.0, 0.0, 1.0)
+    cam.position = point_world + from_above(offset) * dist
     cam.look_at = point_world
 
 

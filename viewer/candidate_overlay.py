@@ -18,12 +18,14 @@ LABEL_COLORS: dict[int, tuple[int, int, int]] = {
 }
 #: LABEL_COLORS as a lookup table indexed by label code
 LABEL_COLOR_TABLE = np.array([LABEL_COLORS[k] for k in sorted(LABEL_COLORS)], np.uint8)
-#: the same on the grey intensity cloud: unlabelled in cyan
+#: the same on a grey cloud (intensity, muted depth): unlabelled in cyan
 UNLABELLED_ON_GREY = (0, 200, 255)
 LABEL_COLOR_TABLE_ON_GREY = LABEL_COLOR_TABLE.copy()
 LABEL_COLOR_TABLE_ON_GREY[NONE] = UNLABELLED_ON_GREY
 LABEL_NAMES = {NONE: "unlabelled", FEASIBLE: "feasible", INFEASIBLE: "infeasible", SKIP: "skip", DISPUTED: "disputed"}
 HIGHLIGHT = (255, 0, 255)
+#: line widths in screen pixels (the same at any zoom): a rectangle's jaws, its sides, the selection
+JAW_PX, SIDE_PX, HIGHLIGHT_PX = 3.0, 1.5, 5.0
 #: the marker drawn over everything at the selected candidate (a label: the one scene node viser
 #: 1.1.1 draws without a depth test), so no gripper, arrow or part ever hides where the selection is
 SELECTION_MARKER = "▼"
@@ -74,15 +76,14 @@ class CandidateOverlay:
         """Precompute the rectangles of a scene's candidates (drawn by :meth:`draw`)."""
         self._jaw_segments, self._side_segments = rectangle_segments(candidates, jaw_m)
         self._centres = candidates.center_m.astype(np.float64)
-        self._thickness = max(jaw_m / 10, 5e-4)
         self._drawn = None  # the next draw sends the new scene's geometry
 
     def colors(self, codes: np.ndarray, scores: np.ndarray, color_by: str, cloud_color: str = "depth") -> np.ndarray:
-        """(N, 3) uint8 colour per candidate: by current label code or by score. On the grey
-        intensity cloud unlabelled candidates are cyan (white would vanish there)."""
+        """(N, 3) uint8 colour per candidate: by current label code or by score. On a grey cloud
+        (intensity, muted depth) unlabelled candidates are cyan (white would vanish there)."""
         if color_by == "score":
             return score_colors(scores)
-        table = LABEL_COLOR_TABLE if cloud_color != "intensity" else LABEL_COLOR_TABLE_ON_GREY
+        table = LABEL_COLOR_TABLE if cloud_color == "depth" else LABEL_COLOR_TABLE_ON_GREY
         return table[np.clip(codes, 0, len(table) - 1)]
 
     def draw(self, shown: np.ndarray, colors: np.ndarray) -> None:
@@ -107,9 +108,11 @@ class CandidateOverlay:
         self._drawn = shown
         jaws = self._jaw_segments[shown].reshape(-1, 2, 3)
         sides = self._side_segments[shown].reshape(-1, 2, 3)
-        self.jaws = self.api.add_line_segments(f"{self.root}/jaws", jaws, jaw_colors, thickness=self._thickness * 1.5)
+        self.jaws = self.api.add_line_segments(
+            f"{self.root}/jaws", jaws, jaw_colors, thickness=JAW_PX, thickness_units="screen"
+        )
         self.sides = self.api.add_line_segments(
-            f"{self.root}/sides", sides, side_colors, thickness=self._thickness * 0.6
+            f"{self.root}/sides", sides, side_colors, thickness=SIDE_PX, thickness_units="screen"
         )
 
     def clear_rectangles(self) -> None:
@@ -133,11 +136,14 @@ class CandidateOverlay:
         segs = np.concatenate([self._jaw_segments[index], self._side_segments[index]]).astype(np.float32)  # (4, 2, 3)
         if self.highlight is None:
             self.highlight = self.api.add_line_segments(
-                f"{self.root}/selected", segs, np.array(HIGHLIGHT, np.uint8), thickness=self._thickness * 3
+                f"{self.root}/selected",
+                segs,
+                np.array(HIGHLIGHT, np.uint8),
+                thickness=HIGHLIGHT_PX,
+                thickness_units="screen",
             )
         else:
             self.highlight.points = segs
-            self.highlight.thickness = self._thickness * 3  # a new scene's jaw width
             self.highlight.visible = True
         centre = self._centres[index]
         if self.marker is None:
@@ -174,7 +180,7 @@ def legend_markdown(color_by: str, counts: dict[str, int] | None = None, cloud_c
     for code, name in LABEL_NAMES.items():
         n = counts.get(name)
         suffix = f" {n}" if n is not None else ""
-        color = UNLABELLED_ON_GREY if (code == NONE and cloud_color == "intensity") else LABEL_COLORS[code]
+        color = UNLABELLED_ON_GREY if (code == NONE and cloud_color != "depth") else LABEL_COLORS[code]
         parts.append(f'<span style="color:{hex_color(color)}">■</span> {name}{suffix}')
     parts.append(f'<span style="color:{hex_color(HIGHLIGHT)}">■</span> selected')
     return " · ".join(parts)

@@ -15,6 +15,8 @@ SWEPT_RGB = (255, 0, 0)
 PATH_RGB = (255, 220, 0)
 #: the jaws of the CNN's best other grasps
 ALTERNATIVE_RGB = (0, 255, 160)
+#: line widths in screen pixels (the same at any zoom): the approach path, the alternatives' jaws
+PATH_PX, ALTERNATIVE_PX = 2.0, 4.0
 
 
 def approach_path(T_camera_gripper: np.ndarray, width_m: float, gripper: Gripper) -> np.ndarray:
@@ -45,7 +47,7 @@ class PickOverlay:
         """Draw the attempt's approach path and its ``swept`` (M, 3) camera-frame points in red."""
         segments = approach_path(T_camera_gripper, width_m, gripper).astype(np.float32)
         self.path = self.api.add_line_segments(
-            f"{self.root}/path", segments, np.array(PATH_RGB, np.uint8), thickness=0.0015
+            f"{self.root}/path", segments, np.array(PATH_RGB, np.uint8), thickness=PATH_PX, thickness_units="screen"
         )
         self.swept_points = np.asarray(swept, np.float32).reshape(-1, 3)
         if self.swept is not None:
@@ -73,7 +75,8 @@ class PickOverlay:
                 f"{self.root}/alternatives",
                 np.asarray(jaws, np.float32).reshape(-1, 2, 3),
                 np.array(ALTERNATIVE_RGB, np.uint8),
-                thickness=0.002,
+                thickness=ALTERNATIVE_PX,
+                thickness_units="screen",
             )
 
     def hide(self) -> None:

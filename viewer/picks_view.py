@@ -10,6 +10,7 @@ note. Every callback is one line calling a method here; tests call the same meth
 
 from __future__ import annotations
 
+import json
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -38,6 +39,18 @@ def attempt_option(a: PickAttempt) -> str:
     """The attempt's line in the list: ``#12 ✗ collision · 6dof · 2026-12-16T09:00:00``."""
     what = "success" if a.success else (a.failure_cause or "failure")
     return f"#{a.id} {'✓' if a.success else '✗'} {what} · {a.approach} · {a.created_at[:19]}"
+
+
+def log_line_table(line: int | None, fields: dict[str, object]) -> str:
+    """The log line's other fields as a two-column markdown table (field, value; nested values as
+    compact JSON), headed by the line number; ``outcome`` is left out (the first line shows it)."""
+    rows = [f"| log line {line} | |", "|---|---|"]
+    for key, value in fields.items():
+        if key == "outcome":
+            continue
+        shown = value if isinstance(value, str) else json.dumps(value, separators=(", ", ": "))
+        rows.append(f"| {markup.text(key)} | {markup.text(shown)} |")  # text() escapes any "|"
+    return "\n".join(rows) if len(rows) > 2 else f"*log line {line}: no other fields*"
 
 
 class PicksView:
@@ -268,9 +281,7 @@ class PicksView:
         ]
         if a.notes:
             lines.append(f"note: {markup.text(a.notes)}")
-        shown = ", ".join(f"{markup.text(k)}={markup.text(v)}" for k, v in extra.items() if k not in ("outcome",))
-        lines.append(f"*log line {a.log_line}: {shown}*")
-        return "  \n".join(lines)
+        return "  \n".join(lines) + "\n\n" + log_line_table(a.log_line, extra)
 
     # edits ---------------------------------------------------------------------------------------
 

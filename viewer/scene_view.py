@@ -10,6 +10,7 @@ import viser
 from store.scene import Scene
 from viewer.config import DEFAULT_MAX_POINTS
 from viewer.frames import display_pose, turbo, wxyz_position
+from viewer.state import MUTED_DEPTH
 
 
 @dataclass(frozen=True)
@@ -35,8 +36,9 @@ def sample_cloud(
 ) -> CloudSample:
     """At most ``max_points`` valid points, evenly spread over the valid pixels in row-major order.
 
-    point_map: (H, W, 3) float32 camera frame, NaN where invalid; color_by: ``"intensity"`` or
-    ``"depth"`` (intensity falls back to depth when the scene has none); ``None`` = every point.
+    point_map: (H, W, 3) float32 camera frame, NaN where invalid; color_by: one of
+    :data:`viewer.state.CLOUD_COLORS` (intensity falls back to depth when the scene has none);
+    max_points: ``None`` = every point.
     hide: (H, W) bool pixels not to draw (stray depth far outside the working volume), or None.
     """
     drawn = scene.valid if hide is None else scene.valid & ~hide
@@ -49,10 +51,19 @@ def sample_cloud(
     if color_by == "intensity" and scene.intensity is not None:
         img = scene.intensity.reshape(len(scene.valid.reshape(-1)), -1)[flat]
         colors = _stretch(np.repeat(img[:, :1], 3, axis=1) if img.shape[1] == 1 else img[:, :3])
+    elif color_by == MUTED_DEPTH:
+        colors = muted_depth_colors(depth_ranks(points[:, 2]))
     else:
         colors = turbo(depth_ranks(points[:, 2]))
     stride = int(np.ceil(n / max(len(flat), 1)))
     return CloudSample(points.astype(np.float32), np.ascontiguousarray(colors, dtype=np.uint8), stride, hidden)
+
+
+def muted_depth_colors(ranks: np.ndarray, hue: float = 0.3) -> np.ndarray:
+    """(N,) depth ranks in [0, 1] (near = 0) -> (N, 3) uint8: a grey from light (near) to dark
+    (far) with ``hue`` of the turbo colour mixed in, so the saturated label colours stand out."""
+    grey = (170.0 - 110.0 * np.asarray(ranks, np.float64))[:, None]
+    return (hue * turbo(ranks).astype(np.float64) + (1.0 - hue) * grey).astype(np.uint8)
 
 
 def depth_ranks(z: np.ndarray, bins: int = 1024) -> np.ndarray:

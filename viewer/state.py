@@ -5,7 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 COLOR_BY = ("label", "score")
-CLOUD_COLORS = ("intensity", "depth")
+#: the cloud's colourings: the default grey shaded by depth with a little of the rainbow (label
+#: colours stand out on it), the sensor's intensity, or the full rainbow by depth
+MUTED_DEPTH = "muted depth"
+CLOUD_COLORS = (MUTED_DEPTH, "intensity", "depth")
 
 
 @dataclass
@@ -25,7 +28,7 @@ class GuiState:
     source_filter: str = "any"
     operator_filter: str = "any"
     color_by: str = "label"
-    cloud_color: str = "depth"
+    cloud_color: str = MUTED_DEPTH
     full_resolution: bool = False
     #: draw depth far outside the guards' working volume too (off: hidden, the count in the View tab)
     show_stray: bool = False

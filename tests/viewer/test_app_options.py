@@ -95,7 +95,26 @@ def test_unlabelled_candidates_stay_visible_on_the_grey_intensity_cloud(served):
     free = int(np.flatnonzero(view.session.labels.codes == NONE)[0])
     jaws = lambda: view.client.scene.get_handle_by_name("/bin/candidates/jaws")  # noqa: E731
     k = int(np.flatnonzero(view.candidates.shown == free)[0])
+    view.set_cloud_color("depth")  # the full rainbow (the default is the muted depth colouring)
     assert tuple(jaws().colors[2 * k, 0]) == LABEL_COLORS[NONE]
     view.set_cloud_color("intensity")
     assert tuple(jaws().colors[2 * k, 0]) == UNLABELLED_ON_GREY
     assert "#00c8ff" in view.gui.legend.content.lower()
+
+
+def test_labelling_starts_on_the_muted_cloud_with_lines_in_pixels(served):
+    from annotator.queue import NONE
+    from viewer.candidate_overlay import UNLABELLED_ON_GREY
+    from viewer.state import MUTED_DEPTH
+
+    view = served.connect("ana")
+    assert view.state.cloud_color == MUTED_DEPTH and view.gui.cloud_color.value == MUTED_DEPTH
+    colors = np.asarray(view.scene_view.cloud.colors, np.int64).reshape(-1, 3)
+    assert float(np.mean(colors.max(axis=1) - colors.min(axis=1))) < 80  # greyish: little of the rainbow
+    free = int(np.flatnonzero(view.session.labels.codes == NONE)[0])
+    k = int(np.flatnonzero(view.candidates.shown == free)[0])
+    scene = view.client.scene
+    assert tuple(scene.get_handle_by_name("/bin/candidates/jaws").colors[2 * k, 0]) == UNLABELLED_ON_GREY
+    for name, least_px in (("jaws", 3.0), ("sides", 1.5), ("selected", 5.0)):
+        handle = scene.get_handle_by_name(f"/bin/candidates/{name}")
+        assert handle.thickness_units == "screen" and handle.thickness >= least_px, name

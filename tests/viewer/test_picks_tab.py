@@ -127,3 +127,22 @@ def test_the_operator_corrects_the_cause_notes_and_labels_the_grasp(app):
     view.label("feasible")  # F on the open attempt's grasp, as usual
     assert store.operator_labels(cid) == {"robot": "infeasible", "ana": "feasible"}
     assert store.robot_agreement()["candidates"] >= 1
+
+
+def test_the_pick_overlays_are_drawn_in_pixels_the_details_as_a_table_and_c_looks_from_above(app):
+    view, picks = app, app.gui.picks
+    picks.set_show_alternatives(True)
+    scene = view.client.scene
+    for name, least_px in (("/bin/pick/alternatives", 3.0), ("/bin/pick/path", 2.0)):
+        handle = scene.get_handle_by_name(name)
+        assert handle.thickness_units == "screen" and handle.thickness >= least_px, name
+    assert "| log line 1 |" in picks.detail.content and "\n|---|---|\n" in picks.detail.content
+    assert "| failure\\_cause | collision |" in picks.detail.content
+    assert "=" not in picks.detail.content  # no key=value dump
+    cam = view.client.camera
+    look_at = np.asarray(cam.look_at, np.float64)
+    cam.position = look_at + np.array([1.0, 0.2, 0.05])  # a view from the side, through the wall
+    view.centre()  # key C
+    offset = np.asarray(cam.position, np.float64) - np.asarray(cam.look_at, np.float64)
+    assert offset[2] / np.linalg.norm(offset) >= np.cos(np.radians(30.0)) - 1e-6  # from above the bin
+    assert np.linalg.norm(offset) <= 0.30 + 1e-6
