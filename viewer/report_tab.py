@@ -24,27 +24,56 @@ FIGURE_ORDER = ("pr", "roc", "reliability", "confusion", "strata")
 
 
 def summary_markdown(report: AppReport) -> str:
-    """Markdown table: per model (and parent) its version, candidates judged, AP, ROC-AUC, accuracy, ECE."""
+    """Markdown: the versions on one line, then a table of AP, ROC-AUC, accuracy, ECE and the
+    candidates judged, one row per metric and one column per model (narrow: fits the panel)."""
 
     def num(value: Any) -> str:
         return "n/a" if not isinstance(value, int | float) else f"{value:.3f}"
 
-    rows = ["| | version | candidates | AP | ROC-AUC | accuracy | ECE |", "|---|---|---|---|---|---|---|"]
-    for name, s in report.summary().items():
-        rows.append(
-            f"| {name} | {md(s['version'])} | {s['candidates']} | {num(s['average_precision'])} | "
-            f"{num(s['roc_auc'])} | {num(s['accuracy'])} | {num(s['expected_calibration_error'])} |"
-        )
-    return "\n".join(rows)
+    summary = report.summary()
+    versions = " · ".join(f"{name} **{md(s['version'])}**" for name, s in summary.items())
+    rows = ["| | " + " | ".join(summary) + " |", "|---|" + "---|" * len(summary)]
+    for key, title in PANEL_METRICS.items():
+        cells = [str(s[key]) if key == "candidates" else num(s[key]) for s in summary.values()]
+        rows.append(f"| {title} | " + " | ".join(cells) + " |")
+    return versions + "\n\n" + "\n".join(rows)
 
 
-def for_panel(figure: Any) -> Any:
-    """A report figure laid out for the narrow panel: the legend below the plot, small margins."""
+#: the summary's rows: key in :meth:`AppReport.summary`, the row's name
+PANEL_METRICS = {
+    "average_precision": "AP",
+    "roc_auc": "ROC-AUC",
+    "accuracy": "accuracy",
+    "expected_calibration_error": "ECE",
+    "candidates": "candidates",
+}
+#: titles that fit the panel's width (about 360 px), in place of the HTML report's longer ones
+PANEL_TITLES = {
+    "strata": "Failure strata: error rate by cause",
+}
+
+
+def for_panel(figure: Any, key: str = "") -> Any:
+    """A report figure (``key``: its name in :data:`FIGURE_ORDER`) laid out for the narrow panel:
+    the legend below the plot, small margins, titles that fit; the confusion matrices' subplot
+    titles are the models' roles (their versions are in the summary), below the figure's title."""
     figure.update_layout(
         legend={"orientation": "h", "yanchor": "top", "y": -0.25, "x": 0},
-        margin={"l": 45, "r": 10, "t": 45, "b": 10},
-        title_font_size=14,
+        margin={"l": 45, "r": 10, "t": 60, "b": 10},
+        title={"font": {"size": 14}, "x": 0.02, "xanchor": "left", "y": 1.0, "yanchor": "top", "pad": {"t": 10}},
     )
+    if key in PANEL_TITLES:
+        figure.update_layout(title_text=PANEL_TITLES[key])
+    if key == "strata":
+        figure.update_layout(yaxis_title="error rate")
+        figure.update_xaxes(tickfont_size=10)
+    if key == "confusion":
+        figure.update_layout(margin_t=80)
+        figure.update_traces(x=["feasible", "infeasible"], y=["feasible", "infeasible"])
+        figure.update_xaxes(title_text="labelled")
+        figure.update_yaxes(title_text="predicted", row=1, col=1)
+        for annotation in figure.layout.annotations:
+            annotation.update(text=str(annotation.text).split(" ", 1)[0], font_size=12, yshift=4)
     return figure
 
 
@@ -110,7 +139,7 @@ class ReportTab:
             self._folder = gui.add_folder("Report", expand_by_default=True)
         with self._folder:
             gui.add_markdown(summary_markdown(report))
-            self.plots = {k: gui.add_plotly(for_panel(report.figures[k]), aspect=1.2) for k in FIGURE_ORDER}
+            self.plots = {k: gui.add_plotly(for_panel(report.figures[k], k), aspect=1.2) for k in FIGURE_ORDER}
             self.case_buttons = {}
             for name, title in CASE_LISTS.items():
                 with gui.add_folder(title, expand_by_default=name == "label_errors"):
