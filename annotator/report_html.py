@@ -222,7 +222,24 @@ def _metric_table(reports: dict[str, FailureReport]) -> str:
     return f"<table><tr><th>metric</th>{head}</tr>{body}</table>"
 
 
-def _cases_html(title: str, report: FailureReport, rows: np.ndarray, thumbs: list[str], kind: str) -> str:
+def scene_names(store: LabelStore) -> dict[str, str]:
+    """scene_id -> the scene's file name as the app lists it (``name:capture`` for one capture of
+    a multi-capture file)."""
+    return {s.scene_id: s.path.name + (f":{s.capture}" if s.capture else "") for s in store.scenes()}
+
+
+#: how to open a listed case in the app (viser gives the server no page address, so no link can
+#: carry the candidate: the operator pastes the id into the Label tab's Go to field)
+GO_TO_NOTE = (
+    "To open a case in the app, run <code>binpick serve</code> on this database and paste the case's "
+    "<em>Go to</em> text (its candidate id) into the Label tab's <em>Go to</em> field: its scene opens "
+    "and the candidate is selected."
+)
+
+
+def _cases_html(
+    title: str, report: FailureReport, rows: np.ndarray, thumbs: list[str], kind: str, names: dict[str, str]
+) -> str:
     items = []
     labels = report.labels
     for r, uri in zip(rows.tolist(), thumbs, strict=True):
@@ -230,8 +247,10 @@ def _cases_html(title: str, report: FailureReport, rows: np.ndarray, thumbs: lis
         label = "feasible" if labels.label[r] == 1 else "infeasible"
         items.append(
             f'<figure class="case {kind}" data-candidate="{cid}"><img alt="crop of {cid}" src="{uri}">'
-            f"<figcaption><code>{cid}</code><br>score {report.score[r]:.3f}, labelled {label}<br>"
-            f"scene {html.escape(str(labels.scene_id[r])[:8])}, by {html.escape(str(labels.operators[r]))}"
+            f"<figcaption>score {report.score[r]:.3f}, labelled {label}<br>"
+            f"scene {html.escape(names.get(str(labels.scene_id[r]), str(labels.scene_id[r])[:8]))}, "
+            f"by {html.escape(str(labels.operators[r]))}<br>"
+            f'Go to: <code class="go-to" title="paste into Go to in the app">{cid}</code>'
             "</figcaption></figure>"
         )
     empty = "" if items else "<p>none</p>"
@@ -255,8 +274,10 @@ def render_html(store: LabelStore, reports: dict[str, FailureReport], crop: Crop
         "false_negatives": "Worst false negatives (lowest scores labelled feasible)",
         "label_errors": "Likely label errors (confident learning, most confident first)",
     }
+    names = scene_names(store)
     for kind, rows in cases.items():
-        sections.append(_cases_html(titles[kind], model, rows, case_thumbnails(store, model, rows, crop), kind))
+        thumbs = case_thumbnails(store, model, rows, crop)
+        sections.append(_cases_html(titles[kind], model, rows, thumbs, kind, names))
     le = model.label_errors()
     strata = ", ".join(
         f"{k} {100 * (g['share'] or 0):.0f} % ({100 * (g['share_without'] or 0):.0f} % without)"
@@ -283,6 +304,7 @@ threshold {model.threshold}.</p>
 <div class="figures">{"".join(divs)}</div>
 <p>Likely label errors: {le["count"]}; share by cause: {html.escape(strata) or "-"}.
 Causes: {html.escape(", ".join(CAUSES))} (see <code>binpick report --help</code>).</p>
+<p>{GO_TO_NOTE}</p>
 {"".join(sections)}
 </body></html>
 """

@@ -64,6 +64,23 @@ def test_html_lists_worst_cases_with_crop_thumbnails(page):
         assert f'data-candidate="{cid}"' in text
 
 
+def test_html_names_each_cases_scene_and_the_go_to_text_that_opens_it_in_the_app(page):
+    from store.db import LabelStore
+    from viewer.navigation import parse_go_to
+
+    text = re.sub(r"<script[^>]*>.*?</script>", "", page["text"], flags=re.DOTALL)
+    with LabelStore.open(page["db"]) as store:
+        names = {s.scene_id: s.path.name for s in store.scenes()}
+    cases = re.findall(r'<figure class="case [a-z_]+" data-candidate="([0-9a-f]{16})">(.*?)</figure>', text, re.DOTALL)
+    assert cases
+    for cid, body in cases:
+        assert f'Go to: <code class="go-to" title="paste into Go to in the app">{cid}</code>' in body
+        assert parse_go_to(cid).candidate_id is not None  # the app's Go to field takes it as it is
+        scene = re.search(r"scene ([^,]+),", body)
+        assert scene is not None and scene.group(1) in names.values(), body
+    assert "Go to</em> field" in text
+
+
 def test_label_errors_by_cause_are_ranked_by_their_share(page):
     by_cause = page["report"]["label_errors"]["by_cause"]
     assert set(by_cause) == {
