@@ -70,8 +70,9 @@ def test_labels_of_another_tab_recolour_with_this_tabs_own_next_3d_update(served
     def marked(frame: list[dict]) -> bool:
         return any(m.get("name") == "/bin/candidates/selected_marker" for m in frame)
 
-    _wait_for(lambda: any(marked(f) for f in browser.frames_snapshot()[before:]))
+    _wait_for(lambda: any(recoloured(f) for f in browser.frames_snapshot()[before:]))
     frames = browser.frames_snapshot()
     assert not any(recoloured(f) for f in frames[start:before])  # no scene message between her key presses
-    own = [f for f in frames[before:] if marked(f)]
-    assert own and recoloured(own[0])  # the recolour went with ana's own 3D update
+    own = next(i for i, f in enumerate(frames[before:]) if marked(f))
+    colours = next(i for i, f in enumerate(frames[before:]) if recoloured(f))
+    assert colours > own  # the recolour followed ana's own 3D update, in a frame after its highlight
