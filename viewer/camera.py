@@ -49,26 +49,40 @@ def in_view(cam: viser.CameraHandle, point_world: np.ndarray, margin: float = IN
     return abs(float(rel @ right)) / depth <= half_w and abs(float(rel @ up)) / depth <= half_h
 
 
-def from_above(offset: np.ndarray, max_tilt_deg: float = MAX_TILT_DEG) -> np.ndarray:
+def from_above(offset: np.ndarray, max_tilt_deg: float = MAX_TILT_DEG, toward: np.ndarray | None = None) -> np.ndarray:
     """(3,) unit direction from a point to the camera: ``offset``'s, tilted up to at most
-    ``max_tilt_deg`` from +z (the world's up) with its azimuth kept; straight up when level."""
+    ``max_tilt_deg`` from +z (the world's up); straight up when level. ``toward``: (2,) a
+    horizontal direction (e.g. from the point to the bin's middle) the camera leans to instead of
+    ``offset``'s, so near a wall it looks from inside the bin, not over the wall."""
     d = np.asarray(offset, np.float64) / max(float(np.linalg.norm(offset)), 1e-12)
     tilt = np.radians(max_tilt_deg)
-    if d[2] >= np.cos(tilt):
+    lean = d[:2] if toward is None else np.asarray(toward, np.float64)[:2]
+    if toward is None and d[2] >= np.cos(tilt):
         return d
-    horizontal = float(np.linalg.norm(d[:2]))
+    horizontal = float(np.linalg.norm(lean))
     if horizontal < 1e-9:
         return np.array([0.0, 0.0, 1.0])
-    return np.array([*(d[:2] / horizontal * np.sin(tilt)), np.cos(tilt)])
+    tilt = min(tilt, float(np.arccos(np.clip(d[2], -1.0, 1.0))))  # never more tilted than it was
+    return np.array([*(lean / horizontal * np.sin(tilt)), np.cos(tilt)])
 
 
-def turn_to(cam: viser.CameraHandle, point_world: np.ndarray, max_distance_m: float = VIEW_DISTANCE_M) -> None:
-    """Turn ``cam`` to ``point_world`` (3,) from above (:func:`from_above`), pulled in to
+def turn_to(
+    cam: viser.CameraHandle,
+    point_world: np.ndarray,
+    max_distance_m: float = VIEW_DISTANCE_M,
+    middle_world: np.ndarray | None = None,
+) -> None:
+    """Turn ``cam`` to ``point_world`` (3,) from above (:func:`from_above`), leaning towards
+    ``middle_world`` (3,: the scene's middle; None: the camera's own side), pulled in to
     ``max_distance_m`` from it at most."""
     offset = np.asarray(cam.position, np.float64) - point_world
     dist = min(float(np.linalg.norm(offset)), max_distance_m)
+    toward = None
+    if middle_world is not None:
+        lean = (np.asarray(middle_world, np.float64) - point_world)[:2]
+        toward = lean if float(np.linalg.norm(lean)) > 0.02 else None  # at the middle: keep the side
     cam.up_direction = (0.0, 0.0, 1.0)
-    cam.position = point_world + from_above(offset) * dist
+    cam.position = point_world + from_above(offset, toward=toward) * dist
     cam.look_at = point_world
 
 

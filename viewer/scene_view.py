@@ -59,10 +59,11 @@ def sample_cloud(
     return CloudSample(points.astype(np.float32), np.ascontiguousarray(colors, dtype=np.uint8), stride, hidden)
 
 
-def muted_depth_colors(ranks: np.ndarray, hue: float = 0.3) -> np.ndarray:
-    """(N,) depth ranks in [0, 1] (near = 0) -> (N, 3) uint8: a grey from light (near) to dark
-    (far) with ``hue`` of the turbo colour mixed in, so the saturated label colours stand out."""
-    grey = (170.0 - 110.0 * np.asarray(ranks, np.float64))[:, None]
+def muted_depth_colors(ranks: np.ndarray, hue: float = 0.15) -> np.ndarray:
+    """(N,) depth ranks in [0, 1] (near = 0) -> (N, 3) uint8: a dark grey, lighter near (140) than
+    far (50), with ``hue`` of the turbo colour mixed in, so the bright, saturated label colours
+    stand out on it."""
+    grey = (140.0 - 90.0 * np.asarray(ranks, np.float64))[:, None]
     return (hue * turbo(ranks).astype(np.float64) + (1.0 - hue) * grey).astype(np.uint8)
 
 

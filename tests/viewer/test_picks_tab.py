@@ -146,3 +146,5 @@ def test_the_pick_overlays_are_drawn_in_pixels_the_details_as_a_table_and_c_look
     offset = np.asarray(cam.position, np.float64) - np.asarray(cam.look_at, np.float64)
     assert offset[2] / np.linalg.norm(offset) >= np.cos(np.radians(30.0)) - 1e-6  # from above the bin
     assert np.linalg.norm(offset) <= 0.30 + 1e-6
+    middle = view.scene_view.centre_world() - np.asarray(cam.look_at, np.float64)
+    assert offset[:2] @ middle[:2] >= 0  # leaning towards the bin's middle: over the inside, not the wall
