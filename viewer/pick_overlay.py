@@ -17,6 +17,9 @@ PATH_RGB = (255, 220, 0)
 ALTERNATIVE_RGB = (0, 255, 160)
 #: line widths in screen pixels (the same at any zoom): the approach path, the alternatives' jaws
 PATH_PX, ALTERNATIVE_PX = 2.0, 4.0
+#: the alternatives are drawn this much nearer the sensor than their contacts (metres), in front
+#: of the surface they lie on (else the cloud's points hide most of their lines)
+ALTERNATIVE_LIFT_M = 0.004
 
 
 def approach_path(T_camera_gripper: np.ndarray, width_m: float, gripper: Gripper) -> np.ndarray:
@@ -65,15 +68,19 @@ class PickOverlay:
                 point_shading="flat",
             )
 
-    def show_alternatives(self, jaws: np.ndarray | None) -> None:
-        """The alternatives' jaws, (K, 2, 2, 3) camera frame (None or empty: none drawn)."""
+    def show_alternatives(self, segments: np.ndarray | None) -> None:
+        """The alternatives' rectangles, (K, S, 2, 3) segments, camera frame, metres (None or
+        empty: none drawn), moved :data:`ALTERNATIVE_LIFT_M` towards the sensor."""
         if self.alternatives is not None:
             self.alternatives.remove()
             self.alternatives = None
-        if jaws is not None and len(jaws):
+        if segments is not None and len(segments):
+            points = np.asarray(segments, np.float64).reshape(-1, 2, 3)
+            distance = np.maximum(np.linalg.norm(points, axis=-1, keepdims=True), 1e-9)
+            lifted = points * np.maximum(1.0 - ALTERNATIVE_LIFT_M / distance, 0.0)
             self.alternatives = self.api.add_line_segments(
                 f"{self.root}/alternatives",
-                np.asarray(jaws, np.float32).reshape(-1, 2, 3),
+                lifted.astype(np.float32),
                 np.array(ALTERNATIVE_RGB, np.uint8),
                 thickness=ALTERNATIVE_PX,
                 thickness_units="screen",

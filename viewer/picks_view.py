@@ -254,13 +254,14 @@ class PicksView:
         self.crop.image = view.crop_image(index)
 
     def _alternative_jaws(self, index: int) -> np.ndarray:
-        """(K, 2, 2, 3) jaws of the CNN's best-scored candidates other than ``index``."""
+        """(K, 4, 2, 3) rectangles (two jaws, two sides; camera frame, metres) of the CNN's
+        best-scored candidates other than ``index``."""
         g = self.view.grasps
         assert g is not None
         order = np.argsort(-g.scores, kind="stable")
         best = order[order != index][:ALTERNATIVES]
-        jaws, _ = rectangle_segments(g.candidates.subset(best), g.gripper.finger_width_m)
-        return jaws
+        jaws, sides = rectangle_segments(g.candidates.subset(best), g.gripper.finger_width_m)
+        return np.concatenate([jaws, sides], axis=1)
 
     def _detail_markdown(self, index: int, swept: int) -> str:
         a, g = self.open, self.view.grasps

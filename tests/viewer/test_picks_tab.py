@@ -93,7 +93,7 @@ def test_a_grasp_in_free_space_shows_no_red_points_and_alternatives_toggle(app):
     assert scene.get_handle_by_name("/bin/pick/path") is not None
     picks.set_show_alternatives(True)
     alternatives = scene.get_handle_by_name("/bin/pick/alternatives")
-    assert alternatives is not None and len(alternatives.points) == 2 * min(5, len(view.grasps) - 1)
+    assert alternatives is not None and len(alternatives.points) == 4 * min(5, len(view.grasps) - 1)  # rectangles
     view.next()  # another candidate: the attempt's drawing goes
     assert scene.get_handle_by_name("/bin/pick/path") is None
     assert view.go_to("#3") is not None and view.state.scene_index == 0
