@@ -271,17 +271,22 @@ class ClientView(LabelActions):
     def show_selection(self, recolour: bool = False, move_view: bool = True) -> None:
         """Show the selected candidate: the panel first (its id, score, hints and crop, in a
         websocket frame of its own, which the page applies on arrival: :mod:`viewer.panel_first`),
-        then in 3D (highlight, gripper, approach; the view turned to it). ``recolour``: redraw the
-        candidates' colours too (a label changed), with the 3D part. ``move_view``: turn the view
-        to it as a new scene, key C or leaving the view ask; False: the camera stays."""
+        then in 3D (highlight, gripper, approach; the view turned to it), again in a frame of its
+        own. ``recolour``: redraw the candidates' colours too (a label changed), after the 3D part
+        in a later frame, with labels written elsewhere meanwhile: the page's frame that applies a
+        recolouring rebuilds every shown rectangle's lines, and the highlight does not wait for it.
+        ``move_view``: turn the view to it as a new scene, key C or leaving the view ask; False:
+        the camera stays."""
         self.state.selected = self.session.selected
         with self.client.atomic():
             self._show_selection_panel()
         send_separately(self.client)
         with self.client.atomic():
-            if recolour or self._recolour_due:  # with it, labels written elsewhere meanwhile
-                self.redraw_candidates()
             self._show_selection_in_scene(move_view)
+        if recolour or self._recolour_due:
+            send_separately(self.client)
+            with self.client.atomic():
+                self.redraw_candidates()
         self._last_shown = time.monotonic()
         if self.grasps is not None:  # what the next key presses will show, computed meanwhile
             upcoming = self.session.upcoming(PREFETCH)
