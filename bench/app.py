@@ -13,8 +13,10 @@
   (``bench/browser_latency.py``); ``browser_first_render``: the first visit's breakdown (page
   loaded, websocket connected, first panel, first non-blank canvas, seconds from navigation).
 - ``key_to_3d_ms`` / ``two_operators_key_to_3d_ms``: ``{"median", "p90", "presses",
-  "arrival_to_drawn_median"}``, key press (F) to the end of the first animation frame after the
-  message that moves the selection highlight arrived, in the page, one operator and two at once;
+  "arrival_to_drawn_median", "next_frame_median", "next_frame_p90"}``, key press (F) to the end of
+  the first animation frame after the message that moves the selection highlight arrived, in the
+  page, one operator and two at once (``next_frame_*``: to the callback after that frame, once the
+  software GPU finished drawing it);
   ``key_to_panel_ms`` / ``two_operators_key_to_panel_ms`` the same presses' panel figures beside
   them, and ``browser_load_average`` the machine's load (1, 5, 15 min) before and after.
 

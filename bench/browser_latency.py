@@ -8,7 +8,9 @@ page's own clock (``performance.now()``), so the figure is what the operator see
 The 3D figure (key press -> selection drawn) hooks the page's websocket worker (:data:`HOOK_3D`):
 the arrival of the message batch that moves the selection highlight (``.../candidates/selected``)
 is timed, and "drawn" is the first animation frame callback after it, registered after viser's own
-render loop asked for that frame, so it runs once that frame's scene is drawn.
+render loop asked for that frame, so it runs once that frame's scene is drawn (its commands
+issued). With software WebGL the GPU process rasterises behind that, so the callback after it
+(``next_frame_*``: that frame's GPU work finished) is reported too.
 """
 
 from __future__ import annotations
@@ -59,8 +61,9 @@ HOOK_3D = """
         window.__k3d = null;
         requestAnimationFrame(() => {
           const drawn = performance.now();
-          window.__sel3d.push([arrived, drawn, key]);
           if (key !== null) window.__lat3d.push(drawn - key);
+          // the callback after: once the GPU has finished that frame (software GL works behind it)
+          requestAnimationFrame(() => window.__sel3d.push([arrived, drawn, key, performance.now()]));
         });
       };
     }
@@ -82,6 +85,8 @@ class LatencyRun:
     #: key press -> selection drawn in 3D, and that message's arrival -> drawn, every operator, ms
     latencies_3d_ms: list[float] = field(default_factory=list)
     arrival_to_drawn_ms: list[float] = field(default_factory=list)
+    #: key press -> the animation frame callback after that one (the drawn frame's GPU work done), ms
+    next_frame_ms: list[float] = field(default_factory=list)
 
     @property
     def median_ms(self) -> float | None:
@@ -145,7 +150,9 @@ def key_to_next(browser, url: str, operators: list[str], presses: int, key: str 
     for page, name in zip(pages, operators, strict=True):
         run.latencies_ms += [float(x) for x in page.evaluate("() => window.__lat")]
         run.latencies_3d_ms += [float(x) for x in page.evaluate("() => window.__lat3d")]
-        run.arrival_to_drawn_ms += [float(d - a) for a, d, k in page.evaluate("() => window.__sel3d") if k is not None]
+        selections = [row for row in page.evaluate("() => window.__sel3d") if row[2] is not None]
+        run.arrival_to_drawn_ms += [float(d - a) for a, d, _k, _n in selections]
+        run.next_frame_ms += [float(n - k) for _a, _d, k, n in selections]
         run.ids[name] = list(page.evaluate("() => window.__ids"))
         page.context.close()
     return run
@@ -217,6 +224,8 @@ def browser_benchmark(scene_args: list[str], presses: int = 20) -> dict[str, obj
                 latency_3d[name] = {
                     **summary(run.latencies_3d_ms),
                     "arrival_to_drawn_median": median(run.arrival_to_drawn_ms),
+                    "next_frame_median": median(run.next_frame_ms),
+                    "next_frame_p90": p90(run.next_frame_ms),
                 }
             load["after"] = [round(x, 2) for x in os.getloadavg()]
             out["browser_key_to_next_ms"] = latency
