@@ -367,7 +367,7 @@ class ClientView(LabelActions):
         """
         x, y, z = (float(a) for a in point_world)
         self.state.camera_look_at = (x, y, z)
-        camera.turn_to(self.client.camera, point_world)
+        camera.turn_to(self.client.camera, point_world, middle_world=self.scene_view.centre_world())
 
     def pan_view_to(self, point_world: np.ndarray) -> None:
         """Shift this client's camera so it looks at ``point_world`` from the same distance and angle."""
