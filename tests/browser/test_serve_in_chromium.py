@@ -77,4 +77,6 @@ def test_two_operators_label_40_candidates_each_and_none_twice(tmp_path):
     assert twice == 0
     assert not set(run.ids["ana"]) & set(run.ids["ben"])  # never shown the same candidate
     assert len(run.latencies_ms) >= 70  # measured (reported by binpick bench, not asserted)
+    assert len(run.latencies_3d_ms) >= 70  # key -> the 3D selection drawn, measured in the page
+    assert len(run.next_frame_ms) >= 70 and min(run.next_frame_ms) > 0
     print(f"key -> next candidate: median {run.median_ms} ms, p90 {run.p90_ms} ms (two operators)")
