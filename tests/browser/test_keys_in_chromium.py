@@ -5,21 +5,13 @@ chosen labels and types nothing (a closed dropdown acts, by the rule)."""
 from __future__ import annotations
 
 import re
-import sqlite3
 import time
-from pathlib import Path
 
 import pytest
 
 from bench.browser import CHROMIUM, chromium_page, open_and_render, serve_subprocess
 from tests.browser.test_picks_in_chromium import collision_log
-from tests.browser.test_serve_in_chromium import a_sample_scene
-
-
-def label_events(db: Path) -> list[tuple[str, str]]:
-    """(label, operator) of every label event a person wrote (not the robot's pick outcomes)."""
-    with sqlite3.connect(db) as conn:
-        return conn.execute("SELECT label, operator FROM label_events WHERE source = 'human' ORDER BY id").fetchall()
+from tests.browser.test_serve_in_chromium import a_sample_scene, label_events
 
 
 def wait_for(check, timeout_s: float = 30.0) -> bool:

@@ -32,8 +32,9 @@ def a_sample_scene(tmp_path: Path) -> Path:
 
 
 def label_events(db: Path) -> list[tuple[str, str]]:
+    """(label, operator) of every label event a person wrote (not the robot's pick outcomes)."""
     with sqlite3.connect(db) as conn:
-        return conn.execute("SELECT label, operator FROM label_events ORDER BY id").fetchall()
+        return conn.execute("SELECT label, operator FROM label_events WHERE source = 'human' ORDER BY id").fetchall()
 
 
 @pytest.mark.browser
